@@ -1,0 +1,37 @@
+# Traffic: density presets and the spread of driver parameters.
+# A preset sets how many cars share the loop (vehicles per km per lane over the whole loop);
+# `vehicles_count` in the env config overrides the count. The driver block is drawn per car.
+
+presets:
+  light:
+    density: 4.0          # vehicles per km per lane
+  medium:
+    density: 8.0
+  heavy:
+    density: 14.0
+
+drivers:
+  desired_speed_mph: [40.0, 60.0]   # uniform spread around the 50 mph limit, as in the simulator
+  time_headway: [1.0, 1.8]          # s, IDM T
+  min_gap: [2.0, 3.0]               # m, IDM s0
+  max_accel: [1.0, 2.0]             # m/s^2, IDM a
+  comfort_decel: [1.5, 2.5]         # m/s^2, IDM b
+  politeness: [0.2, 0.6]            # MOBIL p
+  length: [4.3, 5.0]                # m
+  width: [1.8, 2.0]                 # m
+  assertive_share: 0.15             # share of drivers with low politeness and short headway
+  assertive:
+    politeness: [0.0, 0.05]
+    time_headway: [0.7, 1.0]
+
+idm:
+  delta: 4.0                        # acceleration exponent
+  max_decel: 8.0                    # m/s^2, physical braking cap
+
+mobil:
+  threshold: 0.2                    # m/s^2, incentive threshold
+  safe_decel: 3.0                   # m/s^2, the most a new follower may be made to brake
+  ego_safe_decel: 2.5               # m/s^2, the most a cut-in may ask of the ego (a careful driver meets it)
+  decision_interval: 1.0            # s between a car's lane-change considerations
+  cooldown: 6.0                     # s after a lane change before the next one
+  duration: [2.5, 3.5]              # s, lateral motion of a lane change (quintic in d)
