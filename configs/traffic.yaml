@@ -1,6 +1,11 @@
-# Traffic: density presets and the spread of driver parameters.
+# Traffic: density presets, the spread of driver parameters, and the IDM / MOBIL constants.
 # A preset sets how many cars share the loop (vehicles per km per lane over the whole loop);
 # `vehicles_count` in the env config overrides the count. The driver block is drawn per car.
+# A `traffic` dict in the env config is merged over this file; it may name a `preset` to start
+# from or set `density` directly. SI units except where a key says mph.
+
+preset: medium            # the preset a traffic dict starts from unless it sets `density`
+density: null             # vehicles per km per lane; when set it replaces the preset's density
 
 presets:
   light:
@@ -35,3 +40,20 @@ mobil:
   decision_interval: 1.0            # s between a car's lane-change considerations
   cooldown: 6.0                     # s after a lane change before the next one
   duration: [2.5, 3.5]              # s, lateral motion of a lane change (quintic in d)
+  min_speed: 3.0                    # m/s, slower cars do not start a change (no sideways creep in a jam)
+  max_straddle_time: 3.0            # s, longest a footprint may cross a lane line (env limits.straddle_time)
+
+# The driver the traffic assumes the ego to be when it judges a cut-in in front of it or its
+# effect on the ego (MOBIL's politeness term): a standard, careful IDM driver.
+ego_model:
+  desired_speed_mph: 50.0
+  time_headway: 1.0                 # s
+  min_gap: 2.0                      # m
+  max_accel: 1.5                    # m/s^2
+  comfort_decel: 2.0                # m/s^2
+
+# Where the cars start at reset (the ego's clear zone in its own lane comes from env.yaml).
+placement:
+  min_gap: 4.0                      # m, least bumper-to-bumper gap between cars at reset
+  jitter: 0.5                       # each gap's share of the spare room is drawn in [1 - jitter, 1 + jitter]
+  adjacent_clear: 20.0              # m ahead of and behind the ego's centre kept free in the other lanes

@@ -79,3 +79,41 @@ def check_range(cfg: Mapping[str, Any], key: str, where: str = "config") -> None
     low, high = pair
     require(isinstance(low, Real) and isinstance(high, Real) and low <= high, dotted,
             f"must be [low, high] with low <= high, got {pair!r}")
+
+
+def env_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The resolved config of one environment: ``configs/env.yaml`` with ``overrides`` merged.
+
+    Checks values as well as keys; the traffic entry is checked by the traffic layer when the
+    world is built (it needs the road's length).
+    """
+    cfg = merge(load_yaml("env.yaml"), overrides, free_keys=frozenset({"traffic", "vehicles_count", "map"}))
+    road = cfg["road"]
+    require(isinstance(cfg["map"], str) and cfg["map"] != "", "map",
+            f"must be 'default' or the path of a Udacity-format waypoint file, got {cfg['map']!r}")
+    require(isinstance(road["lanes"], int) and road["lanes"] >= 2, "road.lanes", "must be an integer >= 2")
+    for key in ("lane_width", "speed_limit_mph", "reference_step"):
+        require(road[key] > 0, f"road.{key}", f"must be > 0, got {road[key]!r}")
+    require(cfg["dt"] > 0, "dt", f"must be > 0, got {cfg['dt']!r}")
+    require(isinstance(cfg["laps"], int) and cfg["laps"] >= 1, "laps", f"must be an integer >= 1, got {cfg['laps']!r}")
+    require(cfg["time_limit"] > 0, "time_limit", f"must be > 0, got {cfg['time_limit']!r}")
+    ticks = cfg["decision_period"] / cfg["dt"]
+    require(cfg["decision_period"] > 0 and abs(ticks - round(ticks)) < 1e-9, "decision_period",
+            f"must be a positive multiple of dt={cfg['dt']}, got {cfg['decision_period']!r}")
+    require(isinstance(cfg["latency_ticks"], int) and 0 <= cfg["latency_ticks"] < round(ticks), "latency_ticks",
+            f"must be an integer in [0, {round(ticks)}) (ticks of one decision period), got {cfg['latency_ticks']!r}")
+    vc = cfg["vehicles_count"]
+    require(vc is None or (isinstance(vc, int) and not isinstance(vc, bool) and vc >= 0), "vehicles_count",
+            f"must be null or an integer >= 0, got {vc!r}")
+    ego = cfg["ego"]
+    require(isinstance(ego["initial_lane"], int) and 0 <= ego["initial_lane"] < road["lanes"], "ego.initial_lane",
+            f"must be a lane index in [0, {road['lanes'] - 1}], got {ego['initial_lane']!r}")
+    for key in ("length", "width"):
+        require(ego[key] > 0, f"ego.{key}", f"must be > 0, got {ego[key]!r}")
+    require(0 <= ego["initial_speed"], "ego.initial_speed", "must be >= 0")
+    limits = cfg["limits"]
+    require(0 <= limits["road_d_min"] < limits["road_d_max"] <= road["lanes"] * road["lane_width"],
+            "limits.road_d_min", "must satisfy 0 <= road_d_min < road_d_max <= road width")
+    for key in ("straddle_time", "max_accel", "max_jerk", "smoothed_accel", "smoothed_jerk"):
+        require(limits[key] > 0, f"limits.{key}", f"must be > 0, got {limits[key]!r}")
+    return cfg

@@ -1,0 +1,10 @@
+"""Shared fixtures: the default road is built once per test session (it takes about a second)."""
+
+import pytest
+
+from envs.road import Road
+
+
+@pytest.fixture(scope="session")
+def road() -> Road:
+    return Road.default()

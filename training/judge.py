@@ -1,0 +1,132 @@
+"""The judge: incidents measured from an executed trace, the way the Udacity simulator judges.
+
+It reads only the trace (ego and traffic map points at every 0.02 s tick, and the car sizes) and
+shares no formula with the planner or the executor: speed, acceleration and jerk are finite
+differences of the executed map points; the smoothed forms follow the simulator (speed averaged
+over 0.2 s → tangential acceleration, plus v²·curvature of the driven path; jerk from 1 s
+averages of that); collisions are overlaps of oriented rectangles; off-road and straddling come
+from the executed d.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from envs.geometry import boxes_overlap
+
+MPH = 0.44704
+
+
+@dataclass
+class Verdict:
+    """Worst values and incident counts over a trace."""
+
+    ticks: int
+    max_speed: float            # m/s
+    max_accel: float            # m/s², per tick
+    max_jerk: float             # m/s³, per tick
+    max_smoothed_accel: float   # m/s²
+    max_smoothed_jerk: float    # m/s³
+    speed_violations: int       # ticks over the limit
+    accel_violations: int
+    jerk_violations: int
+    smoothed_accel_violations: int
+    smoothed_jerk_violations: int
+    collisions: int             # ticks with an overlap
+    off_road: int               # ticks outside (d_min, d_max)
+    longest_straddle: float     # s
+
+    @property
+    def incidents(self) -> int:
+        """Incidents of every kind (a straddle over the limit counts once)."""
+        return (self.speed_violations + self.accel_violations + self.jerk_violations
+                + self.smoothed_accel_violations + self.smoothed_jerk_violations
+                + self.collisions + self.off_road + int(self.longest_straddle > self.straddle_limit))
+
+    straddle_limit: float = 3.0
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        out["incidents"] = self.incidents
+        return out
+
+
+def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    """Trailing mean over n samples (valid part only)."""
+    if len(x) < n:
+        return np.empty(0)
+    c = np.cumsum(np.concatenate([[0.0], x]))
+    return (c[n:] - c[:-n]) / n
+
+
+def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
+          speed_limit: float = 50 * MPH, max_accel: float = 10.0, max_jerk: float = 50.0,
+          smoothed_accel: float = 10.0, smoothed_jerk: float = 10.0, d_min: float = 0.8,
+          d_max: float = 11.2, lane_width: float = 4.0, lanes: int = 3, straddle_limit: float = 3.0,
+          others_size: tuple[np.ndarray, np.ndarray] | None = None) -> Verdict:
+    """Judge one continuous trace (``t, x, y, yaw, s, d, speed`` and ``others``)."""
+    x, y = np.asarray(trace["x"], float), np.asarray(trace["y"], float)
+    n = len(x)
+    p = np.column_stack([x, y])
+    v_vec = np.diff(p, axis=0) / dt
+    speed = np.hypot(*v_vec.T)
+    acc = np.hypot(*(np.diff(p, 2, axis=0) / dt**2).T) if n >= 3 else np.zeros(0)
+    jerk = np.hypot(*(np.diff(p, 3, axis=0) / dt**3).T) if n >= 4 else np.zeros(0)
+
+    # the simulator's smoothed forms: 0.2 s and 1 s windows
+    w_short, w_long = max(int(round(0.2 / dt)), 1), max(int(round(1.0 / dt)), 1)
+    heading = np.unwrap(np.arctan2(v_vec[:, 1], v_vec[:, 0])) if len(v_vec) else np.zeros(0)
+    v_avg = _moving_average(speed, w_short)
+    if len(v_avg) > w_short:
+        a_tan = (v_avg[w_short:] - v_avg[:-w_short]) / (w_short * dt)
+        yaw_rate = (heading[w_short:] - heading[:-w_short]) / (w_short * dt)
+        yaw_rate = _moving_average(yaw_rate, w_short)
+        m = min(len(a_tan), len(yaw_rate))
+        a_norm = v_avg[w_short:][-m:] * yaw_rate[-m:]  # v²·κ = v·ψ̇
+        a_smooth = np.hypot(a_tan[-m:], a_norm)
+    else:
+        a_smooth = np.zeros(0)
+    a_avg = _moving_average(a_smooth, w_long)
+    j_smooth = np.abs(a_avg[w_long:] - a_avg[:-w_long]) / (w_long * dt) if len(a_avg) > w_long else np.zeros(0)
+
+    # collisions against the traffic, tick by tick
+    collisions = 0
+    others = trace.get("others")
+    if others is not None and np.size(others["x"]):
+        ox, oy, oyaw = (np.asarray(others[k], float) for k in ("x", "y", "yaw"))
+        if others_size is None:
+            ol = np.full(ox.shape[1], vehicle_size[0])
+            ow = np.full(ox.shape[1], vehicle_size[1])
+        else:
+            ol, ow = (np.asarray(a, float) for a in others_size)
+        yaw = np.asarray(trace["yaw"], float)
+        for k in range(n):
+            near = np.flatnonzero(np.hypot(ox[k] - x[k], oy[k] - y[k]) < 15.0)
+            if near.size and boxes_overlap(x[k], y[k], yaw[k], vehicle_size[0], vehicle_size[1],
+                                           ox[k, near], oy[k, near], oyaw[k, near], ol[near], ow[near], 0.0).any():
+                collisions += 1
+
+    d = np.asarray(trace["d"], float)
+    lines = lane_width * np.arange(1, lanes)
+    straddling = np.any(np.abs(d[:, None] - lines[None, :]) < 0.5 * vehicle_size[1], axis=1)
+    longest, run = 0, 0
+    for flag in straddling:
+        run = run + 1 if flag else 0
+        longest = max(longest, run)
+
+    def worst(a: np.ndarray) -> float:
+        return float(a.max()) if a.size else 0.0
+
+    tol = 1e-9
+    return Verdict(
+        ticks=n, max_speed=worst(speed), max_accel=worst(acc), max_jerk=worst(jerk),
+        max_smoothed_accel=worst(a_smooth), max_smoothed_jerk=worst(j_smooth),
+        speed_violations=int(np.sum(speed > speed_limit + tol)),
+        accel_violations=int(np.sum(acc > max_accel + tol)),
+        jerk_violations=int(np.sum(jerk > max_jerk + tol)),
+        smoothed_accel_violations=int(np.sum(a_smooth >= smoothed_accel)),
+        smoothed_jerk_violations=int(np.sum(j_smooth >= smoothed_jerk)),
+        collisions=collisions, off_road=int(np.sum((d <= d_min) | (d >= d_max))),
+        longest_straddle=longest * dt, straddle_limit=straddle_limit)
