@@ -37,3 +37,45 @@ limits:
   max_jerk: 50.0          # m/s^3, per tick
   smoothed_accel: 10.0    # m/s^2, the simulator's 0.2 s smoothed acceleration
   smoothed_jerk: 10.0     # m/s^3, from 1 s averages of that
+
+executor:                 # the JMT trajectory executor shared by every agent
+  replan_period: 0.2      # s between replans inside a decision period (to keep following the leader)
+  horizon: 4.0            # s of trajectory checked (and committed) per plan
+  keep_times: [1.0, 2.0]                 # s, lateral manoeuvre times back to the lane centre (ACC)
+  change_times: [2.5, 3.0, 3.5]          # s, lateral manoeuvre times of a lane change
+  longitudinal_times: [1.5, 2.5, 3.5, 5.0]  # s, manoeuvre times of s(t)
+  speed_offsets: [0.0, -0.5, -1.5, -3.0, -6.0]  # m/s around the target speed (velocity keeping)
+  speed_margin: 0.25      # m/s kept under the Cartesian speed limit
+  accel_speed_margin: 0.0 # m/s an accelerating lane change may add to the target lane's leader speed
+  follow_headway: 1.2     # s, the time gap ACC aims for behind its leader
+  follow_min_gap: 5.0     # m, standstill gap behind the leader
+  lane_done: 0.15         # m from the target lane centre at which a lane change is complete
+  weights:                # Werling-style cost
+    jerk: 0.05
+    time: 0.5
+    speed: 1.0
+    proximity: 0.2
+  emergency_times: [3.0, 3.5, 4.0, 5.0, 6.0]  # s over which an emergency stop brings the car to rest
+
+safety:
+  margin_s: 1.0           # m added to the boxes along the road
+  margin_d: 0.3           # m added across the road
+  tiv_min: 0.5            # s, least time gap to a leader and from a new follower (the design's 0.5 s)
+  min_gap: 2.0            # m, at standstill
+  sample_period: 0.1      # s between the times at which candidates are vetted
+  range: 120.0            # m along the road within which cars are considered
+
+observation:
+  type: scene             # "scene": the compact vector of what the FSM sees; "kinematics": nearest cars, highway-env style
+  sensor_range: 150.0     # m along the road, like the simulator's sensor fusion
+  flow_cars: 3            # cars ahead per lane summarised (leader + the next ones)
+  kinematics_vehicles: 10 # rows of the kinematics observation (ego first)
+  max_ttc: 10.0           # s, TTC/TIV above this (or no conflict) read as this
+  max_tiv: 5.0
+
+reward:
+  progress: 1.0           # per decision period at the speed limit
+  collision: -10.0
+  off_road: -10.0
+  override: -0.05         # the safety filter had to change the behaviour
+  lane_change: -0.02      # per lane change begun

@@ -57,3 +57,4 @@ placement:
   min_gap: 4.0                      # m, least bumper-to-bumper gap between cars at reset
   jitter: 0.5                       # each gap's share of the spare room is drawn in [1 - jitter, 1 + jitter]
   adjacent_clear: 20.0              # m ahead of and behind the ego's centre kept free in the other lanes
+  start_decel: 1.0                  # m/s^2, the hardest any car need brake at reset (speeds are set to allow it)

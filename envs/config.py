@@ -33,7 +33,8 @@ def _same_kind(default: Any, value: Any) -> bool:
     if isinstance(default, Real) and isinstance(value, Real):
         return isinstance(default, float) or isinstance(value, int)
     if isinstance(default, (list, tuple)) and isinstance(value, (list, tuple)):
-        return len(default) == len(value) and all(_same_kind(a, b) for a, b in zip(default, value))
+        # a list of numbers may change length (a grid of times); pairs are checked by their users
+        return len(value) > 0 and all(_same_kind(default[0], b) for b in value) if default else True
     return isinstance(value, type(default))
 
 
@@ -116,4 +117,16 @@ def env_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
             "limits.road_d_min", "must satisfy 0 <= road_d_min < road_d_max <= road width")
     for key in ("straddle_time", "max_accel", "max_jerk", "smoothed_accel", "smoothed_jerk"):
         require(limits[key] > 0, f"limits.{key}", f"must be > 0, got {limits[key]!r}")
+    obs = cfg["observation"]
+    require(obs["type"] in ("scene", "kinematics"), "observation.type",
+            f"must be 'scene' or 'kinematics', got {obs['type']!r}")
+    for key in ("sensor_range", "max_ttc", "max_tiv"):
+        require(obs[key] > 0, f"observation.{key}", f"must be > 0, got {obs[key]!r}")
+    for key in ("flow_cars", "kinematics_vehicles"):
+        require(isinstance(obs[key], int) and obs[key] >= 1, f"observation.{key}", f"must be an integer >= 1, got {obs[key]!r}")
+    ex = cfg["executor"]
+    for key in ("keep_times", "change_times", "longitudinal_times", "emergency_times"):
+        require(all(t > 0 for t in ex[key]), f"executor.{key}", f"manoeuvre times must be > 0, got {ex[key]!r}")
+    require(ex["replan_period"] > 0 and ex["horizon"] >= max(ex["change_times"]) and ex["horizon"] >= cfg["decision_period"],
+            "executor.horizon", "must cover the longest lane change and a decision period")
     return cfg

@@ -34,6 +34,8 @@ class World:
 
     # cars farther than this along s cannot touch the ego, so their boxes are not tested
     _COLLISION_WINDOW = 12.0
+    # executed points kept for measuring: the simulator's smoothed jerk spans 1.2 s of ticks
+    _HISTORY = 128
 
     def __init__(self, road: Road, config: dict, rng: np.random.Generator) -> None:
         self.road = road
@@ -68,9 +70,8 @@ class World:
         self.accel = 0.0           # m/s², |second difference| of the last three executed points
         self.jerk = 0.0            # m/s³, |third difference| of the last four
         # as if it had been moving at its initial speed, so the first ticks measure no false jolt
-        hx, hy = road.to_xy(s0 - self.speed * self.dt * np.arange(3, -1, -1), d0)
-        self._recent = np.column_stack([hx, hy])  # newest last
-        self._recent_count = 4
+        hx, hy = road.to_xy(s0 - self.speed * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
+        self._history = np.column_stack([hx, hy])  # the last executed map points, newest last
 
         # committed points not yet executed
         self._path = np.empty((0, 4))  # columns: x, y, s, d
@@ -138,15 +139,16 @@ class World:
 
     def _measure(self) -> None:
         """Acceleration and jerk of what was executed, from the Cartesian points themselves."""
-        r = self._recent
-        r[:-1] = r[1:]
-        r[-1] = (self.x, self.y)
-        self._recent_count = min(self._recent_count + 1, 4)
+        h = self._history
+        h[:-1] = h[1:]
+        h[-1] = (self.x, self.y)
         dt = self.dt
-        if self._recent_count >= 3:
-            self.accel = float(np.hypot(*(r[3] - 2 * r[2] + r[1])) / dt**2)
-        if self._recent_count >= 4:
-            self.jerk = float(np.hypot(*(r[3] - 3 * r[2] + 3 * r[1] - r[0])) / dt**3)
+        self.accel = float(np.hypot(*(h[-1] - 2 * h[-2] + h[-3])) / dt**2)
+        self.jerk = float(np.hypot(*(h[-1] - 3 * h[-2] + 3 * h[-3] - h[-4])) / dt**3)
+
+    def executed_xy(self, n: int) -> np.ndarray:
+        """The last ``n`` executed map points (n, 2), oldest first (n <= 128)."""
+        return self._history[-n:].copy()
 
     def traffic_poses(self, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map position and yaw of the traffic cars (all, or those in ``index``)."""

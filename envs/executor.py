@@ -1,0 +1,338 @@
+"""The executor: one behaviour in, jerk-minimising committed points out, for every agent alike.
+
+Each plan follows the design's algorithm flow:
+
+1. *Stitch with latency.* The world keeps moving while the planner thinks, so the first
+   ``latency_ticks`` points of the previous path are kept and the new trajectory starts from the
+   saved state (s, ṡ, s̈, d, ḋ, d̈) of the last kept point: every joint is smooth to the jerk.
+2. *Predict* the nearby traffic to the moment the new trajectory starts.
+3. *Candidates* around the behaviour's goal ("perturbed goals"): lateral quintics to the target
+   lane centre over several manoeuvre times, times longitudinal quartics (velocity keeping at
+   speeds around the target) and quintics (following the leader at a time gap), all as arrays.
+4. *Cost* in Werling's form: jerk integral, manoeuvre time, speed deviation and closeness to the
+   leader. The safety filter vets every candidate against the predicted traffic; the cheapest
+   safe ones are then checked, in order of cost, against the hard limits on the map points they
+   would drive (per tick, curvature included, joined to the points already driven), and the
+   first that passes, and passes the simulator's smoothed limits, is committed.
+5. *Fall back* when the requested behaviour has no safe, legal candidate: ACC, then a
+   jerk-limited emergency stop; the reason is reported.
+
+Inside a decision period the executor replans every ``replan_period`` to keep following its
+leader; a lane change, once begun, is carried through unless the filter has to abort it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs import jmt
+from envs.behaviour import Behaviour, Goal
+from envs.safety import vet_candidates
+from envs.world import World
+
+MPH = 0.44704
+
+
+@dataclass
+class Outcome:
+    """What the executor did with a requested behaviour."""
+
+    executed: Behaviour
+    overridden: bool
+    reason: str | None
+
+
+class Executor:
+    """Turns behaviours into committed points for a :class:`World`."""
+
+    def __init__(self, world: World, config: dict) -> None:
+        self.world = world
+        self.road = world.road
+        self.config = config
+        ex, sf, lim = config["executor"], config["safety"], config["limits"]
+        self.ex, self.sf = ex, sf
+        self.dt = world.dt
+        self.v_limit = float(config["road"]["speed_limit_mph"]) * MPH
+        self.max_accel, self.max_jerk = float(lim["max_accel"]), float(lim["max_jerk"])
+        self.smoothed_accel, self.smoothed_jerk = float(lim["smoothed_accel"]), float(lim["smoothed_jerk"])
+        self.d_min, self.d_max = float(lim["road_d_min"]), float(lim["road_d_max"])
+        self.latency = int(config["latency_ticks"])
+        self.replan_ticks = max(int(round(ex["replan_period"] / self.dt)), 1)
+        self.horizon_ticks = int(round(ex["horizon"] / self.dt))
+        self.safety_filter = bool(config["safety_filter"])
+        self.vet_times = np.arange(0.0, ex["horizon"] + 1e-9, sf["sample_period"])
+        self.road_cx, self.road_cy, self.road_step = jmt.road_arrays(self.road)
+
+        # Frenet kinematics of the committed points: row i is executed at world tick tick0 + i.
+        # Row 0 is the point the ego is on now (the initial state at reset).
+        s0 = world.s
+        sd0 = world.speed / (1.0 + float(self.road.curvature(s0)) * world.d)
+        self._plan = np.array([[s0, sd0, 0.0, world.d, 0.0, 0.0]])
+        self._tick0 = world.ticks
+        self.lane_change: tuple[int, int, Behaviour] | None = None  # (from lane, to lane, behaviour)
+        self.goal: Goal | None = None
+        self.plans = 0
+        self.candidates_checked = 0
+
+    # --- state ------------------------------------------------------------------------------
+
+    def current_state(self) -> np.ndarray:
+        """(s, ṡ, s̈, d, ḋ, d̈) of the point the ego is on."""
+        return self._plan[self.world.ticks - self._tick0]
+
+    @property
+    def lane(self) -> int:
+        """The lane the ego's centre is in now."""
+        return int(self.road.lane_of(self.world.d))
+
+    @property
+    def in_manoeuvre(self) -> bool:
+        return self.lane_change is not None
+
+    def _update_manoeuvre(self) -> None:
+        """Mark a lane change complete once the ego has settled in the target lane."""
+        if self.lane_change is None:
+            return
+        _, target, _ = self.lane_change
+        state = self.current_state()
+        if abs(state[3] - float(self.road.lane_center(target))) < self.ex["lane_done"] and abs(state[4]) < 0.2:
+            self.lane_change = None
+
+    # --- goals --------------------------------------------------------------------------------
+
+    def goal_for(self, behaviour: Behaviour, scene) -> Goal:
+        """The lane and speed a behaviour aims for, given the scene."""
+        if behaviour == Behaviour.ACC:
+            lane = self.lane_change[1] if self.lane_change else self.lane
+            return Goal(behaviour, lane, self.v_limit)
+        target = self.lane + behaviour.lane_shift if self.lane_change is None else self.lane_change[1]
+        if not behaviour.accelerating:
+            return Goal(behaviour, target, self.world.speed, keep_speed=True)
+        leader = scene.leader.get(behaviour.lane_shift) if scene is not None else None
+        speed = self.v_limit
+        if leader is not None and leader.gap < 60.0 + 2.0 * self.world.speed:
+            # the design's acceleration lane change: end at the target lane leader's speed, or the limit
+            speed = min(self.v_limit, max(leader.speed + self.ex["accel_speed_margin"], self.world.speed))
+        return Goal(behaviour, target, speed)
+
+    def lane_available(self, shift: int) -> bool:
+        return 0 <= self.lane + shift < self.road.lanes
+
+    # --- one decision -----------------------------------------------------------------------
+
+    def execute(self, behaviour: Behaviour, scene) -> Outcome:
+        """Plan for a newly requested behaviour (the start of a decision period)."""
+        self._update_manoeuvre()
+        reason = None
+        if self.lane_change is not None:
+            # mid-manoeuvre: carried through; a new lane change request is not taken
+            ongoing = self.lane_change[2]
+            if behaviour.is_lane_change and behaviour != ongoing:
+                reason = f"mid-manoeuvre: the lane change to lane {self.lane_change[1]} is carried through"
+            behaviour = ongoing
+        elif behaviour.is_lane_change and not self.lane_available(behaviour.lane_shift):
+            side = "left" if behaviour.lane_shift < 0 else "right"
+            reason = f"no lane to the {side}"
+            behaviour = Behaviour.ACC
+        requested_reason = reason
+        executed, fallback_reason = self._plan_with_fallback(behaviour, scene)
+        reason = fallback_reason or requested_reason
+        return Outcome(executed, reason is not None, reason)
+
+    def replan(self, scene) -> Outcome | None:
+        """Replan inside a decision period for the behaviour in force (None if nothing to do)."""
+        if self.goal is None:
+            return None
+        self._update_manoeuvre()
+        behaviour = self.lane_change[2] if self.lane_change else Behaviour.ACC
+        if self.goal.behaviour.is_lane_change and self.lane_change is None:
+            behaviour = Behaviour.ACC  # the change is complete: keep the new lane
+        # the goal set at the decision stands (its target speed came from that scene)
+        goal = self.goal if self.goal.behaviour == behaviour and self.goal.lane == self._goal_lane(behaviour) else None
+        executed, reason = self._plan_with_fallback(behaviour, scene, goal)
+        return Outcome(executed, reason is not None, reason)
+
+    def _goal_lane(self, behaviour: Behaviour) -> int:
+        if self.lane_change is not None:
+            return self.lane_change[1]
+        return self.lane + behaviour.lane_shift
+
+    def _plan_with_fallback(self, behaviour: Behaviour, scene, goal: Goal | None = None) -> tuple[Behaviour, str | None]:
+        goal = goal or self.goal_for(behaviour, scene)
+        if self._search(goal):
+            if behaviour.is_lane_change and self.lane_change is None:
+                self.lane_change = (self.lane, goal.lane, behaviour)
+            return behaviour, None
+        name = behaviour.name
+        if behaviour.is_lane_change:
+            # abort (or refuse) the change: ACC in the lane the ego's centre is in
+            aborted = self.lane_change is not None
+            self.lane_change = None
+            acc = Goal(Behaviour.ACC, self.lane, self.v_limit)
+            if self._search(acc):
+                return Behaviour.ACC, f"{'aborted' if aborted else 'refused'} {name}: no safe trajectory"
+        if self._emergency():
+            return Behaviour.ACC, f"emergency stop: no safe trajectory for {name}"
+        return Behaviour.ACC, f"kept the previous path: no legal trajectory for {name}"
+
+    # --- planning -----------------------------------------------------------------------------
+
+    def _stitch(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """(points kept, start state, the three map points before the new trajectory)."""
+        world = self.world
+        keep = min(self.latency, world.remaining)
+        start = self._plan[world.ticks + keep - self._tick0]
+        before = np.vstack([world.executed_xy(3), world.pending()[:keep, :2]])[-3:]
+        return keep, start, before
+
+    def _speed_cap(self, s: float, sd: float, d_values: np.ndarray) -> np.ndarray:
+        """ṡ that keeps the Cartesian speed ṡ·(1 + κ·d) under the limit over the road ahead."""
+        ahead = s + np.linspace(0.0, max(sd, 5.0) * self.ex["horizon"] + 10.0, 24)
+        kappa = self.road.curvature(ahead)
+        factor = np.max(1.0 + kappa[:, None] * d_values[None, :])
+        return (self.v_limit - self.ex["speed_margin"]) / factor
+
+    def _nearby(self, start: np.ndarray, t_start: float):
+        """The cars within range, predicted to the start of the new trajectory."""
+        tr = self.world.traffic
+        ds = self.road.ds(tr.s, self.world.s)
+        near = np.flatnonzero(np.abs(ds) < self.sf["range"])
+        d_dot = tr.d_dot()[near]
+        kappa = self.road.curvature(tr.s[near])
+        s_dot = tr.v[near] / (1.0 + kappa * tr.d[near])
+        goal_d = self.road.lane_center(tr.lane[near])
+        car_s = start[0] + self.road.ds(tr.s[near], start[0] % self.road.length) + s_dot * t_start
+        car_d = tr.d[near] + d_dot * t_start
+        car_d = np.where(d_dot > 0, np.minimum(car_d, goal_d), np.where(d_dot < 0, np.maximum(car_d, goal_d), car_d))
+        return near, car_s, car_d, s_dot, d_dot, goal_d
+
+    def _candidates(self, goal: Goal, start: np.ndarray, car_s, car_d, s_dot, near):
+        """Coefficient arrays of every (longitudinal × lateral) candidate, and their base cost."""
+        ex, road = self.ex, self.road
+        s, sd = start[0], start[1]
+        d_goal = float(road.lane_center(goal.lane))
+        cap = self._speed_cap(s, sd, np.array([start[3], d_goal]))
+        if goal.keep_speed:
+            target = min(sd, cap)
+        else:
+            target = min(goal.target_speed, cap)
+
+        # longitudinal: velocity keeping around the target, and following the goal lane's leader
+        long_T = np.asarray(ex["longitudinal_times"], dtype=np.float64)
+        offsets = np.asarray(ex["speed_offsets"], dtype=np.float64)
+        v_end = np.clip(target + offsets[None, :], 0.0, cap).repeat(len(long_T), axis=0).ravel()
+        T_keep = np.repeat(long_T, len(offsets))
+        n_keep = len(v_end)
+        s_start = np.tile(start[:3], (n_keep, 1))
+        coef = [jmt.quartic(s_start, v_end, np.zeros(n_keep), T_keep)]
+        T_all, v_all = [T_keep], [v_end]
+        in_lane = np.abs(car_d - d_goal) < 0.5 * road.lane_width
+        ahead = car_s - s
+        lead = np.flatnonzero(in_lane & (ahead > 0))
+        if lead.size:
+            k = lead[np.argmin(ahead[lead])]
+            length = self.world.traffic.length[near[k]]
+            v_lead = min(s_dot[k], cap)
+            s_target = (car_s[k] + s_dot[k] * long_T - 0.5 * (length + self.world.ego_length)
+                        - (ex["follow_min_gap"] + ex["follow_headway"] * v_lead))
+            ok = s_target > s
+            if ok.any():
+                Tf = long_T[ok]
+                ends = np.column_stack([s_target[ok], np.full(ok.sum(), v_lead), np.zeros(ok.sum())])
+                coef.append(jmt.quintic(np.tile(start[:3], (len(Tf), 1)), ends, Tf))
+                T_all.append(Tf)
+                v_all.append(np.full(len(Tf), v_lead))
+        cs_long = np.vstack(coef)
+        T_long = np.concatenate(T_all)
+        v_long = np.concatenate(v_all)
+
+        # lateral: quintics to the goal lane centre
+        changing = abs(start[3] - d_goal) > ex["lane_done"]
+        lat_T = np.asarray(ex["change_times"] if changing else ex["keep_times"], dtype=np.float64)
+        cd_lat = jmt.quintic(np.tile(start[3:], (len(lat_T), 1)),
+                             np.tile([d_goal, 0.0, 0.0], (len(lat_T), 1)), lat_T)
+
+        # every pairing
+        i_long = np.repeat(np.arange(len(T_long)), len(lat_T))
+        i_lat = np.tile(np.arange(len(lat_T)), len(T_long))
+        cs, cd = cs_long[i_long], cd_lat[i_lat]
+        T_s, T_d = T_long[i_long], lat_T[i_lat]
+        w = ex["weights"]
+        cost = (w["jerk"] * (jmt.jerk_cost(cs_long, T_long)[i_long] + jmt.jerk_cost(cd_lat, lat_T)[i_lat])
+                + w["time"] * (T_s + T_d) + w["speed"] * (v_long[i_long] - target) ** 2)
+        return cs, cd, T_s, T_d, cost
+
+    def _search(self, goal: Goal) -> bool:
+        """Find and commit the cheapest safe, legal trajectory for ``goal``."""
+        world, road = self.world, self.road
+        keep, start, before = self._stitch()
+        t_start = keep * self.dt
+        near, car_s, car_d, s_dot, d_dot, goal_d = self._nearby(start, t_start)
+        cs, cd, T_s, T_d, cost = self._candidates(goal, start, car_s, car_d, s_dot, near)
+        safe = np.ones(len(cost), dtype=bool)
+        if near.size:
+            tr = world.traffic
+            # cars behind in a lane the ego occupies now: their following distance is their business
+            behind_in_lane = (car_s < start[0]) & (np.abs(car_d - start[3]) < 0.5 * (tr.width[near] + world.ego_width) + 0.3)
+            vetted, proximity, _ = vet_candidates(
+                cs, cd, T_s, T_d, self.vet_times, car_s, car_d, s_dot, d_dot, goal_d,
+                tr.length[near], tr.width[near], behind_in_lane, world.ego_length, world.ego_width,
+                road.length, self.sf["margin_s"], self.sf["margin_d"], self.sf["tiv_min"],
+                self.sf["min_gap"], self.ex["follow_headway"])
+            cost = cost + self.ex["weights"]["proximity"] * proximity
+            if self.safety_filter:
+                safe = vetted
+        order = np.flatnonzero(safe)[np.argsort(cost[safe], kind="stable")]
+        return self._commit_first_legal(order, cs, cd, T_s, T_d, keep, before, goal)
+
+    def _commit_first_legal(self, order, cs, cd, T_s, T_d, keep, before, goal) -> bool:
+        chunk = 8
+        for lo in range(0, len(order), chunk):
+            idx = order[lo:lo + chunk]
+            feasible, _, _, _, _ = jmt.check_candidates(
+                cs[idx], cd[idx], T_s[idx], T_d[idx], self.horizon_ticks, self.dt, before,
+                self.road_cx, self.road_cy, self.road_step, self.v_limit, self.max_accel,
+                self.max_jerk, self.d_min, self.d_max)
+            self.candidates_checked += len(idx)
+            for j in np.flatnonzero(feasible):
+                k = idx[j]
+                if self._smoothed_ok(cs[k], cd[k], T_s[k], T_d[k], keep):
+                    self._commit(cs[k], cd[k], T_s[k], T_d[k], keep)
+                    self.goal = goal
+                    return True
+        return False
+
+    def _smoothed_ok(self, cs, cd, T_s, T_d, keep) -> bool:
+        s, d = jmt.sample_candidate(cs, cd, T_s, T_d, self.horizon_ticks, self.dt)
+        x, y = self.road.to_xy(s, d)
+        driven = np.vstack([self.world.executed_xy(100), self.world.pending()[:keep, :2]])
+        accel, jerk = jmt.smoothed_accel_jerk(driven, np.column_stack([x, y]), self.dt)
+        return accel < self.smoothed_accel and jerk < self.smoothed_jerk
+
+    def _emergency(self) -> bool:
+        """A jerk-limited stop in the lane the ego is in (legal, not vetted: the last resort)."""
+        keep, start, before = self._stitch()
+        T = np.asarray(self.ex["emergency_times"], dtype=np.float64)
+        n = len(T)
+        cs = jmt.quartic(np.tile(start[:3], (n, 1)), np.zeros(n), np.zeros(n), T)
+        d_goal = float(self.road.lane_center(self.lane))
+        T_d = np.full(n, self.ex["keep_times"][-1])
+        cd = jmt.quintic(np.tile(start[3:], (n, 1)), np.tile([d_goal, 0.0, 0.0], (n, 1)), T_d)
+        self.lane_change = None
+        return self._commit_first_legal(np.arange(n), cs, cd, T, T_d, keep, before,
+                                        Goal(Behaviour.ACC, self.lane, 0.0))
+
+    def _commit(self, cs, cd, T_s, T_d, keep) -> None:
+        """Commit the chosen candidate after the kept points, and remember its states."""
+        t = self.dt * np.arange(1, self.horizon_ticks + 1)
+        s, sd, sdd, _ = jmt.evaluate(cs[None, :], t, np.array([T_s]))
+        d, dd, ddd, _ = jmt.evaluate(cd[None, :], t, np.array([T_d]))
+        s_pts, d_pts = jmt.sample_candidate(cs, cd, T_s, T_d, self.horizon_ticks, self.dt)
+        self.world.commit(s_pts, d_pts, keep=keep)
+        now = self.world.ticks - self._tick0
+        kept = self._plan[now:now + keep + 1]
+        self._plan = np.vstack([kept, np.column_stack([s[0], sd[0], sdd[0], d[0], dd[0], ddd[0]])])
+        self._tick0 = self.world.ticks
+        self.plans += 1

@@ -1,0 +1,371 @@
+"""Jerk-minimising trajectories (JMT) in the Frenet frame, and their limit check in map space.
+
+The executor plans s(t) and d(t) separately, as polynomials that minimise ∫ jerk² dt between
+a start state and a goal state (Werling et al., "Optimal trajectory generation for dynamic
+street scenarios in a Frénet frame", 2010):
+
+* ``quintic``: position, velocity and acceleration fixed at both ends (lane changes, following
+  a leader to a gap). Six boundary conditions, six coefficients.
+* ``quartic``: position, velocity and acceleration fixed at the start, only velocity and
+  acceleration at the end (velocity keeping). The end position is free, so c5 = 0; both
+  families are stored as six coefficients and share one evaluator.
+
+Everything here is vectorised over K candidates: arrays of shape (K, 6) of coefficients
+c0..c5 of p(t) = Σ c_i tⁱ, valid on 0 ≤ t ≤ T. Past T a trajectory *holds its end state*: it
+coasts at its end velocity, p(t) = p(T) + ṗ(T)·(t − T), with zero acceleration and jerk.
+
+The limits are not judged on these polynomials but on the map points the car will drive
+through, every 0.02 s tick, the way the simulator judges them (curvature and the lane offset
+included). :func:`check_candidates` does that for K candidates at once, numba-compiled, and
+gives up on a candidate at its first violating tick, which is what makes it cheap: most bad
+candidates fail within a few ticks. :func:`sample_candidate` produces the points of the chosen
+candidate with the same sampling code, so what was checked is exactly what is committed.
+:func:`smoothed_accel_jerk` measures the simulator's smoothed acceleration and jerk on the one
+chosen candidate joined to the recently driven points.
+
+Closed forms used below. With the start state (p0, v0, a0), the end state (p1, v1, a1) and the
+duration T, the first three coefficients are c0 = p0, c1 = v0, c2 = a0/2. What is left for the
+higher terms is
+
+    Δp = p1 − (p0 + v0·T + a0·T²/2),   Δv = v1 − (v0 + a0·T),   Δa = a1 − a0,
+
+and in the scaled unknowns x_i = c_i·Tⁱ the end conditions read
+
+    x3 +  x4 +  x5 = Δp
+    3x3 + 4x4 + 5x5 = Δv·T
+    6x3 + 12x4 + 20x5 = Δa·T²
+
+whose inverse (a constant 3×3 matrix, so no solve per candidate) gives
+
+    x3 =  10Δp − 4Δv·T + Δa·T²/2
+    x4 = −15Δp + 7Δv·T − Δa·T²
+    x5 =   6Δp − 3Δv·T + Δa·T²/2.
+
+For the quartic, with y3 = c3·T² and y4 = c4·T³: 3y3 + 4y4 = Δv and 6y3 + 12y4 = Δa·T, so
+y4 = (Δa·T − 2Δv)/4 and y3 = Δv − Δa·T/3.
+
+The jerk j(t) = 6c3 + 24c4·t + 60c5·t² squared and integrated over [0, T]:
+
+    ∫ j² dt = 36c3²T + 144c3c4T² + (192c4² + 240c3c5)T³ + 720c4c5T⁴ + 720c5²T⁵.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from numba import njit
+
+from envs.road import _horner, _interval
+
+
+def road_arrays(road) -> tuple[np.ndarray, np.ndarray, float]:
+    """(coefficients of x, coefficients of y, interval length) of the road's reference line.
+
+    The one place that knows where a :class:`envs.road.Road` keeps its per-interval quintics,
+    so that renaming them is a one-line change.
+    """
+    return road._cx, road._cy, float(road.step)
+
+
+# --- the polynomials (numpy, vectorised over candidates) --------------------------------------
+
+def _states(x, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must be a (K, 3) array of [position, velocity, acceleration], "
+                         f"got shape {a.shape}")
+    return a
+
+
+def _per_candidate(x, k: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != (k,):
+        raise ValueError(f"{name} must have shape ({k},), got {a.shape}")
+    return a
+
+
+def _durations(T, k: int) -> np.ndarray:
+    T = _per_candidate(T, k, "T")
+    if not np.all(T > 0.0) or not np.all(np.isfinite(T)):
+        raise ValueError("durations T must be finite and > 0")
+    return T
+
+
+def quintic(start, end, T) -> np.ndarray:
+    """Coefficients (K, 6) of the quintics from ``start`` (K, 3) to ``end`` (K, 3) in T (K,) s.
+
+    Rows of start and end are [position, velocity, acceleration].
+    """
+    start = _states(start, "start")
+    end = _states(end, "end")
+    if end.shape != start.shape:
+        raise ValueError(f"start {start.shape} and end {end.shape} must have the same shape")
+    T = _durations(T, start.shape[0])
+    p0, v0, a0 = start[:, 0], start[:, 1], start[:, 2]
+    p1, v1, a1 = end[:, 0], end[:, 1], end[:, 2]
+    T2 = T * T
+    dp = p1 - (p0 + v0 * T + 0.5 * a0 * T2)
+    dvT = (v1 - (v0 + a0 * T)) * T
+    daT2 = (a1 - a0) * T2
+    coef = np.empty((start.shape[0], 6))
+    coef[:, 0] = p0
+    coef[:, 1] = v0
+    coef[:, 2] = 0.5 * a0
+    coef[:, 3] = (10.0 * dp - 4.0 * dvT + 0.5 * daT2) / (T2 * T)
+    coef[:, 4] = (-15.0 * dp + 7.0 * dvT - daT2) / (T2 * T2)
+    coef[:, 5] = (6.0 * dp - 3.0 * dvT + 0.5 * daT2) / (T2 * T2 * T)
+    return coef
+
+
+def quartic(start, end_vel, end_acc, T) -> np.ndarray:
+    """Coefficients (K, 6), c5 = 0, of the quartics from ``start`` (K, 3) to the end velocity
+    and acceleration (K,) in T (K,) s: velocity keeping, the end position left free."""
+    start = _states(start, "start")
+    k = start.shape[0]
+    v1 = _per_candidate(end_vel, k, "end_vel")
+    a1 = _per_candidate(end_acc, k, "end_acc")
+    T = _durations(T, k)
+    p0, v0, a0 = start[:, 0], start[:, 1], start[:, 2]
+    dv = v1 - (v0 + a0 * T)
+    daT = (a1 - a0) * T
+    coef = np.zeros((k, 6))
+    coef[:, 0] = p0
+    coef[:, 1] = v0
+    coef[:, 2] = 0.5 * a0
+    coef[:, 3] = (dv - daT / 3.0) / (T * T)
+    coef[:, 4] = (daT - 2.0 * dv) / (4.0 * T * T * T)
+    return coef
+
+
+def _coefficients(coef) -> np.ndarray:
+    c = np.asarray(coef, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 6:
+        raise ValueError(f"coef must be a (K, 6) array, got shape {c.shape}")
+    return c
+
+
+def evaluate(coef, t, T) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity, acceleration and jerk, each (K, n), at times t ((n,) or (K, n)).
+
+    Past each candidate's duration T (K,) the end state is held: constant velocity, zero
+    acceleration and jerk. Pass ``np.full(K, np.inf)`` for the bare polynomials.
+    """
+    c = _coefficients(coef)
+    k = c.shape[0]
+    T = _per_candidate(T, k, "T")
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim == 1:
+        t = np.broadcast_to(t[None, :], (k, t.shape[0]))
+    elif t.ndim != 2 or t.shape[0] != k:
+        raise ValueError(f"t must be (n,) or ({k}, n), got shape {t.shape}")
+    tc = np.minimum(t, T[:, None])  # the polynomial's own time, frozen at T
+    c0, c1, c2, c3, c4, c5 = (c[:, i:i + 1] for i in range(6))
+    p = c0 + tc * (c1 + tc * (c2 + tc * (c3 + tc * (c4 + tc * c5))))
+    v = c1 + tc * (2.0 * c2 + tc * (3.0 * c3 + tc * (4.0 * c4 + tc * 5.0 * c5)))
+    a = 2.0 * c2 + tc * (6.0 * c3 + tc * (12.0 * c4 + tc * 20.0 * c5))
+    j = 6.0 * c3 + tc * (24.0 * c4 + tc * 60.0 * c5)
+    past = t > T[:, None]
+    p = p + v * (t - tc)  # coasting after T (t − tc is exactly 0 before it)
+    a = np.where(past, 0.0, a)
+    j = np.where(past, 0.0, j)
+    return p, v, a, j
+
+
+def jerk_cost(coef, T) -> np.ndarray:
+    """∫₀ᵀ j(t)² dt for each candidate (K,), in closed form (see the module docstring)."""
+    c = _coefficients(coef)
+    T = _per_candidate(T, c.shape[0], "T")
+    c3, c4, c5 = c[:, 3], c[:, 4], c[:, 5]
+    return T * (36.0 * c3 * c3 + T * (144.0 * c3 * c4 + T * (192.0 * c4 * c4 + 240.0 * c3 * c5
+                + T * (720.0 * c4 * c5 + T * 720.0 * c5 * c5))))
+
+
+# --- sampling and the Cartesian limit check (numba) -------------------------------------------
+
+@njit(cache=True)
+def _end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
+               T: float) -> tuple[float, float]:
+    """Position and velocity of the polynomial at its end time T."""
+    p = c0 + T * (c1 + T * (c2 + T * (c3 + T * (c4 + T * c5))))
+    v = c1 + T * (2.0 * c2 + T * (3.0 * c3 + T * (4.0 * c4 + T * 5.0 * c5)))
+    return p, v
+
+
+@njit(cache=True)
+def _held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
+                   T: float, p_end: float, v_end: float, t: float) -> float:
+    """Position at t: the polynomial up to T, coasting at the end velocity after it."""
+    if t <= T:
+        return c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+    return p_end + v_end * (t - T)
+
+
+@njit(cache=True)
+def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
+                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """s and d (n_ticks,) of one candidate at t = dt, 2·dt, …, n_ticks·dt (end state held).
+
+    The very sampling :func:`check_candidates` checks. s is not wrapped onto the loop.
+    """
+    a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
+    b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
+    s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, T_s)
+    d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, T_d)
+    s = np.empty(n_ticks)
+    d = np.empty(n_ticks)
+    for tick in range(1, n_ticks + 1):
+        t = tick * dt
+        s[tick - 1] = _held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
+        d[tick - 1] = _held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+    return s, d
+
+
+@njit(cache=True)
+def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndarray,
+                     n_ticks: int, dt: float, history_xy: np.ndarray, road_cx: np.ndarray,
+                     road_cy: np.ndarray, road_step: float, v_max: float, a_max: float,
+                     j_max: float, d_min: float, d_max: float):
+    """Check K candidates against the per-tick limits on the map points they drive through.
+
+    Candidate k is sampled at t = dt … n_ticks·dt exactly as :func:`sample_candidate` does,
+    mapped to the map with the road's quintic pieces (point = r(s) + d·(t_y, −t_x), d to the
+    right, as ``frame_kernel``), and appended to ``history_xy`` (3, 2), the last three committed
+    points, oldest first; t = 0 is history_xy[2]. At each tick the finite differences of the
+    joined points give speed |Δp|/dt, acceleration |Δ²p|/dt² and jerk |Δ³p|/dt³. A candidate
+    fails at the first tick where one of them exceeds its limit or d leaves the open interval
+    (d_min, d_max) (NaN fails too), and is not looked at further.
+
+    Returns ``feasible`` (K,) bool, ``first_violation_tick`` (K,) int64 (1-based; −1 if
+    feasible), and the largest speed, acceleration and jerk (K,) over the ticks checked: all of
+    them for a feasible candidate, up to and including the failing one otherwise.
+    """
+    k_count = cs.shape[0]
+    n_pieces = road_cx.shape[0]
+    feasible = np.ones(k_count, dtype=np.bool_)
+    first_violation = np.full(k_count, -1, dtype=np.int64)
+    max_speed = np.zeros(k_count)
+    max_accel = np.zeros(k_count)
+    max_jerk = np.zeros(k_count)
+
+    # limits on the squared norms of the raw differences, so the loop needs no sqrt for them
+    dt2 = dt * dt
+    lim_v = (v_max * dt) ** 2
+    lim_a = (a_max * dt2) ** 2
+    lim_j = (j_max * dt2 * dt) ** 2
+
+    # the history's last displacement and last second difference
+    hx, hy = history_xy[2, 0], history_xy[2, 1]
+    hvx0, hvy0 = history_xy[1, 0] - history_xy[0, 0], history_xy[1, 1] - history_xy[0, 1]
+    hvx, hvy = hx - history_xy[1, 0], hy - history_xy[1, 1]
+    hax, hay = hvx - hvx0, hvy - hvy0
+
+    for k in range(k_count):
+        a0, a1, a2, a3, a4, a5 = cs[k, 0], cs[k, 1], cs[k, 2], cs[k, 3], cs[k, 4], cs[k, 5]
+        b0, b1, b2, b3, b4, b5 = cd[k, 0], cd[k, 1], cd[k, 2], cd[k, 3], cd[k, 4], cd[k, 5]
+        ts, td = T_s[k], T_d[k]
+        s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, ts)
+        d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, td)
+        px, py = hx, hy
+        vx, vy = hvx, hvy
+        ax, ay = hax, hay
+        mv = 0.0
+        ma = 0.0
+        mj = 0.0
+        for tick in range(1, n_ticks + 1):
+            t = tick * dt
+            s = _held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
+            d = _held_position(b0, b1, b2, b3, b4, b5, td, d_end, vd_end, t)
+            i, u = _interval(s, road_step, n_pieces)
+            rx, drx, _, _ = _horner(road_cx, i, u)
+            ry, dry, _, _ = _horner(road_cy, i, u)
+            norm = math.sqrt(drx * drx + dry * dry)
+            tx, ty = drx / norm, dry / norm
+            x = rx + d * ty
+            y = ry - d * tx
+            # differences with the previous points (displacement, its change, the change of that)
+            nvx, nvy = x - px, y - py
+            nax, nay = nvx - vx, nvy - vy
+            njx, njy = nax - ax, nay - ay
+            v2 = nvx * nvx + nvy * nvy
+            acc2 = nax * nax + nay * nay
+            jerk2 = njx * njx + njy * njy
+            if v2 > mv:
+                mv = v2
+            if acc2 > ma:
+                ma = acc2
+            if jerk2 > mj:
+                mj = jerk2
+            # written as "not within" so that NaN fails
+            if not (v2 <= lim_v and acc2 <= lim_a and jerk2 <= lim_j and d_min < d < d_max):
+                feasible[k] = False
+                first_violation[k] = tick
+                break
+            px, py = x, y
+            vx, vy = nvx, nvy
+            ax, ay = nax, nay
+        max_speed[k] = math.sqrt(mv) / dt
+        max_accel[k] = math.sqrt(ma) / dt2
+        max_jerk[k] = math.sqrt(mj) / (dt2 * dt)
+    return feasible, first_violation, max_speed, max_accel, max_jerk
+
+
+# --- the simulator's smoothed acceleration and jerk (numpy, for the one chosen candidate) -----
+
+def smoothed_accel_jerk(xy_history_long, candidate_xy, dt: float, *, accel_window: float = 0.2,
+                        jerk_window: float = 1.0) -> tuple[float, float]:
+    """Largest smoothed acceleration and jerk at the candidate's ticks, joined to the history.
+
+    ``xy_history_long`` (m, 2) are the last driven/committed map points, oldest first;
+    ``candidate_xy`` (n, 2) the candidate's points at the following ticks. With the short window
+    w = accel_window/dt ticks (τ = w·dt) and the long window W = jerk_window/dt ticks, at each
+    tick i of the joined points P:
+
+    * average speed over the last τ: V̄ᵢ = (path length from P_{i−w} to Pᵢ) / τ;
+    * tangential acceleration: a_T,i = (V̄ᵢ − V̄_{i−w}) / τ;
+    * normal acceleration v²·κ = v·ψ̇, with ψ̇ the turn of the direction of travel between
+      the chords of consecutive windows: a_N,i = V̄ᵢ · ∠(P_{i−w} − P_{i−2w}, Pᵢ − P_{i−w}) / τ;
+    * smoothed acceleration Aᵢ = √(a_T,i² + a_N,i²);
+    * its mean over the last W ticks Āᵢ, and the smoothed jerk Jᵢ = |Āᵢ − Ā_{i−W}| / (W·dt).
+
+    Only ticks of the candidate whose windows lie inside the joined points are measured (the
+    history's own ticks are already driven and cannot be changed); a full measurement at the
+    first candidate tick needs m ≥ 2·W + 2·w − 1 points of history (119 at the defaults).
+    Returns 0.0 for what is not measured, and inf for non-finite points.
+    """
+    hist = np.asarray(xy_history_long, dtype=np.float64).reshape(-1, 2)
+    cand = np.asarray(candidate_xy, dtype=np.float64).reshape(-1, 2)
+    w = max(int(round(accel_window / dt)), 1)
+    big_w = max(int(round(jerk_window / dt)), 1)
+    tau = w * dt
+    p = np.vstack([hist, cand])
+    n_total, first = len(p), len(hist)  # index of the candidate's first point in p
+    if not np.all(np.isfinite(p)):
+        return math.inf, math.inf
+
+    # Arrays below are indexed by tick, offset by the first tick at which they are defined:
+    # V̄ from i = w, A from i = 2w, Ā from i = 2w + W − 1, J from i = 2w + 2W − 1.
+    step = np.hypot(*np.diff(p, axis=0).T)                  # |Pᵢ − Pᵢ₋₁|, i = 1 …
+    path = np.concatenate([[0.0], np.cumsum(step)])         # path length from P₀ to Pᵢ
+    v_bar = (path[w:] - path[:-w]) / tau                    # i = w …
+    chord = p[w:] - p[:-w]                                  # Pᵢ − P_{i−w}, i = w …
+    a_tan = (v_bar[w:] - v_bar[:-w]) / tau                  # i = 2w …
+    before, after = chord[:-w], chord[w:]
+    turn = np.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0],
+                      (before * after).sum(axis=1))         # i = 2w …
+    a_norm = v_bar[w:] * turn / tau
+    accel = np.hypot(a_tan, a_norm)                         # i = 2w …
+    csum = np.concatenate([[0.0], np.cumsum(accel)])
+    a_mean = (csum[big_w:] - csum[:-big_w]) / big_w         # i = 2w + W − 1 …
+    jerk = np.abs(a_mean[big_w:] - a_mean[:-big_w]) / (big_w * dt)  # i = 2w + 2W − 1 …
+
+    def worst(x: np.ndarray, defined_from: int) -> float:
+        tail = x[max(first - defined_from, 0):]
+        return float(tail.max()) if tail.size else 0.0
+
+    return worst(accel, 2 * w), worst(jerk, 2 * w + 2 * big_w - 1)
+
+
+__all__: Sequence[str] = ("quintic", "quartic", "evaluate", "jerk_cost", "check_candidates",
+                          "sample_candidate", "smoothed_accel_jerk", "road_arrays")
