@@ -1,0 +1,25 @@
+"""Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``."""
+
+from __future__ import annotations
+
+from agents.base import Agent
+from agents.baselines import IdmAgent, RandomAgent
+
+_REGISTRY = {"idm": IdmAgent, "random": RandomAgent}
+
+
+def available() -> list[str]:
+    """Names ``make`` accepts."""
+    return sorted(_REGISTRY)
+
+
+def make(name: str, **kwargs) -> Agent:
+    """A driver by name (see :func:`available`); ValueError naming the choices otherwise."""
+    try:
+        cls = _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(available())}") from None
+    return cls(**kwargs)
+
+
+__all__ = ["Agent", "make", "available"]

@@ -18,25 +18,20 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from envs.config import env_config  # noqa: E402
-from envs.cruise import CruiseDriver  # noqa: E402
 from envs.road import Road  # noqa: E402
 from envs.world import World  # noqa: E402
 
 
 def time_ticks(road: Road, overrides: dict, ticks: int, seed: int = 0) -> tuple[float, float, int]:
-    """µs per world tick and per traffic step alone, with the cruise ego driving."""
+    """µs per world tick and per traffic step alone; the ego keeps lane 1 at 20 m/s."""
     cfg = env_config(overrides)
     world = World(road, cfg, np.random.default_rng(seed))
-    driver = CruiseDriver(world)
+    s = world.s + 20.0 * world.dt * np.arange(1, ticks + 201)
+    world.commit(s, np.full_like(s, world.d))
     for _ in range(200):  # warm-up: JIT compile and let traffic settle
-        driver.plan_tick()
         world.tick()
-    plan = 0.0
     start = time.perf_counter()
     for _ in range(ticks):
-        t0 = time.perf_counter()
-        driver.plan_tick()
-        plan += time.perf_counter() - t0
         world.tick()
     total = time.perf_counter() - start
     tr = world.traffic
@@ -44,7 +39,7 @@ def time_ticks(road: Road, overrides: dict, ticks: int, seed: int = 0) -> tuple[
     for _ in range(ticks):
         tr.step(world.dt, world.s, world.d, world.speed, world.ego_length, world.ego_width)
     traffic_only = time.perf_counter() - start
-    return (total - plan) / ticks * 1e6, traffic_only / ticks * 1e6, tr.count
+    return total / ticks * 1e6, traffic_only / ticks * 1e6, tr.count
 
 
 def main() -> None:

@@ -81,7 +81,8 @@ def overlapping_pairs(tr: Traffic, road: FakeRoad, window: int = 8) -> np.ndarra
     for k in range(1, min(window, n - 1) + 1):
         i, j = order, np.roll(order, -k)
         ds = np.mod(tr.s[j] - tr.s[i] + 0.5 * road.length, road.length) - 0.5 * road.length
-        ds_m = ds * (1.0 + road.kappa * 0.5 * (tr.d[i] + tr.d[j]))
+        kappa = np.asarray(road.kappa_grid)[(tr.s[i] / road.grid_step).astype(np.int64) % len(road.kappa_grid)]
+        ds_m = ds * (1.0 + kappa * 0.5 * (tr.d[i] + tr.d[j]))
         lateral = np.abs(tr.d[i] - tr.d[j]) < 0.5 * (tr.width[i] + tr.width[j])
         longitudinal = np.abs(ds_m) < 0.5 * (tr.length[i] + tr.length[j])
         hit = lateral & longitudinal
@@ -156,16 +157,15 @@ def test_reset_placement(preset, ego_s):
     assert len(overlapping_pairs(tr, road)) == 0
     assert set(np.unique(tr.lane)) == {0, 1, 2}
     assert np.all((tr.s >= 0.0) & (tr.s < road.length))
-    # the ego's clear zone: 120 m behind / 30 m ahead in its lane, 20 m either side elsewhere
-    ahead = tr.lane_distance(tr.lane, ego_s, tr.s)          # metres from the ego forward to the car
+    # the ego's clear zone: no footprint within 120 m behind / 30 m ahead of the ego in its lane,
+    # or within 20 m either side in the other lanes (metres along each car's lane)
+    ahead = tr.lane_distance(tr.lane, ego_s, tr.s)
     behind = tr.lane_distance(tr.lane, tr.s, ego_s)
+    offset = np.where(ahead <= behind, ahead, -behind)   # signed, ego -> car
     half = 0.5 * tr.length
-    ego_lane = tr.lane == 1
-    assert np.all(np.minimum(ahead - half, behind - half)[~ego_lane] >= 20.0 - 1e-6)
-    assert np.all(((ahead - half >= 30.0 - 1e-6) | (behind - half >= 120.0 - 1e-6))[ego_lane])
-    assert np.all(((ahead - half >= 30.0 - 1e-6) & (ahead < 0.5 * road.length))
-                  | ((behind - half >= 120.0 - 1e-6) & (behind < 0.5 * road.length))
-                  | (np.minimum(ahead, behind) > 1000.0) | ~ego_lane)
+    zone_behind = np.where(tr.lane == 1, 120.0, 20.0)
+    zone_ahead = np.where(tr.lane == 1, 30.0, 20.0)
+    assert np.all((offset - half >= zone_ahead - 1e-6) | (offset + half <= -zone_behind + 1e-6))
     # speeds are at most the desired speed and nobody starts braking hard
     assert np.all(tr.v >= 0.0) and np.all(tr.v <= tr.desired_speed + 1e-9)
     tr.next_decision[:] = 1e9  # judge the placement alone, without first-tick lane changes
@@ -279,6 +279,32 @@ def test_sequential_decisions_do_not_share_a_gap():
     assert tr.lane_change_count == 1
 
 
+def test_changing_car_occupies_both_lanes():
+    """Mid-change, car 0 is a leader in lanes 0 and 1 and brakes for leaders in both."""
+    road = FakeRoad(length=20000.0, curved=False)
+    tr = make(road, {}, count=4, ego_s=10000.0, ego_lane=2)
+    set_cars(tr, s=[1000.0, 975.0, 975.0, 1015.0], lane=[1, 0, 1, 0], v=[10.0, 20.0, 20.0, 5.0],
+             desired_speed=[30.0, 30.0, 30.0, 5.0])
+    tr.lane_from[0] = 0
+    tr.changing[0] = True
+    tr.lane_change_time[0] = 1.0
+    tr.d[0] = 4.0
+    tr.step(DT, 10000.0, 10.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+    assert tr.a[1] < -2.0 and tr.a[2] < -2.0    # followers in the old and the new lane
+    assert tr.a[0] < -2.0                       # its old-lane leader, car 3, is slow and close
+
+
+def test_ego_is_leader_in_every_lane_its_footprint_overlaps():
+    road = FakeRoad(length=20000.0, curved=False)
+    tr = make(road, {}, count=3, ego_s=10000.0, ego_lane=2)
+    set_cars(tr, s=[960.0, 960.0, 960.0], lane=[0, 1, 2], v=20.0, desired_speed=20.0)
+    tr.step(DT, 1000.0, 4.0, 0.0, EGO_LENGTH, EGO_WIDTH)    # stopped across the line of lanes 0 and 1
+    assert tr.a[0] < -2.0 and tr.a[1] < -2.0
+    assert tr.a[2] == pytest.approx(0.0, abs=0.01)
+    tr.step(DT, 1000.0, 6.0, 0.0, EGO_LENGTH, EGO_WIDTH)    # back in lane 1's centre
+    assert tr.a[0] >= 0.0 and tr.a[1] < -2.0                  # lane 0 is free again
+
+
 # --- long runs ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -334,6 +360,22 @@ def test_lane_changes_are_smooth_and_short_across_lines(heavy_run):
     assert heavy_run["lat_jerk"] <= 60.0 * shift / shortest**3 * 1.05
     assert heavy_run["rate_error"] < 1e-3      # d_dot() is the derivative of d
     assert 0.0 < heavy_run["max_straddle"] <= mob["max_straddle_time"]
+
+
+def test_heavy_traffic_on_the_project_road(road):
+    """A minute of heavy traffic on the real loop (varying curvature): no overlaps, all on the road."""
+    tr = make(road, "heavy", seed=2)
+    ego_s, ego_v = 124.8, 15.0
+    kappa = np.asarray(road.kappa_grid)
+    for _ in range(int(60.0 / DT)):
+        gap, lead_v = ego_leader_gap(tr, ego_s, 1)
+        ego_v = max(0.0, ego_v + ego_model_accel(tr, gap, ego_v, lead_v) * DT)
+        kap = kappa[int(ego_s / road.grid_step) % kappa.size]
+        ego_s = (ego_s + ego_v * DT / (1.0 + kap * 6.0)) % road.length
+        tr.step(DT, ego_s, 6.0, ego_v, EGO_LENGTH, EGO_WIDTH)
+        assert len(overlapping_pairs(tr, road)) == 0
+    assert np.all((tr.d > 0.8) & (tr.d < 11.2)) and tr.lane_change_count > 0
+    assert 10.0 < tr.v.mean() < 27.0
 
 
 def test_cut_ins_ahead_of_a_fixed_speed_ego():

@@ -61,6 +61,54 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return (c[n:] - c[:-n]) / n
 
 
+def count_collisions(trace: dict, vehicle_size: tuple[float, float],
+                     others_size: tuple[np.ndarray, np.ndarray] | None = None) -> int:
+    """Ticks at which the ego's rectangle overlaps any other car's."""
+    others = trace["others"]
+    x, y, yaw = (np.asarray(trace[k], float) for k in ("x", "y", "yaw"))
+    ox, oy, oyaw = (np.asarray(others[k], float) for k in ("x", "y", "yaw"))
+    if ox.size == 0:
+        return 0
+    if others_size is None:
+        ol = np.full(ox.shape[1], vehicle_size[0])
+        ow = np.full(ox.shape[1], vehicle_size[1])
+    else:
+        ol, ow = (np.asarray(a, float) for a in others_size)
+    collisions = 0
+    for k in range(len(x)):
+        near = np.flatnonzero(np.hypot(ox[k] - x[k], oy[k] - y[k]) < 15.0)
+        if near.size and boxes_overlap(x[k], y[k], yaw[k], vehicle_size[0], vehicle_size[1],
+                                       ox[k, near], oy[k, near], oyaw[k, near], ol[near], ow[near], 0.0).any():
+            collisions += 1
+    return collisions
+
+
+class StreamJudge:
+    """Judges an episode step by step from ``info["trace"]``: keeps the ego's points (small),
+    counts collisions chunk by chunk and drops the traffic's (large)."""
+
+    def __init__(self, **limits) -> None:
+        self.limits = limits
+        self._ego: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "x", "y", "yaw", "s", "d", "speed")}
+        self.collisions = 0
+        self.vehicle_size: tuple[float, float] | None = None
+
+    def feed(self, info: dict) -> None:
+        trace = info["trace"]
+        self.vehicle_size = info["vehicle_size"]
+        for key in self._ego:
+            self._ego[key].append(np.asarray(trace[key], float))
+        self.collisions += count_collisions(trace, info["vehicle_size"], info.get("others_size"))
+
+    def ego_trace(self) -> dict:
+        return {k: np.concatenate(v) if v else np.zeros(0) for k, v in self._ego.items()}
+
+    def verdict(self) -> "Verdict":
+        v = judge(self.ego_trace(), self.vehicle_size, **self.limits)
+        v.collisions = self.collisions
+        return v
+
+
 def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
           speed_limit: float = 50 * MPH, max_accel: float = 10.0, max_jerk: float = 50.0,
           smoothed_accel: float = 10.0, smoothed_jerk: float = 10.0, d_min: float = 0.8,
@@ -91,22 +139,7 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
     a_avg = _moving_average(a_smooth, w_long)
     j_smooth = np.abs(a_avg[w_long:] - a_avg[:-w_long]) / (w_long * dt) if len(a_avg) > w_long else np.zeros(0)
 
-    # collisions against the traffic, tick by tick
-    collisions = 0
-    others = trace.get("others")
-    if others is not None and np.size(others["x"]):
-        ox, oy, oyaw = (np.asarray(others[k], float) for k in ("x", "y", "yaw"))
-        if others_size is None:
-            ol = np.full(ox.shape[1], vehicle_size[0])
-            ow = np.full(ox.shape[1], vehicle_size[1])
-        else:
-            ol, ow = (np.asarray(a, float) for a in others_size)
-        yaw = np.asarray(trace["yaw"], float)
-        for k in range(n):
-            near = np.flatnonzero(np.hypot(ox[k] - x[k], oy[k] - y[k]) < 15.0)
-            if near.size and boxes_overlap(x[k], y[k], yaw[k], vehicle_size[0], vehicle_size[1],
-                                           ox[k, near], oy[k, near], oyaw[k, near], ol[near], ow[near], 0.0).any():
-                collisions += 1
+    collisions = count_collisions(trace, vehicle_size, others_size) if trace.get("others") is not None else 0
 
     d = np.asarray(trace["d"], float)
     lines = lane_width * np.arange(1, lanes)
@@ -130,3 +163,12 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
         smoothed_jerk_violations=int(np.sum(j_smooth >= smoothed_jerk)),
         collisions=collisions, off_road=int(np.sum((d <= d_min) | (d >= d_max))),
         longest_straddle=longest * dt, straddle_limit=straddle_limit)
+
+
+def limits_from_config(config: dict) -> dict:
+    """The judge's keyword arguments for an env config (its limits and road)."""
+    lim, road = config["limits"], config["road"]
+    return dict(dt=float(config["dt"]), speed_limit=float(road["speed_limit_mph"]) * MPH,
+                max_accel=lim["max_accel"], max_jerk=lim["max_jerk"], smoothed_accel=lim["smoothed_accel"],
+                smoothed_jerk=lim["smoothed_jerk"], d_min=lim["road_d_min"], d_max=lim["road_d_max"],
+                lane_width=road["lane_width"], lanes=road["lanes"], straddle_limit=lim["straddle_time"])

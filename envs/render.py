@@ -1,0 +1,96 @@
+"""Top-down rendering: the road around the ego, the cars, and the planned trajectory.
+
+Frames are drawn with matplotlib on an off-screen canvas (no display needed) and returned as
+RGB arrays; ``human`` mode shows them in a window. The view follows the ego, rotated so that it
+drives upwards.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class TopDownRenderer:
+    """Draws frames of ``view`` metres around the ego."""
+
+    def __init__(self, road, config: dict, view: float = 120.0, size_px: int = 480) -> None:
+        from matplotlib.figure import Figure
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        self.road = road
+        self.view = view
+        self.v_limit = float(config["road"]["speed_limit_mph"]) * 0.44704
+        self.fig = Figure(figsize=(size_px / 80, size_px / 80), dpi=80)
+        self.canvas = FigureCanvasAgg(self.fig)
+        self.ax = self.fig.add_axes([0, 0, 1, 1])
+        self._window = None
+
+    def _to_view(self, x, y, cx, cy, heading):
+        """Map points in the ego-centred frame, rotated so the ego drives up the screen."""
+        c, s = np.cos(np.pi / 2 - heading), np.sin(np.pi / 2 - heading)
+        dx, dy = np.asarray(x) - cx, np.asarray(y) - cy
+        return c * dx - s * dy, s * dx + c * dy
+
+    def _box(self, x, y, yaw, length, width, cx, cy, heading):
+        corners = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]])
+        lx, ly = corners[:, 0] * length, corners[:, 1] * width
+        px = x + lx * np.cos(yaw) - ly * np.sin(yaw)
+        py = y + lx * np.sin(yaw) + ly * np.cos(yaw)
+        return self._to_view(px, py, cx, cy, heading)
+
+    def draw_snapshot(self, ego: dict, others: dict, path_xy: np.ndarray | None = None,
+                      text: str = "") -> np.ndarray:
+        """A frame from poses: ``ego`` (x, y, yaw, s, length, width), ``others`` arrays."""
+        ax, road = self.ax, self.road
+        ax.clear()
+        ax.set_facecolor("#3a3a3a")
+        cx, cy, heading = ego["x"], ego["y"], ego["yaw"]
+        s = ego["s"] + np.linspace(-self.view, self.view, 200)
+        for d, style, colour in ((0.0, "-", "#f2c200"), (road.width, "-", "white")):
+            ax.plot(*self._to_view(*road.to_xy(s, d), cx, cy, heading), style, color=colour, lw=2)
+        for lane in range(1, road.lanes):
+            ax.plot(*self._to_view(*road.to_xy(s, lane * road.lane_width), cx, cy, heading),
+                    "--", color="white", lw=1, dashes=(6, 6))
+        if path_xy is not None and len(path_xy):
+            ax.plot(*self._to_view(path_xy[:, 0], path_xy[:, 1], cx, cy, heading), color="#3ddc84", lw=1.5)
+        near = np.hypot(others["x"] - cx, others["y"] - cy) < self.view * 1.5
+        for k in np.flatnonzero(near):
+            bx, by = self._box(others["x"][k], others["y"][k], others["yaw"][k], others["length"][k],
+                               others["width"][k], cx, cy, heading)
+            ax.fill(bx, by, color="#4a90d9", ec="white", lw=0.5)
+        bx, by = self._box(cx, cy, heading, ego["length"], ego["width"], cx, cy, heading)
+        ax.fill(bx, by, color="#3ddc84", ec="white", lw=0.8)
+        half = 0.5 * self.view
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-0.4 * self.view, 0.6 * self.view)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        if text:
+            ax.text(0.02, 0.98, text, transform=ax.transAxes, va="top", color="white", family="monospace", fontsize=9)
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
+
+    def draw(self, world) -> np.ndarray:
+        """A frame of the world as it is now, with the committed path ahead."""
+        tr = world.traffic
+        x, y, yaw = world.traffic_poses()
+        ego = {"x": world.x, "y": world.y, "yaw": world.yaw, "s": world.s,
+               "length": world.ego_length, "width": world.ego_width}
+        others = {"x": x, "y": y, "yaw": yaw, "length": tr.length, "width": tr.width}
+        text = f"t {world.time:6.1f} s   {world.speed / 0.44704:5.1f} mph   lane {int(world.road.lane_of(world.d))}"
+        return self.draw_snapshot(ego, others, world.pending()[:, :2], text)
+
+    def show(self, frame: np.ndarray) -> None:
+        import matplotlib.pyplot as plt
+        if self._window is None:
+            plt.ion()
+            fig = plt.figure("HighwayLoop-v0")
+            self._window = plt.imshow(frame)
+            plt.axis("off")
+        else:
+            self._window.set_data(frame)
+        plt.pause(0.001)
+
+    def close(self) -> None:
+        self.fig.clear()
+        self._window = None

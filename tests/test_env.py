@@ -1,0 +1,179 @@
+"""HighwayLoop-v0: the Gymnasium and SB3 API checks, determinism, masks, bad input, the trace."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from envs import Behaviour
+
+SHORT = {"time_limit": 20.0}
+
+
+def make(**config):
+    return gym.make("HighwayLoop-v0", config={**SHORT, **config})
+
+
+def test_gymnasium_check_env_passes_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+    env = make().unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_sb3_check_env_passes_without_warnings():
+    from stable_baselines3.common.env_checker import check_env
+    env = make().unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_spaces_and_registration():
+    env = make()
+    assert env.action_space == gym.spaces.Discrete(5)
+    assert env.observation_space.dtype == np.float32
+    assert env.observation_space.low.min() == -1.0 and env.observation_space.high.max() == 1.0
+    assert [int(b) for b in Behaviour] == [0, 1, 2, 3, 4]
+    assert Behaviour(3).name == "LANE_CHANGE_LEFT"
+    kin = make(observation={"type": "kinematics"})
+    obs, _ = kin.reset(seed=0)
+    assert obs.shape == (10, 5) and kin.observation_space.contains(obs)
+
+
+def rollout(seed: int, actions, **config):
+    env = make(**config)
+    obs, _ = env.reset(seed=seed)
+    stream = [obs]
+    rewards = []
+    for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        stream.append(obs)
+        rewards.append(r)
+        if term or trunc:
+            break
+    return np.array(stream), np.array(rewards)
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    actions = np.random.default_rng(3).integers(0, 5, 20)
+    obs_a, rew_a = rollout(7, actions, traffic="heavy")
+    obs_b, rew_b = rollout(7, actions, traffic="heavy")
+    assert np.array_equal(obs_a, obs_b) and np.array_equal(rew_a, rew_b)
+    obs_c, _ = rollout(8, actions, traffic="heavy")
+    assert not np.array_equal(obs_a[: len(obs_c)], obs_c[: len(obs_a)])
+
+
+@pytest.mark.parametrize("action", [5, -1, 1.5, "left", None, 10**9])
+def test_out_of_range_action_is_a_clear_error(action):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be an integer in 0..4"):
+        env.unwrapped.step(action)
+
+
+def test_numpy_integer_actions_are_accepted():
+    env = make()
+    env.reset(seed=0)
+    env.step(np.int64(0))
+    env.step(np.array(0))
+
+
+@pytest.mark.parametrize("config, key", [
+    ({"traffic": "hevy"}, "hevy"),
+    ({"observation": {"type": "pixels"}}, "observation.type"),
+    ({"rewrd": {}}, "'rewrd'"),
+    ({"reward": {"colision": -1.0}}, "reward.colision"),
+    ({"map": "/no/such/map.csv"}, "does not exist"),
+    ({"executor": {"horizon": 0.5}}, "executor.horizon"),
+])
+def test_bad_config_is_a_clear_error(config, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        env = gym.make("HighwayLoop-v0", config=config)
+        env.reset(seed=0)
+
+
+def test_bad_render_mode():
+    with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning, match="render_mode"):
+        gym.make("HighwayLoop-v0", render_mode="ascii")
+
+
+def test_action_masks_follow_the_road_and_the_manoeuvre():
+    env = make(ego={"initial_lane": 0}, traffic="light")
+    env.reset(seed=0)
+    base = env.unwrapped
+    mask = base.action_masks()
+    assert mask.dtype == bool and mask.shape == (5,)
+    assert mask[Behaviour.ACC]
+    assert not mask[Behaviour.LANE_CHANGE_LEFT] and not mask[Behaviour.ACCEL_LANE_CHANGE_LEFT]
+    assert mask[Behaviour.LANE_CHANGE_RIGHT]
+    for _ in range(8):  # get up to speed
+        env.step(Behaviour.ACC)
+    _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_RIGHT)
+    assert info["behaviour_executed"] == Behaviour.LANE_CHANGE_RIGHT and info["in_manoeuvre"]
+    mask = base.action_masks()
+    assert mask[Behaviour.ACC] and not mask[1:].any()
+    assert np.array_equal(info["action_mask"], mask)
+    # a masked request mid-manoeuvre is overridden: the change is carried through
+    _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_LEFT)
+    assert info["overridden"] and "carried through" in info["override_reason"]
+    assert info["behaviour_executed"] == Behaviour.LANE_CHANGE_RIGHT
+    for _ in range(4):
+        _, _, _, _, info = env.step(Behaviour.ACC)
+    assert info["lane"] == 1 and abs(info["d"] - 6.0) < 0.2
+
+
+def test_no_lane_to_the_left_is_reported_as_an_override():
+    env = make(ego={"initial_lane": 0})
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_LEFT)
+    assert info["overridden"] and info["override_reason"] == "no lane to the left"
+    assert info["behaviour_executed"] == Behaviour.ACC
+
+
+def test_info_keys_and_trace_format():
+    env = make(record_trace=True)
+    obs, info = env.reset(seed=1)
+    _, _, _, _, info = env.step(0)
+    for key in ("behaviour_requested", "behaviour_executed", "overridden", "override_reason", "action_mask",
+                "scene", "speed", "lane", "s", "d", "distance", "lap_complete", "collision", "off_road",
+                "max_accel", "max_jerk", "min_ttc", "min_tiv", "trace", "vehicle_size"):
+        assert key in info, key
+    trace = info["trace"]
+    n = env.unwrapped.decision_ticks
+    cars = env.unwrapped.world.traffic.count
+    for key in ("t", "x", "y", "yaw", "s", "d", "speed"):
+        assert trace[key].shape == (n,) and trace[key].dtype == np.float64
+    for key in ("x", "y", "yaw", "s", "d"):
+        assert trace["others"][key].shape == (n, cars) and trace["others"][key].dtype == np.float64
+    assert np.allclose(np.diff(trace["t"]), 0.02)
+    scene = info["scene"]
+    assert set(scene) == {-1, 0, 1}
+    for rel in (-1, 0, 1):
+        assert set(scene[rel]) == {"exists", "leader", "follower", "flow"}
+
+
+def test_render_rgb_array():
+    env = gym.make("HighwayLoop-v0", config=SHORT, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 5  # something is drawn
+    env.close()
+
+
+def test_reward_is_progress_at_the_limit():
+    env = make(traffic="light")
+    env.reset(seed=0)
+    rewards = [env.step(0)[1] for _ in range(15)]
+    # up to speed in an open lane: close to 1 per decision period at 50 mph
+    assert 0.9 < rewards[-1] <= 1.01
+    assert rewards[0] < rewards[-1]

@@ -1,0 +1,118 @@
+"""Episodes: one agent drives one seeded episode; the result is measured on the executed trace.
+
+Shared by ``highway-loop drive`` and the evaluation harness, so that every number a user sees
+comes from the same loop and the same judge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+import envs  # noqa: F401  (registers HighwayLoop-v0)
+from training.judge import StreamJudge, limits_from_config
+
+MPH = 0.44704
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode measured (SI units, speeds also in mph)."""
+
+    agent: str
+    seed: int
+    traffic: str
+    laps_completed: int
+    lap_complete: bool
+    distance: float            # m driven (Cartesian)
+    time: float                # s simulated
+    mean_speed_mph: float
+    lap_time: float | None     # s, when the laps were complete
+    lane_changes: int
+    overrides: int
+    collisions: int            # ticks overlapping another car (judged from the trace)
+    limit_violations: int      # ticks over a per-tick or smoothed limit
+    off_road: int              # ticks outside the road
+    longest_straddle: float    # s
+    incidents: int             # all kinds
+    max_speed_mph: float
+    max_accel: float
+    max_jerk: float
+    max_smoothed_accel: float
+    max_smoothed_jerk: float
+    rms_jerk: float
+    min_ttc: float | None
+    min_tiv: float | None
+    steps: int
+    terminated: bool
+    truncated: bool
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _min(a: float | None, b: float | None) -> float | None:
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return min(a, b)
+
+
+def run_episode(agent, seed: int, config: dict | None = None, *,
+                on_step: Callable[[gym.Env, dict], None] | None = None, env: gym.Env | None = None) -> EpisodeResult:
+    """Drive one episode of HighwayLoop-v0 with ``agent`` and judge it from its trace."""
+    cfg = dict(config or {})
+    cfg["record_trace"] = True
+    own_env = env is None
+    if own_env:
+        env = gym.make("HighwayLoop-v0", config=cfg)
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed)
+    judge = StreamJudge(**limits_from_config(base.config))
+    lane_changes = overrides = steps = 0
+    was_changing = False
+    min_ttc = min_tiv = None
+    lap_time = None
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = agent.act(obs, info)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        judge.feed(info)
+        overrides += info["overridden"]
+        changing = info["in_manoeuvre"]
+        lane_changes += changing and not was_changing
+        was_changing = changing
+        min_ttc, min_tiv = _min(min_ttc, info["min_ttc"]), _min(min_tiv, info["min_tiv"])
+        if info["lap_complete"] and lap_time is None:
+            lap_time = info["time"]
+        if on_step is not None:
+            on_step(env, info)
+    verdict = judge.verdict()
+    ego = judge.ego_trace()
+    p = np.column_stack([ego["x"], ego["y"]])
+    jerk = np.hypot(*(np.diff(p, 3, axis=0) / base.dt**3).T) if len(p) > 3 else np.zeros(1)
+    result = EpisodeResult(
+        agent=getattr(agent, "name", type(agent).__name__), seed=int(seed),
+        traffic=str(base.config["traffic"]), laps_completed=int(info["laps"]),
+        lap_complete=bool(info["lap_complete"]), distance=float(info["distance"]), time=float(info["time"]),
+        mean_speed_mph=float(info["distance"] / max(info["time"], 1e-9) / MPH), lap_time=lap_time,
+        lane_changes=int(lane_changes), overrides=int(overrides), collisions=int(verdict.collisions),
+        limit_violations=int(verdict.speed_violations + verdict.accel_violations + verdict.jerk_violations
+                             + verdict.smoothed_accel_violations + verdict.smoothed_jerk_violations),
+        off_road=int(verdict.off_road), longest_straddle=float(verdict.longest_straddle),
+        incidents=int(verdict.incidents), max_speed_mph=float(verdict.max_speed / MPH),
+        max_accel=float(verdict.max_accel), max_jerk=float(verdict.max_jerk),
+        max_smoothed_accel=float(verdict.max_smoothed_accel), max_smoothed_jerk=float(verdict.max_smoothed_jerk),
+        rms_jerk=float(math.sqrt(np.mean(jerk**2))), min_ttc=min_ttc, min_tiv=min_tiv, steps=steps,
+        terminated=bool(terminated), truncated=bool(truncated))
+    if own_env:
+        env.close()
+    return result
