@@ -7,6 +7,7 @@ On the default loop, for K = 60 and 600 candidates and horizons of 50, 100 and 1
 * ``mixed``: candidates like the executor's (lane keeping and lane changes with perturbed
   goals, 0.6–5 s, some violent, some leaving the road) with a consistent history; a share of
   them fail, most of those in their first ticks (the early exit);
+* ``aggressive``: goals perturbed hard, so that most candidates fail, nearly all at once;
 * ``all feasible``: gentle lane keeping and 3–5 s lane changes that pass every tick, the worst
   case, where every tick of every candidate is mapped and measured.
 
@@ -49,6 +50,21 @@ def mixed(road: Road, k: int, rng: np.random.Generator):
                                                    v1[half:], np.zeros(k - half)]), T_s[half:]),
     ])
     target = road.lane_center(np.clip(lane + rng.integers(-1, 2, k), 0, 2)) + rng.normal(0, 0.3, k)
+    cd = jmt.quintic(np.tile([d0, 0.0, 0.0], (k, 1)),
+                     np.column_stack([target, np.zeros(k), np.zeros(k)]), T_d)
+    return cs, cd, T_s, T_d, history(road, s0, v0, a0, d0)
+
+
+def aggressive(road: Road, k: int, rng: np.random.Generator):
+    """Goals perturbed hard (0.4–2.5 s, large speed and lane changes): most fail, early."""
+    s0, v0, a0 = rng.uniform(0, road.length), rng.uniform(12.0, 21.0), rng.uniform(-1.0, 1.0)
+    lane = rng.integers(0, 3)
+    d0 = float(road.lane_center(lane))
+    T_s = rng.uniform(0.4, 2.5, k)
+    T_d = rng.uniform(0.4, 2.5, k)
+    v1 = np.clip(v0 + rng.normal(0.0, 8.0, k), 0.0, 28.0)
+    cs = jmt.quartic(np.tile([s0, v0, a0], (k, 1)), v1, np.zeros(k), T_s)
+    target = road.lane_center(rng.integers(0, 3, k)) + rng.normal(0, 0.5, k)
     cd = jmt.quintic(np.tile([d0, 0.0, 0.0], (k, 1)),
                      np.column_stack([target, np.zeros(k), np.zeros(k)]), T_d)
     return cs, cd, T_s, T_d, history(road, s0, v0, a0, d0)
@@ -116,7 +132,7 @@ def main() -> None:
 
     print(f"{'mix':<13} {'K':>4} {'ticks':>5} {'feasible':>8} {'ticks/cand':>10} "
           f"{'cand/s':>11} {'µs/cand':>8} {'ns/tick':>8}")
-    for name, make in (("mixed", mixed), ("all feasible", all_feasible)):
+    for name, make in (("mixed", mixed), ("aggressive", aggressive), ("all feasible", all_feasible)):
         for k in (60, 600):
             batches = [make(road, k, rng) for _ in range(max(6000 // k, 10))]  # many situations
             for n_ticks in (50, 100, 150):

@@ -39,7 +39,8 @@ limits:
   smoothed_jerk: 10.0     # m/s^3, from 1 s averages of that
 
 executor:                 # the JMT trajectory executor shared by every agent
-  replan_period: 0.2      # s between replans inside a decision period (to keep following the leader)
+  replan_period: 0.5      # s between replans inside a decision period (to keep following the leader)
+  watch_range: 60.0       # m: a car this near that cuts into the ego's lane, or brakes hard ahead, triggers a replan at once
   horizon: 4.0            # s of trajectory checked (and committed) per plan
   keep_times: [1.0, 2.0]                 # s, lateral manoeuvre times back to the lane centre (ACC)
   change_times: [2.5, 3.0, 3.5]          # s, lateral manoeuvre times of a lane change

@@ -92,20 +92,26 @@ class HighwayLoopEnv(gym.Env):
                  "collision": False, "off_road": False}
         overridden, reasons = outcome.overridden, [outcome.reason] if outcome.reason else []
         goal_distance = self.config["laps"] * self.road.length
-        for tick in range(self.decision_ticks):
-            if tick and tick % executor.replan_ticks == 0:
-                again = executor.replan(None)
-                if again is not None and again.overridden:
-                    overridden = True
-                    reasons.append(again.reason)
-                self._watch_conflicts(stats)
-            events = world.tick()
-            stats["max_accel"] = max(stats["max_accel"], world.accel)
-            stats["max_jerk"] = max(stats["max_jerk"], world.jerk)
+        done = 0
+        while done < self.decision_ticks:
+            # run to the next replan, or sooner if a car starts to cut into the ego's path
+            chunk = min(executor.ticks_to_replan(), self.decision_ticks - done)
+            if world.progress + chunk * self.v_limit * self.dt >= goal_distance:
+                chunk = 1  # near the finish line: tick by tick, to stop on it
+            events = world.advance(chunk, watch_lane=executor.goal_lane, watch_range=executor.watch_range)
+            done += events.ticks
+            stats["max_accel"] = max(stats["max_accel"], world.max_accel_seen)
+            stats["max_jerk"] = max(stats["max_jerk"], world.max_jerk_seen)
             stats["collision"] |= events.collision
             stats["off_road"] |= events.off_road
             if events.collision or events.off_road or world.progress >= goal_distance:
                 break
+            if done < self.decision_ticks and executor.wants_replan(events):
+                self._watch_conflicts(stats)
+                again = executor.replan(None)
+                if again is not None and again.overridden:
+                    overridden = True
+                    reasons.append(again.reason)
         self._watch_conflicts(stats)
         self._lap_done = world.progress >= goal_distance
         began_change = executor.lane_change is not None and not lane_changes0 and behaviour.is_lane_change

@@ -75,6 +75,23 @@ class Executor:
         self.goal: Goal | None = None
         self.plans = 0
         self.candidates_checked = 0
+        self._last_plan_tick = world.ticks
+        self.watch_range = float(ex["watch_range"])
+
+    # --- when to plan -------------------------------------------------------------------------
+
+    @property
+    def goal_lane(self) -> int:
+        """The lane the ego is heading for (watched for cut-ins between plans)."""
+        return self.goal.lane if self.goal is not None else self.lane
+
+    def ticks_to_replan(self) -> int:
+        """Ticks until the next scheduled replan."""
+        return max(self.replan_ticks - (self.world.ticks - self._last_plan_tick), 1)
+
+    def wants_replan(self, events) -> bool:
+        """Replan on schedule, or at once when a car cuts in or the leader brakes hard."""
+        return events.triggered or self.world.ticks - self._last_plan_tick >= self.replan_ticks
 
     # --- state ------------------------------------------------------------------------------
 
@@ -265,47 +282,58 @@ class Executor:
         return cs, cd, T_s, T_d, cost
 
     def _search(self, goal: Goal) -> bool:
-        """Find and commit the cheapest safe, legal trajectory for ``goal``."""
+        """Find and commit the cheapest safe, legal trajectory for ``goal``.
+
+        Candidates are taken in order of their cost, a few at a time: each batch is vetted by the
+        safety filter (which adds its proximity cost), and the safe ones are checked against the
+        limits; the first batch with a safe, legal candidate decides. Most plans end in the
+        first batch, so most candidates are never vetted or sampled.
+        """
         world, road = self.world, self.road
         keep, start, before = self._stitch()
         t_start = keep * self.dt
         near, car_s, car_d, s_dot, d_dot, goal_d = self._nearby(start, t_start)
         cs, cd, T_s, T_d, cost = self._candidates(goal, start, car_s, car_d, s_dot, near)
-        safe = np.ones(len(cost), dtype=bool)
+        order = np.argsort(cost, kind="stable")
+        tr = world.traffic
         if near.size:
-            tr = world.traffic
             # cars behind in a lane the ego occupies now: their following distance is their business
             behind_in_lane = (car_s < start[0]) & (np.abs(car_d - start[3]) < 0.5 * (tr.width[near] + world.ego_width) + 0.3)
-            vetted, proximity, _ = vet_candidates(
-                cs, cd, T_s, T_d, self.vet_times, car_s, car_d, s_dot, d_dot, goal_d,
-                tr.length[near], tr.width[near], behind_in_lane, world.ego_length, world.ego_width,
-                road.length, self.sf["margin_s"], self.sf["margin_d"], self.sf["tiv_min"],
-                self.sf["min_gap"], self.ex["follow_headway"])
-            cost = cost + self.ex["weights"]["proximity"] * proximity
-            if self.safety_filter:
-                safe = vetted
-        order = np.flatnonzero(safe)[np.argsort(cost[safe], kind="stable")]
-        return self._commit_first_legal(order, cs, cd, T_s, T_d, keep, before, goal)
-
-    def _commit_first_legal(self, order, cs, cd, T_s, T_d, keep, before, goal) -> bool:
-        chunk = 8
-        for lo in range(0, len(order), chunk):
-            idx = order[lo:lo + chunk]
-            feasible, _, _, _, _ = jmt.check_candidates(
-                cs[idx], cd[idx], T_s[idx], T_d[idx], self.horizon_ticks, self.dt, before,
-                self.road_cx, self.road_cy, self.road_step, self.v_limit, self.max_accel,
-                self.max_jerk, self.d_min, self.d_max)
-            self.candidates_checked += len(idx)
-            for j in np.flatnonzero(feasible):
-                k = idx[j]
-                if self._smoothed_ok(cs[k], cd[k], T_s[k], T_d[k], keep):
-                    self._commit(cs[k], cd[k], T_s[k], T_d[k], keep)
-                    self.goal = goal
-                    return True
+            car_length, car_width = tr.length[near], tr.width[near]
+        batch = 8
+        for lo in range(0, len(order), batch):
+            idx = order[lo:lo + batch]
+            total = cost[idx]
+            if near.size:
+                safe, proximity, _ = vet_candidates(
+                    cs[idx], cd[idx], T_s[idx], T_d[idx], self.vet_times, car_s, car_d, s_dot, d_dot,
+                    goal_d, car_length, car_width, behind_in_lane, world.ego_length, world.ego_width,
+                    road.length, self.sf["margin_s"], self.sf["margin_d"], self.sf["tiv_min"],
+                    self.sf["min_gap"], self.ex["follow_headway"])
+                total = total + self.ex["weights"]["proximity"] * proximity
+                if self.safety_filter:
+                    idx, total = idx[safe], total[safe]
+            if idx.size and self._commit_first_legal(idx[np.argsort(total, kind="stable")], cs, cd, T_s, T_d,
+                                                     keep, before, goal):
+                return True
         return False
 
-    def _smoothed_ok(self, cs, cd, T_s, T_d, keep) -> bool:
-        s, d = jmt.sample_candidate(cs, cd, T_s, T_d, self.horizon_ticks, self.dt)
+    def _commit_first_legal(self, order, cs, cd, T_s, T_d, keep, before, goal) -> bool:
+        feasible, _, _, _, _ = jmt.check_candidates(
+            cs[order], cd[order], T_s[order], T_d[order], self.horizon_ticks, self.dt, before,
+            self.road_cx, self.road_cy, self.road_step, self.v_limit, self.max_accel,
+            self.max_jerk, self.d_min, self.d_max)
+        self.candidates_checked += len(order)
+        for j in np.flatnonzero(feasible):
+            k = order[j]
+            s, d = jmt.sample_candidate(cs[k], cd[k], T_s[k], T_d[k], self.horizon_ticks, self.dt)
+            if self._smoothed_ok(s, d, keep):
+                self._commit(cs[k], cd[k], T_s[k], T_d[k], s, d, keep)
+                self.goal = goal
+                return True
+        return False
+
+    def _smoothed_ok(self, s: np.ndarray, d: np.ndarray, keep: int) -> bool:
         x, y = self.road.to_xy(s, d)
         driven = np.vstack([self.world.executed_xy(100), self.world.pending()[:keep, :2]])
         accel, jerk = jmt.smoothed_accel_jerk(driven, np.column_stack([x, y]), self.dt)
@@ -324,15 +352,15 @@ class Executor:
         return self._commit_first_legal(np.arange(n), cs, cd, T, T_d, keep, before,
                                         Goal(Behaviour.ACC, self.lane, 0.0))
 
-    def _commit(self, cs, cd, T_s, T_d, keep) -> None:
-        """Commit the chosen candidate after the kept points, and remember its states."""
+    def _commit(self, cs, cd, T_s, T_d, s_pts, d_pts, keep) -> None:
+        """Commit the chosen candidate's points after the kept ones, and remember their states."""
         t = self.dt * np.arange(1, self.horizon_ticks + 1)
-        s, sd, sdd, _ = jmt.evaluate(cs[None, :], t, np.array([T_s]))
-        d, dd, ddd, _ = jmt.evaluate(cd[None, :], t, np.array([T_d]))
-        s_pts, d_pts = jmt.sample_candidate(cs, cd, T_s, T_d, self.horizon_ticks, self.dt)
+        _, sd, sdd, _ = jmt.evaluate(cs[None, :], t, np.array([T_s]))
+        _, dd, ddd, _ = jmt.evaluate(cd[None, :], t, np.array([T_d]))
         self.world.commit(s_pts, d_pts, keep=keep)
         now = self.world.ticks - self._tick0
         kept = self._plan[now:now + keep + 1]
-        self._plan = np.vstack([kept, np.column_stack([s[0], sd[0], sdd[0], d[0], dd[0], ddd[0]])])
+        self._plan = np.vstack([kept, np.column_stack([s_pts, sd[0], sdd[0], d_pts, dd[0], ddd[0]])])
         self._tick0 = self.world.ticks
+        self._last_plan_tick = self.world.ticks
         self.plans += 1

@@ -23,6 +23,13 @@ candidate with the same sampling code, so what was checked is exactly what is co
 :func:`smoothed_accel_jerk` measures the simulator's smoothed acceleration and jerk on the one
 chosen candidate joined to the recently driven points.
 
+Notes for callers. Holding the end state means a goal with a non-zero end acceleration jumps
+to zero acceleration at T; the checker sees (and rejects) that jump like any other. The
+checker follows the road's intervals incrementally instead of calling ``_interval`` every tick,
+so its points agree with ``Road.to_xy`` of the sampled (s, d) to ~1e-12 m rather than bit for
+bit. The compiled kernels inline ``envs.road._interval``/``_horner``; numba's on-disk cache does
+not notice edits to another module, so after changing those, delete ``envs/__pycache__/jmt.*``.
+
 Closed forms used below. With the start state (p0, v0, a0), the end state (p1, v1, a1) and the
 duration T, the first three coefficients are c0 = p0, c1 = v0, c2 = a0/2. What is left for the
 higher terms is
@@ -184,7 +191,7 @@ def jerk_cost(coef, T) -> np.ndarray:
 
 # --- sampling and the Cartesian limit check (numba) -------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
                T: float) -> tuple[float, float]:
     """Position and velocity of the polynomial at its end time T."""
@@ -193,7 +200,7 @@ def _end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
     return p, v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
                    T: float, p_end: float, v_end: float, t: float) -> float:
     """Position at t: the polynomial up to T, coasting at the end velocity after it."""
@@ -202,7 +209,50 @@ def _held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: fl
     return p_end + v_end * (t - T)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _follow_interval(s: float, i: int, base: float, m: int, step: float,
+                     n: int) -> tuple[int, float, int, float]:
+    """The road interval holding the finite arc length s, following it from the last tick.
+
+    State: interval i begins at the unwrapped arc length base + m·step. A car moves well under
+    one interval per tick, so the interval is usually the same or the next one; only a jump
+    (and the first tick, with base = NaN) locates s afresh with the road's ``_interval``. This
+    spares a floating-point modulo per tick (the kernel is about a third faster) and agrees
+    with ``_interval`` to rounding (~1e-12 m). Returns (i, base, m, offset into interval i).
+    """
+    u = s - (base + m * step)
+    if 0.0 <= u < step:
+        return i, base, m, u
+    if -2.0 * step <= u < 3.0 * step:
+        while u >= step:
+            m += 1
+            i = 0 if i == n - 1 else i + 1
+            u = s - (base + m * step)
+        while u < 0.0:
+            m -= 1
+            i = n - 1 if i == 0 else i - 1
+            u = s - (base + m * step)
+        return i, base, m, u
+    i, u = _interval(s, step, n)
+    return i, s - u, 0, u
+
+
+@njit(cache=True, error_model="numpy")
+def _lane_point(cx: np.ndarray, cy: np.ndarray, i: int, u: float, d: float) -> tuple[float, float]:
+    """Map point at offset u into road interval i and lateral offset d (to the right)."""
+    rx, drx, _, _ = _horner(cx, i, u)
+    ry, dry, _, _ = _horner(cy, i, u)
+    # The reference line is parameterised by arc length, so |r'|² = q is 1 to ~1e-10 and one
+    # Newton step from 1 gives 1/√q to ~4e-14; a road that is not falls back to the root.
+    q = drx * drx + dry * dry
+    if abs(q - 1.0) < 1e-7:
+        inv = 1.5 - 0.5 * q
+    else:
+        inv = 1.0 / math.sqrt(q)
+    return rx + d * (dry * inv), ry - d * (drx * inv)
+
+
+@njit(cache=True, error_model="numpy")
 def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
     """s and d (n_ticks,) of one candidate at t = dt, 2·dt, …, n_ticks·dt (end state held).
@@ -222,7 +272,7 @@ def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float,
     return s, d
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndarray,
                      n_ticks: int, dt: float, history_xy: np.ndarray, road_cx: np.ndarray,
                      road_cy: np.ndarray, road_step: float, v_max: float, a_max: float,
@@ -234,12 +284,13 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
     right, as ``frame_kernel``), and appended to ``history_xy`` (3, 2), the last three committed
     points, oldest first; t = 0 is history_xy[2]. At each tick the finite differences of the
     joined points give speed |Δp|/dt, acceleration |Δ²p|/dt² and jerk |Δ³p|/dt³. A candidate
-    fails at the first tick where one of them exceeds its limit or d leaves the open interval
-    (d_min, d_max) (NaN fails too), and is not looked at further.
+    fails at the first tick where one of them exceeds its limit, d leaves the open interval
+    (d_min, d_max), or anything is not finite, and is not looked at further.
 
     Returns ``feasible`` (K,) bool, ``first_violation_tick`` (K,) int64 (1-based; −1 if
     feasible), and the largest speed, acceleration and jerk (K,) over the ticks checked: all of
-    them for a feasible candidate, up to and including the failing one otherwise.
+    them for a feasible candidate, up to and including the failing one otherwise (a tick that
+    fails for a non-finite s or d adds nothing to them).
     """
     k_count = cs.shape[0]
     n_pieces = road_cx.shape[0]
@@ -255,11 +306,11 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
     lim_a = (a_max * dt2) ** 2
     lim_j = (j_max * dt2 * dt) ** 2
 
-    # the history's last displacement and last second difference
+    # the history's last point, last displacement and last second difference
     hx, hy = history_xy[2, 0], history_xy[2, 1]
-    hvx0, hvy0 = history_xy[1, 0] - history_xy[0, 0], history_xy[1, 1] - history_xy[0, 1]
     hvx, hvy = hx - history_xy[1, 0], hy - history_xy[1, 1]
-    hax, hay = hvx - hvx0, hvy - hvy0
+    hax = hvx - (history_xy[1, 0] - history_xy[0, 0])
+    hay = hvy - (history_xy[1, 1] - history_xy[0, 1])
 
     for k in range(k_count):
         a0, a1, a2, a3, a4, a5 = cs[k, 0], cs[k, 1], cs[k, 2], cs[k, 3], cs[k, 4], cs[k, 5]
@@ -273,17 +324,17 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
         mv = 0.0
         ma = 0.0
         mj = 0.0
+        i, base, m = 0, math.nan, 0  # no interval yet: the first tick locates it
         for tick in range(1, n_ticks + 1):
             t = tick * dt
             s = _held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
             d = _held_position(b0, b1, b2, b3, b4, b5, td, d_end, vd_end, t)
-            i, u = _interval(s, road_step, n_pieces)
-            rx, drx, _, _ = _horner(road_cx, i, u)
-            ry, dry, _, _ = _horner(road_cy, i, u)
-            norm = math.sqrt(drx * drx + dry * dry)
-            tx, ty = drx / norm, dry / norm
-            x = rx + d * ty
-            y = ry - d * tx
+            if not (math.isfinite(s) and math.isfinite(d)):
+                feasible[k] = False
+                first_violation[k] = tick
+                break
+            i, base, m, u = _follow_interval(s, i, base, m, road_step, n_pieces)
+            x, y = _lane_point(road_cx, road_cy, i, u, d)
             # differences with the previous points (displacement, its change, the change of that)
             nvx, nvy = x - px, y - py
             nax, nay = nvx - vx, nvy - vy
@@ -291,12 +342,9 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
             v2 = nvx * nvx + nvy * nvy
             acc2 = nax * nax + nay * nay
             jerk2 = njx * njx + njy * njy
-            if v2 > mv:
-                mv = v2
-            if acc2 > ma:
-                ma = acc2
-            if jerk2 > mj:
-                mj = jerk2
+            mv = max(mv, v2)
+            ma = max(ma, acc2)
+            mj = max(mj, jerk2)
             # written as "not within" so that NaN fails
             if not (v2 <= lim_v and acc2 <= lim_a and jerk2 <= lim_j and d_min < d < d_max):
                 feasible[k] = False

@@ -841,13 +841,17 @@ class Traffic:
         self._s[n] = float(ego_s) % self.loop_length
         self._v[n] = float(ego_v)
         self._length[n] = float(ego_length)
-        self._lane_changes += _tick(
-            float(dt), self.loop_length, self.lane_width, self.lane_centres, self._lane_total,
-            self._kappa_nodes, self._theta_nodes, self._grid_step, self._params,
-            self._s, self._v, self._length, self._v0, self._headway, self._s0, self._a_max, self._b_comf,
-            self.d, self.a, self.lane, self.lane_from, self.changing, self.lane_change_time,
-            self.lane_change_duration, self.cooldown_left, self.next_decision, self.politeness,
-            self.began_change, float(ego_d), float(ego_width), self._order, self._lists, self._counts)
+        self._lane_changes += _tick(float(dt), self.loop_length, *self.kernel_arguments(), float(ego_d),
+                                    float(ego_width), self._order, self._lists, self._counts)
+
+    def kernel_arguments(self) -> tuple:
+        """The arrays of ``_tick`` from ``lane_width`` to ``began``, for callers that run the
+        tick kernel inside their own compiled loop (the world)."""
+        return (self.lane_width, self.lane_centres, self._lane_total, self._kappa_nodes, self._theta_nodes,
+                self._grid_step, self._params, self._s, self._v, self._length, self._v0, self._headway,
+                self._s0, self._a_max, self._b_comf, self.d, self.a, self.lane, self.lane_from,
+                self.changing, self.lane_change_time, self.lane_change_duration, self.cooldown_left,
+                self.next_decision, self.politeness, self.began_change)
 
     # -- read-outs ---------------------------------------------------------------------------------
 

@@ -319,14 +319,17 @@ def tightest_curve(road):
     return float(np.argmax(np.abs(road.kappa_grid)) * road.grid_step)
 
 
-@pytest.mark.parametrize("where", ["straight", "tightest curve", "elsewhere"])
+@pytest.mark.parametrize("where", ["straight", "tightest curve", "elsewhere", "across the loop's end"])
 def test_lane_change_6_to_2_in_3_s_is_feasible_and_in_half_a_second_is_not(road, where):
-    s0 = {"straight": 20.0, "tightest curve": tightest_curve(road) - 30.0, "elsewhere": 3333.0}[where]
+    s0 = {"straight": 20.0, "tightest curve": tightest_curve(road) - 30.0, "elsewhere": 3333.0,
+          "across the loop's end": road.length - 25.0}[where]
     n = 200
     cs, cd, T, hist = lane_change(road, s0, 20.0, 6.0, 2.0, 3.0, 3)
     f, first, v, a, j = run_kernel(road, cs, cd, T, T, n, hist)
     assert f[0] and first[0] == -1, (v, a, j)
     assert v[0] < V_MAX and a[0] < A_MAX and j[0] < J_MAX
+    r_f, r_first, (r_v, r_a, r_j), _ = reference(road, cs, cd, T, T, n, hist)
+    assert r_f[0] and (v[0], a[0], j[0]) == pytest.approx((r_v[0], r_a[0], r_j[0]), rel=1e-6)
 
     # the simulator's smoothed forms hold too, with 2.4 s of lane keeping before
     cs, cd, T, long_hist = lane_change(road, s0, 20.0, 6.0, 2.0, 3.0, 150)
