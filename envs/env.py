@@ -220,9 +220,11 @@ class HighwayLoopEnv(gym.Env):
             "min_tiv": stats["min_tiv"],
             "in_manoeuvre": self.executor.in_manoeuvre,
             "latency_ticks": int(self.config["latency_ticks"]),
+            "reuse_time": float(self.config["latency_ticks"] * self.dt),  # s until a new trajectory can start
+            "vehicle_size": (w.ego_length, w.ego_width),
+            "speed_limit": self.v_limit,
         }
         if self.config["record_trace"]:
             info["trace"] = w.take_trace()
-            info["vehicle_size"] = (w.ego_length, w.ego_width)
             info["others_size"] = (w.traffic.length.copy(), w.traffic.width.copy())
         return info

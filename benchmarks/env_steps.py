@@ -1,0 +1,72 @@
+"""Benchmark: environment steps per second, HighwayLoop-v0 against highway-env, in one run.
+
+    python benchmarks/env_steps.py [--seconds 20]
+
+Random behaviours, one decision per second, the full 0.02 s tick underneath; highway-env's
+``highway-v0`` (50 and 20 cars) and ``highway-fast-v0`` (20 cars) with random meta-actions.
+One core, one process; each env is warmed up (numba compiles on first use) and then timed for
+about ``--seconds`` seconds of wall time. Prints steps/s and the ratio to each highway-env run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float, int]:
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    for _ in range(5):  # warm-up
+        _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+        if term or trunc:
+            env.reset(seed=seed)
+    steps, episodes = 0, 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+        steps += 1
+        if term or trunc:
+            episodes += 1
+            env.reset(seed=seed + episodes)
+    return steps / (time.perf_counter() - start), steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0)
+    args = parser.parse_args()
+
+    import envs  # noqa: F401
+    import highway_env  # noqa: F401
+
+    runs = [
+        ("HighwayLoop-v0, medium (167 cars), safety filter on", gym.make("HighwayLoop-v0", config={"traffic": "medium"})),
+        ("HighwayLoop-v0, heavy (292 cars), safety filter on", gym.make("HighwayLoop-v0", config={"traffic": "heavy"})),
+        ("HighwayLoop-v0, medium, safety filter off", gym.make("HighwayLoop-v0", config={"traffic": "medium", "safety_filter": False})),
+        ("highway-v0, 50 cars", gym.make("highway-v0", config={"vehicles_count": 50})),
+        ("highway-v0, 20 cars", gym.make("highway-v0", config={"vehicles_count": 20})),
+        ("highway-fast-v0, 20 cars", gym.make("highway-fast-v0", config={"vehicles_count": 20})),
+    ]
+    results = []
+    for label, env in runs:
+        rate, steps = steps_per_second(env, args.seconds)
+        results.append((label, rate, steps))
+        env.close()
+    ours = results[0][1]
+    print(f"env steps per second, one core, {args.seconds:.0f} s each (1 step = 1 decision)\n")
+    print("| env | steps/s | steps timed | HighwayLoop-v0 medium ÷ this |")
+    print("|---|---:|---:|---:|")
+    for label, rate, steps in results:
+        print(f"| {label} | {rate:,.0f} | {steps:,} | {ours / rate:.1f}× |")
+
+
+if __name__ == "__main__":
+    main()
