@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from agents.base import Agent
 from agents.baselines import IdmAgent, RandomAgent
+from agents.fsm import FsmAgent
+from agents.mobil import MobilAgent
 
-_REGISTRY = {"idm": IdmAgent, "random": RandomAgent}
+_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "mobil": MobilAgent, "random": RandomAgent}
 
 
 def available() -> list[str]:

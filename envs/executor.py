@@ -26,13 +26,69 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from envs import jmt
+from envs.jmt import jerk_integral, quartic_row, quintic_row
 from envs.behaviour import Behaviour, Goal
 from envs.safety import vet_candidates
 from envs.world import World
 
 MPH = 0.44704
+
+
+@njit(cache=True, error_model="numpy")
+def _build_candidates(start, d_goal, lat_T, long_T, offsets, target, cap, lead_s, lead_v, lead_half,
+                      follow_min_gap, follow_headway, w_jerk, w_time, w_speed):
+    """Every pairing of a longitudinal and a lateral polynomial, with its Werling cost.
+
+    Longitudinal: quartics to ``target`` + each offset (capped to [0, cap]) for each time, and,
+    with a leader (``lead_v`` >= 0), quintics that end ``follow_min_gap + follow_headway·v`` behind
+    its predicted position at its speed. Lateral: quintics to the goal lane centre at rest.
+    Cost = w_jerk·(∫j_s² + ∫j_d²) + w_time·(T_s + T_d) + w_speed·(v_end − target)².
+    """
+    n_long = long_T.shape[0] * (offsets.shape[0] + 1)
+    cs_long = np.empty((n_long, 6))
+    T_long = np.empty(n_long)
+    cost_long = np.empty(n_long)
+    m = 0
+    for T in long_T:
+        for off in offsets:
+            v_end = min(max(target + off, 0.0), cap)
+            quartic_row(start[0], start[1], start[2], v_end, 0.0, T, cs_long[m])
+            T_long[m] = T
+            cost_long[m] = w_jerk * jerk_integral(cs_long[m], T) + w_speed * (v_end - target) ** 2
+            m += 1
+    if lead_v >= 0.0:
+        for T in long_T:
+            s_target = lead_s + lead_v * T - lead_half - (follow_min_gap + follow_headway * lead_v)
+            if s_target > start[0]:
+                quintic_row(start[0], start[1], start[2], s_target, lead_v, 0.0, T, cs_long[m])
+                T_long[m] = T
+                cost_long[m] = w_jerk * jerk_integral(cs_long[m], T) + w_speed * (lead_v - target) ** 2
+                m += 1
+    n_lat = lat_T.shape[0]
+    cd_lat = np.empty((n_lat, 6))
+    cost_lat = np.empty(n_lat)
+    for j in range(n_lat):
+        quintic_row(start[3], start[4], start[5], d_goal, 0.0, 0.0, lat_T[j], cd_lat[j])
+        cost_lat[j] = w_jerk * jerk_integral(cd_lat[j], lat_T[j])
+    K = m * n_lat
+    cs = np.empty((K, 6))
+    cd = np.empty((K, 6))
+    T_s = np.empty(K)
+    T_d = np.empty(K)
+    cost = np.empty(K)
+    k = 0
+    for i in range(m):
+        for j in range(n_lat):
+            cs[k] = cs_long[i]
+            cd[k] = cd_lat[j]
+            T_s[k] = T_long[i]
+            T_d[k] = lat_T[j]
+            cost[k] = cost_long[i] + cost_lat[j] + w_time * (T_long[i] + lat_T[j])
+            k += 1
+    return cs, cd, T_s, T_d, cost
 
 
 @dataclass
@@ -64,6 +120,10 @@ class Executor:
         self.safety_filter = bool(config["safety_filter"])
         self.vet_times = np.arange(0.0, ex["horizon"] + 1e-9, sf["sample_period"])
         self.road_cx, self.road_cy, self.road_step = jmt.road_arrays(self.road)
+        self._keep_T = np.asarray(ex["keep_times"], dtype=np.float64)
+        self._change_T = np.asarray(ex["change_times"], dtype=np.float64)
+        self._long_T = np.asarray(ex["longitudinal_times"], dtype=np.float64)
+        self._offsets = np.asarray(ex["speed_offsets"], dtype=np.float64)
 
         # Frenet kinematics of the committed points: row i is executed at world tick tick0 + i.
         # Row 0 is the point the ego is on now (the initial state at reset).
@@ -236,55 +296,22 @@ class Executor:
         s, sd = start[0], start[1]
         d_goal = float(road.lane_center(goal.lane))
         cap = self._speed_cap(s, sd, np.array([start[3], d_goal]))
-        if goal.keep_speed:
-            target = min(sd, cap)
-        else:
-            target = min(goal.target_speed, cap)
-
-        # longitudinal: velocity keeping around the target, and following the goal lane's leader
-        long_T = np.asarray(ex["longitudinal_times"], dtype=np.float64)
-        offsets = np.asarray(ex["speed_offsets"], dtype=np.float64)
-        v_end = np.clip(target + offsets[None, :], 0.0, cap).repeat(len(long_T), axis=0).ravel()
-        T_keep = np.repeat(long_T, len(offsets))
-        n_keep = len(v_end)
-        s_start = np.tile(start[:3], (n_keep, 1))
-        coef = [jmt.quartic(s_start, v_end, np.zeros(n_keep), T_keep)]
-        T_all, v_all = [T_keep], [v_end]
+        target = min(sd if goal.keep_speed else goal.target_speed, cap)
+        # the goal lane's leader, if any, to follow at the time gap
         in_lane = np.abs(car_d - d_goal) < 0.5 * road.lane_width
         ahead = car_s - s
         lead = np.flatnonzero(in_lane & (ahead > 0))
+        lead_s, lead_v, lead_half = 0.0, -1.0, 0.0
         if lead.size:
             k = lead[np.argmin(ahead[lead])]
-            length = self.world.traffic.length[near[k]]
-            v_lead = min(s_dot[k], cap)
-            s_target = (car_s[k] + s_dot[k] * long_T - 0.5 * (length + self.world.ego_length)
-                        - (ex["follow_min_gap"] + ex["follow_headway"] * v_lead))
-            ok = s_target > s
-            if ok.any():
-                Tf = long_T[ok]
-                ends = np.column_stack([s_target[ok], np.full(ok.sum(), v_lead), np.zeros(ok.sum())])
-                coef.append(jmt.quintic(np.tile(start[:3], (len(Tf), 1)), ends, Tf))
-                T_all.append(Tf)
-                v_all.append(np.full(len(Tf), v_lead))
-        cs_long = np.vstack(coef)
-        T_long = np.concatenate(T_all)
-        v_long = np.concatenate(v_all)
-
-        # lateral: quintics to the goal lane centre
+            lead_s, lead_v = float(car_s[k]), float(min(s_dot[k], cap))
+            lead_half = 0.5 * float(self.world.traffic.length[near[k]] + self.world.ego_length)
         changing = abs(start[3] - d_goal) > ex["lane_done"]
-        lat_T = np.asarray(ex["change_times"] if changing else ex["keep_times"], dtype=np.float64)
-        cd_lat = jmt.quintic(np.tile(start[3:], (len(lat_T), 1)),
-                             np.tile([d_goal, 0.0, 0.0], (len(lat_T), 1)), lat_T)
-
-        # every pairing
-        i_long = np.repeat(np.arange(len(T_long)), len(lat_T))
-        i_lat = np.tile(np.arange(len(lat_T)), len(T_long))
-        cs, cd = cs_long[i_long], cd_lat[i_lat]
-        T_s, T_d = T_long[i_long], lat_T[i_lat]
         w = ex["weights"]
-        cost = (w["jerk"] * (jmt.jerk_cost(cs_long, T_long)[i_long] + jmt.jerk_cost(cd_lat, lat_T)[i_lat])
-                + w["time"] * (T_s + T_d) + w["speed"] * (v_long[i_long] - target) ** 2)
-        return cs, cd, T_s, T_d, cost
+        return _build_candidates(
+            start, d_goal, self._change_T if changing else self._keep_T, self._long_T, self._offsets,
+            float(target), float(cap), lead_s, lead_v, lead_half, float(ex["follow_min_gap"]),
+            float(ex["follow_headway"]), float(w["jerk"]), float(w["time"]), float(w["speed"]))
 
     def _search(self, goal: Goal, tiv_min: float | None = None) -> bool:
         """Find and commit the cheapest safe, legal trajectory for ``goal``.
@@ -332,17 +359,17 @@ class Executor:
         self.candidates_checked += len(order)
         for j in np.flatnonzero(feasible):
             k = order[j]
-            s, d = jmt.sample_candidate(cs[k], cd[k], T_s[k], T_d[k], self.horizon_ticks, self.dt)
-            if self._smoothed_ok(s, d, keep):
-                self._commit(cs[k], cd[k], T_s[k], T_d[k], s, d, keep)
+            states = jmt.sample_states(cs[k], cd[k], T_s[k], T_d[k], self.horizon_ticks, self.dt)
+            xy = np.column_stack(self.road.to_xy(states[:, 0], states[:, 3]))
+            if self._smoothed_ok(xy, keep):
+                self._commit(states, xy, keep)
                 self.goal = goal
                 return True
         return False
 
-    def _smoothed_ok(self, s: np.ndarray, d: np.ndarray, keep: int) -> bool:
-        x, y = self.road.to_xy(s, d)
+    def _smoothed_ok(self, xy: np.ndarray, keep: int) -> bool:
         driven = np.vstack([self.world.executed_xy(128), self.world.pending()[:keep, :2]])
-        accel, jerk = jmt.smoothed_accel_jerk(driven, np.column_stack([x, y]), self.dt)
+        accel, jerk = jmt.smoothed_accel_jerk(driven, xy, self.dt)
         margin = self.ex["smoothed_margin"]  # the judge's windows sit a few ticks differently
         return accel < self.smoothed_accel - margin and jerk < self.smoothed_jerk - margin
 
@@ -359,15 +386,11 @@ class Executor:
         return self._commit_first_legal(np.arange(n), cs, cd, T, T_d, keep, before,
                                         Goal(Behaviour.ACC, self.lane, 0.0))
 
-    def _commit(self, cs, cd, T_s, T_d, s_pts, d_pts, keep) -> None:
+    def _commit(self, states: np.ndarray, xy: np.ndarray, keep: int) -> None:
         """Commit the chosen candidate's points after the kept ones, and remember their states."""
-        t = self.dt * np.arange(1, self.horizon_ticks + 1)
-        _, sd, sdd, _ = jmt.evaluate(cs[None, :], t, np.array([T_s]))
-        _, dd, ddd, _ = jmt.evaluate(cd[None, :], t, np.array([T_d]))
-        self.world.commit(s_pts, d_pts, keep=keep)
+        self.world.commit(states[:, 0], states[:, 3], keep=keep, xy=xy)
         now = self.world.ticks - self._tick0
-        kept = self._plan[now:now + keep + 1]
-        self._plan = np.vstack([kept, np.column_stack([s_pts, sd[0], sdd[0], d_pts, dd[0], ddd[0]])])
+        self._plan = np.vstack([self._plan[now:now + keep + 1], states])
         self._tick0 = self.world.ticks
         self._last_plan_tick = self.world.ticks
         self.plans += 1

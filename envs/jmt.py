@@ -100,6 +100,55 @@ def _durations(T, k: int) -> np.ndarray:
     return T
 
 
+@njit(cache=True, error_model="numpy")
+def quintic_row(p0: float, v0: float, a0: float, p1: float, v1: float, a1: float, T: float,
+                out: np.ndarray) -> None:
+    """The quintic from (p0, v0, a0) to (p1, v1, a1) in T seconds, written into ``out`` (6,)."""
+    T2 = T * T
+    dp = p1 - (p0 + v0 * T + 0.5 * a0 * T2)
+    dvT = (v1 - (v0 + a0 * T)) * T
+    daT2 = (a1 - a0) * T2
+    out[0] = p0
+    out[1] = v0
+    out[2] = 0.5 * a0
+    out[3] = (10.0 * dp - 4.0 * dvT + 0.5 * daT2) / (T2 * T)
+    out[4] = (-15.0 * dp + 7.0 * dvT - daT2) / (T2 * T2)
+    out[5] = (6.0 * dp - 3.0 * dvT + 0.5 * daT2) / (T2 * T2 * T)
+
+
+@njit(cache=True, error_model="numpy")
+def quartic_row(p0: float, v0: float, a0: float, v1: float, a1: float, T: float, out: np.ndarray) -> None:
+    """The quartic from (p0, v0, a0) to velocity v1 and acceleration a1 in T seconds (c5 = 0)."""
+    dv = v1 - (v0 + a0 * T)
+    daT = (a1 - a0) * T
+    out[0] = p0
+    out[1] = v0
+    out[2] = 0.5 * a0
+    out[3] = (dv - daT / 3.0) / (T * T)
+    out[4] = (daT - 2.0 * dv) / (4.0 * T * T * T)
+    out[5] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def jerk_integral(c: np.ndarray, T: float) -> float:
+    """∫₀ᵀ j(t)² dt of one polynomial (6,) in closed form (see the module docstring)."""
+    c3, c4, c5 = c[3], c[4], c[5]
+    return T * (36.0 * c3 * c3 + T * (144.0 * c3 * c4 + T * (192.0 * c4 * c4 + 240.0 * c3 * c5
+                + T * (720.0 * c4 * c5 + T * 720.0 * c5 * c5))))
+
+
+@njit(cache=True, error_model="numpy")
+def _quintic_rows(start, end, T, out):
+    for k in range(start.shape[0]):
+        quintic_row(start[k, 0], start[k, 1], start[k, 2], end[k, 0], end[k, 1], end[k, 2], T[k], out[k])
+
+
+@njit(cache=True, error_model="numpy")
+def _quartic_rows(start, v1, a1, T, out):
+    for k in range(start.shape[0]):
+        quartic_row(start[k, 0], start[k, 1], start[k, 2], v1[k], a1[k], T[k], out[k])
+
+
 def quintic(start, end, T) -> np.ndarray:
     """Coefficients (K, 6) of the quintics from ``start`` (K, 3) to ``end`` (K, 3) in T (K,) s.
 
@@ -110,19 +159,8 @@ def quintic(start, end, T) -> np.ndarray:
     if end.shape != start.shape:
         raise ValueError(f"start {start.shape} and end {end.shape} must have the same shape")
     T = _durations(T, start.shape[0])
-    p0, v0, a0 = start[:, 0], start[:, 1], start[:, 2]
-    p1, v1, a1 = end[:, 0], end[:, 1], end[:, 2]
-    T2 = T * T
-    dp = p1 - (p0 + v0 * T + 0.5 * a0 * T2)
-    dvT = (v1 - (v0 + a0 * T)) * T
-    daT2 = (a1 - a0) * T2
     coef = np.empty((start.shape[0], 6))
-    coef[:, 0] = p0
-    coef[:, 1] = v0
-    coef[:, 2] = 0.5 * a0
-    coef[:, 3] = (10.0 * dp - 4.0 * dvT + 0.5 * daT2) / (T2 * T)
-    coef[:, 4] = (-15.0 * dp + 7.0 * dvT - daT2) / (T2 * T2)
-    coef[:, 5] = (6.0 * dp - 3.0 * dvT + 0.5 * daT2) / (T2 * T2 * T)
+    _quintic_rows(np.ascontiguousarray(start), np.ascontiguousarray(end), T, coef)
     return coef
 
 
@@ -134,15 +172,8 @@ def quartic(start, end_vel, end_acc, T) -> np.ndarray:
     v1 = _per_candidate(end_vel, k, "end_vel")
     a1 = _per_candidate(end_acc, k, "end_acc")
     T = _durations(T, k)
-    p0, v0, a0 = start[:, 0], start[:, 1], start[:, 2]
-    dv = v1 - (v0 + a0 * T)
-    daT = (a1 - a0) * T
-    coef = np.zeros((k, 6))
-    coef[:, 0] = p0
-    coef[:, 1] = v0
-    coef[:, 2] = 0.5 * a0
-    coef[:, 3] = (dv - daT / 3.0) / (T * T)
-    coef[:, 4] = (daT - 2.0 * dv) / (4.0 * T * T * T)
+    coef = np.empty((k, 6))
+    _quartic_rows(np.ascontiguousarray(start), v1, a1, T, coef)
     return coef
 
 
@@ -184,9 +215,7 @@ def jerk_cost(coef, T) -> np.ndarray:
     """∫₀ᵀ j(t)² dt for each candidate (K,), in closed form (see the module docstring)."""
     c = _coefficients(coef)
     T = _per_candidate(T, c.shape[0], "T")
-    c3, c4, c5 = c[:, 3], c[:, 4], c[:, 5]
-    return T * (36.0 * c3 * c3 + T * (144.0 * c3 * c4 + T * (192.0 * c4 * c4 + 240.0 * c3 * c5
-                + T * (720.0 * c4 * c5 + T * 720.0 * c5 * c5))))
+    return np.array([jerk_integral(c[k], T[k]) for k in range(c.shape[0])])
 
 
 # --- sampling and the Cartesian limit check (numba) -------------------------------------------
@@ -270,6 +299,36 @@ def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float,
         s[tick - 1] = _held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
         d[tick - 1] = _held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
     return s, d
+
+
+@njit(cache=True, error_model="numpy")
+def _held_rates(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float, T: float,
+                t: float) -> tuple[float, float]:
+    """Velocity and acceleration at t, holding the end velocity (and zero acceleration) past T."""
+    if t > T:
+        t = T
+        return c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))), 0.0
+    return (c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))),
+            2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5)))
+
+
+@njit(cache=True, error_model="numpy")
+def sample_states(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
+                  dt: float) -> np.ndarray:
+    """(n_ticks, 6) rows of s, ṡ, s̈, d, ḋ, d̈ at the ticks :func:`sample_candidate` samples
+    (positions by the very same code), for stitching the next plan onto this one."""
+    a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
+    b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
+    s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, T_s)
+    d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, T_d)
+    out = np.empty((n_ticks, 6))
+    for tick in range(1, n_ticks + 1):
+        t = tick * dt
+        out[tick - 1, 0] = _held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
+        out[tick - 1, 1], out[tick - 1, 2] = _held_rates(a0, a1, a2, a3, a4, a5, T_s, t)
+        out[tick - 1, 3] = _held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+        out[tick - 1, 4], out[tick - 1, 5] = _held_rates(b0, b1, b2, b3, b4, b5, T_d, t)
+    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -386,34 +445,42 @@ def smoothed_accel_jerk(xy_history_long, candidate_xy, dt: float, *, accel_windo
     cand = np.asarray(candidate_xy, dtype=np.float64).reshape(-1, 2)
     w = max(int(round(accel_window / dt)), 1)
     big_w = max(int(round(jerk_window / dt)), 1)
-    tau = w * dt
-    p = np.vstack([hist, cand])
-    n_total, first = len(p), len(hist)  # index of the candidate's first point in p
+    p = np.ascontiguousarray(np.vstack([hist, cand]))
     if not np.all(np.isfinite(p)):
         return math.inf, math.inf
+    return _smoothed_kernel(p, len(hist), w, big_w, dt)
 
-    # Arrays below are indexed by tick, offset by the first tick at which they are defined:
-    # V̄ from i = w, A from i = 2w, Ā from i = 2w + W − 1, J from i = 2w + 2W − 1.
-    step = np.hypot(*np.diff(p, axis=0).T)                  # |Pᵢ − Pᵢ₋₁|, i = 1 …
-    path = np.concatenate([[0.0], np.cumsum(step)])         # path length from P₀ to Pᵢ
-    v_bar = (path[w:] - path[:-w]) / tau                    # i = w …
-    chord = p[w:] - p[:-w]                                  # Pᵢ − P_{i−w}, i = w …
-    a_tan = (v_bar[w:] - v_bar[:-w]) / tau                  # i = 2w …
-    before, after = chord[:-w], chord[w:]
-    turn = np.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0],
-                      (before * after).sum(axis=1))         # i = 2w …
-    a_norm = v_bar[w:] * turn / tau
-    accel = np.hypot(a_tan, a_norm)                         # i = 2w …
-    csum = np.concatenate([[0.0], np.cumsum(accel)])
-    a_mean = (csum[big_w:] - csum[:-big_w]) / big_w         # i = 2w + W − 1 …
-    jerk = np.abs(a_mean[big_w:] - a_mean[:-big_w]) / (big_w * dt)  # i = 2w + 2W − 1 …
 
-    def worst(x: np.ndarray, defined_from: int) -> float:
-        tail = x[max(first - defined_from, 0):]
-        return float(tail.max()) if tail.size else 0.0
-
-    return worst(accel, 2 * w), worst(jerk, 2 * w + 2 * big_w - 1)
+@njit(cache=True, error_model="numpy")
+def _smoothed_kernel(p: np.ndarray, first: int, w: int, big_w: int, dt: float) -> tuple[float, float]:
+    """The formulas of :func:`smoothed_accel_jerk` on the joined points p; ticks >= first count."""
+    n = p.shape[0]
+    tau = w * dt
+    path = np.zeros(n)  # path length from P₀ to Pᵢ
+    for i in range(1, n):
+        path[i] = path[i - 1] + math.hypot(p[i, 0] - p[i - 1, 0], p[i, 1] - p[i - 1, 1])
+    accel = np.zeros(n)  # Aᵢ, defined from i = 2w
+    for i in range(2 * w, n):
+        v_now = (path[i] - path[i - w]) / tau
+        v_before = (path[i - w] - path[i - 2 * w]) / tau
+        bx, by = p[i - w, 0] - p[i - 2 * w, 0], p[i - w, 1] - p[i - 2 * w, 1]
+        ax, ay = p[i, 0] - p[i - w, 0], p[i, 1] - p[i - w, 1]
+        turn = math.atan2(bx * ay - by * ax, bx * ax + by * ay)
+        accel[i] = math.hypot((v_now - v_before) / tau, v_now * turn / tau)
+    worst_accel = 0.0
+    for i in range(max(first, 2 * w), n):
+        worst_accel = max(worst_accel, accel[i])
+    csum = np.zeros(n + 1)
+    for i in range(n):
+        csum[i + 1] = csum[i] + accel[i]
+    worst_jerk = 0.0
+    start = 2 * w + 2 * big_w - 1
+    for i in range(max(first, start), n):
+        mean_now = (csum[i + 1] - csum[i + 1 - big_w]) / big_w       # Āᵢ over ticks i−W+1 … i
+        mean_before = (csum[i + 1 - big_w] - csum[i + 1 - 2 * big_w]) / big_w
+        worst_jerk = max(worst_jerk, abs(mean_now - mean_before) / (big_w * dt))
+    return worst_accel, worst_jerk
 
 
 __all__: Sequence[str] = ("quintic", "quartic", "evaluate", "jerk_cost", "check_candidates",
-                          "sample_candidate", "smoothed_accel_jerk", "road_arrays")
+                          "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_arrays")

@@ -11,17 +11,21 @@ import numpy as np
 
 
 class TopDownRenderer:
-    """Draws frames of ``view`` metres around the ego."""
+    """Draws frames from ``behind`` to ``ahead`` metres around the ego."""
 
-    def __init__(self, road, config: dict, view: float = 120.0, size_px: int = 480) -> None:
+    def __init__(self, road, config: dict, behind: float = 30.0, ahead: float = 70.0,
+                 half_width: float = 22.0, height_px: int = 600) -> None:
         from matplotlib.figure import Figure
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         self.road = road
-        self.view = view
+        self.behind, self.ahead, self.half_width = behind, ahead, half_width
+        self.view = behind + ahead
         self.v_limit = float(config["road"]["speed_limit_mph"]) * 0.44704
-        self.fig = Figure(figsize=(size_px / 80, size_px / 80), dpi=80)
+        width_px = int(round(height_px * 2 * half_width / (behind + ahead) / 8)) * 8
+        self.fig = Figure(figsize=(width_px / 80, height_px / 80), dpi=80)
         self.canvas = FigureCanvasAgg(self.fig)
+        self.fig.patch.set_facecolor("#5d7a4a")  # verge
         self.ax = self.fig.add_axes([0, 0, 1, 1])
         self._window = None
 
@@ -43,9 +47,11 @@ class TopDownRenderer:
         """A frame from poses: ``ego`` (x, y, yaw, s, length, width), ``others`` arrays."""
         ax, road = self.ax, self.road
         ax.clear()
-        ax.set_facecolor("#3a3a3a")
         cx, cy, heading = ego["x"], ego["y"], ego["yaw"]
         s = ego["s"] + np.linspace(-self.view, self.view, 200)
+        inner = self._to_view(*road.to_xy(s, 0.0), cx, cy, heading)
+        outer = self._to_view(*road.to_xy(s[::-1], road.width), cx, cy, heading)
+        ax.fill(np.concatenate([inner[0], outer[0]]), np.concatenate([inner[1], outer[1]]), color="#3a3a3a", lw=0)
         for d, style, colour in ((0.0, "-", "#f2c200"), (road.width, "-", "white")):
             ax.plot(*self._to_view(*road.to_xy(s, d), cx, cy, heading), style, color=colour, lw=2)
         for lane in range(1, road.lanes):
@@ -60,9 +66,8 @@ class TopDownRenderer:
             ax.fill(bx, by, color="#4a90d9", ec="white", lw=0.5)
         bx, by = self._box(cx, cy, heading, ego["length"], ego["width"], cx, cy, heading)
         ax.fill(bx, by, color="#3ddc84", ec="white", lw=0.8)
-        half = 0.5 * self.view
-        ax.set_xlim(-half, half)
-        ax.set_ylim(-0.4 * self.view, 0.6 * self.view)
+        ax.set_xlim(-self.half_width, self.half_width)
+        ax.set_ylim(-self.behind, self.ahead)
         ax.set_aspect("equal")
         ax.set_axis_off()
         if text:

@@ -219,8 +219,9 @@ class World:
         """The remaining committed points as an (n, 4) array of x, y, s, d."""
         return self._path[int(self._next[0]):]
 
-    def commit(self, s: np.ndarray, d: np.ndarray, keep: int | None = None) -> None:
-        """Keep the next ``keep`` committed points (all if None) and append the points (s, d)."""
+    def commit(self, s: np.ndarray, d: np.ndarray, keep: int | None = None, xy: np.ndarray | None = None) -> None:
+        """Keep the next ``keep`` committed points (all if None) and append the points (s, d)
+        (whose map points ``xy`` (n, 2) the caller may pass if it has them already)."""
         s = np.asarray(s, dtype=np.float64)
         d = np.asarray(d, dtype=np.float64)
         if s.shape != d.shape or s.ndim != 1:
@@ -228,7 +229,7 @@ class World:
         if not (np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
             raise ValueError("committed points must be finite")
         kept = self.pending() if keep is None else self.pending()[:max(int(keep), 0)]
-        x, y = self.road.to_xy(s, d)
+        x, y = self.road.to_xy(s, d) if xy is None else (xy[:, 0], xy[:, 1])
         self._path = np.ascontiguousarray(np.vstack([kept, np.column_stack([x, y, self.road.wrap(s), d])]))
         self._next[0] = 0
 
