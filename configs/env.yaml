@@ -37,6 +37,7 @@ limits:
   max_jerk: 50.0          # m/s^3, per tick
   smoothed_accel: 10.0    # m/s^2, the simulator's 0.2 s smoothed acceleration
   smoothed_jerk: 10.0     # m/s^3, from 1 s averages of that
+  follower_hard_brake: 4.0  # m/s^2: a follower braking harder because of the ego is counted (not a limit)
 
 executor:                 # the JMT trajectory executor shared by every agent
   replan_period: 0.5      # s between replans inside a decision period (to keep following the leader)

@@ -115,7 +115,7 @@ def env_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     limits = cfg["limits"]
     require(0 <= limits["road_d_min"] < limits["road_d_max"] <= road["lanes"] * road["lane_width"],
             "limits.road_d_min", "must satisfy 0 <= road_d_min < road_d_max <= road width")
-    for key in ("straddle_time", "max_accel", "max_jerk", "smoothed_accel", "smoothed_jerk"):
+    for key in ("straddle_time", "max_accel", "max_jerk", "smoothed_accel", "smoothed_jerk", "follower_hard_brake"):
         require(limits[key] > 0, f"limits.{key}", f"must be > 0, got {limits[key]!r}")
     obs = cfg["observation"]
     require(obs["type"] in ("scene", "kinematics"), "observation.type",

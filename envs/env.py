@@ -74,7 +74,8 @@ class HighwayLoopEnv(gym.Env):
         self._lap_done = False
         info = self._info(Behaviour.ACC, outcome, scene, {"max_accel": 0.0, "max_jerk": 0.0,
                                                            "min_ttc": None, "min_tiv": None,
-                                                           "collision": False, "off_road": False})
+                                                           "collision": False, "off_road": False,
+                                                           "follower_hard_brakes": 0})
         if self.config["record_trace"]:
             self.world.take_trace()  # nothing driven yet
         return self._observe(scene), info
@@ -89,7 +90,7 @@ class HighwayLoopEnv(gym.Env):
         progress0 = world.progress
         lane_changes0 = executor.lane_change is not None
         stats = {"max_accel": 0.0, "max_jerk": 0.0, "min_ttc": None, "min_tiv": None,
-                 "collision": False, "off_road": False}
+                 "collision": False, "off_road": False, "follower_hard_brakes": 0}
         overridden, reasons = outcome.overridden, [outcome.reason] if outcome.reason else []
         goal_distance = self.config["laps"] * self.road.length
         done = 0
@@ -104,6 +105,7 @@ class HighwayLoopEnv(gym.Env):
             stats["max_jerk"] = max(stats["max_jerk"], world.max_jerk_seen)
             stats["collision"] |= events.collision
             stats["off_road"] |= events.off_road
+            stats["follower_hard_brakes"] += events.follower_hard_brakes
             if events.collision or events.off_road or world.progress >= goal_distance:
                 break
             if done < self.decision_ticks and executor.wants_replan(events):
@@ -218,6 +220,7 @@ class HighwayLoopEnv(gym.Env):
             "max_jerk": float(stats["max_jerk"]),
             "min_ttc": stats["min_ttc"],
             "min_tiv": stats["min_tiv"],
+            "follower_hard_brakes": int(stats["follower_hard_brakes"]),
             "in_manoeuvre": self.executor.in_manoeuvre,
             "latency_ticks": int(self.config["latency_ticks"]),
             "reuse_time": float(self.config["latency_ticks"] * self.dt),  # s until a new trajectory can start

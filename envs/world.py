@@ -23,7 +23,7 @@ from envs.traffic import Traffic, _lateral_rate, _tick, resolve_traffic_config
 # layout of the ego state vector the kernel updates in place
 X, Y, YAW, S, D, SPEED, TIME, PROGRESS, DISTANCE, STRADDLE, ACCEL, JERK, MAX_ACCEL, MAX_JERK = range(14)
 # layout of the per-call event counters
-EV_TICKS, EV_COLLISION, EV_OFF_ROAD, EV_STRADDLE, EV_LANE_CHANGES, EV_TRIGGER = range(6)
+EV_TICKS, EV_COLLISION, EV_OFF_ROAD, EV_STRADDLE, EV_LANE_CHANGES, EV_TRIGGER, EV_HARD_BRAKE = range(7)
 
 
 @njit(cache=True)
@@ -38,7 +38,7 @@ def _pose(cx, cy, step, s, d):
 
 @njit(cache=True, error_model="numpy")
 def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_max, straddle_limit,
-             lane_lines, history, path, next_index, events, watch_lane, watch_range, brake_trigger,
+             lane_lines, history, path, next_index, events, watch_lane, watch_range, brake_trigger, hard_brake,
              cx, cy, step, loop_length,
              lane_width, lane_d, lane_total, kappa_nodes, theta_nodes, grid_step, params,
              ts, tv, tlength, v0, headway, s0, a_max, b_comf, td, ta, lane, lane_from, changing,
@@ -96,12 +96,15 @@ def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_
 
         hit = False
         triggered = False
+        follower, follower_ds = -1, -1e9
         for c in range(n_cars):
             ds = ts[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
             if ds > half_loop:
                 ds -= loop_length
             elif ds < -half_loop:
                 ds += loop_length
+            if ds < 0.0 and ds > follower_ds and abs(td[c] - d) < 0.5 * (twidth[c] + ego_width):
+                follower, follower_ds = c, ds  # the car right behind the ego, in its path
             if abs(ds) < 12.0 and not hit:
                 px, py, heading = _pose(cx, cy, step, ts[c], td[c])
                 yaw = heading - math.atan2(d_dot[c], tv[c])
@@ -121,6 +124,8 @@ def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_
         events[EV_OFF_ROAD] += off_road
         events[EV_STRADDLE] += ego[STRADDLE] > straddle_limit + 1e-9
         events[EV_TRIGGER] += triggered
+        if follower >= 0 and ta[follower] < -hard_brake:
+            events[EV_HARD_BRAKE] += 1  # the ego made its follower brake hard
         if record:
             r = events[EV_TICKS] - 1
             tr_ego[r, 0], tr_ego[r, 1], tr_ego[r, 2] = ego[TIME], x, y
@@ -143,6 +148,7 @@ class TickEvents:
     off_road: bool = False
     straddle_exceeded: bool = False
     triggered: bool = False    # a car near the ego began a lane change into the watched lane
+    follower_hard_brakes: int = 0  # ticks at which the ego's follower braked harder than limits.follower_hard_brake
 
 
 def _ego_property(index: int, doc: str) -> property:
@@ -182,6 +188,7 @@ class World:
         self.ego_width = float(ego["width"])
         self.d_min, self.d_max = float(limits["road_d_min"]), float(limits["road_d_max"])
         self.straddle_limit = float(limits["straddle_time"])
+        self.hard_brake = float(limits["follower_hard_brake"])
         self.lane_lines = road.lane_width * np.arange(1, road.lanes, dtype=np.float64)
 
         self.traffic_config = resolve_traffic_config(config["traffic"], config["vehicles_count"],
@@ -249,7 +256,7 @@ class World:
                                "points ahead of the world before each tick")
         n_ticks = min(int(n_ticks), self.remaining)
         tr = self.traffic
-        events = np.zeros(6, dtype=np.int64)
+        events = np.zeros(7, dtype=np.int64)
         self._ego[MAX_ACCEL] = self._ego[MAX_JERK] = 0.0
         if self.recording:
             tr_ego, tr_others = np.empty((n_ticks, 7)), np.empty((5, n_ticks, tr.count))
@@ -257,7 +264,7 @@ class World:
             tr_ego, tr_others = np.empty((0, 7)), np.empty((5, 0, tr.count))
         _advance(n_ticks, watch_lane >= 0, self.dt, self._ego, self.ego_length, self.ego_width,
                  self.d_min, self.d_max, self.straddle_limit, self.lane_lines, self._history,
-                 self._path, self._next, events, int(watch_lane), float(watch_range), float(brake_trigger),
+                 self._path, self._next, events, int(watch_lane), float(watch_range), float(brake_trigger), self.hard_brake,
                  self.road._cx, self.road._cy, self.road.step, self.road.length,
                  *tr.kernel_arguments(), tr.width, self._d_dot,
                  tr._order, tr._lists, tr._counts, self.recording, tr_ego, tr_others)
@@ -267,7 +274,8 @@ class World:
         if self.recording:
             self._trace_chunks.append((tr_ego[:done], tr_others[:, :done]))
         return TickEvents(ticks=done, collision=bool(events[EV_COLLISION]), off_road=bool(events[EV_OFF_ROAD]),
-                          straddle_exceeded=bool(events[EV_STRADDLE]), triggered=bool(events[EV_TRIGGER]))
+                          straddle_exceeded=bool(events[EV_STRADDLE]), triggered=bool(events[EV_TRIGGER]),
+                          follower_hard_brakes=int(events[EV_HARD_BRAKE]))
 
     def tick(self) -> TickEvents:
         """Move the ego to its next committed point and the traffic by one tick."""

@@ -105,6 +105,8 @@ def _drive(args: argparse.Namespace) -> int:
         ("mean speed", f"{result.mean_speed_mph:.2f} mph"),
         ("max speed", f"{result.max_speed_mph:.2f} mph"),
         ("lane changes", str(result.lane_changes)),
+        ("overtakes (net)", str(result.overtakes)),
+        ("follower braking > 4 m/s^2", f"{result.follower_hard_brakes} ticks"),
         ("safety-filter overrides", str(result.overrides)),
         ("collisions", str(result.collisions)),
         ("limit violations", str(result.limit_violations)),

@@ -33,6 +33,8 @@ class EpisodeResult:
     mean_speed_mph: float
     lap_time: float | None     # s, when the laps were complete
     lane_changes: int
+    overtakes: int             # cars the ego passed (net of those that passed it)
+    follower_hard_brakes: int  # ticks at which the ego made its follower brake harder than 4 m/s²
     overrides: int
     collisions: int            # ticks overlapping another car (judged from the trace)
     limit_violations: int      # ticks over a per-tick or smoothed limit
@@ -64,6 +66,20 @@ def _min(a: float | None, b: float | None) -> float | None:
     return min(a, b)
 
 
+def _passes(trace: dict, loop_length: float, near: float = 50.0) -> int:
+    """Cars the ego passed during one step, net of the cars that passed it."""
+    if len(trace["s"]) < 2:
+        return 0
+    half = 0.5 * loop_length
+
+    def ahead(k: int) -> np.ndarray:
+        return np.mod(trace["others"]["s"][k] - trace["s"][k] + half, loop_length) - half
+
+    before, after = ahead(0), ahead(-1)
+    close = np.abs(before) < near
+    return int(np.sum(close & (before > 0) & (after <= 0)) - np.sum(close & (before <= 0) & (after > 0)))
+
+
 def run_episode(agent, seed: int, config: dict | None = None, *,
                 on_step: Callable[[gym.Env, dict], None] | None = None, env: gym.Env | None = None) -> EpisodeResult:
     """Drive one episode of HighwayLoop-v0 with ``agent`` and judge it from its trace."""
@@ -76,7 +92,8 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     judge = StreamJudge(**limits_from_config(base.config))
-    lane_changes = overrides = steps = 0
+    lane_changes = overrides = steps = overtakes = hard_brakes = 0
+    loop = base.road.length
     was_changing = False
     min_ttc = min_tiv = None
     lap_time = None
@@ -87,6 +104,8 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         steps += 1
         judge.feed(info)
         overrides += info["overridden"]
+        hard_brakes += info["follower_hard_brakes"]
+        overtakes += _passes(info["trace"], loop)
         changing = info["in_manoeuvre"]
         lane_changes += changing and not was_changing
         was_changing = changing
@@ -104,7 +123,8 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         traffic=str(base.config["traffic"]), laps_completed=int(info["laps"]),
         lap_complete=bool(info["lap_complete"]), distance=float(info["distance"]), time=float(info["time"]),
         mean_speed_mph=float(info["distance"] / max(info["time"], 1e-9) / MPH), lap_time=lap_time,
-        lane_changes=int(lane_changes), overrides=int(overrides), collisions=int(verdict.collisions),
+        lane_changes=int(lane_changes), overtakes=int(overtakes), follower_hard_brakes=int(hard_brakes),
+        overrides=int(overrides), collisions=int(verdict.collisions),
         limit_violations=int(verdict.speed_violations + verdict.accel_violations + verdict.jerk_violations
                              + verdict.smoothed_accel_violations + verdict.smoothed_jerk_violations),
         off_road=int(verdict.off_road), longest_straddle=float(verdict.longest_straddle),
