@@ -1,0 +1,141 @@
+"""The world tick: the ego visits every committed point, and the books (collisions, road, lines)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.config import env_config
+from envs.world import World
+
+DT = 0.02
+
+
+def make_world(road, seed=0, **overrides):
+    cfg = env_config({"vehicles_count": 0, **overrides})
+    return World(road, cfg, np.random.default_rng(seed))
+
+
+def lane_path(world, speed, ticks, d=None):
+    s = world.s + speed * DT * np.arange(1, ticks + 1)
+    return s, np.full(ticks, world.d if d is None else d)
+
+
+def test_the_ego_visits_every_committed_point(road):
+    world = make_world(road)
+    s, d = lane_path(world, 15.0, 100)
+    d = d + 0.5 * np.sin(np.linspace(0, 3, 100))
+    world.commit(s, d)
+    x, y = road.to_xy(s, d)
+    for k in range(100):
+        world.tick()
+        assert (world.x, world.y) == (x[k], y[k])
+    assert world.ticks == 100 and world.time == pytest.approx(2.0)
+    assert world.remaining == 0
+    with pytest.raises(RuntimeError, match="no committed points"):
+        world.tick()
+
+
+def test_speed_progress_and_distance_are_measured_on_the_points(road):
+    world = make_world(road)
+    world.commit(*lane_path(world, 20.0, 250))
+    events = world.advance(250)
+    assert events.ticks == 250
+    assert world.progress == pytest.approx(20.0 * 5.0, rel=1e-9)
+    # lane 1 is longer than the reference line in left-hand curves: distance ≈ ṡ·(1 + κd)·t
+    assert world.distance == pytest.approx(100.0, rel=0.07)
+    assert world.speed == pytest.approx(world.distance / 5.0, rel=0.07)
+    assert world.accel < 1.0 and world.jerk < 1.0
+
+
+def test_commit_keeps_the_requested_points(road):
+    world = make_world(road)
+    s, d = lane_path(world, 10.0, 50)
+    world.commit(s, d)
+    world.advance(10)
+    world.commit(s[20:40] + 0.1, d[20:40], keep=5)
+    pending = world.pending()
+    assert len(pending) == 25
+    assert np.allclose(pending[:5, 2], road.wrap(s[10:15]))
+    assert np.allclose(pending[5:, 2], road.wrap(s[20:40] + 0.1))
+
+
+def test_collision_with_an_oriented_rectangle(road):
+    world = make_world(road, vehicles_count=1, traffic="light")
+    tr = world.traffic
+    world.commit(*lane_path(world, 0.0, 10))
+    # a car parked right in front, overlapping by 10 cm
+    tr.s[0] = world.s + 0.5 * (tr.length[0] + world.ego_length) - 0.1
+    tr.d[0] = world.d
+    tr.v[0] = 0.0
+    assert world.tick().collision
+    # the same car 20 cm clear of the bumper: no collision
+    world = make_world(road, vehicles_count=1, traffic="light")
+    tr = world.traffic
+    world.commit(*lane_path(world, 0.0, 10))
+    tr.s[0] = world.s + 0.5 * (tr.length[0] + world.ego_length) + 0.2
+    tr.d[0], tr.v[0] = world.d, 0.0
+    assert not world.tick().collision
+    # side by side in the next lane, 0.1 m apart laterally: no collision; overlapping: collision
+    for lateral_gap, hit in ((0.1, False), (-0.1, True)):
+        world = make_world(road, vehicles_count=1, traffic="light")
+        tr = world.traffic
+        world.commit(*lane_path(world, 0.0, 10))
+        tr.s[0], tr.v[0] = world.s, 0.0
+        tr.d[0] = world.d + 0.5 * (tr.width[0] + world.ego_width) + lateral_gap
+        assert world.tick().collision is hit
+
+
+def test_leaving_the_road_is_reported(road):
+    world = make_world(road)
+    world.commit(*lane_path(world, 5.0, 5, d=0.7))
+    assert world.tick().off_road
+    world = make_world(road)
+    world.commit(*lane_path(world, 5.0, 5, d=11.3))
+    assert world.tick().off_road
+    world = make_world(road)
+    world.commit(*lane_path(world, 5.0, 5, d=0.9))
+    assert not world.tick().off_road
+
+
+def test_straddling_a_lane_line_for_more_than_3_s(road):
+    world = make_world(road)
+    world.commit(*lane_path(world, 10.0, 200, d=4.0))  # right on the line between lanes 0 and 1
+    first = world.advance(150)  # 3.0 s: still allowed
+    assert not first.straddle_exceeded and world.straddle_time == pytest.approx(3.0)
+    assert world.advance(1).straddle_exceeded
+    # back in a lane: the clock restarts
+    world.commit(*lane_path(world, 10.0, 10, d=6.0), keep=0)
+    world.tick()
+    assert world.straddle_time == 0.0
+
+
+def test_same_seed_same_world_bit_for_bit(road):
+    def run(seed):
+        world = make_world(road, seed=seed, vehicles_count=None, traffic="heavy")
+        world.commit(*lane_path(world, 18.0, 600))
+        world.advance(600)
+        tr = world.traffic
+        return np.concatenate([tr.s, tr.d, tr.v]), tr.lane_change_count
+
+    a, changes_a = run(4)
+    b, changes_b = run(4)
+    c, _ = run(5)
+    assert np.array_equal(a, b) and changes_a == changes_b
+    assert not np.array_equal(a, c)
+
+
+def test_trace_holds_every_tick_in_float64(road):
+    world = make_world(road, vehicles_count=7, traffic="light", record_trace=True)
+    world.commit(*lane_path(world, 12.0, 60))
+    world.advance(25)
+    world.advance(25)
+    trace = world.take_trace()
+    assert trace["x"].shape == (50,) and trace["x"].dtype == np.float64
+    assert trace["others"]["x"].shape == (50, 7) and trace["others"]["s"].dtype == np.float64
+    assert np.allclose(np.diff(trace["t"]), DT)
+    x, y = road.to_xy(trace["s"], trace["d"])
+    assert np.allclose(x, trace["x"]) and np.allclose(y, trace["y"])
+    ox, oy = road.to_xy(trace["others"]["s"], trace["others"]["d"])
+    assert np.allclose(ox, trace["others"]["x"]) and np.allclose(oy, trace["others"]["y"])
+    assert world.take_trace()["x"].shape == (0,)
