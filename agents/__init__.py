@@ -7,7 +7,8 @@ from agents.baselines import IdmAgent, RandomAgent
 from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
 
-_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "mobil": MobilAgent, "random": RandomAgent}
+from agents.ppo import PpoAgent  # noqa: E402  (light: SB3 and torch load with a model)
+_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
 
 
 def available() -> list[str]:

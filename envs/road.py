@@ -223,6 +223,15 @@ class Road:
 
     def frame(self, s, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, heading of the reference line, curvature of the reference line) at (s, d)."""
+        if isinstance(s, np.ndarray) and isinstance(d, np.ndarray) and s.shape == d.shape and s.ndim == 1 \
+                and s.dtype == np.float64 and d.dtype == np.float64:
+            out = [np.empty(s.size) for _ in range(4)]  # the common case on the hot path
+            frame_kernel(self._cx, self._cy, self.step, np.ascontiguousarray(s), np.ascontiguousarray(d), *out)
+            return tuple(out)
+        if isinstance(s, (float, int)) and isinstance(d, (float, int)):
+            out = [np.empty(1) for _ in range(4)]
+            frame_kernel(self._cx, self._cy, self.step, np.array([float(s)]), np.array([float(d)]), *out)
+            return tuple(float(o[0]) for o in out)
         s_arr, d_arr = np.broadcast_arrays(np.asarray(s, dtype=np.float64),
                                            np.asarray(d, dtype=np.float64))
         shape = s_arr.shape
@@ -271,6 +280,8 @@ class Road:
 
     def lane_of(self, d) -> np.ndarray:
         """Index of the lane that contains offset d (clipped to the road's lanes)."""
+        if isinstance(d, float):
+            return min(max(int(d // self.lane_width), 0), self.lanes - 1)
         return np.clip(np.floor(np.asarray(d) / self.lane_width), 0, self.lanes - 1).astype(np.int64)
 
     def lane_length(self, lane: int, samples_per_m: float = 4.0) -> float:

@@ -1,0 +1,111 @@
+"""The ``ppo`` driver: a policy trained by ``highway-loop train`` (SB3 PPO or sb3-contrib
+MaskablePPO), loaded from its ``.zip``.
+
+``agents.make("ppo", path="runs/a/best.zip")`` finds out which of the two algorithms saved the
+file; a MaskablePPO policy is given the env's ``info["action_mask"]`` at every decision. Actions
+are the policy's most likely behaviour (``deterministic=True``) unless asked otherwise. The torch
+and SB3 imports happen when a model is loaded, so ``import agents`` stays light.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from typing import Any
+
+import numpy as np
+
+from envs.behaviour import Behaviour
+
+ALGORITHMS = ("ppo", "maskable_ppo")
+
+
+def saved_algorithm(path: str) -> str:
+    """``"ppo"`` or ``"maskable_ppo"``: which algorithm saved the SB3 ``.zip`` at ``path``.
+
+    ValueError (naming the file) when it is missing, not a zip, or not an SB3 model.
+    """
+    if not os.path.isfile(path):
+        raise ValueError(f"ppo: model file {path!r} does not exist")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data").decode("utf-8"))
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError) as err:
+        raise ValueError(f"ppo: {path!r} is not a stable-baselines3 model .zip ({err})") from None
+    policy = data.get("policy_class")
+    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    if not module:
+        raise ValueError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
+    return "maskable_ppo" if "maskable" in module else "ppo"
+
+
+def _resolve(path: str) -> str:
+    path = os.fspath(path)
+    if not os.path.isfile(path) and os.path.isfile(path + ".zip"):
+        return path + ".zip"
+    return path
+
+
+class PpoAgent:
+    """Drives with a saved PPO / MaskablePPO policy.
+
+    ``path``: the model ``.zip``; or ``model``: an SB3 model in memory (used by the trainer's
+    periodic evaluation). ``algo``: when given (``"ppo"`` or ``"maskable_ppo"``), the file must
+    hold that algorithm's model.
+    """
+
+    def __init__(self, path: str | None = None, *, model: Any = None, algo: str | None = None,
+                 deterministic: bool = True, device: str = "cpu") -> None:
+        if (path is None) == (model is None):
+            raise ValueError("ppo: give the model file, agents.make('ppo', path='runs/NAME/best.zip')")
+        if algo is not None and algo not in ALGORITHMS:
+            raise ValueError(f"ppo: algo must be one of {', '.join(ALGORITHMS)}, got {algo!r}")
+        self.deterministic = bool(deterministic)
+        if model is not None:
+            self.model = model
+            self.algo = "maskable_ppo" if type(model).__name__ == "MaskablePPO" else "ppo"
+            self.path = None
+        else:
+            self.path = _resolve(path)
+            found = saved_algorithm(self.path)
+            if algo is not None and algo != found:
+                raise ValueError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one")
+            self.algo = found
+            self.model = self._load(self.path, found, device)
+        self.name = self.algo
+        self._shape = tuple(self.model.observation_space.shape)
+        n = getattr(self.model.action_space, "n", None)
+        if n != len(Behaviour):
+            raise ValueError(f"{self.name}: the model's action space is {self.model.action_space}, "
+                             f"not Discrete({len(Behaviour)}) of HighwayLoop-v0")
+
+    @staticmethod
+    def _load(path: str, algo: str, device: str):
+        if algo == "maskable_ppo":
+            from sb3_contrib import MaskablePPO as cls
+        else:
+            from stable_baselines3 import PPO as cls
+        # schedules are not needed to act; replacing them avoids unpickling closures
+        custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
+        try:
+            return cls.load(path, device=device, custom_objects=custom)
+        except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"
+            raise ValueError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
+
+    def reset(self, seed: int | None = None) -> None:
+        if not self.deterministic and seed is not None:
+            self.model.set_random_seed(int(seed))
+
+    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
+        obs = np.asarray(obs)
+        if obs.shape != self._shape:
+            raise ValueError(f"{self.name}: the model expects observations of shape {self._shape}, got "
+                             f"{obs.shape}; evaluate it with the observation config it was trained on")
+        if self.algo == "maskable_ppo":
+            mask = info.get("action_mask")
+            action, _ = self.model.predict(obs, deterministic=self.deterministic,
+                                           action_masks=None if mask is None else np.asarray(mask, bool))
+        else:
+            action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        return Behaviour(int(np.asarray(action).reshape(-1)[0]))
