@@ -133,7 +133,7 @@ def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_
             for c in range(n_cars):
                 px, py, heading = _pose(cx, cy, step, ts[c], td[c])
                 tr_others[0, r, c], tr_others[1, r, c] = px, py
-                tr_others[2, r, c] = heading - math.atan2(d_dot[c], tv[c])
+                tr_others[2, r, c] = heading - math.atan2(d_dot[c], tv[c]) if d_dot[c] != 0.0 else heading
                 tr_others[3, r, c], tr_others[4, r, c] = ts[c], td[c]
         if hit or off_road or (stop_on_trigger and triggered):
             break

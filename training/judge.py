@@ -14,7 +14,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from envs.geometry import boxes_overlap
+from numba import njit
+
+from envs.geometry import _overlap
 
 MPH = 0.44704
 
@@ -61,26 +63,31 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return (c[n:] - c[:-n]) / n
 
 
+@njit(cache=True)
+def _overlapping_ticks(x, y, yaw, length, width, ox, oy, oyaw, ol, ow) -> int:
+    count = 0
+    for k in range(x.shape[0]):
+        for c in range(ox.shape[1]):
+            if _overlap(x[k], y[k], yaw[k], length, width, ox[k, c], oy[k, c], oyaw[k, c], ol[c], ow[c], 0.0):
+                count += 1
+                break
+    return count
+
+
 def count_collisions(trace: dict, vehicle_size: tuple[float, float],
                      others_size: tuple[np.ndarray, np.ndarray] | None = None) -> int:
     """Ticks at which the ego's rectangle overlaps any other car's."""
     others = trace["others"]
-    x, y, yaw = (np.asarray(trace[k], float) for k in ("x", "y", "yaw"))
-    ox, oy, oyaw = (np.asarray(others[k], float) for k in ("x", "y", "yaw"))
+    x, y, yaw = (np.ascontiguousarray(trace[k], dtype=float) for k in ("x", "y", "yaw"))
+    ox, oy, oyaw = (np.ascontiguousarray(others[k], dtype=float) for k in ("x", "y", "yaw"))
     if ox.size == 0:
         return 0
     if others_size is None:
-        ol = np.full(ox.shape[1], vehicle_size[0])
-        ow = np.full(ox.shape[1], vehicle_size[1])
+        ol = np.full(ox.shape[1], float(vehicle_size[0]))
+        ow = np.full(ox.shape[1], float(vehicle_size[1]))
     else:
-        ol, ow = (np.asarray(a, float) for a in others_size)
-    collisions = 0
-    for k in range(len(x)):
-        near = np.flatnonzero(np.hypot(ox[k] - x[k], oy[k] - y[k]) < 15.0)
-        if near.size and boxes_overlap(x[k], y[k], yaw[k], vehicle_size[0], vehicle_size[1],
-                                       ox[k, near], oy[k, near], oyaw[k, near], ol[near], ow[near], 0.0).any():
-            collisions += 1
-    return collisions
+        ol, ow = (np.ascontiguousarray(a, dtype=float) for a in others_size)
+    return int(_overlapping_ticks(x, y, yaw, float(vehicle_size[0]), float(vehicle_size[1]), ox, oy, oyaw, ol, ow))
 
 
 class StreamJudge:
