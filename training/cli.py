@@ -1,8 +1,10 @@
-"""The ``highway-loop`` command line: drive a lap (and, as they land, train and evaluate).
+"""The ``highway-loop`` command line: drive a lap, train a policy, evaluate drivers.
 
 ``highway-loop drive --agent idm --seed 0 --traffic medium`` drives laps of the loop and prints
 what was measured on the executed trace: distance, time, mean speed, incidents, worst
-acceleration and jerk.
+acceleration and jerk. ``highway-loop train --algo ppo|maskable_ppo`` trains into a run folder
+(training/train.py); ``highway-loop evaluate --agents fsm idm ppo=runs/a/best.zip`` benchmarks
+drivers on paired seeds (training/evaluate.py).
 """
 
 from __future__ import annotations
@@ -54,7 +56,115 @@ def build_parser() -> argparse.ArgumentParser:
     drive.add_argument("--video", default=None, metavar="FILE.gif|FILE.mp4",
                        help="write a top-down video of the drive (5 frames per simulated second)")
     drive.set_defaults(func=_drive)
+    _add_train(sub)
+    _add_evaluate(sub)
     return parser
+
+
+def _add_train(sub) -> None:
+    from training.train import ALGOS
+
+    train = sub.add_parser(
+        "train", help="train PPO or MaskablePPO into a run folder",
+        description="Train SB3 PPO (or sb3-contrib MaskablePPO with the env's action masks) on "
+                    "HighwayLoop-v0. Defaults come from configs/ppo.yaml or configs/maskable_ppo.yaml; "
+                    "every key and value is checked before training starts. Ctrl-C saves what it has.")
+    train.add_argument("--algo", choices=list(ALGOS), default=None,
+                       help="the algorithm (default: the --config file's, else ppo)")
+    train.add_argument("--config", default=None, metavar="FILE",
+                       help="a training config in place of configs/<algo>.yaml (e.g. a run's config.yaml)")
+    train.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps to train for")
+    train.add_argument("--n-envs", type=_positive_int, default=None,
+                       help="parallel envs (SubprocVecEnv when > 1, DummyVecEnv when 1)")
+    train.add_argument("--seed", type=_count, default=None, help="seed of the policy and the training envs")
+    train.add_argument("--eval-freq", type=_count, default=None, help="timesteps between evaluations (0: none)")
+    train.add_argument("--eval-episodes", type=_positive_int, default=None, help="episodes per evaluation")
+    train.add_argument("--checkpoint-freq", type=_count, default=None, help="timesteps between checkpoints (0: none)")
+    train.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a hyper-parameter or training key, e.g. --set learning_rate=1e-4 "
+                            "--set policy_kwargs.net_arch=[64,64] (repeatable)")
+    train.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
+                       help="override an env config key, e.g. --env-config traffic=heavy, dotted for nested "
+                            "keys: observation.type=kinematics (repeatable)")
+    train.add_argument("--out", default=None, metavar="DIR", help="the run folder (default runs/ALGO-sSEED-TIME)")
+    train.add_argument("--overwrite", action="store_true", help="reuse a run folder that already holds files")
+    bar = train.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
+    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    train.set_defaults(func=_train)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from training.train import resolve_config, train
+
+    cfg = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
+                         training={"timesteps": args.timesteps, "n_envs": args.n_envs, "seed": args.seed,
+                                   "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
+                                   "checkpoint_freq": args.checkpoint_freq})
+    t = cfg["training"]
+    out = args.out or f"runs/{cfg['algo']}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
+    metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
+    best = metrics["best"]
+    print(f"{'interrupted; ' if metrics['interrupted'] else ''}{metrics['timesteps']} timesteps in "
+          f"{metrics['wall_time']:.1f} s ({metrics['steps_per_second']:.0f} steps/s without evaluation, "
+          f"{t['n_envs']} env{'s' if t['n_envs'] > 1 else ''})")
+    if best is not None:
+        print(f"best evaluation at {best['timesteps']} timesteps: {best['mean_speed_mph']:.2f} mph, "
+              f"{best['incidents']:.2f} incidents/episode, reward {best['reward']:.1f} "
+              f"({best['episodes']} episodes, seeds {t['eval_seed']}+)")
+    print(f"run folder: {out}/ (config.yaml, model.zip, best.zip, metrics.json, learning_curve.png)")
+    return 130 if metrics["interrupted"] else 0
+
+
+def _add_evaluate(sub) -> None:
+    from training.evaluate import load_benchmark, traffic_presets
+
+    bench = load_benchmark()
+    ev = sub.add_parser(
+        "evaluate", help="benchmark drivers on the same seeds and write tables and plots",
+        description="Drive every agent on episodes seeded seed+0, seed+1, ... (the same seeds for every agent), "
+                    "judge each from its executed trace, and write episodes.csv, summary.md, summary.json and "
+                    "plots to --out. Defaults from configs/benchmark.yaml.")
+    ev.add_argument("--agents", nargs="+", default=list(bench.get("agents", ["idm"])), metavar="AGENT",
+                    help="names from agents.available(), ppo=PATH.zip, maskable_ppo=PATH.zip; KIND:LABEL names "
+                         "the row; several models of one kind (or label) form one group with an IQM over runs "
+                         f"(default: {' '.join(bench.get('agents', ['idm']))})")
+    ev.add_argument("--episodes", type=_positive_int, default=int(bench.get("episodes", 10)),
+                    help="episodes per agent (per model)")
+    ev.add_argument("--traffic", choices=traffic_presets(), default=bench.get("traffic", "medium"),
+                    help="traffic preset")
+    ev.add_argument("--seed", type=_count, default=int(bench.get("seed", 0)),
+                    help="base seed: episode i uses seed + i for every agent")
+    ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode")
+    ev.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/eval-TIME)")
+    ev.add_argument("--jobs", type=_positive_int, default=bench.get("jobs"),
+                    help="episodes run in parallel (spawned processes; default: every core)")
+    ev.add_argument("--no-safety-filter", action="store_true", help="run the behaviours unvetted")
+    ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override an env config key, e.g. --env-config time_limit=60 (repeatable)")
+    ev.add_argument("--bootstrap-reps", type=_positive_int, default=int(bench.get("bootstrap_reps", 2000)),
+                    help="stratified-bootstrap replicates for the IQM intervals")
+    ev.add_argument("--no-plots", action="store_true", help="tables only")
+    bar = ev.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
+    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    ev.set_defaults(func=_evaluate)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import agents
+    from training.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
+
+    bench = load_benchmark()
+    specs = parse_agents(args.agents, agents.available())
+    env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
+                          env_sets=args.env_sets)
+    out = args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}"
+    data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
+                    confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
+                    bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
+                    plots=not args.no_plots)
+    return 130 if data["interrupted"] else 0
 
 
 def _drive(args: argparse.Namespace) -> int:

@@ -1,0 +1,171 @@
+"""Training: the run folder of PPO and MaskablePPO, reloading the policy, Ctrl-C, and the checks
+of the config that must fail before any training starts."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import agents
+import envs  # noqa: F401  (registers HighwayLoop-v0)
+from envs import Behaviour
+from training import cli
+from training.train import parse_value, resolve_config, train
+
+TINY = ["n_steps=64", "batch_size=32", "n_epochs=2", "policy_kwargs.net_arch=[16, 16]"]
+SHORT_ENV = ["time_limit=12"]
+
+
+def _tiny(algo: str, **training) -> dict:
+    base = {"timesteps": 192, "n_envs": 1, "eval_freq": 128, "eval_episodes": 1, "checkpoint_freq": 64}
+    return resolve_config(algo, sets=TINY, env_sets=SHORT_ENV, training={**base, **training})
+
+
+def _first_step():
+    env = gym.make("HighwayLoop-v0", config={"time_limit": 12.0})
+    obs, info = env.reset(seed=3)
+    env.close()
+    return obs, info
+
+
+def test_ppo_run_folder_is_complete_and_the_model_drives(tmp_path):
+    out = tmp_path / "run"
+    metrics = train(_tiny("ppo"), out, progress=False)
+    for name in ("config.yaml", "model.zip", "best.zip", "metrics.json", "learning_curve.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["model_128_steps.zip", "model_192_steps.zip",
+                                                                   "model_64_steps.zip"]
+    assert any((out / "tb").rglob("events.out.tfevents.*"))
+
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved == json.loads(json.dumps(metrics))
+    assert saved["timesteps"] == 192 and saved["interrupted"] is False
+    assert saved["wall_time"] > 0 and saved["steps_per_second"] > 0
+    assert saved["eval_seeds"] == [10000]
+    assert [h["timesteps"] for h in saved["eval_history"]] == [0, 128, 192]
+    for h in saved["eval_history"]:
+        assert 0 < h["mean_speed_mph"] <= 50.0 and h["incidents"] >= 0 and np.isfinite(h["reward"])
+    assert saved["best"] in saved["eval_history"]
+
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["algo"] == "ppo" and cfg["hyperparameters"]["n_steps"] == 64
+    assert cfg["env"]["time_limit"] == 12 and cfg["env"]["traffic"] == "medium"  # the env in full
+    assert resolve_config(config_file=str(out / "config.yaml")) == cfg           # it re-runs as it was
+
+    obs, info = _first_step()
+    for name in ("model.zip", "best.zip"):
+        agent = agents.make("ppo", path=str(out / name))
+        assert agent.name == "ppo"
+        agent.reset(0)
+        action = agent.act(obs, info)
+        assert isinstance(action, Behaviour) and action == agent.act(obs, info)  # deterministic
+
+
+def test_maskable_ppo_through_the_cli_with_two_envs(tmp_path, capsys):
+    out = tmp_path / "mask"
+    code = cli.main(["train", "--algo", "maskable_ppo", "--timesteps", "128", "--n-envs", "2",
+                     "--eval-freq", "128", "--eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress",
+                     "--out", str(out), *sum((["--set", s] for s in TINY), []), "--env-config", "time_limit=12"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "128 timesteps" in printed and "steps/s" in printed
+    for name in ("config.yaml", "model.zip", "best.zip", "metrics.json", "learning_curve.png"):
+        assert (out / name).is_file(), name
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["algo"] == "maskable_ppo" and m["n_envs"] == 2 and m["timesteps"] == 128
+
+    agent = agents.make("ppo", path=str(out / "best.zip"))
+    assert agent.name == "maskable_ppo"
+    obs, info = _first_step()
+    only_acc = dict(info, action_mask=np.array([True, False, False, False, False]))
+    assert agent.act(obs, only_acc) == Behaviour.ACC          # the mask is obeyed
+    only_left = dict(info, action_mask=np.array([False, False, False, True, False]))
+    assert agent.act(obs, only_left) == Behaviour.LANE_CHANGE_LEFT
+    with pytest.raises(ValueError, match="holds a maskable_ppo model"):
+        agents.make("ppo", path=str(out / "best.zip"), algo="ppo")
+
+
+def test_ctrl_c_saves_what_it_has(tmp_path):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CtrlC(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 100:
+                raise KeyboardInterrupt
+            return True
+
+    out = tmp_path / "stopped"
+    metrics = train(_tiny("ppo", timesteps=100_000, checkpoint_freq=0), out, progress=False,
+                    extra_callbacks=[CtrlC()])
+    assert metrics["interrupted"] is True and metrics["timesteps"] == 100
+    assert (out / "model.zip").is_file() and (out / "best.zip").is_file()
+    assert json.loads((out / "metrics.json").read_text())["interrupted"] is True
+    assert (out / "learning_curve.png").is_file()
+    agents.make("ppo", path=str(out / "model.zip"))
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--set", "learnin_rate=1e-4"], "learnin_rate"),
+    (["--set", "gamma=1.5"], "gamma"),
+    (["--set", "n_steps=many"], "n_steps"),
+    (["--set", "device=cuda"], "device"),                # set by the trainer: always the CPU
+    (["--set", "policy_kwargs.activation_fn=swish"], "activation_fn"),
+    (["--env-config", "traffic=jammed"], "traffic"),
+    (["--env-config", "no_such_key=1"], "no_such_key"),
+    (["--env-config", "decision_period=0.013"], "decision_period"),
+    (["--set", "learning_rate"], "KEY=VALUE"),
+    (["--seed", "10000"], "overlap the evaluation seeds"),
+    (["--config", "/no/such/config.yaml"], "--config"),
+])
+def test_bad_config_fails_before_training_naming_it(tmp_path, capsys, args, named):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["train", "--timesteps", "64", "--out", str(out), *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err
+    assert not out.exists()                               # nothing started, nothing written
+
+
+def test_bad_cli_numbers_and_algo(capsys):
+    for args in (["--timesteps", "0"], ["--n-envs", "-1"], ["--algo", "dqn"]):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(["train", *args])
+        assert exc.value.code == 2
+    assert "dqn" in capsys.readouterr().err
+
+
+def test_existing_run_folder_is_not_mixed_into(tmp_path, capsys):
+    (tmp_path / "old.txt").write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["train", "--timesteps", "64", "--set", "n_steps=64", "--out", str(tmp_path)])
+    assert exc.value.code == 2 and "--overwrite" in capsys.readouterr().err
+
+
+def test_command_line_values():
+    assert parse_value("1e-4") == pytest.approx(1e-4) and isinstance(parse_value("1e-4"), float)
+    assert parse_value("512") == 512 and isinstance(parse_value("512"), int)
+    assert parse_value("[64, 64]") == [64, 64]
+    assert parse_value("true") is True and parse_value("null") is None and parse_value("heavy") == "heavy"
+    cfg = resolve_config("ppo", sets=["learning_rate=1e-4", "n_steps=512", "training.eval_episodes=2"],
+                         env_sets=["traffic=heavy", "observation.type=kinematics"])
+    assert cfg["hyperparameters"]["learning_rate"] == pytest.approx(1e-4)
+    assert cfg["hyperparameters"]["n_steps"] == 512 and cfg["training"]["eval_episodes"] == 2
+    assert cfg["env"]["traffic"] == "heavy" and cfg["env"]["observation"]["type"] == "kinematics"
+
+
+def test_ppo_driver_rejects_missing_and_corrupt_files(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        agents.make("ppo", path=str(tmp_path / "missing.zip"))
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match="not a stable-baselines3 model"):
+        agents.make("ppo", path=str(bad))
+    with pytest.raises(ValueError, match="model file"):
+        agents.make("ppo")
+    assert "ppo" in agents.available()

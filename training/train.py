@@ -1,0 +1,595 @@
+"""Training: SB3 PPO or sb3-contrib MaskablePPO on HighwayLoop-v0, into a run folder.
+
+``highway-loop train --algo ppo --timesteps 200000 --n-envs 2 --out runs/NAME`` reads
+``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, or ``--config FILE``), applies the command line's
+``--set KEY=VALUE`` (hyper-parameters and ``training`` keys) and ``--env-config KEY=VALUE`` (env
+keys), checks every key and value, and only then starts the envs and the learner. The run folder:
+
+==========================  ==================================================================
+``config.yaml``             the resolved config (the env's in full): ``--config`` it to re-run
+``model.zip``               the policy at the end (or when Ctrl-C stopped the run)
+``best.zip``                the policy of the best periodic evaluation (fewest incidents per
+                            episode, then highest mean speed)
+``metrics.json``            timesteps, wall time, steps/s, the evaluation history
+``learning_curve.png``      mean episode speed and incidents against timesteps
+``checkpoints/``            ``model_<steps>_steps.zip`` every ``checkpoint_freq`` timesteps
+``tb/``                     TensorBoard logs (``tensorboard --logdir runs``)
+==========================  ==================================================================
+
+Evaluation runs the current policy (its most likely behaviour) on the held-apart seeds
+``eval_seed + i`` with the trace recorded, and measures it with the same episode loop and judge
+as ``highway-loop evaluate``.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+ALGOS = {"ppo": "ppo.yaml", "maskable_ppo": "maskable_ppo.yaml"}
+POLICIES = ("MlpPolicy",)
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
+TOP_KEYS = ("algo", "policy", "training", "hyperparameters", "env")
+# keyword arguments of PPO that the trainer sets itself
+RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model",
+            "rollout_buffer_class")
+
+# the `training` section: key -> (kind, test, what the test asks)
+_TRAINING_KEYS: dict[str, tuple[str, Any, str]] = {
+    "timesteps": ("int", lambda v: v >= 1, ">= 1"),
+    "n_envs": ("int", lambda v: v >= 1, ">= 1"),
+    "seed": ("int", lambda v: v >= 0, ">= 0"),
+    "eval_freq": ("int", lambda v: v >= 0, ">= 0 (0: no evaluation)"),
+    "eval_episodes": ("int", lambda v: v >= 1, ">= 1"),
+    "eval_seed": ("int", lambda v: v >= 0, ">= 0"),
+    "deterministic_eval": ("bool", None, ""),
+    "checkpoint_freq": ("int", lambda v: v >= 0, ">= 0 (0: no checkpoints)"),
+}
+
+# hyper-parameters whose values are checked here (others pass to the constructor, which checks them)
+_HYPER_CHECKS: dict[str, tuple[str, Any, str]] = {
+    "learning_rate": ("float", lambda v: v > 0, "> 0"),
+    "n_steps": ("int", lambda v: v >= 1, ">= 1"),
+    "batch_size": ("int", lambda v: v >= 2, ">= 2"),
+    "n_epochs": ("int", lambda v: v >= 1, ">= 1"),
+    "gamma": ("float", lambda v: 0 < v <= 1, "in (0, 1]"),
+    "gae_lambda": ("float", lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "clip_range": ("float", lambda v: v > 0, "> 0"),
+    "clip_range_vf": ("float?", lambda v: v > 0, "> 0 or null"),
+    "normalize_advantage": ("bool", None, ""),
+    "ent_coef": ("float", lambda v: v >= 0, ">= 0"),
+    "vf_coef": ("float", lambda v: v >= 0, ">= 0"),
+    "max_grad_norm": ("float", lambda v: v > 0, "> 0"),
+    "use_sde": ("bool", lambda v: v is False, "false (the action space is discrete)"),
+    "sde_sample_freq": ("int", None, ""),
+    "target_kl": ("float?", lambda v: v > 0, "> 0 or null"),
+    "stats_window_size": ("int", lambda v: v >= 1, ">= 1"),
+    "policy_kwargs": ("dict?", None, ""),
+    "rollout_buffer_kwargs": ("dict?", None, ""),
+}
+
+
+# --- parsing and validation ---------------------------------------------------------------------
+
+def parse_value(text: str) -> Any:
+    """A command-line value: an int, a float (``1e-4`` too), else YAML (``true``, ``[64, 64]``,
+    ``null``, a word)."""
+    text = text.strip()
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text in ("None", "none"):
+        return None
+    try:
+        return yaml.safe_load(text) if text else ""
+    except yaml.YAMLError as err:
+        raise ValueError(f"cannot read the value {text!r} ({err})") from None
+
+
+def parse_assignments(items: Iterable[str], option: str) -> list[tuple[list[str], Any]]:
+    """``KEY=VALUE`` strings (dotted keys for nested entries) as ``(path, value)`` pairs."""
+    out = []
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ValueError(f"{option} {item!r}: expected KEY=VALUE (e.g. {option} "
+                             f"{'learning_rate=1e-4' if option == '--set' else 'traffic=heavy'})")
+        out.append((key.split("."), parse_value(value)))
+    return out
+
+
+def _assign(tree: dict, path: Sequence[str], value: Any) -> None:
+    node = tree
+    for part in path[:-1]:
+        if not isinstance(node.get(part), dict):
+            node[part] = {}
+        node = node[part]
+    node[path[-1]] = value
+
+
+def _check_value(where: str, value: Any, kind: str, test, wants: str) -> Any:
+    optional = kind.endswith("?")
+    base = kind.rstrip("?")
+    if value is None:
+        if optional:
+            return None
+        raise ValueError(f"{where} must be {'an integer' if base == 'int' else 'a ' + base} {wants}, got null")
+    if base == "float" and isinstance(value, str):  # YAML reads 3e-4 as text
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    ok = {"int": isinstance(value, int) and not isinstance(value, bool),
+          "float": isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+          "bool": isinstance(value, bool),
+          "dict": isinstance(value, dict)}[base]
+    if not ok:
+        noun = {"int": "an integer", "float": "a finite number", "bool": "true or false", "dict": "a mapping"}[base]
+        raise ValueError(f"{where} must be {noun}{' ' + wants if wants else ''}, got {value!r}")
+    if base == "float":
+        value = float(value)
+    if test is not None and not test(value):
+        raise ValueError(f"{where} must be {wants}, got {value!r}")
+    return value
+
+
+def algorithm_class(algo: str):
+    """The SB3 class of ``algo`` (``ppo`` or ``maskable_ppo``)."""
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+        return PPO
+    if algo == "maskable_ppo":
+        from sb3_contrib import MaskablePPO
+        return MaskablePPO
+    raise ValueError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+
+
+def hyperparameter_names(algo: str) -> list[str]:
+    """The keyword arguments of the algorithm's constructor that a config may set."""
+    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    return [p for p in params if p not in ("self", *RESERVED) and params[p].kind == inspect.Parameter.POSITIONAL_OR_KEYWORD]
+
+
+def load_config_file(path: str | None, algo: str | None) -> dict:
+    """``--config FILE``, else ``configs/<algo>.yaml``."""
+    if path is None:
+        algo = algo or "ppo"
+        if algo not in ALGOS:
+            raise ValueError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+        text = resources.files("configs").joinpath(ALGOS[algo]).read_text(encoding="utf-8")
+        where = f"configs/{ALGOS[algo]}"
+    else:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as err:
+            raise ValueError(f"--config: cannot read {path!r} ({err.strerror or err})") from None
+        where = path
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ValueError(f"{where}: not valid YAML ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: must hold a mapping with keys {', '.join(TOP_KEYS)}")
+    return data
+
+
+def resolve_config(algo: str | None = None, config_file: str | None = None, *,
+                   sets: Iterable[str] = (), env_sets: Iterable[str] = (),
+                   training: Mapping[str, Any] | None = None) -> dict:
+    """The checked training config: the file, then ``--set`` / ``--env-config`` assignments,
+    then explicit ``training`` values (``--timesteps``, ``--n-envs``, ``--seed``...).
+
+    Raises ValueError naming the first bad key or value. The env section comes back in full
+    (``configs/env.yaml`` with the overrides merged), so the saved config reproduces the run.
+    """
+    cfg = load_config_file(config_file, algo)
+    unknown = sorted(set(cfg) - set(TOP_KEYS))
+    if unknown:
+        raise ValueError(f"unknown key {unknown[0]!r} in the training config; known keys: {', '.join(TOP_KEYS)}")
+    file_algo = cfg.get("algo", algo or "ppo")
+    if algo is not None and config_file is not None and file_algo != algo:
+        raise ValueError(f"--algo {algo} but {config_file} is a {file_algo!r} config")
+    algo = algo or file_algo
+    if algo not in ALGOS:
+        raise ValueError(f"algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    cfg["algo"] = algo
+    cfg.setdefault("policy", "MlpPolicy")
+    for key in ("training", "hyperparameters", "env"):
+        cfg[key] = copy.deepcopy(cfg.get(key) or {})
+        if not isinstance(cfg[key], dict):
+            raise ValueError(f"{key}: must be a mapping, got {cfg[key]!r}")
+
+    names = hyperparameter_names(algo)
+    for path, value in parse_assignments(sets, "--set"):
+        head = path[0]
+        if head in ("training", "hyperparameters") and len(path) > 1:
+            section, path = head, path[1:]
+        elif head == "policy" and len(path) == 1:
+            cfg["policy"] = value
+            continue
+        elif head in names:
+            section = "hyperparameters"
+        elif head in _TRAINING_KEYS:
+            section = "training"
+        else:
+            hint = ("it is set by the trainer or its own option (--seed, --n-envs)" if head in RESERVED
+                    else f"known hyper-parameters: {', '.join(names)}; training keys: {', '.join(_TRAINING_KEYS)}")
+            raise ValueError(f"--set {'.'.join(path)}: unknown key for {algo}; {hint}")
+        _assign(cfg[section], path, value)
+    for path, value in parse_assignments(env_sets, "--env-config"):
+        _assign(cfg["env"], path, value)
+    for key, value in (training or {}).items():
+        if value is not None:
+            cfg["training"][key] = value
+
+    # the training section
+    defaults = load_config_file(None, algo)["training"]
+    for key, value in cfg["training"].items():
+        if key not in _TRAINING_KEYS:
+            raise ValueError(f"training.{key}: unknown key; known keys: {', '.join(_TRAINING_KEYS)}")
+    merged = {**defaults, **cfg["training"]}
+    for key, (kind, test, wants) in _TRAINING_KEYS.items():
+        if key not in merged:
+            raise ValueError(f"training.{key}: missing")
+        merged[key] = _check_value(f"training.{key}", merged[key], kind, test, wants)
+    cfg["training"] = merged
+    if merged["eval_freq"] and merged["seed"] < merged["eval_seed"] + merged["eval_episodes"] \
+            and merged["seed"] + merged["n_envs"] > merged["eval_seed"]:
+        raise ValueError(f"training.seed: the training envs' seeds {merged['seed']}..{merged['seed'] + merged['n_envs'] - 1} "
+                         f"overlap the evaluation seeds {merged['eval_seed']}..{merged['eval_seed'] + merged['eval_episodes'] - 1}; "
+                         "keep them apart")
+
+    # hyper-parameters
+    if cfg["policy"] not in POLICIES:
+        raise ValueError(f"policy: must be one of {', '.join(POLICIES)}, got {cfg['policy']!r}")
+    hp = cfg["hyperparameters"]
+    for key in list(hp):
+        if key in RESERVED:
+            raise ValueError(f"hyperparameters.{key}: set by the trainer, not the config")
+        if key not in names:
+            raise ValueError(f"hyperparameters.{key}: not a parameter of {algo}; known: {', '.join(names)}")
+        if key in _HYPER_CHECKS:
+            hp[key] = _check_value(f"hyperparameters.{key}", hp[key], *_HYPER_CHECKS[key])
+    n_steps = hp.get("n_steps", inspect.signature(algorithm_class(algo).__init__).parameters["n_steps"].default)
+    if n_steps * merged["n_envs"] < 2:
+        raise ValueError(f"hyperparameters.n_steps: n_steps * n_envs must be >= 2, got {n_steps} * {merged['n_envs']}")
+    pk = hp.get("policy_kwargs") or {}
+    if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
+        raise ValueError(f"hyperparameters.policy_kwargs.activation_fn: one of {', '.join(ACTIVATIONS)}, "
+                         f"got {pk['activation_fn']!r}")
+    if "net_arch" in pk:
+        arch = pk["net_arch"]
+        layers = [arch] if isinstance(arch, list) else list(arch.values()) if isinstance(arch, dict) else None
+        if layers is None or not all(isinstance(layer, list) and all(isinstance(u, int) and not isinstance(u, bool)
+                                                                     and u >= 1 for u in layer) for layer in layers) \
+                or (isinstance(arch, dict) and set(arch) - {"pi", "vf"}):
+            raise ValueError("hyperparameters.policy_kwargs.net_arch: a list of layer widths ([128, 128]) or "
+                             f"{{pi: [...], vf: [...]}}, got {arch!r}")
+
+    # the env section: every key and value, the traffic preset and the map, by building one env
+    cfg["env"] = check_env_config(cfg["env"])
+    return cfg
+
+
+def check_env_config(overrides: Mapping[str, Any]) -> dict:
+    """The resolved env config for ``overrides``; ValueError naming a bad key or value.
+
+    Builds and resets one env, so the traffic preset and the map file are checked as well.
+    """
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.config import env_config
+
+    resolved = env_config(dict(overrides))
+    env = gym.make("HighwayLoop-v0", config=resolved)
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+    resolved["record_trace"] = False
+    return resolved
+
+
+# --- the envs -----------------------------------------------------------------------------------
+
+def limit_threads() -> None:
+    """One thread for torch and numba in this process (the cores go to the parallel envs)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        import numba
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):  # pragma: no cover
+        pass
+
+
+class EnvFactory:
+    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv)."""
+
+    def __init__(self, config: dict, in_subprocess: bool) -> None:
+        self.config = config
+        self.in_subprocess = in_subprocess
+
+    def __call__(self):
+        if self.in_subprocess:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+            limit_threads()
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        import envs  # noqa: F401
+        return Monitor(gym.make("HighwayLoop-v0", config=self.config))
+
+
+def make_vec_env(env_config: dict, n_envs: int):
+    """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    if n_envs == 1:
+        return DummyVecEnv([EnvFactory(env_config, False)])
+    import multiprocessing as mp
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return SubprocVecEnv([EnvFactory(env_config, True) for _ in range(n_envs)], start_method=method)
+
+
+def policy_kwargs_for_sb3(policy_kwargs: dict | None) -> dict | None:
+    """The YAML policy_kwargs with the activation's name replaced by the torch class."""
+    if not policy_kwargs:
+        return policy_kwargs
+    out = dict(policy_kwargs)
+    if isinstance(out.get("activation_fn"), str):
+        import torch.nn as nn
+        out["activation_fn"] = getattr(nn, ACTIVATIONS[out["activation_fn"]])
+    return out
+
+
+# --- evaluation during training -----------------------------------------------------------------
+
+def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool = True) -> dict:
+    """Drive the seeds with ``model``; mean speed [mph], incidents, reward and more per episode."""
+    import gymnasium as gym
+
+    from agents.ppo import PpoAgent
+    from training.rollout import run_episode
+
+    class _Tally(gym.Wrapper):
+        total = 0.0
+
+        def reset(self, **kw):
+            self.total = 0.0
+            return self.env.reset(**kw)
+
+        def step(self, action):
+            out = self.env.step(action)
+            self.total += float(out[1])
+            return out
+
+    env = _Tally(gym.make("HighwayLoop-v0", config={**env_config, "record_trace": True}))
+    agent = PpoAgent(model=model, deterministic=deterministic)
+    results, rewards = [], []
+    try:
+        for seed in seeds:
+            results.append(run_episode(agent, int(seed), env_config, env=env))
+            rewards.append(env.total)
+    finally:
+        env.close()
+    laps = [r.lap_time for r in results if r.lap_time is not None]
+    return {
+        "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
+        "incidents": float(np.mean([r.incidents for r in results])),
+        "collisions": float(np.mean([r.collisions for r in results])),
+        "reward": float(np.mean(rewards)),
+        "lap_time": float(np.mean(laps)) if laps else None,
+        "laps_completed": float(np.mean([r.laps_completed for r in results])),
+        "lane_changes": float(np.mean([r.lane_changes for r in results])),
+        "overrides": float(np.mean([r.overrides for r in results])),
+        "episodes": len(results),
+    }
+
+
+def _better(a: dict, b: dict | None) -> bool:
+    """Fewer incidents per episode first, then a higher mean speed."""
+    if b is None:
+        return True
+    return (a["incidents"], -a["mean_speed_mph"]) < (b["incidents"], -b["mean_speed_mph"])
+
+
+# --- the run ------------------------------------------------------------------------------------
+
+class Run:
+    """The run folder and the bookkeeping that must survive a Ctrl-C."""
+
+    def __init__(self, out: Path, cfg: dict) -> None:
+        self.out, self.cfg = out, cfg
+        self.history: list[dict] = []
+        self.best: dict | None = None
+        self.start = time.perf_counter()
+        self.eval_time = 0.0
+        self.interrupted = False
+
+    def metrics(self, timesteps: int) -> dict:
+        wall = time.perf_counter() - self.start
+        train_wall = max(wall - self.eval_time, 1e-9)
+        t = self.cfg["training"]
+        return {
+            "algo": self.cfg["algo"], "timesteps": int(timesteps), "timesteps_requested": t["timesteps"],
+            "n_envs": t["n_envs"], "seed": t["seed"], "wall_time": wall, "eval_wall_time": self.eval_time,
+            "steps_per_second": timesteps / train_wall, "interrupted": self.interrupted,
+            "eval_seeds": [t["eval_seed"] + i for i in range(t["eval_episodes"])] if t["eval_freq"] else [],
+            "eval_history": self.history, "best": self.best,
+        }
+
+    def write_metrics(self, timesteps: int) -> dict:
+        m = self.metrics(timesteps)
+        (self.out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n", encoding="utf-8")
+        return m
+
+
+def _callbacks(run: Run, model_holder: dict, progress: bool):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    t = run.cfg["training"]
+    seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
+
+    class Evaluate(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = t["eval_freq"]
+
+        def evaluate(self) -> None:
+            started = time.perf_counter()
+            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"])
+            run.eval_time += time.perf_counter() - started
+            res = {"timesteps": int(self.num_timesteps), "wall_time": time.perf_counter() - run.start, **res}
+            run.history.append(res)
+            for key in ("mean_speed_mph", "incidents", "reward", "collisions", "overrides"):
+                self.logger.record(f"eval/{key}", res[key])
+            if _better(res, run.best):
+                run.best = res
+                self.model.save(run.out / "best.zip")
+            run.write_metrics(self.num_timesteps)
+            model_holder["last_eval"] = res
+
+        def _on_training_start(self) -> None:
+            if t["eval_freq"]:
+                self.evaluate()
+
+        def _on_step(self) -> bool:
+            if t["eval_freq"] and self.num_timesteps >= self.next_at:
+                while self.next_at <= self.num_timesteps:
+                    self.next_at += t["eval_freq"]
+                self.evaluate()
+            return True
+
+    class Progress(BaseCallback):
+        def _on_training_start(self) -> None:
+            from tqdm import tqdm
+            self.bar = tqdm(total=t["timesteps"], unit="step", desc=f"train {run.cfg['algo']}",
+                            disable=not progress, dynamic_ncols=True)
+            model_holder["bar"] = self.bar
+
+        def _on_step(self) -> bool:
+            self.bar.update(min(self.num_timesteps, self.bar.total) - self.bar.n)
+            last = model_holder.get("last_eval")
+            if last is not None:
+                self.bar.set_postfix_str(f"eval {last['mean_speed_mph']:.1f} mph, {last['incidents']:.1f} incidents",
+                                         refresh=False)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    evaluate = Evaluate()
+    cbs = [evaluate, Progress()]
+    if t["checkpoint_freq"]:
+        from stable_baselines3.common.callbacks import CheckpointCallback
+        cbs.append(CheckpointCallback(save_freq=max(t["checkpoint_freq"] // t["n_envs"], 1),
+                                      save_path=str(run.out / "checkpoints"), name_prefix="model"))
+    return cbs, evaluate
+
+
+def _tensorboard_available() -> bool:
+    try:
+        from torch.utils.tensorboard import SummaryWriter  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
+    """The run folder: refuses to mix a new run into an old one unless ``overwrite``."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out: {str(path)!r} exists and is not a folder")
+    if path.is_dir() and any(path.iterdir()):
+        if not overwrite:
+            raise ValueError(f"--out: {str(path)!r} already holds files; pick a new folder or pass --overwrite")
+        for name in ("model.zip", "best.zip", "metrics.json", "learning_curve.png", "config.yaml"):
+            (path / name).unlink(missing_ok=True)
+        for name in ("checkpoints", "tb"):
+            shutil.rmtree(path / name, ignore_errors=True)
+    return path
+
+
+def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progress: bool | None = None,
+          extra_callbacks: Sequence[Any] = ()) -> dict:
+    """Train with the resolved ``cfg`` (see :func:`resolve_config`) into the folder ``out``.
+
+    Returns the metrics written to ``metrics.json``. A KeyboardInterrupt (Ctrl-C) stops the
+    learner and saves the model, metrics and curve it has.
+    """
+    limit_threads()
+    if progress is None:
+        progress = sys.stderr.isatty()
+    out_path = prepare_out(out, overwrite)
+    t, algo = cfg["training"], cfg["algo"]
+    cls = algorithm_class(algo)
+    vec_env = make_vec_env(cfg["env"], t["n_envs"])
+    try:
+        hp = dict(cfg["hyperparameters"])
+        if "policy_kwargs" in hp:
+            hp["policy_kwargs"] = policy_kwargs_for_sb3(hp["policy_kwargs"])
+        tb = _tensorboard_available()
+        try:
+            model = cls(cfg["policy"], vec_env, seed=t["seed"], device="cpu", verbose=0,
+                        tensorboard_log=str(out_path / "tb") if tb else None, **hp)
+        except (AssertionError, TypeError, ValueError) as err:
+            raise ValueError(f"hyperparameters: {algo} rejected them: {err}") from None
+        out_path.mkdir(parents=True, exist_ok=True)
+        (out_path / "config.yaml").write_text(
+            "# resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE\n"
+            + yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+        if not tb:
+            print("highway-loop train: tensorboard is not installed; no TensorBoard logs", file=sys.stderr)
+        run = Run(out_path, cfg)
+        holder: dict = {}
+        callbacks, evaluate = _callbacks(run, holder, progress)
+        from stable_baselines3.common.callbacks import CallbackList
+        run.start = time.perf_counter()
+        try:
+            model.learn(total_timesteps=t["timesteps"], callback=CallbackList(callbacks + list(extra_callbacks)),
+                        tb_log_name=algo, progress_bar=False)
+        except KeyboardInterrupt:
+            run.interrupted = True
+            if "bar" in holder:
+                holder["bar"].close()
+            print(f"\nhighway-loop train: interrupted at {model.num_timesteps} timesteps; saving", file=sys.stderr)
+        model.save(out_path / "model.zip")
+        if (t["eval_freq"] and not run.interrupted
+                and (not run.history or run.history[-1]["timesteps"] != model.num_timesteps)):
+            evaluate.evaluate()
+        if run.best is None and t["eval_freq"] == 0:
+            shutil.copyfile(out_path / "model.zip", out_path / "best.zip")
+        metrics = run.write_metrics(model.num_timesteps)
+        if run.history:
+            from training.report import plot_learning_curve
+            plot_learning_curve(run.history, out_path / "learning_curve.png", title=f"{algo}, seed {t['seed']}",
+                                best_timesteps=None if run.best is None else run.best["timesteps"])
+        return metrics
+    finally:
+        try:
+            vec_env.close()
+        except (EOFError, BrokenPipeError, ConnectionResetError):  # workers already gone
+            pass
