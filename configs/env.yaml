@@ -52,6 +52,7 @@ executor:                 # the JMT trajectory executor shared by every agent
   follow_headway: 1.2     # s, the time gap ACC aims for behind its leader
   follow_min_gap: 5.0     # m, standstill gap behind the leader
   smoothed_margin: 0.5    # m/s² (m/s³) kept under the simulator's smoothed limits
+  straddle_margin: 0.5    # s kept under the 3 s lane-line limit
   lane_done: 0.15         # m from the target lane centre at which a lane change is complete
   weights:                # Werling-style cost
     jerk: 0.05

@@ -114,6 +114,8 @@ class Executor:
         self.max_accel, self.max_jerk = float(lim["max_accel"]), float(lim["max_jerk"])
         self.smoothed_accel, self.smoothed_jerk = float(lim["smoothed_accel"]), float(lim["smoothed_jerk"])
         self.d_min, self.d_max = float(lim["road_d_min"]), float(lim["road_d_max"])
+        # a margin under the straddle limit, so that the fallbacks still have room
+        self.max_straddle_ticks = int((lim["straddle_time"] - ex["straddle_margin"]) / world.dt)
         self.latency = int(config["latency_ticks"])
         self.replan_ticks = max(int(round(ex["replan_period"] / self.dt)), 1)
         self.horizon_ticks = int(round(ex["horizon"] / self.dt))
@@ -132,6 +134,8 @@ class Executor:
         self._plan = np.array([[s0, sd0, 0.0, world.d, 0.0, 0.0]])
         self._tick0 = world.ticks
         self.lane_change: tuple[int, int, Behaviour] | None = None  # (from lane, to lane, behaviour)
+        # the lane ACC keeps: sticky, so that a car near a lane line does not flip between lanes
+        self.home_lane = int(self.road.lane_of(world.d))
         self.goal: Goal | None = None
         self.plans = 0
         self.candidates_checked = 0
@@ -161,8 +165,8 @@ class Executor:
 
     @property
     def lane(self) -> int:
-        """The lane the ego's centre is in now."""
-        return int(self.road.lane_of(self.world.d))
+        """The lane the ego keeps (its home lane; during a lane change, the one it left)."""
+        return self.home_lane
 
     @property
     def in_manoeuvre(self) -> bool:
@@ -175,6 +179,13 @@ class Executor:
         _, target, _ = self.lane_change
         state = self.current_state()
         if abs(state[3] - float(self.road.lane_center(target))) < self.ex["lane_done"] and abs(state[4]) < 0.2:
+            self.lane_change = None
+            self.home_lane = target
+
+    def _abandon_lane_change(self) -> None:
+        """Give up a lane change in progress: the home lane stays the one it left."""
+        if self.lane_change is not None:
+            self.home_lane = self.lane_change[0]
             self.lane_change = None
 
     # --- goals --------------------------------------------------------------------------------
@@ -244,9 +255,9 @@ class Executor:
             return behaviour, None
         name = behaviour.name
         if behaviour.is_lane_change:
-            # abort (or refuse) the change: ACC in the lane the ego's centre is in
+            # abort the change (back to the lane it left) or refuse it (stay): ACC in the home lane
             aborted = self.lane_change is not None
-            self.lane_change = None
+            self._abandon_lane_change()
             acc = Goal(Behaviour.ACC, self.lane, self.v_limit)
             if self._search(acc):
                 return Behaviour.ACC, f"{'aborted' if aborted else 'refused'} {name}: no safe trajectory"
@@ -355,7 +366,8 @@ class Executor:
         feasible, _, _, _, _ = jmt.check_candidates(
             cs[order], cd[order], T_s[order], T_d[order], self.horizon_ticks, self.dt, before,
             self.road_cx, self.road_cy, self.road_step, self.v_limit, self.max_accel,
-            self.max_jerk, self.d_min, self.d_max)
+            self.max_jerk, self.d_min, self.d_max, 0.5 * self.world.ego_width, self.road.lane_width,
+            self.road.lanes, self._straddle_ticks(keep), self.max_straddle_ticks)
         self.candidates_checked += len(order)
         for j in np.flatnonzero(feasible):
             k = order[j]
@@ -367,6 +379,15 @@ class Executor:
                 return True
         return False
 
+    def _straddle_ticks(self, keep: int) -> int:
+        """Ticks the car will have been across a lane line, in a row, when the new plan starts."""
+        world = self.world
+        run = int(round(world.straddle_time / self.dt))
+        lines = self.road.lane_width * np.arange(1, self.road.lanes)
+        for d in world.pending()[:keep, 3]:
+            run = run + 1 if np.any(np.abs(d - lines) < 0.5 * world.ego_width) else 0
+        return run
+
     def _smoothed_ok(self, xy: np.ndarray, keep: int) -> bool:
         driven = np.vstack([self.world.executed_xy(128), self.world.pending()[:keep, :2]])
         accel, jerk = jmt.smoothed_accel_jerk(driven, xy, self.dt)
@@ -375,6 +396,7 @@ class Executor:
 
     def _emergency(self) -> bool:
         """A jerk-limited stop in the lane the ego is in (legal, not vetted: the last resort)."""
+        self._abandon_lane_change()
         keep, start, before = self._stitch()
         T = np.asarray(self.ex["emergency_times"], dtype=np.float64)
         n = len(T)
@@ -382,7 +404,6 @@ class Executor:
         d_goal = float(self.road.lane_center(self.lane))
         T_d = np.full(n, self.ex["keep_times"][-1])
         cd = jmt.quintic(np.tile(start[3:], (n, 1)), np.tile([d_goal, 0.0, 0.0], (n, 1)), T_d)
-        self.lane_change = None
         return self._commit_first_legal(np.arange(n), cs, cd, T, T_d, keep, before,
                                         Goal(Behaviour.ACC, self.lane, 0.0))
 

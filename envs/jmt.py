@@ -335,7 +335,9 @@ def sample_states(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_
 def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndarray,
                      n_ticks: int, dt: float, history_xy: np.ndarray, road_cx: np.ndarray,
                      road_cy: np.ndarray, road_step: float, v_max: float, a_max: float,
-                     j_max: float, d_min: float, d_max: float):
+                     j_max: float, d_min: float, d_max: float, half_width: float = 0.0,
+                     lane_width: float = 4.0, lanes: int = 3, straddle_ticks0: int = 0,
+                     max_straddle_ticks: int = 1 << 30):
     """Check K candidates against the per-tick limits on the map points they drive through.
 
     Candidate k is sampled at t = dt … n_ticks·dt exactly as :func:`sample_candidate` does,
@@ -345,6 +347,10 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
     joined points give speed |Δp|/dt, acceleration |Δ²p|/dt² and jerk |Δ³p|/dt³. A candidate
     fails at the first tick where one of them exceeds its limit, d leaves the open interval
     (d_min, d_max), or anything is not finite, and is not looked at further.
+
+    With a ``half_width`` > 0 (half the car's width) a candidate also fails once the car has been
+    across a lane line (|d − k·lane_width| < half_width) for more than ``max_straddle_ticks``
+    ticks in a row, counting the ``straddle_ticks0`` ticks it has been across before t = 0.
 
     Returns ``feasible`` (K,) bool, ``first_violation_tick`` (K,) int64 (1-based; −1 if
     feasible), and the largest speed, acceleration and jerk (K,) over the ticks checked: all of
@@ -384,6 +390,7 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
         ma = 0.0
         mj = 0.0
         i, base, m = 0, math.nan, 0  # no interval yet: the first tick locates it
+        across = straddle_ticks0
         for tick in range(1, n_ticks + 1):
             t = tick * dt
             s = _held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
@@ -409,6 +416,16 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
                 feasible[k] = False
                 first_violation[k] = tick
                 break
+            if half_width > 0.0:
+                on_line = False
+                for line in range(1, lanes):
+                    if abs(d - line * lane_width) < half_width:
+                        on_line = True
+                across = across + 1 if on_line else 0
+                if across > max_straddle_ticks:
+                    feasible[k] = False
+                    first_violation[k] = tick
+                    break
             px, py = x, y
             vx, vy = nvx, nvy
             ax, ay = nax, nay

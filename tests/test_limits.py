@@ -153,3 +153,13 @@ def test_the_measurements_here_do_catch_violations():
              "others": {"x": np.full((400, 1), 1e4), "y": np.zeros((400, 1)), "yaw": np.zeros((400, 1))}}
     m = measure([trace], (4.8, 1.9), (np.array([4.8]), np.array([1.9])))
     assert m["jerk"] > 50.0 and m["straddle"] == pytest.approx(4.0, abs=0.03) and m["collisions"] == 0
+
+
+@pytest.mark.parametrize("seed", [1, 5])
+def test_aborted_lane_changes_never_straddle_a_line_over_3_s(seed):
+    """Full laps of random behaviours (these seeds once aborted changes back and forth across a line)."""
+    traces, info, _ = drive_random(seed, 600, traffic="medium", laps=1)
+    m = measure(traces, info["vehicle_size"], info["others_size"])
+    assert info["lap_complete"]
+    assert_within_limits(m)
+    assert m["collisions"] == 0
