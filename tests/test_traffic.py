@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from envs.config import load_yaml
-from envs.traffic import (MPH, Traffic, idm_accel, leaders_followers, resolve_traffic_config)
+from envs.scene import lane_neighbours
+from envs.traffic import (MPH, Traffic, idm_accel, resolve_traffic_config)
 
 DT = 0.02
 LOOP = 6946.0
@@ -61,8 +62,9 @@ def ego_model_accel(tr: Traffic, gap: float, ego_v: float, leader_v: float) -> f
 
 def ego_leader_gap(tr: Traffic, ego_s: float, ego_lane: int) -> tuple[float, float]:
     """Gap [m] from the ego to its leader in its lane and the leader's speed (inf, 0 if none)."""
-    lead, _ = leaders_followers(tr.s, tr.lane, tr.lane_from, ego_s, ego_lane, tr.loop_length)
-    j = int(lead[0, 0])
+    ahead, _, _, _ = lane_neighbours(tr.s, tr.d, tr.length, tr.width, ego_s, EGO_LENGTH, tr.loop_length,
+                                     tr.lane_width, tr.lanes, 0.5 * tr.loop_length, 1)
+    j = int(ahead[ego_lane, 0])
     if j < 0:
         return math.inf, 0.0
     gap = float(tr.lane_distance(ego_lane, ego_s, tr.s[j])) - 0.5 * (tr.length[j] + EGO_LENGTH)
@@ -437,14 +439,14 @@ def test_same_seed_same_traffic_bit_for_bit():
 
 # --- queries ------------------------------------------------------------------------------------
 
-def test_leaders_followers_wraps_and_counts_changing_cars_in_both_lanes():
+def test_lane_neighbours_wrap_and_count_changing_cars_in_both_lanes():
     s = np.array([10.0, 990.0, 500.0, 20.0, 30.0])
-    lane = np.array([1, 1, 1, 2, 0])
-    lane_from = np.array([1, 1, 1, 1, 0])     # car 3 is changing from lane 1 to lane 2
-    lead, follow = leaders_followers(s, lane, lane_from, [995.0, 15.0, 15.0], [1, 1, 0], 1000.0, n=2)
-    assert lead.shape == (3, 2)
-    assert list(lead[0]) == [0, 3] and list(follow[0]) == [1, 2]    # wraps past s = 0
-    assert list(lead[1]) == [3, 2] and list(follow[1]) == [0, 1]
-    assert list(lead[2]) == [4, -1] and list(follow[2]) == [4, -1]  # a lone car is ahead and behind
-    lead, follow = leaders_followers(s, lane, lane_from, 10.0, 1, 1000.0, exclude=0)
-    assert lead[0, 0] == 3 and follow[0, 0] == 1
+    d = np.array([6.0, 6.0, 6.0, 8.0, 2.0])   # car 3 is on the line between lanes 1 and 2
+    length, width = np.full(5, 4.0), np.full(5, 2.0)
+    ahead, ahead_gap, behind, behind_gap = lane_neighbours(s, d, length, width, 995.0, 4.0, 1000.0, 4.0, 3, 600.0, 2)
+    assert list(ahead[1]) == [0, 3] and behind[1] == 1              # wraps past s = 0
+    assert ahead_gap[1, 0] == pytest.approx(15.0 - 4.0)             # bumper to bumper
+    assert list(ahead[2]) == [3, -1]                                # the changing car is in lane 2 too
+    assert list(ahead[0]) == [4, -1] and behind[0] == -1
+    ahead, _, behind, _ = lane_neighbours(s, d, length, width, 15.0, 4.0, 1000.0, 4.0, 3, 600.0, 1)
+    assert ahead[1, 0] == 3 and behind[1] == 0
