@@ -5,6 +5,11 @@ MaskablePPO), loaded from its ``.zip``.
 file; a MaskablePPO policy is given the env's ``info["action_mask"]`` at every decision. Actions
 are the policy's most likely behaviour (``deterministic=True``) unless asked otherwise. The torch
 and SB3 imports happen when a model is loaded, so ``import agents`` stays light.
+
+A policy trained on highway-env (``highway-loop train --env highway-fast-v0``) picks highway-env's
+meta-actions, not behaviours: drive it with ``action(obs, info)`` (the plain integer) on
+highway-env's own env. ``check_env`` tells a model of one simulator from the other by its
+observation and action spaces.
 """
 
 from __future__ import annotations
@@ -97,7 +102,29 @@ class PpoAgent:
         if not self.deterministic and seed is not None:
             self.model.set_random_seed(int(seed))
 
-    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
+    def check_env(self, observation_space, action_space, env_name: str) -> None:
+        """ValueError, saying where the model seems to come from, unless it was trained on an
+        env with these observation and action spaces (HighwayLoop-v0's, or highway-env's)."""
+        own_obs, own_act = self.model.observation_space, self.model.action_space
+        if own_obs == observation_space and own_act == action_space:
+            return
+        what = self.path or "the model"
+        low, high = np.asarray(own_obs.low), np.asarray(own_obs.high)
+        unbounded = bool(np.isinf(low).any() or np.isinf(high).any())   # highway-env's Kinematics space
+        if env_name == "HighwayLoop-v0" and unbounded:
+            hint = ("it looks like a policy trained on highway-env: evaluate it with --env highway-fast-v0 "
+                    "(or the highway-env id it was trained on)")
+        elif env_name != "HighwayLoop-v0" and not unbounded:
+            hint = "it looks like a policy trained on HighwayLoop-v0: evaluate it without --env"
+        else:
+            hint = "evaluate it with the env and observation config it was trained on"
+        raise ValueError(f"{self.name}: {what} was trained with observations {own_obs} and actions {own_act}, "
+                         f"but {env_name} gives observations {observation_space} and actions {action_space}; "
+                         f"{hint}")
+
+    def action(self, obs: np.ndarray, info: dict) -> int:
+        """The policy's action as a plain integer: a behaviour on HighwayLoop-v0, a meta-action
+        (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER) for a policy trained on highway-env."""
         obs = np.asarray(obs)
         if obs.shape != self._shape:
             raise ValueError(f"{self.name}: the model expects observations of shape {self._shape}, got "
@@ -108,4 +135,7 @@ class PpoAgent:
                                            action_masks=None if mask is None else np.asarray(mask, bool))
         else:
             action, _ = self.model.predict(obs, deterministic=self.deterministic)
-        return Behaviour(int(np.asarray(action).reshape(-1)[0]))
+        return int(np.asarray(action).reshape(-1)[0])
+
+    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
+        return Behaviour(self.action(obs, info))

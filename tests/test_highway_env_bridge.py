@@ -1,4 +1,5 @@
-"""The highway-env bridge: the scene read from highway-env's observation, behaviours as meta-actions."""
+"""The highway-env bridge: the policy sees highway-env's own observation, the scene is read through the
+bridge's own highway-env observer, behaviours become meta-actions."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,7 @@ import pytest
 import agents
 from envs import Behaviour
 from training.highway_env_bridge import (FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, HighwayEnvBridge,
-                                         run_highway_env_episode)
+                                         check_config, episode_row, make_highway_env, run_highway_env_episode)
 
 
 def test_scene_matches_highway_env_own_neighbours():
@@ -48,3 +49,40 @@ def test_the_cruise_baseline_drives_highway_env_without_a_crash():
     results = [run_highway_env_episode(agents.make("idm"), seed, "highway-fast-v0") for seed in range(3)]
     assert all(r.collisions == 0 and r.steps > 0 for r in results)
     assert np.mean([r.mean_speed_mph for r in results]) > 40.0
+
+
+def test_the_policy_sees_highway_env_default_observation_and_the_same_traffic():
+    env, raw = HighwayEnvBridge("highway-fast-v0"), make_highway_env("highway-fast-v0")
+    assert env.observation_space == raw.observation_space            # Kinematics, 5 rows of 5 features
+    obs, info = env.reset(seed=5)
+    raw_obs, _ = raw.reset(seed=5)
+    np.testing.assert_array_equal(obs, raw_obs)                     # same seed, same traffic, same view
+    assert obs.shape == (5, 5) and np.all(np.abs(obs) <= 1.0)        # normalised, as highway-env's scripts train
+    rows = info["kinematics"]                                        # the bridge's own observer: metres, m/s
+    ego = env.unwrapped.vehicle
+    assert rows.shape == (15, 5)
+    assert rows[0, 1] == pytest.approx(ego.position[0], abs=1e-3) and rows[0, 3] == pytest.approx(ego.speed, abs=1e-3)
+    for behaviour in (Behaviour.ACC, Behaviour.LANE_CHANGE_LEFT, Behaviour.ACC):  # observing draws no random numbers
+        obs, reward, *_, info = env.step(behaviour)
+        raw_obs, raw_reward, *_ = raw.step(info["meta_action"])
+        np.testing.assert_array_equal(obs, raw_obs)
+        assert reward == raw_reward
+    env.close()
+    raw.close()
+
+
+def test_episode_rows_hold_only_what_highway_env_measures():
+    result = run_highway_env_episode(agents.make("idm"), 4, "highway-fast-v0", {"duration": 5})
+    row = episode_row(result)
+    assert row["steps"] == 5 and row["time"] == pytest.approx(5.0) and row["seed"] == 4
+    assert {"reward", "mean_speed_mph", "collisions", "lane_changes", "lane_changes_per_km"} <= set(row)
+    assert not {"rms_jerk", "max_jerk", "lap_time", "incidents", "limit_violations", "min_ttc"} & set(row)
+    assert row["reward"] == pytest.approx(result.extra["reward"])
+
+
+def test_highway_env_config_is_checked():
+    assert check_config("highway-fast-v0", {"duration": 12})["duration"] == 12
+    with pytest.raises(ValueError, match="unknown key 'traffic'"):
+        check_config("highway-fast-v0", {"traffic": "heavy"})
+    with pytest.raises(ValueError, match="duration must be like its default"):
+        check_config("highway-fast-v0", {"duration": "long"})

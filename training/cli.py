@@ -4,7 +4,8 @@
 what was measured on the executed trace: distance, time, mean speed, incidents, worst
 acceleration and jerk. ``highway-loop train --algo ppo|maskable_ppo`` trains into a run folder
 (training/train.py); ``highway-loop evaluate --agents fsm idm ppo=runs/a/best.zip`` benchmarks
-drivers on paired seeds (training/evaluate.py).
+drivers on paired seeds (training/evaluate.py). Both take ``--env highway-v0|highway-fast-v0``
+to train and compare on highway-env instead (training/highway_env_bridge.py).
 """
 
 from __future__ import annotations
@@ -59,15 +60,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_train(sub) -> None:
-    from training.train import ALGOS
+    from training.train import ALGOS, ENV_IDS
 
     train = sub.add_parser(
         "train", help="train PPO or MaskablePPO into a run folder",
         description="Train SB3 PPO (or sb3-contrib MaskablePPO with the env's action masks) on "
                     "HighwayLoop-v0. Defaults come from configs/ppo.yaml or configs/maskable_ppo.yaml; "
-                    "every key and value is checked before training starts. Ctrl-C saves what it has.")
+                    "every key and value is checked before training starts. Ctrl-C saves what it has. "
+                    "With --env highway-v0 or highway-fast-v0: PPO on highway-env, with its own observation "
+                    "and meta-actions, defaults from configs/ppo_highway_env.yaml, --env-config taking "
+                    "highway-env config keys.")
+    train.add_argument("--env", dest="env_id", choices=list(ENV_IDS), default=None,
+                       help="the simulator (default: the --config file's, else HighwayLoop-v0)")
     train.add_argument("--algo", choices=list(ALGOS), default=None,
-                       help="the algorithm (default: the --config file's, else ppo)")
+                       help="the algorithm (default: the --config file's, else ppo; only ppo on highway-env)")
     train.add_argument("--config", default=None, metavar="FILE",
                        help="a training config in place of configs/<algo>.yaml (e.g. a run's config.yaml)")
     train.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps to train for")
@@ -97,9 +103,11 @@ def _train(args: argparse.Namespace) -> int:
     cfg = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
                          training={"timesteps": args.timesteps, "n_envs": args.n_envs, "seed": args.seed,
                                    "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
-                                   "checkpoint_freq": args.checkpoint_freq})
+                                   "checkpoint_freq": args.checkpoint_freq}, env_id=args.env_id)
     t = cfg["training"]
-    out = args.out or f"runs/{cfg['algo']}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
+    on_loop = cfg["env_id"] == "HighwayLoop-v0"
+    prefix = cfg["algo"] if on_loop else f"{cfg['algo']}-{cfg['env_id'].removesuffix('-v0')}"
+    out = args.out or f"runs/{prefix}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
     metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
     best = metrics["best"]
     print(f"{'interrupted; ' if metrics['interrupted'] else ''}{metrics['timesteps']} timesteps in "
@@ -107,7 +115,8 @@ def _train(args: argparse.Namespace) -> int:
           f"{t['n_envs']} env{'s' if t['n_envs'] > 1 else ''})")
     if best is not None:
         print(f"best evaluation at {best['timesteps']} timesteps: {best['mean_speed_mph']:.2f} mph, "
-              f"{best['incidents']:.2f} incidents/episode, reward {best['reward']:.1f} "
+              f"{best['incidents']:.2f} {'incidents' if on_loop else 'collisions'}/episode, "
+              f"reward {best['reward']:.{1 if on_loop else 2}f} "
               f"({best['episodes']} episodes, seeds {t['eval_seed']}+)")
     print(f"run folder: {out}/ (config.yaml, model.zip, best.zip, metrics.json, learning_curve.png)")
     return 130 if metrics["interrupted"] else 0
@@ -115,30 +124,38 @@ def _train(args: argparse.Namespace) -> int:
 
 def _add_evaluate(sub) -> None:
     from training.evaluate import load_benchmark, traffic_presets
+    from training.train import ENV_IDS
 
     bench = load_benchmark()
     ev = sub.add_parser(
         "evaluate", help="benchmark drivers on the same seeds and write tables and plots",
         description="Drive every agent on episodes seeded seed+0, seed+1, ... (the same seeds for every agent), "
                     "judge each from its executed trace, and write episodes.csv, summary.md, summary.json and "
-                    "plots to --out. Defaults from configs/benchmark.yaml.")
+                    "plots to --out. Defaults from configs/benchmark.yaml. With --env highway-v0 or "
+                    "highway-fast-v0 the drivers act on highway-env through the bridge (behaviours as "
+                    "meta-actions) and ppo=PATH.zip models trained there act on it directly; --env-config "
+                    "then takes highway-env config keys.")
+    ev.add_argument("--env", dest="env_id", choices=list(ENV_IDS), default=ENV_IDS[0],
+                    help=f"the simulator (default {ENV_IDS[0]})")
     ev.add_argument("--agents", nargs="+", default=list(bench.get("agents", ["idm"])), metavar="AGENT",
                     help="names from agents.available(), ppo=PATH.zip, maskable_ppo=PATH.zip; KIND:LABEL names "
                          "the row; several models of one kind (or label) form one group with an IQM over runs "
                          f"(default: {' '.join(bench.get('agents', ['idm']))})")
     ev.add_argument("--episodes", type=_positive_int, default=int(bench.get("episodes", 10)),
                     help="episodes per agent (per model)")
-    ev.add_argument("--traffic", choices=traffic_presets(), default=bench.get("traffic", "medium"),
-                    help="traffic preset")
+    ev.add_argument("--traffic", choices=traffic_presets(), default=None,
+                    help=f"traffic preset (default {bench.get('traffic', 'medium')}; HighwayLoop-v0 only)")
     ev.add_argument("--seed", type=_count, default=int(bench.get("seed", 0)),
                     help="base seed: episode i uses seed + i for every agent")
-    ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode")
+    ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode (HighwayLoop-v0 only)")
     ev.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/eval-TIME)")
     ev.add_argument("--jobs", type=_positive_int, default=bench.get("jobs"),
                     help="episodes run in parallel (spawned processes; default: every core)")
-    ev.add_argument("--no-safety-filter", action="store_true", help="run the behaviours unvetted")
+    ev.add_argument("--no-safety-filter", action="store_true",
+                    help="run the behaviours unvetted (HighwayLoop-v0 only)")
     ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override an env config key, e.g. --env-config time_limit=60 (repeatable)")
+                    help="override an env config key, e.g. --env-config time_limit=60, or on highway-env "
+                         "--env-config vehicles_density=1.5 (repeatable)")
     ev.add_argument("--bootstrap-reps", type=_positive_int, default=int(bench.get("bootstrap_reps", 2000)),
                     help="stratified-bootstrap replicates for the IQM intervals")
     ev.add_argument("--no-plots", action="store_true", help="tables only")
@@ -150,17 +167,26 @@ def _add_evaluate(sub) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     import agents
-    from training.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
+    from training.evaluate import LOOP_ENV, evaluate, load_benchmark, parse_agents, resolve_env, resolve_highway_env
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
-    env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
-                          env_sets=args.env_sets)
+    if args.env_id == LOOP_ENV:
+        env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
+                              env_sets=args.env_sets)
+    else:
+        for option, given in (("--traffic", args.traffic is not None), ("--laps", args.laps is not None),
+                              ("--no-safety-filter", args.no_safety_filter)):
+            if given:
+                raise ValueError(f"{option} is an option of HighwayLoop-v0, not of {args.env_id}; set highway-env's "
+                                 "traffic with --env-config (e.g. vehicles_count=30, vehicles_density=1.5, "
+                                 "duration=40)")
+        env_cfg = resolve_highway_env(args.env_id, args.env_sets)
     out = args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}"
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
-                    plots=not args.no_plots)
+                    plots=not args.no_plots, env_id=args.env_id)
     return 130 if data["interrupted"] else 0
 
 

@@ -22,6 +22,15 @@ one group: its row is over the *runs* (the mean of each run's episodes, a t-inte
 and its IQM is over the ``(runs, episodes)`` matrix with runs resampled within each episode
 seed. ``KIND:LABEL`` (``idm:twin``, ``ppo:big=runs/c/best.zip``) names the group explicitly. For
 a group of one, the IQM is over its episodes.
+
+``--env highway-fast-v0`` (or ``highway-v0``) runs the same comparison on highway-env: the drivers
+through :class:`training.highway_env_bridge.HighwayEnvBridge` (behaviours as meta-actions, the
+scene from highway-env's kinematics), a ``ppo=`` model trained there on highway-env's own env
+(its observation, its meta-actions). highway-env measures no executed trace, no jerk and no lap,
+so its tables hold what it does measure: collisions, time driven, mean and top speed,
+highway-env's return, lane changes; the files are ``episodes.csv``, ``summary.md``,
+``summary.json``, ``speed.png`` and ``reward.png``. A model trained on the other simulator is
+refused (its observation and action spaces are checked before any episode).
 """
 
 from __future__ import annotations
@@ -70,6 +79,23 @@ SAFETY_TABLE = ("incidents", "collisions", "limit_violations", "off_road", "stra
 DRIVING_TABLE = ("laps_completed", "mean_speed_mph", "lap_time", "lane_changes_per_km", "overtakes", "rms_jerk",
                  "max_accel", "max_jerk")
 IQM_METRICS = ("mean_speed_mph", "lap_time", "incidents")
+
+# on highway-env: only what it measures
+HIGHWAY_ENV_METRICS: dict[str, tuple[str, str]] = {
+    "collisions": ("collisions / episode", ".2f"),
+    "time": ("time driven [s]", ".1f"),
+    "mean_speed_mph": ("mean speed [mph]", ".2f"),
+    "max_speed_mph": ("top speed [mph]", ".1f"),
+    "reward": ("highway-env return", ".2f"),
+    "lane_changes": ("lane changes", ".2f"),
+    "lane_changes_per_km": ("lane changes / km", ".2f"),
+    "distance": ("distance [m]", ".0f"),
+}
+HIGHWAY_ENV_TABLES = (("Safety", ("collisions", "time")),
+                      ("Driving", ("mean_speed_mph", "max_speed_mph", "reward", "lane_changes", "lane_changes_per_km",
+                                   "distance")))
+HIGHWAY_ENV_IQM = ("mean_speed_mph", "collisions", "reward", "lane_changes")
+LOOP_ENV = "HighwayLoop-v0"
 
 
 # --- the agents ---------------------------------------------------------------------------------
@@ -201,11 +227,27 @@ def episode_row(spec: AgentSpec, episode: int, result, straddle_limit: float) ->
     return row
 
 
+def run_highway_env_task(index: int, spec: AgentSpec, episode: int, seed: int, env_cfg: dict,
+                         env_id: str) -> tuple[int, int, dict, None, float]:
+    """One (agent, episode) on highway-env: a driver through the bridge, a model on the env itself."""
+    from training import highway_env_bridge as bridge
+
+    started = time.perf_counter()
+    agent = _agent_for(spec)
+    result = bridge.run_highway_env_episode(agent, seed, env_id, env_cfg, meta_actions=spec.kind in MODEL_KINDS)
+    wall = time.perf_counter() - started
+    row: dict[str, Any] = {"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode}
+    row.update(bridge.episode_row(result))
+    return index, episode, row, None, wall
+
+
 def run_task(task: tuple) -> tuple[int, int, dict, dict | None, float]:
     """Drive one (agent, episode) task; returns its row and, when asked, its lap trace."""
     from training.rollout import run_episode
 
-    index, spec, episode, seed, env_cfg, want_trace = task
+    index, spec, episode, seed, env_cfg, want_trace, env_id = task
+    if env_id != LOOP_ENV:
+        return run_highway_env_task(index, spec, episode, seed, env_cfg, env_id)
     chunks: list[dict] = []
     meta: dict = {}
 
@@ -245,7 +287,8 @@ def _value(row: dict, key: str) -> float:
 
 
 def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequence[int], *, confidence: float = 0.95,
-              reps: int = 2000, seed: int = 0) -> dict[str, dict]:
+              reps: int = 2000, seed: int = 0, metrics_spec: Mapping[str, tuple[str, str]] = METRICS,
+              iqm_keys: Sequence[str] = IQM_METRICS) -> dict[str, dict]:
     """Per group: the mean and t-interval of every metric, and the IQM with its bootstrap interval."""
     from training.stats import finite, mean_ci, stratified_bootstrap_ci
 
@@ -259,7 +302,7 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
         order = {e: j for j, e in enumerate(episodes)}
         member_index = {m.member: i for i, m in enumerate(members)}
         metrics, iqms = {}, {}
-        for key in METRICS:
+        for key in metrics_spec:
             mat = np.full((len(members), len(episodes)), np.nan)
             for r in mine:
                 if r["episode"] in order:
@@ -276,7 +319,7 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
             metrics[key] = {"mean": mean, "ci_low": low, "ci_high": high, "n": n, "over": over,
                             "min": float(fin.min()) if fin.size else math.nan,
                             "max": float(fin.max()) if fin.size else math.nan}
-            if key in IQM_METRICS:
+            if key in iqm_keys:
                 if len(members) == 1:
                     scores = finite(mat[0])[:, None]          # runs = episodes, one task
                 else:
@@ -316,29 +359,55 @@ def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: i
     return check_env_config(env)
 
 
-def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict) -> None:
+def resolve_highway_env(env_id: str, env_sets: Iterable[str] = ()) -> dict:
+    """highway-env's config of ``env_id`` with the ``--env-config`` overrides, checked, in full."""
+    from training.highway_env_bridge import check_config
+    from training.train import _assign, parse_assignments
+
+    env: dict = {}
+    for path, value in parse_assignments(env_sets, "--env-config"):
+        _assign(env, path, value)
+    return check_config(env_id, env)
+
+
+def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, env_id: str = LOOP_ENV) -> None:
     """Load every model once and let it act on a first observation: a missing or corrupt file,
-    or a model trained on another observation, fails before any episode runs."""
+    or a model trained on another simulator or observation, fails before any episode runs."""
     import gymnasium as gym
 
     models = [s for s in specs if s.kind in MODEL_KINDS]
     if not models:
         return
-    env = gym.make("HighwayLoop-v0", config=env_cfg)
+    if env_id == LOOP_ENV:
+        env = gym.make(LOOP_ENV, config=env_cfg)
+    else:
+        from training.highway_env_bridge import make_highway_env
+        masked = [s.text for s in models if s.kind == "maskable_ppo"]
+        if masked:
+            raise ValueError(f"--agents {masked[0]}: MaskablePPO needs action masks, which {env_id} (highway-env) "
+                             "does not give; give a PPO model trained with highway-loop train --env " + env_id)
+        env = make_highway_env(env_id, env_cfg)
     try:
         obs, info = env.reset(seed=0)
         for spec in models:
             agent = make_agent(spec)
+            if env_id != LOOP_ENV and agent.algo == "maskable_ppo":
+                raise ValueError(f"--agents {spec.text}: {agent.path!r} holds a MaskablePPO model; highway-env "
+                                 "gives no action masks")
+            agent.check_env(env.observation_space, env.action_space, env_id)
             agent.reset(0)
-            agent.act(obs, info)
+            agent.action(obs, info)
     finally:
         env.close()
 
 
 def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: int, out: str | os.PathLike,
              jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
-             progress: bool | None = None, plots: bool = True, echo: bool = True) -> dict:
-    """Run the benchmark and write every artefact into ``out``; returns the JSON summary."""
+             progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str = LOOP_ENV) -> dict:
+    """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
+
+    ``env_id``: HighwayLoop-v0 (``env_cfg`` from :func:`resolve_env`) or a highway-env id
+    (``env_cfg`` from :func:`resolve_highway_env`)."""
     from tqdm import tqdm
 
     from training import report
@@ -347,13 +416,17 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    _check_agents(specs, env_cfg)
+    on_loop = env_id == LOOP_ENV
+    if not on_loop:
+        from training.highway_env_bridge import check_env_id
+        check_env_id(env_id)
+    _check_agents(specs, env_cfg, env_id)
     out_path = Path(out)
     out_path.mkdir(parents=True, exist_ok=True)
     first_of_group = {}
     for i, s in enumerate(specs):
         first_of_group.setdefault(s.group, i)
-    tasks = [(i, s, e, seed + e, env_cfg, first_of_group[s.group] == i and e == 0)
+    tasks = [(i, s, e, seed + e, env_cfg, on_loop and first_of_group[s.group] == i and e == 0, env_id)
              for e in range(episodes) for i, s in enumerate(specs)]
     jobs = min(jobs or os.cpu_count() or 1, len(tasks))
     if progress is None:
@@ -392,20 +465,39 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
     rows = [r[2] for r in results]
     traces = {specs[r[0]].group: r[3] for r in results if r[3] is not None}
     done_episodes = sorted({r[1] for r in results})
-    summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=reps, seed=bootstrap_seed)
+    metrics_spec, iqm_keys = (METRICS, IQM_METRICS) if on_loop else (HIGHWAY_ENV_METRICS, HIGHWAY_ENV_IQM)
+    summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=reps, seed=bootstrap_seed,
+                        metrics_spec=metrics_spec, iqm_keys=iqm_keys)
 
     report.write_csv(rows, out_path / "episodes.csv")
-    header = {"episodes": episodes, "seeds": [seed + e for e in range(episodes)], "traffic": env_cfg["traffic"],
-              "laps": env_cfg["laps"], "safety_filter": env_cfg["safety_filter"], "confidence": confidence,
-              "bootstrap_reps": reps, "agents": [s.text for s in specs], "jobs": jobs}
-    markdown = report.summary_markdown(summary, header, METRICS, SAFETY_TABLE, DRIVING_TABLE, IQM_METRICS)
+    if on_loop:
+        header = {"env_id": env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
+                  "traffic": env_cfg["traffic"], "laps": env_cfg["laps"], "safety_filter": env_cfg["safety_filter"],
+                  "confidence": confidence, "bootstrap_reps": reps, "agents": [s.text for s in specs], "jobs": jobs}
+        markdown = report.summary_markdown(summary, header, METRICS, SAFETY_TABLE, DRIVING_TABLE, IQM_METRICS)
+    else:
+        header = {"env_id": env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
+                  "duration": env_cfg["duration"], "lanes": env_cfg["lanes_count"],
+                  "vehicles": env_cfg["vehicles_count"], "confidence": confidence, "bootstrap_reps": reps,
+                  "agents": [s.text for s in specs], "jobs": jobs}
+        title = (f"# highway-loop benchmark on {env_id} (highway-env): {env_cfg['lanes_count']} lanes, "
+                 f"{env_cfg['vehicles_count']} vehicles, episodes of {env_cfg['duration']} s")
+        note = ("Our drivers act through the bridge (behaviours as meta-actions); a PPO model trained on highway-env "
+                "acts on its env directly. An episode ends at the first collision. Speed is progress along the "
+                "road over time driven; the return is highway-env's reward summed. highway-env measures no trace, "
+                "jerk or lap: those metrics are not reported.")
+        markdown = report.summary_markdown(summary, header, HIGHWAY_ENV_METRICS, (), (), HIGHWAY_ENV_IQM,
+                                           title=title, note=note, tables=HIGHWAY_ENV_TABLES)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted,
             "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
                                   for i, s in enumerate(specs) if any(r[0] == i for r in results)},
             "groups": summary, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
-    if plots:
+    if plots and not on_loop:
+        report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out_path / "speed.png", confidence=confidence)
+        report.plot_bars(summary, "reward", "highway-env return", out_path / "reward.png", confidence=confidence)
+    elif plots:
         limits = {"speed_mph": float(env_cfg["road"]["speed_limit_mph"]),
                   "accel": float(env_cfg["limits"]["max_accel"]), "jerk": float(env_cfg["limits"]["max_jerk"])}
         report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out_path / "speed.png",

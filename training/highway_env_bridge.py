@@ -2,16 +2,29 @@
 
 So that the FSM and the baselines can be compared with highway-env's published PPO/DQN scripts
 on a simulator nobody here wrote, :class:`HighwayEnvBridge` wraps ``highway-v0`` /
-``highway-fast-v0``: it asks highway-env for an un-normalised kinematics observation (ego row
-absolute, the others relative), builds the same :class:`envs.scene.Scene` (leaders, followers,
-gaps, TTC, TIV per relative lane) into ``info["scene"]``, and turns a :class:`envs.Behaviour`
-into one of highway-env's meta-actions (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER).
+``highway-fast-v0`` and leaves its observation alone: what ``reset`` and ``step`` return is
+highway-env's own (by default its normalised Kinematics rows, what its example scripts train
+on). Beside it the bridge keeps a second observer of its own, built with highway-env's
+observation API (``observation_factory`` with an un-normalised Kinematics config: ego row
+absolute, the other cars relative, cars behind included) and read with ``observe()`` after every
+reset and step. From those rows it builds the same :class:`envs.scene.Scene` (leaders,
+followers, gaps, TTC, TIV per relative lane) into ``info["scene"]``, and it turns a
+:class:`envs.Behaviour` into one of highway-env's meta-actions (LANE_LEFT, IDLE, LANE_RIGHT,
+FASTER, SLOWER).
 
-highway-env has no trace of Cartesian points and no jerk limits, so an episode there measures
-speed, collisions, lane changes and highway-env's own reward; the rest is left at zero.
+:func:`run_highway_env_episode` drives one seeded episode either through the bridge (a driver
+that picks behaviours) or, with ``meta_actions=True``, on highway-env's env itself (a policy
+trained there, whose actions already are meta-actions). Both measure the same things from the
+simulator's ego vehicle: distance, mean and top speed, lane changes, the crash, highway-env's
+return. highway-env has no trace of Cartesian points, no jerk limits and no lap, so nothing else
+is measured; :func:`episode_row` keeps only what was.
 """
 
 from __future__ import annotations
+
+import copy
+import math
+from typing import Any, Callable, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -23,41 +36,114 @@ HIGHWAY_ENVS = ("highway-v0", "highway-fast-v0")
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 MPH = 0.44704
 
-_OBSERVATION = {"type": "Kinematics", "vehicles_count": 15, "features": ["presence", "x", "y", "vx", "vy"],
-                "absolute": False, "normalize": False, "see_behind": True, "order": "sorted"}
+# the bridge's own observer: metres and m/s, up to 14 other cars, behind the ego too
+SENSOR = {"type": "Kinematics", "vehicles_count": 15, "features": ["presence", "x", "y", "vx", "vy"],
+          "absolute": False, "normalize": False, "see_behind": True, "order": "sorted"}
 
 
-def make_highway_env(env_id: str, config: dict | None = None) -> gym.Env:
-    """highway-env's env by id, with the observation the bridge reads; ValueError for other ids."""
-    if env_id not in HIGHWAY_ENVS:
+def is_highway_env(env_id: str) -> bool:
+    return env_id in HIGHWAY_ENVS
+
+
+def check_env_id(env_id: str) -> str:
+    if not is_highway_env(env_id):
         raise ValueError(f"--env must be one of HighwayLoop-v0, {', '.join(HIGHWAY_ENVS)}; got {env_id!r}")
+    return env_id
+
+
+def default_config(env_id: str) -> dict:
+    """highway-env's default config of ``env_id`` (a fresh copy)."""
+    check_env_id(env_id)
     import highway_env  # noqa: F401  (registers the envs)
-    return gym.make(env_id, config={"observation": _OBSERVATION, **(config or {})})
+    cls = gym.spec(env_id).entry_point
+    if isinstance(cls, str):
+        module, _, name = cls.partition(":")
+        import importlib
+        cls = getattr(importlib.import_module(module), name)
+    return copy.deepcopy(cls.default_config())
+
+
+def _same_kind(default: Any, value: Any) -> bool:
+    if default is None or value is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, (int, float)):
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if isinstance(default, (list, tuple)):
+        return isinstance(value, (list, tuple))
+    if isinstance(default, dict):
+        return isinstance(value, dict)
+    if isinstance(default, str):
+        return isinstance(value, str)
+    return True
+
+
+def check_config(env_id: str, overrides: Mapping[str, Any] | None = None) -> dict:
+    """highway-env's config of ``env_id`` with ``overrides``, in full; ValueError naming a key
+    highway-env does not have or a value of the wrong kind. Builds and resets one env, so
+    highway-env itself vets the values too."""
+    defaults = default_config(env_id)
+    overrides = dict(overrides or {})
+    for key, value in overrides.items():
+        if key not in defaults:
+            raise ValueError(f"{env_id} config: unknown key {key!r}; highway-env's keys: {', '.join(sorted(defaults))}")
+        if not _same_kind(defaults[key], value):
+            raise ValueError(f"{env_id} config: {key} must be like its default {defaults[key]!r}, got {value!r}")
+    env = None
+    try:
+        env = make_highway_env(env_id, overrides)
+        env.reset(seed=0)
+        resolved = copy.deepcopy(env.unwrapped.config)
+    except Exception as err:  # highway-env rejects bad values with assorted errors
+        raise ValueError(f"{env_id} config: highway-env rejected {overrides!r} ({type(err).__name__}: {err})") from None
+    finally:
+        if env is not None:
+            env.close()
+    return resolved
+
+
+def make_highway_env(env_id: str, config: Mapping[str, Any] | None = None) -> gym.Env:
+    """highway-env's env by id, its own observation and meta-actions; ValueError for other ids."""
+    check_env_id(env_id)
+    import highway_env  # noqa: F401  (registers the envs)
+    return gym.make(env_id, config=copy.deepcopy(dict(config or {})))
 
 
 class HighwayEnvBridge(gym.Wrapper):
-    """Behaviours in, highway-env meta-actions out; ``info["scene"]`` like HighwayLoop-v0's."""
+    """Behaviours in, highway-env meta-actions out; highway-env's observation returned as it is,
+    and ``info["scene"]`` like HighwayLoop-v0's, read through the bridge's own observer."""
 
-    def __init__(self, env_id: str, config: dict | None = None, *, headway: float = 1.2,
+    def __init__(self, env_id: str, config: Mapping[str, Any] | None = None, *, headway: float = 1.2,
                  sensor_range: float = 150.0) -> None:
         super().__init__(make_highway_env(env_id, config))
+        from highway_env.envs.common.observation import observation_factory
+
         self.env_id = env_id
         self.headway = headway
         self.sensor_range = sensor_range
         self.action_space = gym.spaces.Discrete(len(Behaviour))
         base = self.env.unwrapped
+        # observes base.vehicle, whichever vehicle the last reset made
+        self.sensor = observation_factory(base, dict(SENSOR))
         self.lanes = int(base.config["lanes_count"])
         self.lane_width = 4.0  # highway-env's StraightLane.DEFAULT_WIDTH
         self.period = 1.0 / float(base.config["policy_frequency"])
+        self._scene: Scene | None = None
 
-    # --- the scene from highway-env's observation --------------------------------------------
+    # --- the scene from the bridge's own highway-env observer ---------------------------------
 
-    def scene(self, obs: np.ndarray) -> Scene:
+    def sensor_rows(self) -> np.ndarray:
+        """The un-normalised Kinematics rows now: presence, x, y, vx, vy (ego absolute, others relative)."""
+        return np.asarray(self.sensor.observe(), dtype=np.float64)
+
+    def scene(self, rows: np.ndarray | None = None) -> Scene:
+        rows = self.sensor_rows() if rows is None else np.asarray(rows, dtype=np.float64)
         base = self.env.unwrapped
         length = float(base.vehicle.LENGTH)
-        ego_x, ego_y, ego_v = float(obs[0, 1]), float(obs[0, 2]), float(obs[0, 3])
+        ego_x, ego_y, ego_v = float(rows[0, 1]), float(rows[0, 2]), float(rows[0, 3])
         lane = int(np.clip(round(ego_y / self.lane_width), 0, self.lanes - 1))
-        others = obs[1:][obs[1:, 0] > 0.5]
+        others = rows[1:][rows[1:, 0] > 0.5]
         dx, car_lane = others[:, 1], np.rint((ego_y + others[:, 2]) / self.lane_width).astype(int)
         speed = ego_v + others[:, 3]
         leader, follower, flow, exists = {}, {}, {}, {}
@@ -81,12 +167,12 @@ class HighwayEnvBridge(gym.Wrapper):
                                           ego_x + float(dx[k]), ego_y + float(others[k, 2]), length)
         return Scene(ego_x, ego_y, ego_v, length, lane, self.lanes, leader, follower, flow, exists)
 
-    def _augment(self, obs: np.ndarray, info: dict) -> dict:
-        base = self.env.unwrapped
-        vehicle = base.vehicle
-        scene = self.scene(obs)
+    def _augment(self, info: dict) -> dict:
+        vehicle = self.env.unwrapped.vehicle
+        rows = self.sensor_rows()
+        scene = self.scene(rows)
         info = dict(info)
-        info.update(scene=scene.as_dict(), speed=float(vehicle.speed), lane=scene.lane,
+        info.update(scene=scene.as_dict(), kinematics=rows, speed=float(vehicle.speed), lane=scene.lane,
                     in_manoeuvre=vehicle.lane_index != vehicle.target_lane_index,
                     vehicle_size=(float(vehicle.LENGTH), float(vehicle.WIDTH)), reuse_time=0.0,
                     speed_limit=float(np.max(vehicle.target_speeds)), collision=bool(vehicle.crashed))
@@ -111,44 +197,88 @@ class HighwayEnvBridge(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        return obs, self._augment(obs, info)
+        return obs, self._augment(info)
 
     def step(self, action):
         behaviour = as_behaviour(action)
-        obs, reward, terminated, truncated, info = self.env.step(self.meta_action(behaviour))
-        info = self._augment(obs, info)
+        meta = self.meta_action(behaviour)
+        obs, reward, terminated, truncated, info = self.env.step(meta)
+        info = self._augment(info)
         info["behaviour_requested"] = behaviour
+        info["meta_action"] = meta
         return obs, reward, terminated, truncated, info
 
 
-def run_highway_env_episode(agent, seed: int, env_id: str, config: dict | None = None):
-    """One episode of a highway-env env driven by one of this project's agents."""
+# --- episodes -------------------------------------------------------------------------------------
+
+def run_highway_env_episode(agent, seed: int, env_id: str, config: Mapping[str, Any] | None = None, *,
+                            meta_actions: bool = False, env: gym.Env | None = None,
+                            on_step: Callable[[gym.Env, dict], None] | None = None):
+    """One seeded episode of a highway-env env.
+
+    ``meta_actions=False``: one of this project's drivers (``act(obs, info) -> Behaviour``)
+    through :class:`HighwayEnvBridge`. ``meta_actions=True``: a policy trained on highway-env
+    (``action(obs, info) -> int``, a meta-action) on highway-env's env itself. The seed places the
+    same traffic either way (the bridge's observer draws no random numbers).
+    """
     from training.rollout import EpisodeResult
 
-    env = HighwayEnvBridge(env_id, config)
-    obs, info = env.reset(seed=seed)
+    own_env = env is None
+    if own_env:
+        env = make_highway_env(env_id, config) if meta_actions else HighwayEnvBridge(env_id, config)
+    choose = agent.action if meta_actions else agent.act
+    base = env.unwrapped
+    period = 1.0 / float(base.config["policy_frequency"])
+    obs, info = env.reset(seed=int(seed))
     agent.reset(seed)
+    vehicle = base.vehicle
+    x = float(vehicle.position[0])
+    lane = vehicle.lane_index[2]
     distance = time = total_reward = 0.0
+    top_speed = float(vehicle.speed)
     lane_changes = steps = 0
-    crashed = False
-    terminated = truncated = False
-    lane = info["lane"]
-    while not (terminated or truncated):
-        obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
-        steps += 1
-        distance += info["speed"] * env.period
-        time += env.period
-        total_reward += float(reward)
-        lane_changes += info["lane"] != lane
-        lane = info["lane"]
-        crashed |= info["collision"]
-    env.close()
+    crashed = terminated = truncated = False
+    try:
+        while not (terminated or truncated):
+            obs, reward, terminated, truncated, info = env.step(choose(obs, info))
+            vehicle = base.vehicle
+            steps += 1
+            distance += float(vehicle.position[0]) - x     # progress along highway-env's straight road
+            x = float(vehicle.position[0])
+            time += period
+            total_reward += float(reward)
+            top_speed = max(top_speed, float(vehicle.speed))
+            lane_changes += vehicle.lane_index[2] != lane
+            lane = vehicle.lane_index[2]
+            crashed |= bool(vehicle.crashed)
+            if on_step is not None:
+                on_step(env, info)
+    finally:
+        if own_env:
+            env.close()
     return EpisodeResult(
         agent=getattr(agent, "name", type(agent).__name__), seed=int(seed), traffic=env_id,
         laps_completed=0, lap_complete=False, distance=distance, time=time,
-        mean_speed_mph=distance / max(time, 1e-9) / MPH, lap_time=None, lane_changes=lane_changes,
+        mean_speed_mph=distance / max(time, 1e-9) / MPH, lap_time=None, lane_changes=int(lane_changes),
         overtakes=0, follower_hard_brakes=0, overrides=0, collisions=int(crashed), limit_violations=0,
-        off_road=0, longest_straddle=0.0, incidents=int(crashed), max_speed_mph=0.0, max_accel=0.0,
+        off_road=0, longest_straddle=0.0, incidents=int(crashed), max_speed_mph=top_speed / MPH, max_accel=0.0,
         max_jerk=0.0, max_smoothed_accel=0.0, max_smoothed_jerk=0.0, rms_jerk=0.0, min_ttc=None,
         min_tiv=None, steps=steps, terminated=bool(terminated), truncated=bool(truncated),
-        extra={"reward": total_reward})
+        extra={"reward": total_reward, "env": env_id})
+
+
+# what an episode on highway-env measures (the other EpisodeResult fields are placeholders)
+MEASURED = ("seed", "distance", "time", "mean_speed_mph", "max_speed_mph", "lane_changes", "collisions",
+            "steps", "terminated", "truncated")
+
+
+def episode_row(result) -> dict:
+    """The measured numbers of a highway-env episode, with highway-env's return as ``reward``
+    and lane changes per km; nothing that highway-env cannot measure."""
+    data = result.as_dict()
+    row = {key: data[key] for key in MEASURED}
+    row["env"] = result.extra.get("env", result.traffic)
+    row["reward"] = float(result.extra["reward"])
+    km = result.distance / 1000.0
+    row["lane_changes_per_km"] = result.lane_changes / km if km > 0 else None
+    return row

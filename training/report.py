@@ -73,31 +73,38 @@ def format_interval(stat: Mapping[str, Any], fmt: str) -> str:
 
 
 def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], metrics: Mapping[str, tuple],
-                     safety: Sequence[str], driving: Sequence[str], iqm_keys: Sequence[str]) -> str:
-    """The benchmark's tables: safety, driving, and the IQM aggregate."""
+                     safety: Sequence[str], driving: Sequence[str], iqm_keys: Sequence[str], *,
+                     title: str | None = None, note: str | None = None,
+                     tables: Sequence[tuple[str, Sequence[str]]] | None = None) -> str:
+    """The benchmark's tables: safety, driving, and the IQM aggregate. ``title``, ``note`` and
+    ``tables`` (``(heading, metric keys)`` pairs) replace HighwayLoop-v0's (highway-env's tables)."""
     conf = round(100 * float(header["confidence"]))
     seeds = header["seeds"]
     seed_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    lines = [f"# highway-loop benchmark: {header['traffic']} traffic, {header['laps']} lap(s), "
-             f"safety filter {'on' if header['safety_filter'] else 'off'}",
+    if title is None:
+        title = (f"# highway-loop benchmark: {header['traffic']} traffic, {header['laps']} lap(s), "
+                 f"safety filter {'on' if header['safety_filter'] else 'off'}")
+    if note is None:
+        note = "min TTC / TIV: the episode's least value, averaged."
+    lines = [title,
              "",
              f"{header['episodes']} episodes per agent (per model), seeds {seed_text}, the same for every agent. "
              f"Cells: mean ± half-width of the {conf} % Student-t interval; for a group of several models the "
-             f"interval is over the models' means. min TTC / TIV: the episode's least value, averaged.",
+             f"interval is over the models' means. {note}",
              ""]
 
     def runs_text(g: Mapping) -> str:
         k = len(g["members"])
         return f"{k}×{g['episodes'] // max(k, 1)}" if k > 1 else str(g["episodes"])
 
-    for title, keys in (("Safety", safety), ("Driving and comfort", driving)):
+    for heading, keys in tables or (("Safety", safety), ("Driving and comfort", driving)):
         headers = ["agent", "runs×episodes" if any(len(g["members"]) > 1 for g in summary.values()) else "episodes"]
         headers += [metrics[k][0] for k in keys]
         rows = []
         for name, g in summary.items():
             total = len(g["members"]) if len(g["members"]) > 1 else g["episodes"]
             rows.append([name, runs_text(g)] + [format_ci(g["metrics"][k], metrics[k][1], total) for k in keys])
-        lines += [f"## {title}", "", markdown_table(headers, rows), ""]
+        lines += [f"## {heading}", "", markdown_table(headers, rows), ""]
     headers = ["agent", "runs", "episodes"] + [f"IQM {metrics[k][0]}" for k in iqm_keys]
     rows = []
     for name, g in summary.items():
@@ -192,7 +199,7 @@ def plot_accel_jerk(traces: Mapping[str, Mapping[str, np.ndarray]], path: str | 
 
 
 def plot_learning_curve(history: Sequence[Mapping[str, Any]], path: str | Path, *, title: str = "",
-                        best_timesteps: int | None = None) -> None:
+                        best_timesteps: int | None = None, incidents_label: str = "incidents / episode") -> None:
     """Mean evaluation speed and incidents per episode against timesteps."""
     plt = _plt()
     steps = np.array([h["timesteps"] for h in history], dtype=float)
@@ -202,7 +209,7 @@ def plot_learning_curve(history: Sequence[Mapping[str, Any]], path: str | Path, 
     a1.plot(steps, speed, "o-", color="tab:blue")
     a1.set_ylabel("mean speed [mph]")
     a2.plot(steps, incidents, "o-", color="tab:red")
-    a2.set_ylabel("incidents / episode")
+    a2.set_ylabel(incidents_label)
     top = float(np.nanmax(incidents)) if np.isfinite(incidents).any() else 0.0
     a2.set_ylim(-0.05 * max(top, 1.0), 1.1 * max(top, 1.0))
     a2.set_xlabel("timesteps")

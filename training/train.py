@@ -1,4 +1,4 @@
-"""Training: SB3 PPO or sb3-contrib MaskablePPO on HighwayLoop-v0, into a run folder.
+"""Training: SB3 PPO or sb3-contrib MaskablePPO on HighwayLoop-v0 (or PPO on highway-env), into a run folder.
 
 ``highway-loop train --algo ppo --timesteps 200000 --n-envs 2 --out runs/NAME`` reads
 ``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, or ``--config FILE``), applies the command line's
@@ -19,6 +19,13 @@ keys), checks every key and value, and only then starts the envs and the learner
 Evaluation runs the current policy (its most likely behaviour) on the held-apart seeds
 ``eval_seed + i`` with the trace recorded, and measures it with the same episode loop and judge
 as ``highway-loop evaluate``.
+
+``--env highway-v0`` / ``--env highway-fast-v0`` trains SB3 PPO on highway-env instead, with
+highway-env's own observation (normalised Kinematics) and its meta-actions, from
+``configs/ppo_highway_env.yaml``; the ``env`` section then holds highway-env config keys (checked
+against highway-env's defaults). The run folder is the same; its evaluation measures mean speed,
+collisions (its "incidents") and highway-env's return with the episode loop of ``highway-loop
+evaluate --env``. MaskablePPO needs action masks, which highway-env does not give: refused.
 """
 
 from __future__ import annotations
@@ -40,9 +47,12 @@ import numpy as np
 import yaml
 
 ALGOS = {"ppo": "ppo.yaml", "maskable_ppo": "maskable_ppo.yaml"}
+LOOP_ENV = "HighwayLoop-v0"
+ENV_IDS = (LOOP_ENV, "highway-v0", "highway-fast-v0")
+HIGHWAY_ENV_CONFIG = "ppo_highway_env.yaml"  # the defaults of PPO on highway-env
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-TOP_KEYS = ("algo", "policy", "training", "hyperparameters", "env")
+TOP_KEYS = ("algo", "env_id", "policy", "training", "hyperparameters", "env")
 # keyword arguments of PPO that the trainer sets itself
 RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model",
             "rollout_buffer_class")
@@ -166,14 +176,30 @@ def hyperparameter_names(algo: str) -> list[str]:
     return [p for p in params if p not in ("self", *RESERVED) and params[p].kind == inspect.Parameter.POSITIONAL_OR_KEYWORD]
 
 
-def load_config_file(path: str | None, algo: str | None) -> dict:
-    """``--config FILE``, else ``configs/<algo>.yaml``."""
+def check_env_id(env_id: str) -> str:
+    if env_id not in ENV_IDS:
+        raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {env_id!r}")
+    return env_id
+
+
+def _check_algo_for(algo: str, env_id: str) -> None:
+    if env_id != LOOP_ENV and algo != "ppo":
+        raise ValueError(f"--algo {algo}: MaskablePPO needs action masks, which {env_id} (highway-env) does not "
+                         "give; train PPO there (--algo ppo)")
+
+
+def load_config_file(path: str | None, algo: str | None, env_id: str = LOOP_ENV) -> dict:
+    """``--config FILE``, else ``configs/<algo>.yaml`` (``configs/ppo_highway_env.yaml`` for a
+    highway-env id)."""
     if path is None:
         algo = algo or "ppo"
         if algo not in ALGOS:
             raise ValueError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-        text = resources.files("configs").joinpath(ALGOS[algo]).read_text(encoding="utf-8")
-        where = f"configs/{ALGOS[algo]}"
+        check_env_id(env_id)
+        _check_algo_for(algo, env_id)
+        name = ALGOS[algo] if env_id == LOOP_ENV else HIGHWAY_ENV_CONFIG
+        text = resources.files("configs").joinpath(name).read_text(encoding="utf-8")
+        where = f"configs/{name}"
     else:
         try:
             text = Path(path).read_text(encoding="utf-8")
@@ -191,14 +217,18 @@ def load_config_file(path: str | None, algo: str | None) -> dict:
 
 def resolve_config(algo: str | None = None, config_file: str | None = None, *,
                    sets: Iterable[str] = (), env_sets: Iterable[str] = (),
-                   training: Mapping[str, Any] | None = None) -> dict:
+                   training: Mapping[str, Any] | None = None, env_id: str | None = None) -> dict:
     """The checked training config: the file, then ``--set`` / ``--env-config`` assignments,
     then explicit ``training`` values (``--timesteps``, ``--n-envs``, ``--seed``...).
 
-    Raises ValueError naming the first bad key or value. The env section comes back in full
-    (``configs/env.yaml`` with the overrides merged), so the saved config reproduces the run.
+    ``env_id`` (``--env``): HighwayLoop-v0 (the default) or a highway-env id; without
+    ``config_file`` it picks the defaults file. Raises ValueError naming the first bad key or
+    value. The env section comes back in full (``configs/env.yaml``, or highway-env's config,
+    with the overrides merged), so the saved config reproduces the run.
     """
-    cfg = load_config_file(config_file, algo)
+    if env_id is not None:
+        check_env_id(env_id)
+    cfg = load_config_file(config_file, algo, env_id or LOOP_ENV)
     unknown = sorted(set(cfg) - set(TOP_KEYS))
     if unknown:
         raise ValueError(f"unknown key {unknown[0]!r} in the training config; known keys: {', '.join(TOP_KEYS)}")
@@ -208,7 +238,16 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     algo = algo or file_algo
     if algo not in ALGOS:
         raise ValueError(f"algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    file_env = cfg.get("env_id", LOOP_ENV)
+    if file_env not in ENV_IDS:
+        raise ValueError(f"env_id: must be one of {', '.join(ENV_IDS)}, got {file_env!r}")
+    if env_id is not None and env_id != file_env and (env_id == LOOP_ENV or file_env == LOOP_ENV):
+        raise ValueError(f"--env {env_id} but {config_file} is a config for {file_env} (its env section holds "
+                         f"{file_env}'s keys); drop --config, or --env")
+    env_id = env_id or file_env
+    _check_algo_for(algo, env_id)
     cfg["algo"] = algo
+    cfg["env_id"] = env_id
     cfg.setdefault("policy", "MlpPolicy")
     for key in ("training", "hyperparameters", "env"):
         cfg[key] = copy.deepcopy(cfg.get(key) or {})
@@ -239,7 +278,7 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
             cfg["training"][key] = value
 
     # the training section
-    defaults = load_config_file(None, algo)["training"]
+    defaults = load_config_file(None, algo, env_id)["training"]
     for key, value in cfg["training"].items():
         if key not in _TRAINING_KEYS:
             raise ValueError(f"training.{key}: unknown key; known keys: {', '.join(_TRAINING_KEYS)}")
@@ -282,9 +321,13 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
             raise ValueError("hyperparameters.policy_kwargs.net_arch: a list of layer widths ([128, 128]) or "
                              f"{{pi: [...], vf: [...]}}, got {arch!r}")
 
-    # the env section: every key and value, the traffic preset and the map, by building one env
-    cfg["env"] = check_env_config(cfg["env"])
-    return cfg
+    # the env section: every key and value (the traffic preset and the map), by building one env
+    if env_id == LOOP_ENV:
+        cfg["env"] = check_env_config(cfg["env"])
+    else:
+        from training.highway_env_bridge import check_config
+        cfg["env"] = check_config(env_id, cfg["env"])
+    return {key: cfg[key] for key in TOP_KEYS}
 
 
 def check_env_config(overrides: Mapping[str, Any]) -> dict:
@@ -312,7 +355,10 @@ def check_env_config(overrides: Mapping[str, Any]) -> dict:
 def limit_threads() -> None:
     """One thread for torch and numba in this process (the cores go to the parallel envs)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    if "numba" not in sys.modules:
+        # Only before numba is imported: once its thread pool runs, a changed NUMBA_NUM_THREADS
+        # makes the next compilation (which re-reads the environment) raise RuntimeError.
+        os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     try:
         import torch
         torch.set_num_threads(1)
@@ -328,9 +374,10 @@ def limit_threads() -> None:
 class EnvFactory:
     """Builds one monitored training env inside a worker (picklable for SubprocVecEnv)."""
 
-    def __init__(self, config: dict, in_subprocess: bool) -> None:
+    def __init__(self, config: dict, in_subprocess: bool, env_id: str = LOOP_ENV) -> None:
         self.config = config
         self.in_subprocess = in_subprocess
+        self.env_id = env_id
 
     def __call__(self):
         if self.in_subprocess:
@@ -339,19 +386,22 @@ class EnvFactory:
         import gymnasium as gym
         from stable_baselines3.common.monitor import Monitor
 
+        if self.env_id != LOOP_ENV:   # highway-env as it is: its observation, its meta-actions
+            from training.highway_env_bridge import make_highway_env
+            return Monitor(make_highway_env(self.env_id, self.config))
         import envs  # noqa: F401
-        return Monitor(gym.make("HighwayLoop-v0", config=self.config))
+        return Monitor(gym.make(LOOP_ENV, config=self.config))
 
 
-def make_vec_env(env_config: dict, n_envs: int):
+def make_vec_env(env_config: dict, n_envs: int, env_id: str = LOOP_ENV):
     """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if n_envs == 1:
-        return DummyVecEnv([EnvFactory(env_config, False)])
+        return DummyVecEnv([EnvFactory(env_config, False, env_id)])
     import multiprocessing as mp
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    return SubprocVecEnv([EnvFactory(env_config, True) for _ in range(n_envs)], start_method=method)
+    return SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)], start_method=method)
 
 
 def policy_kwargs_for_sb3(policy_kwargs: dict | None) -> dict | None:
@@ -367,12 +417,16 @@ def policy_kwargs_for_sb3(policy_kwargs: dict | None) -> dict | None:
 
 # --- evaluation during training -----------------------------------------------------------------
 
-def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool = True) -> dict:
+def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool = True,
+                   env_id: str = LOOP_ENV) -> dict:
     """Drive the seeds with ``model``; mean speed [mph], incidents, reward and more per episode."""
     import gymnasium as gym
 
     from agents.ppo import PpoAgent
     from training.rollout import run_episode
+
+    if env_id != LOOP_ENV:
+        return evaluate_highway_env_model(model, env_id, env_config, seeds, deterministic)
 
     class _Tally(gym.Wrapper):
         total = 0.0
@@ -409,6 +463,31 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     }
 
 
+def evaluate_highway_env_model(model, env_id: str, env_config: dict, seeds: Sequence[int],
+                               deterministic: bool = True) -> dict:
+    """The same on highway-env: its observation in, its meta-actions out. Incidents are its
+    collisions (an episode ends at the first one); nothing else there is measured."""
+    from agents.ppo import PpoAgent
+    from training.highway_env_bridge import make_highway_env, run_highway_env_episode
+
+    env = make_highway_env(env_id, env_config)
+    agent = PpoAgent(model=model, deterministic=deterministic)
+    try:
+        results = [run_highway_env_episode(agent, int(seed), env_id, meta_actions=True, env=env) for seed in seeds]
+    finally:
+        env.close()
+    collisions = float(np.mean([r.collisions for r in results]))
+    return {
+        "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
+        "incidents": collisions,
+        "collisions": collisions,
+        "reward": float(np.mean([r.extra["reward"] for r in results])),
+        "lane_changes": float(np.mean([r.lane_changes for r in results])),
+        "time": float(np.mean([r.time for r in results])),
+        "episodes": len(results),
+    }
+
+
 def _better(a: dict, b: dict | None) -> bool:
     """Fewer incidents per episode first, then a higher mean speed."""
     if b is None:
@@ -434,7 +513,7 @@ class Run:
         train_wall = max(wall - self.eval_time, 1e-9)
         t = self.cfg["training"]
         return {
-            "algo": self.cfg["algo"], "timesteps": int(timesteps), "timesteps_requested": t["timesteps"],
+            "algo": self.cfg["algo"], "env_id": self.cfg.get("env_id", LOOP_ENV), "timesteps": int(timesteps), "timesteps_requested": t["timesteps"],
             "n_envs": t["n_envs"], "seed": t["seed"], "wall_time": wall, "eval_wall_time": self.eval_time,
             "steps_per_second": timesteps / train_wall, "interrupted": self.interrupted,
             "eval_seeds": [t["eval_seed"] + i for i in range(t["eval_episodes"])] if t["eval_freq"] else [],
@@ -460,12 +539,14 @@ def _callbacks(run: Run, model_holder: dict, progress: bool):
 
         def evaluate(self) -> None:
             started = time.perf_counter()
-            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"])
+            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"],
+                                 run.cfg.get("env_id", LOOP_ENV))
             run.eval_time += time.perf_counter() - started
             res = {"timesteps": int(self.num_timesteps), "wall_time": time.perf_counter() - run.start, **res}
             run.history.append(res)
             for key in ("mean_speed_mph", "incidents", "reward", "collisions", "overrides"):
-                self.logger.record(f"eval/{key}", res[key])
+                if key in res:
+                    self.logger.record(f"eval/{key}", res[key])
             if _better(res, run.best):
                 run.best = res
                 self.model.save(run.out / "best.zip")
@@ -543,10 +624,13 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     limit_threads()
     if progress is None:
         progress = sys.stderr.isatty()
-    out_path = prepare_out(out, overwrite)
     t, algo = cfg["training"], cfg["algo"]
+    env_id = cfg.get("env_id", LOOP_ENV)
+    check_env_id(env_id)
+    _check_algo_for(algo, env_id)
+    out_path = prepare_out(out, overwrite)
     cls = algorithm_class(algo)
-    vec_env = make_vec_env(cfg["env"], t["n_envs"])
+    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id)
     try:
         hp = dict(cfg["hyperparameters"])
         if "policy_kwargs" in hp:
@@ -585,8 +669,11 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
         metrics = run.write_metrics(model.num_timesteps)
         if run.history:
             from training.report import plot_learning_curve
-            plot_learning_curve(run.history, out_path / "learning_curve.png", title=f"{algo}, seed {t['seed']}",
-                                best_timesteps=None if run.best is None else run.best["timesteps"])
+            plot_learning_curve(run.history, out_path / "learning_curve.png",
+                                title=f"{algo} on {env_id}, seed {t['seed']}",
+                                best_timesteps=None if run.best is None else run.best["timesteps"],
+                                incidents_label="incidents / episode" if env_id == LOOP_ENV
+                                else "collisions / episode")
         return metrics
     finally:
         try:
