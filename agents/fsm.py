@@ -10,8 +10,8 @@ design's: Adaptive Cruise Control (``Behaviour.ACC``), Acceleration Lane Change 
 How one decision is made
 ------------------------
 1. *Predict* (§6 step 1). The new trajectory can only start ``reuse_time`` seconds from now, so
-   every reported car is moved to that moment at constant speed, and so is the ego. All the
-   tests below use the predicted positions. Positions are kept as signed centre offsets
+   every reported car is moved to that moment at constant speed, and so is the ego. Every
+   check below uses the predicted positions. Positions are kept as signed centre offsets
    ``x_b − x_E`` along the lane, so the design's inequalities read literally: with
    ``half = ½L_E + ½L_b``, B is *ahead* when ``x_b − x_E > half``, *"slightly" behind* (alongside)
    when ``|x_b − x_E| ≤ half`` and *far behind* when ``x_b − x_E < −half``; the bumper-to-bumper
@@ -37,11 +37,12 @@ How one decision is made
                              slower, V_b < V_a:   slower-1.2, normal lane change
                              slower, V_b ≥ V_a:   slower-2.3, accelerating change to V_des
    nothing reported          free: normal lane change
+   (a "normal" change becomes the accelerating one to V_des when V_E is well under V_des, below)
    ========================  =====================================================================
 
    Then the end of the manoeuvre is predicted (``manoeuvre_time`` T, the ego moving from V_E to
    its target speed linearly): the new leader must be at TIV > ``end_tiv_min`` (case 2.1's
-   condition, applied to every change).
+   condition, applied to every change; see ``check_during`` below).
 4. *Is the change worth it?* Only when the target lane's prospect beats the own lane's by
    ``min_gain``. Left has priority when both sides qualify (§1.1) unless the right one is better
    by ``right_gain_over_left``. One lane at a time; right passes are allowed.
@@ -57,17 +58,23 @@ Additions to the design (all in ``configs/fsm.yaml``)
   scene reports ahead in that lane (with ``use_flow``: all the flow cars, not only the nearest).
   It is what makes "vehicle A is a constraint" and "the adjacent lane is better" concrete, and
   the flow keeps the FSM out of a lane that is free for 40 m and blocked behind that.
+- *Keep left* (``keep_left``): with no constraint ahead, the FSM moves one lane left when that
+  lane's prospect is as good and the change passes every test above (case ``keep-left``). The
+  design gives left changes priority; on the default loop (counter-clockwise, d to the right)
+  lane 0 is also the inner lane, 25 m shorter per lap than lane 1.
+- *The whole manoeuvre* (``check_during``): the end-of-manoeuvre TIV tests (new leader, and with
+  ``end_check_follower`` the new follower) hold at every moment of the predicted change, not only
+  at its end: a B that is 2 m ahead and pulling away passes the design's end test, but the
+  executor would have to brake the ego hard during the change to keep its time gap.
+- ``gap_margin`` metres off every gap before TTC/TIV (0 keeps the design's formulas; the default
+  is the executor's standstill gap), and the TIV test also for a *slower* car behind.
 - A normal (non-accelerating) change only when V_E ≥ V_des − ``plain_speed_tolerance`` (the
   design's cases assume V_E = V_des); a slower ego takes the accelerating change to V_des, the
   substitution the design allows in "slower, case 1.2".
-- ``gap_margin`` metres off every gap before TTC/TIV (0 keeps the design's formulas), the TIV
-  test also for a *slower* car behind, and (``end_check_follower``) the new follower's TIV at the
-  end of the manoeuvre too.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any, Mapping
@@ -212,11 +219,13 @@ class FsmAgent:
         p_own = self._prospect(own, v_des)
         cons = cfg["constraint"]
         reach = cons["lookahead_distance"] + cons["lookahead_time"] * v_e
-        if a is None:
-            return Decision(Behaviour.ACC, v_des, "acc-free", "no vehicle A ahead: cruise at V_des")
-        if a.gap > reach or p_own >= v_des - cons["margin"]:
-            return Decision(Behaviour.ACC, v_des, "acc-free",
-                            f"vehicle A is no constraint (gap {a.gap:.1f} m, lane prospect {p_own:.1f} m/s)")
+        if a is None or a.gap > reach or p_own >= v_des - cons["margin"]:
+            why = ("no vehicle A ahead" if a is None else
+                   f"vehicle A is no constraint (gap {a.gap:.1f} m, lane prospect {p_own:.1f} m/s)")
+            home = self._keep_left(lanes, a, v_e, v_des, v_limit, p_own)
+            if home is not None:
+                return home
+            return Decision(Behaviour.ACC, v_des, "acc-free", f"{why}: cruise at V_des")
         v_a = a.speed
         follow = min(v_a, v_des)
 
@@ -312,22 +321,41 @@ class FsmAgent:
         else:
             case, (behaviour, target) = "free", self._normal(rel, v_e, v_des)
 
-        # the end of the manoeuvre
+        # the end of the manoeuvre (and, with check_during, every moment of it): the ego's speed
+        # goes linearly from V_E to the target over T
         T = cfg["manoeuvre_time"]
-        travel = 0.5 * (v_e + target) * T
-        if lead is not None and target > 1e-6:
-            tiv_end = (lead.gap - margin + lead.speed * T - travel) / target
-            if tiv_end <= cfg["end_tiv_min"]:
-                return wait(case, f"new leader too close at the end of the change: TIV {tiv_end:.2f} s "
-                                  f"<= {cfg['end_tiv_min']} s")
+        times = np.linspace(0.0, T, 7) if cfg["check_during"] else np.array([T])
+        travel = v_e * times + 0.5 * (target - v_e) * times**2 / T
+        speed = v_e + (target - v_e) * times / T
+        if lead is not None:
+            tiv = (lead.gap - margin + lead.speed * times - travel) / np.maximum(speed, 1e-6)
+            k = int(np.argmin(tiv))
+            if tiv[k] <= cfg["end_tiv_min"]:
+                when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
+                return wait(case, f"new leader too close {when}: TIV {tiv[k]:.2f} s <= {cfg['end_tiv_min']} s")
         if cfg["end_check_follower"] and fol is not None and fol.speed > 1e-6:
-            tiv_end = (fol.gap - margin + travel - fol.speed * T) / fol.speed
-            if tiv_end <= cfg["tiv_min"]:
+            tiv = (fol.gap - margin + travel - fol.speed * times) / fol.speed
+            k = int(np.argmin(tiv))
+            if tiv[k] <= cfg["tiv_min"]:
                 end_case = case if case.startswith("slower") else ("faster-1.4" if fol.speed > v_des else "faster-2.4")
-                return wait(end_case, f"new follower too close at the end of the change: TIV {tiv_end:.2f} s "
-                                      f"<= {cfg['tiv_min']} s")
+                when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
+                return wait(end_case, f"new follower too close {when}: TIV {tiv[k]:.2f} s <= {cfg['tiv_min']} s")
         kind = "accelerating" if behaviour.accelerating else "normal"
         return Decision(behaviour, target, case, f"{side}: {kind} lane change, target {target:.1f} m/s")
+
+    def _keep_left(self, lanes: dict[int, Lane], a: Car | None, v_e: float, v_des: float, v_limit: float,
+                   p_own: float) -> Decision | None:
+        """With no constraint ahead, move one lane left when that lane is as good and the change is safe."""
+        kl = self.config["keep_left"]
+        if not kl["enabled"] or not lanes[-1].exists:
+            return None
+        if self._prospect(lanes[-1], v_des) < p_own - kl["tolerance"]:
+            return None
+        decision = self._side(-1, lanes[-1], v_e, a.speed if a is not None else v_des, v_des, v_limit)
+        if decision.behaviour == Behaviour.ACC:
+            return None
+        return Decision(decision.behaviour, decision.target_speed, "keep-left",
+                        f"no constraint ahead and the left lane is as good ({decision.case}): {decision.reason}")
 
     def _normal(self, rel: int, v_e: float, v_des: float) -> tuple[Behaviour, float]:
         """A normal lane change at V_E, or, when the ego is well under V_des, the accelerating one."""
@@ -344,4 +372,4 @@ class FsmAgent:
         for car in cars:
             keep = pr["min_gap"] + pr["headway"] * min(car.speed, v_des)
             distance = min(distance, car.gap + car.speed * horizon - keep)
-        return max(distance, 0.0) / horizon if math.isfinite(distance) else v_des
+        return max(distance, 0.0) / horizon

@@ -12,8 +12,10 @@ manoeuvre_time: 3.0        # s, T: the lane change is predicted to its end over 
 predict_to_reuse_time: true  # §6 step 1: move every car to when the new trajectory can start
 
 # --- additions to the design (documented in agents/fsm.py) ------------------------------------
-gap_margin: 0.0            # m taken off every gap before TTC/TIV are computed (0 = the design's formulas)
+gap_margin: 2.0            # m taken off every gap before TTC/TIV are computed (0 = the design's formulas;
+                           # 2 m is the executor's standstill gap, so fewer changes are refused)
 end_check_follower: true   # also keep TIV > tiv_min from the new follower at the end of the manoeuvre
+check_during: true         # the end-of-manoeuvre TIV tests hold at every moment of the manoeuvre
 plain_speed_tolerance: 1.0 # m/s: a "normal" (non-accelerating) change only when V_E >= V_des - this;
                            # a slower ego takes the accelerating change to V_des instead (design, slower 1.2)
 
@@ -34,3 +36,6 @@ right_gain_over_left: 2.0  # m/s, a right change is preferred to a possible left
                            # prospect is this much better (left has priority, §1.1)
 leader_relevance_distance: 60.0  # m (+ leader_relevance_time x V_E): a target-lane car ahead nearer
 leader_relevance_time: 2.0       # than this is "vehicle B ahead" and sets the case and target speed
+keep_left:                 # with no constraint ahead, drift one lane left when that lane is as good
+  enabled: true            # (lane 0 is the inner lane of the default counter-clockwise loop: the
+  tolerance: 0.0           # shortest lap); m/s the left lane's prospect may fall short of the own lane's

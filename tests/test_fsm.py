@@ -83,11 +83,11 @@ def check(decision: Decision, behaviour: Behaviour, target: float, case: str) ->
 # Case 1: V_a < V_des = V_E < V_b. Ego at 22 m/s (≈ V_des), A 25 m ahead at 15 m/s, B at 25 m/s.
 
 def test_faster_case_1_1_b_ahead_normal_lane_change(fsm):
-    info = make_info(22.0, a=car(25.0, 15.0), left=dict(leader=car(10.0, 25.0)))
+    info = make_info(22.0, a=car(25.0, 15.0), left=dict(leader=car(15.0, 25.0)))
     check(fsm.decide(info), Behaviour.LANE_CHANGE_LEFT, 22.0, "faster-1.1")
     # B already faster than the limit: no need to speed up to it. An ego slowed well below V_des
     # takes the accelerating change to V_des instead (the substitution the design allows).
-    slowed = make_info(16.0, a=car(25.0, 15.0), left=dict(leader=car(10.0, 25.0)))
+    slowed = make_info(16.0, a=car(25.0, 15.0), left=dict(leader=car(15.0, 25.0)))
     check(fsm.decide(slowed), Behaviour.ACCEL_LANE_CHANGE_LEFT, V_LIMIT, "faster-1.1")
 
 
@@ -130,9 +130,13 @@ def test_faster_case_2_1_end_of_manoeuvre_tiv(fsm):
     # B ahead but so close that at the end of the change (T = 3 s, ego 18 → 21 m/s) the time gap
     # to it is (2 + 21·3 − 19.5·3) / 21 = 0.31 s < 0.5 s: wait
     info = make_info(18.0, a=car(25.0, 15.0), left=dict(leader=car(2.0, 21.0)))
-    decision = fsm.decide(info)
-    check(decision, Behaviour.ACC, 15.0, "faster-2.1")
-    assert "end of the change" in decision.reason
+    end_only = FsmAgent(**DESIGN, check_during=False).decide(info)
+    check(end_only, Behaviour.ACC, 15.0, "faster-2.1")
+    assert "at the end of the change" in end_only.reason
+    # checked over the whole manoeuvre (the shipped default) it fails at once: 2 m / 18 m/s = 0.11 s
+    during = fsm.decide(info)
+    check(during, Behaviour.ACC, 15.0, "faster-2.1")
+    assert "new leader too close 0.0 s into the change" in during.reason
 
 
 def test_faster_case_2_2_b_slightly_behind_waits(fsm):
@@ -230,11 +234,13 @@ def test_in_manoeuvre_returns_acc(fsm):
 def test_prediction_to_reuse_time_decides_a_borderline_case(fsm):
     # faster-2.1 with B 5.9 m ahead at 21 m/s: the end-of-manoeuvre TIV is (5.9 + 4.5)/21 = 0.495 s
     # now, but B pulls away by 3 m/s x 0.2 s before the new trajectory starts: 0.524 s
+    # (the design's end-of-manoeuvre test alone: 5.9 m is too close at the start for check_during)
+    design = FsmAgent(**DESIGN, check_during=False)
     now = make_info(18.0, a=car(25.0, 15.0), left=dict(leader=car(5.9, 21.0)), reuse_time=0.0)
     later = make_info(18.0, a=car(25.0, 15.0), left=dict(leader=car(5.9, 21.0)), reuse_time=0.2)
-    assert fsm.decide(now).behaviour == Behaviour.ACC
-    assert fsm.decide(later).behaviour == Behaviour.ACCEL_LANE_CHANGE_LEFT
-    assert FsmAgent(**DESIGN, predict_to_reuse_time=False).decide(later).behaviour == Behaviour.ACC
+    assert design.decide(now).behaviour == Behaviour.ACC
+    assert design.decide(later).behaviour == Behaviour.ACCEL_LANE_CHANGE_LEFT
+    assert FsmAgent(**DESIGN, check_during=False, predict_to_reuse_time=False).decide(later).behaviour == Behaviour.ACC
     # and the other way: slower-2.1 with B 12.3 m ahead at 18 m/s, ego at 20 m/s:
     # (12.3 − 3)/18 = 0.517 s now, (11.9 − 3)/18 = 0.494 s after 0.2 s
     now = make_info(20.0, a=car(25.0, 15.0), left=dict(leader=car(12.3, 18.0)), reuse_time=0.0)
@@ -244,11 +250,23 @@ def test_prediction_to_reuse_time_decides_a_borderline_case(fsm):
 
 
 def test_no_change_when_vehicle_a_is_no_constraint(fsm):
-    free_left = {}
+    # ego in lane 0 with a free lane to its right: no reason to pass
     for a in (None, car(130.0, 15.0), car(25.0, 22.3)):   # absent, far beyond the look-ahead, not slower
-        decision = fsm.decide(make_info(22.0, a=a, left=free_left))
+        decision = fsm.decide(make_info(22.0, a=a, ego_lane=0, right={}))
         assert decision.behaviour == Behaviour.ACC and decision.case == "acc-free"
         assert decision.target_speed == pytest.approx(V_LIMIT)
+
+
+def test_keep_left_with_no_constraint_ahead(fsm):
+    free = make_info(22.0, a=None, ego_lane=1, left={}, right={})
+    decision = fsm.decide(free)
+    assert decision.behaviour == Behaviour.LANE_CHANGE_LEFT and decision.case == "keep-left"
+    assert FsmAgent(**DESIGN, keep_left={"enabled": False}).decide(free).behaviour == Behaviour.ACC
+    # not into a worse lane, and not unsafely
+    worse = make_info(22.0, a=None, ego_lane=1, left=dict(leader=car(30.0, 15.0)), right={})
+    assert fsm.decide(worse).behaviour == Behaviour.ACC
+    closing = make_info(22.0, a=None, ego_lane=1, left=dict(follower=car(5.0, 26.0)), right={})
+    assert fsm.decide(closing).behaviour == Behaviour.ACC
 
 
 def test_flow_keeps_the_fsm_out_of_a_lane_slower_further_ahead():
