@@ -31,21 +31,35 @@ from numba import njit
 from envs import jmt
 from envs.jmt import jerk_integral, quartic_row, quintic_row
 from envs.behaviour import Behaviour, Goal
-from envs.safety import vet_candidates
+from envs.safety import poly_state, vet_candidates
 from envs.world import World
 
 MPH = 0.44704
 
 
 @njit(cache=True, error_model="numpy")
+def _shortfall(c, T, times, lead_s, lead_v, lead_half, follow_min_gap, follow_headway):
+    """Σ over the sample times of (wanted gap − gap)² where the gap to the leader is short."""
+    total = 0.0
+    for t in times:
+        s, v = poly_state(c[None, :], 0, T, t)
+        gap = lead_s + lead_v * t - lead_half - s
+        want = follow_min_gap + follow_headway * v
+        if gap < want:
+            total += (want - gap) * (want - gap)
+    return total
+
+
+@njit(cache=True, error_model="numpy")
 def _build_candidates(start, d_goal, lat_T, long_T, offsets, target, cap, lead_s, lead_v, lead_half,
-                      follow_min_gap, follow_headway, w_jerk, w_time, w_speed):
+                      follow_min_gap, follow_headway, w_jerk, w_time, w_speed, w_gap, times):
     """Every pairing of a longitudinal and a lateral polynomial, with its Werling cost.
 
     Longitudinal: quartics to ``target`` + each offset (capped to [0, cap]) for each time, and,
     with a leader (``lead_v`` >= 0), quintics that end ``follow_min_gap + follow_headway·v`` behind
     its predicted position at its speed. Lateral: quintics to the goal lane centre at rest.
-    Cost = w_jerk·(∫j_s² + ∫j_d²) + w_time·(T_s + T_d) + w_speed·(v_end − target)².
+    Cost = w_jerk·(∫j_s² + ∫j_d²) + w_time·(T_s + T_d) + w_speed·(v_end − target)²
+         + w_gap·Σ (wanted gap − gap)² over the sample times where the leader is nearer than wanted.
     """
     n_long = long_T.shape[0] * (offsets.shape[0] + 1)
     cs_long = np.empty((n_long, 6))
@@ -67,6 +81,9 @@ def _build_candidates(start, d_goal, lat_T, long_T, offsets, target, cap, lead_s
                 T_long[m] = T
                 cost_long[m] = w_jerk * jerk_integral(cs_long[m], T) + w_speed * (lead_v - target) ** 2
                 m += 1
+        for i in range(m):  # closeness to the leader, for every longitudinal candidate
+            cost_long[i] += w_gap * _shortfall(cs_long[i], T_long[i], times, lead_s, lead_v, lead_half,
+                                               follow_min_gap, follow_headway)
     n_lat = lat_T.shape[0]
     cd_lat = np.empty((n_lat, 6))
     cost_lat = np.empty(n_lat)
@@ -322,13 +339,14 @@ class Executor:
         return _build_candidates(
             start, d_goal, self._change_T if changing else self._keep_T, self._long_T, self._offsets,
             float(target), float(cap), lead_s, lead_v, lead_half, float(ex["follow_min_gap"]),
-            float(ex["follow_headway"]), float(w["jerk"]), float(w["time"]), float(w["speed"]))
+            float(ex["follow_headway"]), float(w["jerk"]), float(w["time"]), float(w["speed"]),
+            float(w["proximity"]), self.vet_times)
 
     def _search(self, goal: Goal, tiv_min: float | None = None) -> bool:
         """Find and commit the cheapest safe, legal trajectory for ``goal``.
 
         Candidates are taken in order of their cost, a few at a time: each batch is vetted by the
-        safety filter (which adds its proximity cost), and the safe ones are checked against the
+        safety filter, and the safe ones are checked against the
         limits; the first batch with a safe, legal candidate decides. Most plans end in the
         first batch, so most candidates are never vetted or sampled.
         """
@@ -347,16 +365,14 @@ class Executor:
         for lo in range(0, len(order), batch):
             idx = order[lo:lo + batch]
             total = cost[idx]
-            if near.size:
-                safe, proximity, _ = vet_candidates(
+            if near.size and self.safety_filter:
+                safe, _ = vet_candidates(
                     cs[idx], cd[idx], T_s[idx], T_d[idx], self.vet_times, car_s, car_d, s_dot, d_dot,
                     goal_d, car_length, car_width, behind_in_lane, world.ego_length, world.ego_width,
                     road.length, self.sf["margin_s"], self.sf["margin_d"],
                     self.sf["tiv_min"] if tiv_min is None else tiv_min,
-                    self.sf["min_gap"], self.ex["follow_headway"])
-                total = total + self.ex["weights"]["proximity"] * proximity
-                if self.safety_filter:
-                    idx, total = idx[safe], total[safe]
+                    self.sf["min_gap"])
+                idx, total = idx[safe], total[safe]
             if idx.size and self._commit_first_legal(idx[np.argsort(total, kind="stable")], cs, cd, T_s, T_d,
                                                      keep, before, goal):
                 return True

@@ -4,8 +4,8 @@ Traffic is predicted from the moment the new trajectory starts: constant speed a
 and a car in mid lane change finishing it at its current lateral rate. For every candidate and
 every sample time the ego's box (with a margin) must not overlap a car's, a car ahead in the same
 lane must stay at a time gap (TIV) of at least ``tiv_min``, and a car the ego moves in front of
-(a new follower) must keep at least ``tiv_min`` behind it. A soft cost rewards keeping the
-comfortable ``headway`` to the leader. All candidates at once, numba-compiled.
+(a new follower) must keep at least ``tiv_min`` behind it. All candidates at once,
+numba-compiled. (Keeping the comfortable headway is the executor's cost, not a safety rule.)
 """
 
 from __future__ import annotations
@@ -31,17 +31,16 @@ def vet_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndar
                    car_d_dot: np.ndarray, car_d_goal: np.ndarray, car_length: np.ndarray,
                    car_width: np.ndarray, car_in_ego_lane: np.ndarray, ego_length: float,
                    ego_width: float, loop_length: float, margin_s: float, margin_d: float,
-                   tiv_min: float, min_gap: float, headway: float):
-    """Safety verdict and proximity cost of every candidate.
+                   tiv_min: float, min_gap: float):
+    """Safety verdict of every candidate.
 
     ``car_s`` etc. describe the nearby cars at the start of the candidates (t = 0);
     ``car_in_ego_lane`` marks cars behind the ego in its own lane at the start, whose following
     distance is their own business (the ego cannot make room behind itself).
-    Returns (safe bool (K,), proximity cost (K,), first unsafe car index (K,) or −1).
+    Returns (safe bool (K,), first unsafe car index (K,) or −1).
     """
     K = cs.shape[0]
     safe = np.ones(K, dtype=np.bool_)
-    cost = np.zeros(K)
     culprit = -np.ones(K, dtype=np.int64)
     half_loop = 0.5 * loop_length
     for k in range(K):
@@ -69,13 +68,10 @@ def vet_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndar
                         safe[k] = False
                         culprit[k] = c
                         break
-                    want = min_gap + headway * ev
-                    if gap < want:
-                        cost[k] += (want - gap) * (want - gap)
                 elif not car_in_ego_lane[c] and gap < min_gap + tiv_min * car_v[c]:
                     safe[k] = False  # cutting in ahead of a car too closely
                     culprit[k] = c
                     break
             if not safe[k]:
                 break
-    return safe, cost, culprit
+    return safe, culprit
