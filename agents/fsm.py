@@ -81,6 +81,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from agents.base import RuleBasedAgent
 from envs.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
 
@@ -180,23 +181,12 @@ def predict_lane(scene_lane: dict, v_ego: float, ego_length: float, tau: float) 
     return lane
 
 
-class FsmAgent:
+class FsmAgent(RuleBasedAgent):
     """The design's TTC/TIV FSM: ``decide(info) -> Decision``; ``act`` returns its behaviour."""
 
     name = "fsm"
 
-    def __init__(self, config: Mapping[str, Any] | None = None, **kwargs: Any) -> None:
-        overrides = dict(config or {})
-        overrides.update(kwargs)
-        self.config = fsm_config(overrides)
-        self.last_decision: Decision | None = None
-
-    def reset(self, seed: int | None = None) -> None:
-        self.last_decision = None
-
-    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
-        self.last_decision = self.decide(info)
-        return self.last_decision.behaviour
+    configure = staticmethod(fsm_config)
 
     # --- the decision ---------------------------------------------------------------------------
 

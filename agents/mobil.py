@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any, Mapping
 
-import numpy as np
 
 from agents.fsm import Car, Lane, predict_lane
+from agents.base import RuleBasedAgent
 from envs.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
 
@@ -59,23 +59,12 @@ def mobil_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     return cfg
 
 
-class MobilAgent:
+class MobilAgent(RuleBasedAgent):
     """ACC plus MOBIL lane changes; ``decide(info) -> MobilDecision``, ``act`` returns its behaviour."""
 
     name = "mobil"
 
-    def __init__(self, config: Mapping[str, Any] | None = None, **kwargs: Any) -> None:
-        overrides = dict(config or {})
-        overrides.update(kwargs)
-        self.config = mobil_config(overrides)
-        self.last_decision: MobilDecision | None = None
-
-    def reset(self, seed: int | None = None) -> None:
-        self.last_decision = None
-
-    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
-        self.last_decision = self.decide(info)
-        return self.last_decision.behaviour
+    configure = staticmethod(mobil_config)
 
     # --- IDM --------------------------------------------------------------------------------------
 

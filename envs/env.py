@@ -11,7 +11,6 @@ laps are complete; truncated at ``time_limit``.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 from typing import Any
 

@@ -89,7 +89,7 @@ class TopDownRenderer:
         import matplotlib.pyplot as plt
         if self._window is None:
             plt.ion()
-            fig = plt.figure("HighwayLoop-v0")
+            plt.figure("HighwayLoop-v0")
             self._window = plt.imshow(frame)
             plt.axis("off")
         else:
