@@ -65,6 +65,7 @@ safety:
   margin_s: 1.0           # m added to the boxes along the road
   margin_d: 0.3           # m added across the road
   tiv_min: 0.5            # s, least time gap to a leader and from a new follower (the design's 0.5 s)
+  ttc_min: 1.0            # s, least time to collision from a new follower when a lane change begins
   min_gap: 2.0            # m, at standstill
   sample_period: 0.1      # s between the times at which candidates are vetted
   range: 120.0            # m along the road within which cars are considered

@@ -354,9 +354,11 @@ class Executor:
         keep, start, before = self._stitch()
         t_start = keep * self.dt
         near, car_s, car_d, s_dot, d_dot, goal_d = self._nearby(start, t_start)
+        tr = world.traffic
+        if self.safety_filter and self._lane_change_blocked(goal, start, near, car_s, car_d, s_dot):
+            return False
         cs, cd, T_s, T_d, cost = self._candidates(goal, start, car_s, car_d, s_dot, near)
         order = np.argsort(cost, kind="stable")
-        tr = world.traffic
         if near.size:
             # cars behind in a lane the ego occupies now: their following distance is their business
             behind_in_lane = (car_s < start[0]) & (np.abs(car_d - start[3]) < 0.5 * (tr.width[near] + world.ego_width) + 0.3)
@@ -377,6 +379,25 @@ class Executor:
                                                      keep, before, goal):
                 return True
         return False
+
+    def _lane_change_blocked(self, goal: Goal, start, near, car_s, car_d, s_dot) -> bool:
+        """Before a lane change begins: is a car in the target lane alongside, or coming up from
+        behind too close (TIV under ``tiv_min`` or TTC under ``ttc_min``)? Such a car reacts to
+        the ego cutting in, so predicting it at constant speed past the ego is not safe."""
+        if self.lane_change is not None or goal.lane == self.home_lane or near.size == 0:
+            return False
+        in_target = np.abs(car_d - float(self.road.lane_center(goal.lane))) < 0.5 * self.road.lane_width
+        half = 0.5 * (self.world.traffic.length[near] + self.world.ego_length)
+        gap = start[0] - car_s - half  # bumper to bumper, positive when the car is behind
+        candidates = in_target & (car_s < start[0] + half)  # behind the ego, or alongside it
+        if not candidates.any():
+            return False
+        gap, v = gap[candidates], s_dot[candidates]
+        closing = v - start[1]
+        alongside = gap < self.sf["margin_s"]
+        short_tiv = gap < self.sf["min_gap"] + self.sf["tiv_min"] * v
+        short_ttc = (closing > 0) & (gap < self.sf["ttc_min"] * closing)
+        return bool(np.any(alongside | short_tiv | short_ttc))
 
     def _commit_first_legal(self, order, cs, cd, T_s, T_d, keep, before, goal) -> bool:
         feasible, _, _, _, _ = jmt.check_candidates(
