@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import agents
 import envs  # noqa: F401
 
 DT = 0.02
@@ -84,11 +85,12 @@ def measure(traces, size, others_size):
 def drive_random(seed: int, steps: int, **config):
     env = gym.make("HighwayLoop-v0", config={"record_trace": True, "time_limit": float(steps), **config})
     obs, info = env.reset(seed=seed)
-    rng = np.random.default_rng(1000 + seed)
+    agent = agents.make("random")
+    agent.reset(seed)
     traces, overrides = [], 0
     done = False
     while not done:
-        obs, reward, term, trunc, info = env.step(int(rng.integers(5)))
+        obs, reward, term, trunc, info = env.step(agent.act(obs, info))
         assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
         assert np.isfinite(reward)
         traces.append(info["trace"])
@@ -155,10 +157,11 @@ def test_the_measurements_here_do_catch_violations():
     assert m["jerk"] > 50.0 and m["straddle"] == pytest.approx(4.0, abs=0.03) and m["collisions"] == 0
 
 
-@pytest.mark.parametrize("seed", [1, 5])
-def test_aborted_lane_changes_never_straddle_a_line_over_3_s(seed):
-    """Full laps of random behaviours (these seeds once aborted changes back and forth across a line)."""
-    traces, info, _ = drive_random(seed, 600, traffic="medium", laps=1)
+@pytest.mark.parametrize("seed, traffic", [(1, "medium"), (5, "medium"), (35, "light")])
+def test_full_laps_of_random_behaviours_stay_legal(seed, traffic):
+    """Full laps of random behaviours: seeds 1 and 5 once aborted changes back and forth across a
+    line; seed 35 once began a change with a faster car closing in alongside, which hit it."""
+    traces, info, _ = drive_random(seed, 600, traffic=traffic, laps=1)
     m = measure(traces, info["vehicle_size"], info["others_size"])
     assert info["lap_complete"]
     assert_within_limits(m)
