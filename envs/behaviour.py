@@ -23,7 +23,7 @@ class Behaviour(IntEnum):
     @property
     def lane_shift(self) -> int:
         """−1 for a change to the left (towards the yellow line), +1 right, 0 keep lane."""
-        return {0: 0, 1: -1, 2: 1, 3: -1, 4: 1}[int(self)]
+        return _LANE_SHIFT[int(self)]
 
     @property
     def accelerating(self) -> bool:
@@ -32,6 +32,9 @@ class Behaviour(IntEnum):
     @property
     def is_lane_change(self) -> bool:
         return self.lane_shift != 0
+
+
+_LANE_SHIFT = (0, -1, 1, -1, 1)  # by action number
 
 
 def lane_change(shift: int, accelerating: bool) -> Behaviour:

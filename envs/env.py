@@ -137,9 +137,10 @@ class HighwayLoopEnv(gym.Env):
         mask = np.ones(len(Behaviour), dtype=bool)
         if self.executor is None:
             return mask
-        for b in Behaviour:
-            if b.is_lane_change:
-                mask[b] = not self.executor.in_manoeuvre and self.executor.lane_available(b.lane_shift)
+        free = not self.executor.in_manoeuvre
+        left, right = free and self.executor.lane_available(-1), free and self.executor.lane_available(1)
+        mask[[Behaviour.ACCEL_LANE_CHANGE_LEFT, Behaviour.LANE_CHANGE_LEFT]] = left
+        mask[[Behaviour.ACCEL_LANE_CHANGE_RIGHT, Behaviour.LANE_CHANGE_RIGHT]] = right
         return mask
 
     def render(self):

@@ -421,9 +421,10 @@ class Executor:
         world = self.world
         run = int(round(world.straddle_time / self.dt))
         lines = self.road.lane_width * np.arange(1, self.road.lanes)
-        for d in world.pending()[:keep, 3]:
-            run = run + 1 if np.any(np.abs(d - lines) < 0.5 * world.ego_width) else 0
-        return run
+        across = np.any(np.abs(world.pending()[:keep, 3, None] - lines) < 0.5 * world.ego_width, axis=1)
+        if across.all():
+            return run + len(across)
+        return len(across) - 1 - int(np.flatnonzero(~across)[-1])  # the trailing run only
 
     def _smoothed_ok(self, xy: np.ndarray, keep: int) -> bool:
         driven = np.vstack([self.world.executed_xy(128), self.world.pending()[:keep, :2]])
