@@ -37,6 +37,12 @@ _positive_int = _whole_number(1)
 _count = _whole_number(0)
 
 
+def _add_progress_flags(parser: argparse.ArgumentParser) -> None:
+    bar = parser.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
+    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import agents
 
@@ -91,9 +97,7 @@ def _add_train(sub) -> None:
                             "keys: observation.type=kinematics (repeatable)")
     train.add_argument("--out", default=None, metavar="DIR", help="the run folder (default runs/ALGO-sSEED-TIME)")
     train.add_argument("--overwrite", action="store_true", help="reuse a run folder that already holds files")
-    bar = train.add_mutually_exclusive_group()
-    bar.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
-    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    _add_progress_flags(train)
     train.set_defaults(func=_train)
 
 
@@ -159,9 +163,7 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--bootstrap-reps", type=_positive_int, default=int(bench.get("bootstrap_reps", 2000)),
                     help="stratified-bootstrap replicates for the IQM intervals")
     ev.add_argument("--no-plots", action="store_true", help="tables only")
-    bar = ev.add_mutually_exclusive_group()
-    bar.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
-    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    _add_progress_flags(ev)
     ev.set_defaults(func=_evaluate)
 
 
