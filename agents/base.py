@@ -6,7 +6,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 
 
 @runtime_checkable

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 
 
 class IdmAgent:

@@ -82,7 +82,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from agents.base import RuleBasedAgent
-from envs.behaviour import Behaviour, lane_change
+from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
 
 

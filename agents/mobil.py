@@ -30,7 +30,7 @@ from typing import Any, Mapping
 
 from agents.fsm import Car, Lane, predict_lane
 from agents.base import RuleBasedAgent
-from envs.behaviour import Behaviour, lane_change
+from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
 
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 
 ALGORITHMS = ("ppo", "maskable_ppo")
 

@@ -1,4 +1,4 @@
-"""Benchmark: candidate trajectories checked per second by ``envs.jmt.check_candidates``.
+"""Benchmark: candidate trajectories checked per second by ``envs.planning.jmt.check_candidates``.
 
     python benchmarks/candidates.py [--repeat 7] [--seconds 0.2]
 
@@ -26,8 +26,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from envs import jmt  # noqa: E402
-from envs.road import Road  # noqa: E402
+from envs.planning import jmt  # noqa: E402
+from envs.sim.road import Road  # noqa: E402
 
 DT = 0.02
 LIMITS = dict(v_max=50 * 0.44704, a_max=10.0, j_max=50.0, d_min=0.8, d_max=11.2)

@@ -1,7 +1,7 @@
-"""Benchmark: wall time of one 0.02 s traffic tick (envs.traffic.Traffic.step) on one core.
+"""Benchmark: wall time of one 0.02 s traffic tick (envs.sim.traffic.Traffic.step) on one core.
 
 Runs the density presets and fixed car counts on the default-size loop (the project's road if
-``envs.road`` is importable, else a circle of the same length) around an ego driven by the
+``envs.sim.road`` is importable, else a circle of the same length) around an ego driven by the
 traffic's own ego model (IDM) in lane 1. JIT compilation is excluded: each case warms up first,
 and only the ``step`` calls are timed.
 
@@ -20,14 +20,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from envs.traffic import MPH, Traffic, idm_accel, leaders_followers, resolve_traffic_config  # noqa: E402
+from envs.sim.traffic import MPH, Traffic, idm_accel, leaders_followers, resolve_traffic_config  # noqa: E402
 
 DT = 0.02
 EGO_LENGTH, EGO_WIDTH, EGO_LANE = 4.8, 1.9, 1
 
 
 class CircleRoad:
-    """Fallback road: a circle of the Udacity loop's length (duck-typed like envs.road.Road)."""
+    """Fallback road: a circle of the Udacity loop's length (duck-typed like envs.sim.road.Road)."""
 
     def __init__(self, length: float = 6946.0, step: float = 1.0):
         self.length, self.lanes, self.lane_width = length, 3, 4.0
@@ -38,10 +38,10 @@ class CircleRoad:
 
 def load_road():
     try:
-        from envs.road import Road
-        return Road.default(), "envs.road.Road.default()"
+        from envs.sim.road import Road
+        return Road.default(), "envs.sim.road.Road.default()"
     except Exception as exc:  # the road module may not be there yet
-        return CircleRoad(), f"circle of 6946 m (envs.road unavailable: {exc.__class__.__name__})"
+        return CircleRoad(), f"circle of 6946 m (envs.sim.road unavailable: {exc.__class__.__name__})"
 
 
 def run_case(road, traffic, count, ticks: int, warmup: int = 250) -> tuple[int, float, float, int]:

@@ -18,8 +18,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from envs.config import env_config  # noqa: E402
-from envs.road import Road  # noqa: E402
-from envs.world import World  # noqa: E402
+from envs.sim.road import Road  # noqa: E402
+from envs.sim.world import World  # noqa: E402
 
 
 def time_ticks(road: Road, overrides: dict, ticks: int, seed: int = 0) -> tuple[float, float, int]:

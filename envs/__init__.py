@@ -5,7 +5,7 @@
 
 from gymnasium.envs.registration import register, registry
 
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 
 __all__ = ["Behaviour", "HighwayLoopEnv"]
 

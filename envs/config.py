@@ -15,12 +15,20 @@ from typing import Any, Mapping
 import yaml
 
 
+class ConfigError(ValueError):
+    """A configuration value, file or argument that the project refuses; the message names it.
+
+    A subclass of ``ValueError`` (the public contract: bad config raises ``ValueError``); the CLI
+    prints these as one line and lets every other exception show its traceback.
+    """
+
+
 def load_yaml(name: str) -> dict[str, Any]:
     """Read ``configs/<name>`` (shipped as package data) into a dict."""
     text = resources.files("configs").joinpath(name).read_text(encoding="utf-8")
     data = yaml.safe_load(text)
     if not isinstance(data, dict):
-        raise ValueError(f"configs/{name} must hold a mapping at the top level")
+        raise ConfigError(f"configs/{name} must hold a mapping at the top level")
     return data
 
 
@@ -49,18 +57,18 @@ def merge(defaults: Mapping[str, Any], overrides: Mapping[str, Any] | None, *, w
     if overrides is None:
         return out
     if not isinstance(overrides, Mapping):
-        raise ValueError(f"{where} must be a dict, got {type(overrides).__name__}")
+        raise ConfigError(f"{where} must be a dict, got {type(overrides).__name__}")
     for key, value in overrides.items():
         dotted = f"{where}.{key}" if where != "config" else str(key)
         if key not in out:
             known = ", ".join(sorted(map(str, out)))
-            raise ValueError(f"unknown key {dotted!r}; known keys here: {known}")
+            raise ConfigError(f"unknown key {dotted!r}; known keys here: {known}")
         if key in free_keys:
             out[key] = copy.deepcopy(value)
         elif isinstance(out[key], dict):
             out[key] = merge(out[key], value, where=dotted)
         elif not _same_kind(out[key], value):
-            raise ValueError(f"{dotted} must be {type(out[key]).__name__}, got {value!r}")
+            raise ConfigError(f"{dotted} must be {type(out[key]).__name__}, got {value!r}")
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -69,7 +77,7 @@ def merge(defaults: Mapping[str, Any], overrides: Mapping[str, Any] | None, *, w
 def require(condition: bool, key: str, message: str) -> None:
     """Raise ``ValueError`` naming ``key`` unless ``condition`` holds."""
     if not condition:
-        raise ValueError(f"{key}: {message}")
+        raise ConfigError(f"{key}: {message}")
 
 
 def check_range(cfg: Mapping[str, Any], key: str, where: str = "config") -> None:

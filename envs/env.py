@@ -18,15 +18,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.behaviour import Behaviour, as_behaviour
+from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.config import env_config
-from envs.executor import Executor
+from envs.planning.executor import Executor
 from envs.observation import KinematicsObservation, SceneObservation
-from envs.road import Road
-from envs.scene import build_scene, lane_neighbours
-from envs.world import World
+from envs.sim.road import Road
+from envs.sim.scene import build_scene, lane_neighbours
+from envs.sim.world import World
+from envs.units import MPH
 
-MPH = 0.44704
 
 
 @lru_cache(maxsize=8)

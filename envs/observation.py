@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from envs.scene import Scene, finite
+from envs.sim.scene import Scene, finite
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 

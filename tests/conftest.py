@@ -2,7 +2,7 @@
 
 import pytest
 
-from envs.road import Road
+from envs.sim.road import Road
 
 
 @pytest.fixture(scope="session")

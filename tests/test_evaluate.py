@@ -11,8 +11,8 @@ import pytest
 from scipy import stats as st
 
 from training import cli
-from training.evaluate import AgentSpec, evaluate, parse_agents, resolve_env, load_benchmark
-from training.stats import iqm, mean_ci, stratified_bootstrap_ci
+from training.evaluation.evaluate import AgentSpec, evaluate, parse_agents, resolve_env, load_benchmark
+from training.evaluation.stats import iqm, mean_ci, stratified_bootstrap_ci
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SHORT = ["--env-config", "time_limit=15"]

@@ -1,7 +1,7 @@
 """The TTC/TIV FSM: one test per case of the design's "Highway Generic Scenario", plus its edges.
 
 Every unit test builds an ``info`` dict by hand (``make_info``): vehicle A ahead of the ego in
-its own lane, vehicle B in the adjacent lane, gaps bumper to bumper like ``envs.scene``. The ego
+its own lane, vehicle B in the adjacent lane, gaps bumper to bumper like ``envs.sim.scene``. The ego
 is in lane 2 unless a test says otherwise, so B's lane is the left one and there is no right lane.
 Thresholds are pinned to the design's values (TTC 1 s, TIV 0.5 s) so tuning the shipped config
 cannot change what these tests mean.
@@ -16,7 +16,7 @@ import pytest
 
 import agents
 from agents.fsm import Decision, FsmAgent, fsm_config
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 
 V_LIMIT = 50.0 * 0.44704    # m/s, the road's limit (= V_des by default)
 EGO_LENGTH = 4.8
@@ -301,7 +301,7 @@ def test_desired_speed_below_the_limit():
 
 
 def test_fsm_laps_medium_traffic_without_incidents():
-    from training.rollout import run_episode
+    from training.evaluation.rollout import run_episode
 
     result = run_episode(agents.make("fsm"), 0, {"traffic": "medium"})
     assert result.lap_complete

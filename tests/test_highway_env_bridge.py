@@ -6,7 +6,7 @@ import pytest
 
 import agents
 from envs import Behaviour
-from training.highway_env_bridge import (FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, HighwayEnvBridge,
+from training.bridges.highway_env import (FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, HighwayEnvBridge,
                                          check_config, episode_row, make_highway_env, run_highway_env_episode)
 
 

@@ -13,7 +13,7 @@ import yaml
 
 import agents
 from training import cli
-from training.highway_env_bridge import make_highway_env
+from training.bridges.highway_env import make_highway_env
 from training.train import resolve_config
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -10,7 +10,7 @@ import pytest
 from numpy.polynomial import polynomial as P
 from scipy.integrate import simpson
 
-from envs import jmt
+from envs.planning import jmt
 
 DT = 0.02
 V_MAX, A_MAX, J_MAX = 50 * 0.44704, 10.0, 50.0
@@ -376,7 +376,7 @@ def test_smoothed_only_measures_the_candidate_ticks():
 
 def test_smoothed_agrees_with_the_judge(road):
     """The executor's gate and the outside judge measure the same thing on a lane change."""
-    from training import judge
+    from training.evaluation import judge
     for T in (1.5, 2.0, 3.0):
         cs, cd, Ta, hist = lane_change(road, tightest_curve(road) - 40.0, 20.0, 10.0, 6.0, T, 150)
         s, d = jmt.sample_candidate(cs[0], cd[0], T, T, 200, DT)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from training.judge import judge
+from training.evaluation.judge import judge
 
 DT = 0.02
 

@@ -7,7 +7,7 @@ import pytest
 
 import agents
 from agents.mobil import MobilAgent, mobil_config
-from envs.behaviour import Behaviour
+from envs.planning.behaviour import Behaviour
 from test_fsm import car, make_info  # the scene builder (pytest puts tests/ on sys.path)
 
 
@@ -73,7 +73,7 @@ def test_config_errors():
 
 
 def test_mobil_laps_medium_traffic_without_incidents():
-    from training.rollout import run_episode
+    from training.evaluation.rollout import run_episode
 
     result = run_episode(agents.make("mobil"), 0, {"traffic": "medium"})
     assert result.lap_complete

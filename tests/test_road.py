@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from envs.road import DEFAULT_LENGTH, Road, read_udacity_map, write_udacity_map
+from envs.sim.road import DEFAULT_LENGTH, Road, read_udacity_map, write_udacity_map
 
 DT = 0.02
 

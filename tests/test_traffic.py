@@ -1,4 +1,4 @@
-"""Tests of envs.traffic: IDM car following, MOBIL lane changes, placement, config, determinism.
+"""Tests of envs.sim.traffic: IDM car following, MOBIL lane changes, placement, config, determinism.
 
 The traffic only needs a duck-typed road (length, lanes, lane_width, grid_step, kappa_grid), so
 these tests use a fake one: a circle of the Udacity loop's length or a straight-like loop.
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from envs.config import load_yaml
-from envs.scene import lane_neighbours
-from envs.traffic import (MPH, Traffic, idm_accel, resolve_traffic_config)
+from envs.sim.scene import lane_neighbours
+from envs.sim.traffic import (MPH, Traffic, idm_accel, resolve_traffic_config)
 
 DT = 0.02
 LOOP = 6946.0

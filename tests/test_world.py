@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from envs.config import env_config
-from envs.world import World
+from envs.sim.world import World
 
 DT = 0.02
 

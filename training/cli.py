@@ -4,8 +4,8 @@
 what was measured on the executed trace: distance, time, mean speed, incidents, worst
 acceleration and jerk. ``highway-loop train --algo ppo|maskable_ppo`` trains into a run folder
 (training/train.py); ``highway-loop evaluate --agents fsm idm ppo=runs/a/best.zip`` benchmarks
-drivers on paired seeds (training/evaluate.py). Both take ``--env highway-v0|highway-fast-v0``
-to train and compare on highway-env instead (training/highway_env_bridge.py).
+drivers on paired seeds (training/evaluation/evaluate.py). Both take ``--env highway-v0|highway-fast-v0``
+to train and compare on highway-env instead (training/bridges/highway_env.py).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import time
 from typing import Sequence
 
 import numpy as np
+from envs.units import MPH
 
-MPH = 0.44704
 
 
 def _whole_number(minimum: int):
@@ -127,7 +127,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _add_evaluate(sub) -> None:
-    from training.evaluate import load_benchmark, traffic_presets
+    from training.evaluation.evaluate import load_benchmark, traffic_presets
     from training.train import ENV_IDS
 
     bench = load_benchmark()
@@ -169,7 +169,7 @@ def _add_evaluate(sub) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     import agents
-    from training.evaluate import LOOP_ENV, evaluate, load_benchmark, parse_agents, resolve_env, resolve_highway_env
+    from training.evaluation.evaluate import LOOP_ENV, evaluate, load_benchmark, parse_agents, resolve_env, resolve_highway_env
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
@@ -196,7 +196,7 @@ def _drive(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import agents
-    from training.rollout import run_episode
+    from training.evaluation.rollout import run_episode
 
     if args.video is not None and not args.video.lower().endswith((".gif", ".mp4")):
         raise ValueError(f"--video: the file must end in .gif or .mp4, got {args.video!r}")

@@ -325,7 +325,7 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     if env_id == LOOP_ENV:
         cfg["env"] = check_env_config(cfg["env"])
     else:
-        from training.highway_env_bridge import check_config
+        from training.bridges.highway_env import check_config
         cfg["env"] = check_config(env_id, cfg["env"])
     return {key: cfg[key] for key in TOP_KEYS}
 
@@ -387,7 +387,7 @@ class EnvFactory:
         from stable_baselines3.common.monitor import Monitor
 
         if self.env_id != LOOP_ENV:   # highway-env as it is: its observation, its meta-actions
-            from training.highway_env_bridge import make_highway_env
+            from training.bridges.highway_env import make_highway_env
             return Monitor(make_highway_env(self.env_id, self.config))
         import envs  # noqa: F401
         return Monitor(gym.make(LOOP_ENV, config=self.config))
@@ -423,7 +423,7 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     import gymnasium as gym
 
     from agents.ppo import PpoAgent
-    from training.rollout import run_episode
+    from training.evaluation.rollout import run_episode
 
     if env_id != LOOP_ENV:
         return evaluate_highway_env_model(model, env_id, env_config, seeds, deterministic)
@@ -468,7 +468,7 @@ def evaluate_highway_env_model(model, env_id: str, env_config: dict, seeds: Sequ
     """The same on highway-env: its observation in, its meta-actions out. Incidents are its
     collisions (an episode ends at the first one); nothing else there is measured."""
     from agents.ppo import PpoAgent
-    from training.highway_env_bridge import make_highway_env, run_highway_env_episode
+    from training.bridges.highway_env import make_highway_env, run_highway_env_episode
 
     env = make_highway_env(env_id, env_config)
     agent = PpoAgent(model=model, deterministic=deterministic)
@@ -668,7 +668,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
             shutil.copyfile(out_path / "model.zip", out_path / "best.zip")
         metrics = run.write_metrics(model.num_timesteps)
         if run.history:
-            from training.report import plot_learning_curve
+            from training.evaluation.report import plot_learning_curve
             plot_learning_curve(run.history, out_path / "learning_curve.png",
                                 title=f"{algo} on {env_id}, seed {t['seed']}",
                                 best_timesteps=None if run.best is None else run.best["timesteps"],

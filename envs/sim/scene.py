@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from envs.sim.primitives import tiv, ttc
+
 
 @njit(cache=True)
 def lane_neighbours(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray,
@@ -79,19 +81,6 @@ class Neighbour:
                 "s": self.s, "d": self.d, "length": self.length}
 
 
-def _ttc(gap: float, v_rear: float, v_front: float) -> float | None:
-    closing = v_rear - v_front
-    if closing <= 1e-6:
-        return None
-    return max(gap, 0.0) / closing
-
-
-def _tiv(gap: float, v_rear: float) -> float | None:
-    if v_rear <= 1e-6:
-        return None
-    return max(gap, 0.0) / v_rear
-
-
 @dataclass
 class Scene:
     """The scene around the ego: per relative lane −1 (left), 0, +1 (right)."""
@@ -139,14 +128,14 @@ def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego
                 break
             gap = float(ahead_gap[absolute, j]) * stretch
             v = float(traffic.v[k])
-            flow[rel].append(Neighbour(gap, v, _ttc(gap, ego_speed, v), _tiv(gap, ego_speed),
+            flow[rel].append(Neighbour(gap, v, ttc(gap, ego_speed, v), tiv(gap, ego_speed),
                                        float(traffic.s[k]), float(traffic.d[k]), float(traffic.length[k])))
         leader[rel] = flow[rel][0] if flow[rel] else None
         k = behind[absolute]
         if k >= 0:
             gap = float(behind_gap[absolute]) * stretch
             v = float(traffic.v[k])
-            follower[rel] = Neighbour(gap, v, _ttc(gap, v, ego_speed), _tiv(gap, v),
+            follower[rel] = Neighbour(gap, v, ttc(gap, v, ego_speed), tiv(gap, v),
                                       float(traffic.s[k]), float(traffic.d[k]), float(traffic.length[k]))
     return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
 

@@ -14,9 +14,9 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers HighwayLoop-v0)
-from training.judge import StreamJudge, limits_from_config
+from training.evaluation.judge import StreamJudge, limits_from_config
+from envs.units import MPH
 
-MPH = 0.44704
 
 
 @dataclass

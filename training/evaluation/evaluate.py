@@ -24,7 +24,7 @@ seed. ``KIND:LABEL`` (``idm:twin``, ``ppo:big=runs/c/best.zip``) names the group
 a group of one, the IQM is over its episodes.
 
 ``--env highway-fast-v0`` (or ``highway-v0``) runs the same comparison on highway-env: the drivers
-through :class:`training.highway_env_bridge.HighwayEnvBridge` (behaviours as meta-actions, the
+through :class:`training.bridges.highway_env.HighwayEnvBridge` (behaviours as meta-actions, the
 scene from highway-env's kinematics), a ``ppo=`` model trained there on highway-env's own env
 (its observation, its meta-actions). highway-env measures no executed trace, no jerk and no lap,
 so its tables hold what it does measure: collisions, time driven, mean and top speed,
@@ -46,8 +46,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+from envs.units import MPH
 
-MPH = 0.44704
 MODEL_KINDS = ("ppo", "maskable_ppo")
 BENCHMARK_KEYS = ("agents", "episodes", "seed", "traffic", "jobs", "confidence", "bootstrap_reps",
                   "bootstrap_seed", "time_limit_per_lap", "env")
@@ -230,7 +230,7 @@ def episode_row(spec: AgentSpec, episode: int, result, straddle_limit: float) ->
 def run_highway_env_task(index: int, spec: AgentSpec, episode: int, seed: int, env_cfg: dict,
                          env_id: str) -> tuple[int, int, dict, None, float]:
     """One (agent, episode) on highway-env: a driver through the bridge, a model on the env itself."""
-    from training import highway_env_bridge as bridge
+    from training.bridges import highway_env as bridge
 
     started = time.perf_counter()
     agent = _agent_for(spec)
@@ -243,7 +243,7 @@ def run_highway_env_task(index: int, spec: AgentSpec, episode: int, seed: int, e
 
 def run_task(task: tuple) -> tuple[int, int, dict, dict | None, float]:
     """Drive one (agent, episode) task; returns its row and, when asked, its lap trace."""
-    from training.rollout import run_episode
+    from training.evaluation.rollout import run_episode
 
     index, spec, episode, seed, env_cfg, want_trace, env_id = task
     if env_id != LOOP_ENV:
@@ -290,7 +290,7 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
               reps: int = 2000, seed: int = 0, metrics_spec: Mapping[str, tuple[str, str]] = METRICS,
               iqm_keys: Sequence[str] = IQM_METRICS) -> dict[str, dict]:
     """Per group: the mean and t-interval of every metric, and the IQM with its bootstrap interval."""
-    from training.stats import finite, mean_ci, stratified_bootstrap_ci
+    from training.evaluation.stats import finite, mean_ci, stratified_bootstrap_ci
 
     groups: dict[str, list[AgentSpec]] = {}
     for s in specs:
@@ -361,7 +361,7 @@ def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: i
 
 def resolve_highway_env(env_id: str, env_sets: Iterable[str] = ()) -> dict:
     """highway-env's config of ``env_id`` with the ``--env-config`` overrides, checked, in full."""
-    from training.highway_env_bridge import check_config
+    from training.bridges.highway_env import check_config
     from training.train import _assign, parse_assignments
 
     env: dict = {}
@@ -381,7 +381,7 @@ def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, env_id: str = LOOP_
     if env_id == LOOP_ENV:
         env = gym.make(LOOP_ENV, config=env_cfg)
     else:
-        from training.highway_env_bridge import make_highway_env
+        from training.bridges.highway_env import make_highway_env
         masked = [s.text for s in models if s.kind == "maskable_ppo"]
         if masked:
             raise ValueError(f"--agents {masked[0]}: MaskablePPO needs action masks, which {env_id} (highway-env) "
@@ -410,7 +410,7 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
     (``env_cfg`` from :func:`resolve_highway_env`)."""
     from tqdm import tqdm
 
-    from training import report
+    from training.evaluation import report
 
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
@@ -418,7 +418,7 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     on_loop = env_id == LOOP_ENV
     if not on_loop:
-        from training.highway_env_bridge import check_env_id
+        from training.bridges.highway_env import check_env_id
         check_env_id(env_id)
     _check_agents(specs, env_cfg, env_id)
     out_path = Path(out)

@@ -25,9 +25,9 @@ chosen candidate joined to the recently driven points.
 
 Notes for callers. Holding the end state means a goal with a non-zero end acceleration jumps
 to zero acceleration at T; the checker sees (and rejects) that jump like any other. The
-checker follows the road's intervals incrementally instead of calling ``_interval`` every tick,
+checker follows the road's intervals incrementally instead of calling ``locate`` every tick,
 so its points agree with ``Road.to_xy`` of the sampled (s, d) to ~1e-12 m rather than bit for
-bit. The compiled kernels inline ``envs.road._interval``/``_horner``; numba's on-disk cache does
+bit. The compiled kernels inline ``envs.sim.primitives.locate``/``horner``; numba's on-disk cache does
 not notice edits to another module, so after changing those, delete ``envs/__pycache__/jmt.*``.
 
 Closed forms used below. With the start state (p0, v0, a0), the end state (p1, v1, a1) and the
@@ -64,13 +64,13 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-from envs.road import _horner, _interval
+from envs.sim.primitives import end_state, held_position, held_rates, horner, locate
 
 
 def road_arrays(road) -> tuple[np.ndarray, np.ndarray, float]:
     """(coefficients of x, coefficients of y, interval length) of the road's reference line.
 
-    The one place that knows where a :class:`envs.road.Road` keeps its per-interval quintics,
+    The one place that knows where a :class:`envs.sim.road.Road` keeps its per-interval quintics,
     so that renaming them is a one-line change.
     """
     return road._cx, road._cy, float(road.step)
@@ -221,33 +221,15 @@ def jerk_cost(coef, T) -> np.ndarray:
 # --- sampling and the Cartesian limit check (numba) -------------------------------------------
 
 @njit(cache=True, error_model="numpy")
-def _end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
-               T: float) -> tuple[float, float]:
-    """Position and velocity of the polynomial at its end time T."""
-    p = c0 + T * (c1 + T * (c2 + T * (c3 + T * (c4 + T * c5))))
-    v = c1 + T * (2.0 * c2 + T * (3.0 * c3 + T * (4.0 * c4 + T * 5.0 * c5)))
-    return p, v
-
-
-@njit(cache=True, error_model="numpy")
-def _held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
-                   T: float, p_end: float, v_end: float, t: float) -> float:
-    """Position at t: the polynomial up to T, coasting at the end velocity after it."""
-    if t <= T:
-        return c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-    return p_end + v_end * (t - T)
-
-
-@njit(cache=True, error_model="numpy")
 def _follow_interval(s: float, i: int, base: float, m: int, step: float,
                      n: int) -> tuple[int, float, int, float]:
     """The road interval holding the finite arc length s, following it from the last tick.
 
     State: interval i begins at the unwrapped arc length base + m·step. A car moves well under
     one interval per tick, so the interval is usually the same or the next one; only a jump
-    (and the first tick, with base = NaN) locates s afresh with the road's ``_interval``. This
+    (and the first tick, with base = NaN) locates s afresh with the road's ``locate``. This
     spares a floating-point modulo per tick (the kernel is about a third faster) and agrees
-    with ``_interval`` to rounding (~1e-12 m). Returns (i, base, m, offset into interval i).
+    with ``locate`` to rounding (~1e-12 m). Returns (i, base, m, offset into interval i).
     """
     u = s - (base + m * step)
     if 0.0 <= u < step:
@@ -262,15 +244,15 @@ def _follow_interval(s: float, i: int, base: float, m: int, step: float,
             i = n - 1 if i == 0 else i - 1
             u = s - (base + m * step)
         return i, base, m, u
-    i, u = _interval(s, step, n)
+    i, u = locate(s, step, n)
     return i, s - u, 0, u
 
 
 @njit(cache=True, error_model="numpy")
 def _lane_point(cx: np.ndarray, cy: np.ndarray, i: int, u: float, d: float) -> tuple[float, float]:
     """Map point at offset u into road interval i and lateral offset d (to the right)."""
-    rx, drx, _, _ = _horner(cx, i, u)
-    ry, dry, _, _ = _horner(cy, i, u)
+    rx, drx, _, _ = horner(cx, i, u)
+    ry, dry, _, _ = horner(cy, i, u)
     # The reference line is parameterised by arc length, so |r'|² = q is 1 to ~1e-10 and one
     # Newton step from 1 gives 1/√q to ~4e-14; a road that is not falls back to the root.
     q = drx * drx + dry * dry
@@ -290,26 +272,15 @@ def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float,
     """
     a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
     b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
-    s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, T_s)
-    d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, T_d)
+    s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, T_s)
+    d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, T_d)
     s = np.empty(n_ticks)
     d = np.empty(n_ticks)
     for tick in range(1, n_ticks + 1):
         t = tick * dt
-        s[tick - 1] = _held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
-        d[tick - 1] = _held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+        s[tick - 1] = held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
+        d[tick - 1] = held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
     return s, d
-
-
-@njit(cache=True, error_model="numpy")
-def _held_rates(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float, T: float,
-                t: float) -> tuple[float, float]:
-    """Velocity and acceleration at t, holding the end velocity (and zero acceleration) past T."""
-    if t > T:
-        t = T
-        return c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))), 0.0
-    return (c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5))),
-            2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5)))
 
 
 @njit(cache=True, error_model="numpy")
@@ -319,15 +290,15 @@ def sample_states(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_
     (positions by the very same code), for stitching the next plan onto this one."""
     a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
     b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
-    s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, T_s)
-    d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, T_d)
+    s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, T_s)
+    d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, T_d)
     out = np.empty((n_ticks, 6))
     for tick in range(1, n_ticks + 1):
         t = tick * dt
-        out[tick - 1, 0] = _held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
-        out[tick - 1, 1], out[tick - 1, 2] = _held_rates(a0, a1, a2, a3, a4, a5, T_s, t)
-        out[tick - 1, 3] = _held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
-        out[tick - 1, 4], out[tick - 1, 5] = _held_rates(b0, b1, b2, b3, b4, b5, T_d, t)
+        out[tick - 1, 0] = held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
+        out[tick - 1, 1], out[tick - 1, 2] = held_rates(a0, a1, a2, a3, a4, a5, T_s, t)
+        out[tick - 1, 3] = held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+        out[tick - 1, 4], out[tick - 1, 5] = held_rates(b0, b1, b2, b3, b4, b5, T_d, t)
     return out
 
 
@@ -381,8 +352,8 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
         a0, a1, a2, a3, a4, a5 = cs[k, 0], cs[k, 1], cs[k, 2], cs[k, 3], cs[k, 4], cs[k, 5]
         b0, b1, b2, b3, b4, b5 = cd[k, 0], cd[k, 1], cd[k, 2], cd[k, 3], cd[k, 4], cd[k, 5]
         ts, td = T_s[k], T_d[k]
-        s_end, vs_end = _end_state(a0, a1, a2, a3, a4, a5, ts)
-        d_end, vd_end = _end_state(b0, b1, b2, b3, b4, b5, td)
+        s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, ts)
+        d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, td)
         px, py = hx, hy
         vx, vy = hvx, hvy
         ax, ay = hax, hay
@@ -393,8 +364,8 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
         across = straddle_ticks0
         for tick in range(1, n_ticks + 1):
             t = tick * dt
-            s = _held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
-            d = _held_position(b0, b1, b2, b3, b4, b5, td, d_end, vd_end, t)
+            s = held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
+            d = held_position(b0, b1, b2, b3, b4, b5, td, d_end, vd_end, t)
             if not (math.isfinite(s) and math.isfinite(d)):
                 feasible[k] = False
                 first_violation[k] = tick

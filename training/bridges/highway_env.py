@@ -7,7 +7,7 @@ highway-env's own (by default its normalised Kinematics rows, what its example s
 on). Beside it the bridge keeps a second observer of its own, built with highway-env's
 observation API (``observation_factory`` with an un-normalised Kinematics config: ego row
 absolute, the other cars relative, cars behind included) and read with ``observe()`` after every
-reset and step. From those rows it builds the same :class:`envs.scene.Scene` (leaders,
+reset and step. From those rows it builds the same :class:`envs.sim.scene.Scene` (leaders,
 followers, gaps, TTC, TIV per relative lane) into ``info["scene"]``, and it turns a
 :class:`envs.Behaviour` into one of highway-env's meta-actions (LANE_LEFT, IDLE, LANE_RIGHT,
 FASTER, SLOWER).
@@ -29,12 +29,13 @@ from typing import Any, Callable, Mapping
 import gymnasium as gym
 import numpy as np
 
-from envs.behaviour import Behaviour, as_behaviour
-from envs.scene import Neighbour, Scene, _tiv, _ttc
+from envs.planning.behaviour import Behaviour, as_behaviour
+from envs.sim.primitives import tiv, ttc
+from envs.sim.scene import Neighbour, Scene
+from envs.units import MPH
 
 HIGHWAY_ENVS = ("highway-v0", "highway-fast-v0")
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
-MPH = 0.44704
 
 # the bridge's own observer: metres and m/s, up to 14 other cars, behind the ego too
 SENSOR = {"type": "Kinematics", "vehicles_count": 15, "features": ["presence", "x", "y", "vx", "vy"],
@@ -156,14 +157,14 @@ class HighwayEnvBridge(gym.Wrapper):
             in_lane = (car_lane == target) & (np.abs(dx) < self.sensor_range)
             for k in np.flatnonzero(in_lane & (dx >= 0))[np.argsort(dx[in_lane & (dx >= 0)])][:3]:
                 gap = float(dx[k]) - length
-                flow[rel].append(Neighbour(gap, float(speed[k]), _ttc(gap, ego_v, speed[k]), _tiv(gap, ego_v),
+                flow[rel].append(Neighbour(gap, float(speed[k]), ttc(gap, ego_v, speed[k]), tiv(gap, ego_v),
                                            ego_x + float(dx[k]), ego_y + float(others[k, 2]), length))
             leader[rel] = flow[rel][0] if flow[rel] else None
             behind = np.flatnonzero(in_lane & (dx < 0))
             if behind.size:
                 k = behind[np.argmax(dx[behind])]
                 gap = -float(dx[k]) - length
-                follower[rel] = Neighbour(gap, float(speed[k]), _ttc(gap, speed[k], ego_v), _tiv(gap, speed[k]),
+                follower[rel] = Neighbour(gap, float(speed[k]), ttc(gap, speed[k], ego_v), tiv(gap, speed[k]),
                                           ego_x + float(dx[k]), ego_y + float(others[k, 2]), length)
         return Scene(ego_x, ego_y, ego_v, length, lane, self.lanes, leader, follower, flow, exists)
 
@@ -221,7 +222,7 @@ def run_highway_env_episode(agent, seed: int, env_id: str, config: Mapping[str, 
     (``action(obs, info) -> int``, a meta-action) on highway-env's env itself. The seed places the
     same traffic either way (the bridge's observer draws no random numbers).
     """
-    from training.rollout import EpisodeResult
+    from training.evaluation.rollout import EpisodeResult
 
     own_env = env is None
     if own_env:

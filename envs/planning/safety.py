@@ -13,16 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def poly_state(c: np.ndarray, k: int, T: float, t: float) -> tuple[float, float]:
-    """Position and velocity of polynomial row ``k`` at time t, holding the end velocity past T."""
-    tt = t if t < T else T
-    p = c[k, 0] + tt * (c[k, 1] + tt * (c[k, 2] + tt * (c[k, 3] + tt * (c[k, 4] + tt * c[k, 5]))))
-    v = c[k, 1] + tt * (2.0 * c[k, 2] + tt * (3.0 * c[k, 3] + tt * (4.0 * c[k, 4] + tt * 5.0 * c[k, 5])))
-    if t > T:
-        p += v * (t - T)
-    return p, v
+from envs.sim.primitives import held_position_velocity
 
 
 @njit(cache=True)
@@ -46,8 +37,8 @@ def vet_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndar
     for k in range(K):
         for ti in range(times.shape[0]):
             t = times[ti]
-            es, ev = poly_state(cs, k, T_s[k], t)
-            ed, _ = poly_state(cd, k, T_d[k], t)
+            es, ev = held_position_velocity(cs[k], T_s[k], t)
+            ed, _ = held_position_velocity(cd[k], T_d[k], t)
             for c in range(car_s.shape[0]):
                 cs_t = car_s[c] + car_v[c] * t
                 cd_t = car_d[c] + car_d_dot[c] * t

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from envs.geometry import _overlap
-from envs.road import Road, _horner, _interval
-from envs.traffic import Traffic, _lateral_rate, _tick, resolve_traffic_config
+from envs.sim.primitives import boxes_overlap, horner, locate
+from envs.sim.road import Road
+from envs.sim.traffic import Traffic, _lateral_rate, _tick
+from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
 X, Y, YAW, S, D, SPEED, TIME, PROGRESS, DISTANCE, STRADDLE, ACCEL, JERK, MAX_ACCEL, MAX_JERK = range(14)
@@ -29,9 +30,9 @@ EV_TICKS, EV_COLLISION, EV_OFF_ROAD, EV_STRADDLE, EV_LANE_CHANGES, EV_TRIGGER, E
 @njit(cache=True)
 def _pose(cx, cy, step, s, d):
     """Map position and road heading at (s, d) (the road's quintic pieces, inlined)."""
-    i, t = _interval(s, step, cx.shape[0])
-    x, dx, _, _ = _horner(cx, i, t)
-    y, dy, _, _ = _horner(cy, i, t)
+    i, t = locate(s, step, cx.shape[0])
+    x, dx, _, _ = horner(cx, i, t)
+    y, dy, _, _ = horner(cy, i, t)
     norm = math.sqrt(dx * dx + dy * dy)
     return x + d * dy / norm, y - d * dx / norm, math.atan2(dy, dx)
 
@@ -108,7 +109,7 @@ def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_
             if abs(ds) < 12.0 and not hit:
                 px, py, heading = _pose(cx, cy, step, ts[c], td[c])
                 yaw = heading - math.atan2(d_dot[c], tv[c])
-                hit = _overlap(x, y, ego[YAW], ego_length, ego_width, px, py, yaw, tlength[c], twidth[c], 0.0)
+                hit = boxes_overlap(x, y, ego[YAW], ego_length, ego_width, px, py, yaw, tlength[c], twidth[c], 0.0)
             if lane[c] == watch_lane and abs(ds) < watch_range:
                 # a car cutting into the ego's lane, or its leader braking harder than foreseen
                 if began[c] or (ds > 0.0 and ta[c] < -brake_trigger):

@@ -1,6 +1,6 @@
 """Reports: the CSV of episodes, the Markdown tables, and the plots (matplotlib, Agg backend).
 
-Every function takes what ``training.evaluate`` / ``training.train`` measured and writes one file;
+Every function takes what ``training.evaluation.evaluate`` / ``training.train`` measured and writes one file;
 nothing here runs an episode.
 """
 

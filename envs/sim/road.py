@@ -27,33 +27,12 @@ from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
 from envs.config import load_yaml
+from envs.sim.primitives import horner, locate
 
 DEFAULT_LENGTH = 6946.0  # m, the Udacity track's loop length
 
 
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
-
-@njit(cache=True)
-def _interval(s: float, step: float, n: int) -> tuple[int, float]:
-    """Index of the interval holding s (wrapped onto the loop) and the offset into it."""
-    length = step * n
-    s = s % length
-    i = int(s / step)
-    if i >= n:  # s just below the period can round up
-        i = n - 1
-    return i, s - i * step
-
-
-@njit(cache=True)
-def _horner(c: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]:
-    """Value and first three derivatives of the quintic c[i, 0] + c[i, 1] t + ... at t."""
-    c0, c1, c2, c3, c4, c5 = c[i, 0], c[i, 1], c[i, 2], c[i, 3], c[i, 4], c[i, 5]
-    p = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-    dp = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
-    ddp = 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
-    dddp = 6.0 * c3 + t * (24.0 * c4 + t * 60.0 * c5)
-    return p, dp, ddp, dddp
-
 
 @njit(cache=True)
 def frame_kernel(cx: np.ndarray, cy: np.ndarray, step: float, s: np.ndarray, d: np.ndarray,
@@ -62,9 +41,9 @@ def frame_kernel(cx: np.ndarray, cy: np.ndarray, step: float, s: np.ndarray, d: 
     """Cartesian position of (s, d) and the reference line's heading and curvature at s."""
     n = cx.shape[0]
     for k in range(s.shape[0]):
-        i, t = _interval(s[k], step, n)
-        x, dx, ddx, _ = _horner(cx, i, t)
-        y, dy, ddy, _ = _horner(cy, i, t)
+        i, t = locate(s[k], step, n)
+        x, dx, ddx, _ = horner(cx, i, t)
+        y, dy, ddy, _ = horner(cy, i, t)
         speed = math.sqrt(dx * dx + dy * dy)
         tx, ty = dx / speed, dy / speed
         x_out[k] = x + d[k] * ty
@@ -85,9 +64,9 @@ def project_kernel(cx: np.ndarray, cy: np.ndarray, step: float, x: np.ndarray, y
     for k in range(x.shape[0]):
         s = s_guess[k]
         for _ in range(8):
-            i, t = _interval(s, step, n)
-            rx, dx, ddx, _ = _horner(cx, i, t)
-            ry, dy, ddy, _ = _horner(cy, i, t)
+            i, t = locate(s, step, n)
+            rx, dx, ddx, _ = horner(cx, i, t)
+            ry, dy, ddy, _ = horner(cy, i, t)
             ex, ey = x[k] - rx, y[k] - ry
             g = ex * dx + ey * dy
             dg = -(dx * dx + dy * dy) + ex * ddx + ey * ddy
@@ -101,9 +80,9 @@ def project_kernel(cx: np.ndarray, cy: np.ndarray, step: float, x: np.ndarray, y
             if abs(delta) < 1e-10:
                 break
         s = s % length
-        i, t = _interval(s, step, n)
-        rx, dx, _, _ = _horner(cx, i, t)
-        ry, dy, _, _ = _horner(cy, i, t)
+        i, t = locate(s, step, n)
+        rx, dx, _, _ = horner(cx, i, t)
+        ry, dy, _, _ = horner(cy, i, t)
         speed = math.sqrt(dx * dx + dy * dy)
         s_out[k] = s
         d_out[k] = ((x[k] - rx) * dy - (y[k] - ry) * dx) / speed

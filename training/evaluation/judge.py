@@ -16,9 +16,9 @@ import numpy as np
 
 from numba import njit
 
-from envs.geometry import _overlap
+from envs.sim.primitives import boxes_overlap
+from envs.units import MPH
 
-MPH = 0.44704
 
 
 @dataclass
@@ -68,7 +68,7 @@ def _overlapping_ticks(x, y, yaw, length, width, ox, oy, oyaw, ol, ow) -> int:
     count = 0
     for k in range(x.shape[0]):
         for c in range(ox.shape[1]):
-            if _overlap(x[k], y[k], yaw[k], length, width, ox[k, c], oy[k, c], oyaw[k, c], ol[c], ow[c], 0.0):
+            if boxes_overlap(x[k], y[k], yaw[k], length, width, ox[k, c], oy[k, c], oyaw[k, c], ol[c], ow[c], 0.0):
                 count += 1
                 break
     return count

@@ -28,13 +28,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from envs import jmt
-from envs.jmt import jerk_integral, quartic_row, quintic_row
-from envs.behaviour import Behaviour, Goal
-from envs.safety import poly_state, vet_candidates
-from envs.world import World
+from envs.planning import jmt
+from envs.planning.jmt import jerk_integral, quartic_row, quintic_row
+from envs.planning.behaviour import Behaviour, Goal
+from envs.planning.safety import vet_candidates
+from envs.sim.primitives import held_position_velocity
+from envs.sim.world import World
+from envs.units import MPH
 
-MPH = 0.44704
 
 
 @njit(cache=True, error_model="numpy")
@@ -42,7 +43,7 @@ def _shortfall(c, T, times, lead_s, lead_v, lead_half, follow_min_gap, follow_he
     """Σ over the sample times of (wanted gap − gap)² where the gap to the leader is short."""
     total = 0.0
     for t in times:
-        s, v = poly_state(c[None, :], 0, T, t)
+        s, v = held_position_velocity(c, T, t)
         gap = lead_s + lead_v * t - lead_half - s
         want = follow_min_gap + follow_headway * v
         if gap < want:

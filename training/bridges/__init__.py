@@ -1,0 +1,1 @@
+"""Bridges to simulators this project did not write (highway-env; later the Udacity simulator)."""

@@ -1,0 +1,1 @@
+"""The evaluation harness: episodes (rollout), the judge of executed traces, statistics, reports."""
