@@ -1,39 +1,40 @@
 # Defaults of HighwayLoop-v0. gymnasium.make("HighwayLoop-v0", config={...}) merges a nested
-# dict over these; unknown keys and badly typed values raise ValueError naming the key.
+# dict over these; unknown keys and bad values raise ValueError naming the key and what it allows
+# (every key's allowed values: ENV_SCHEMA in envs/config.py). Numbers must be finite.
 # SI units everywhere except where a key says mph.
 
-map: default              # "default" (the project's generated loop) or a Udacity-format waypoint file
+map: default              # "default" (the project's generated loop) or a Udacity-format waypoint file (str or Path)
 road:
-  lanes: 3
+  lanes: 3                # >= 2
   lane_width: 4.0         # m; lane k has its centre at d = (k + 0.5) * lane_width
-  speed_limit_mph: 50.0
-  reference_step: 1.0     # m between arc-length samples of the quintic reference line
+  speed_limit_mph: 50.0   # mph, in (0, 100]
+  reference_step: 1.0     # m between arc-length samples of the quintic reference line, in [0.1, 10]
 
 dt: 0.02                  # s, simulator tick
-laps: 1                   # episode ends (terminated) when the ego has driven this many loops
-time_limit: 600.0         # s of simulated time before truncation
-decision_period: 1.0      # s between agent decisions (50 ticks)
-latency_ticks: 10         # ticks of the previous path the world executes while the planner thinks
+laps: 1                   # the episode ends (terminated) when the ego has driven this many loops
+time_limit: 600.0         # s of simulated time before truncation; left unset, laps x 600 s
+decision_period: 1.0      # s between agent decisions (50 ticks); a multiple of dt
+latency_ticks: 10         # ticks of the previous path the world executes while the planner thinks (< a period)
 safety_filter: true
 record_trace: false
 
 traffic: medium           # a preset of configs/traffic.yaml (light, medium, heavy) or a dict
-vehicles_count: null      # overrides the preset's density when set
+vehicles_count: null      # cars; overrides the preset's density when set
 
 ego:
   length: 4.8             # m
   width: 1.9              # m
-  initial_lane: 1
-  initial_s: 124.8        # m, where the Udacity simulator starts the car
-  initial_speed: 0.0      # m/s
+  initial_lane: 1         # lane index, 0 = the inner lane
+  initial_s: 124.8        # m along the loop (wrapped), where the Udacity simulator starts the car
+  initial_speed: 0.0      # m/s, at most the speed limit less executor.speed_margin
   clear_zone_behind: 120.0  # m kept free of traffic behind the ego at reset
-  clear_zone_ahead: 30.0
+  clear_zone_ahead: 30.0  # m
 
 limits:
   road_d_min: 0.8         # m, the car's centre stays inside (d_min, d_max)
-  road_d_max: 11.2
+  road_d_max: 11.2        # m; left unset, moves with the road's width (lanes x lane_width - 0.8)
   straddle_time: 3.0      # s, longest allowed time across a lane line
-  max_accel: 10.0         # m/s^2, total Cartesian acceleration, per tick
+  max_accel: 10.0         # m/s^2, total Cartesian acceleration, per tick (>= what a start from rest needs)
   max_jerk: 50.0          # m/s^3, per tick
   smoothed_accel: 10.0    # m/s^2, the simulator's 0.2 s smoothed acceleration
   smoothed_jerk: 10.0     # m/s^3, from 1 s averages of that
@@ -55,10 +56,10 @@ executor:                 # the JMT trajectory executor shared by every agent
   straddle_margin: 0.5    # s kept under the 3 s lane-line limit
   lane_done: 0.15         # m from the target lane centre at which a lane change is complete
   weights:                # Werling-style cost
-    jerk: 0.05
-    time: 0.5
-    speed: 1.0
-    proximity: 0.2
+    jerk: 0.05            # per (m/s^3)^2 s, of the jerk integral
+    time: 0.5             # per s of manoeuvre time
+    speed: 1.0            # per (m/s)^2 of end-speed deviation
+    proximity: 0.2        # per m^2 of shortfall under the wanted gap, summed over the vetting samples
   emergency_times: [3.0, 3.5, 4.0, 5.0, 6.0]  # s over which an emergency stop brings the car to rest
 
 safety:
@@ -76,11 +77,11 @@ observation:
   flow_cars: 3            # cars ahead per lane summarised (leader + the next ones)
   kinematics_vehicles: 10 # rows of the kinematics observation (ego first)
   max_ttc: 10.0           # s, TTC/TIV above this (or no conflict) read as this
-  max_tiv: 5.0
+  max_tiv: 5.0            # s
 
-reward:
+reward:                   # per decision step; any finite numbers
   progress: 1.0           # per decision period at the speed limit
-  collision: -10.0
-  off_road: -10.0
+  collision: -10.0        # once, on the step of a collision
+  off_road: -10.0         # once, on the step the ego leaves the road
   override: -0.05         # the safety filter had to change the behaviour
   lane_change: -0.02      # per lane change begun

@@ -2,36 +2,37 @@
 # A preset sets how many cars share the loop (vehicles per km per lane over the whole loop);
 # `vehicles_count` in the env config overrides the count. The driver block is drawn per car.
 # A `traffic` dict in the env config is merged over this file; it may name a `preset` to start
-# from or set `density` directly. SI units except where a key says mph.
+# from or set `density` directly. SI units except where a key says mph. Every key's allowed values:
+# TRAFFIC_SCHEMA in envs/sim/traffic_config.py (numbers finite; a [low, high] range has low <= high).
 
-preset: medium            # the preset a traffic dict starts from unless it sets `density`
+preset: medium            # the preset a traffic dict starts from unless it sets `density` (a name below, or null)
 density: null             # vehicles per km per lane; when set it replaces the preset's density
 
 presets:
   light:
     density: 4.0          # vehicles per km per lane
   medium:
-    density: 8.0
+    density: 8.0          # vehicles per km per lane
   heavy:
-    density: 14.0
+    density: 14.0         # vehicles per km per lane
 
 drivers:
-  desired_speed_mph: [40.0, 60.0]   # uniform spread around the 50 mph limit, as in the simulator
+  desired_speed_mph: [40.0, 60.0]   # mph, uniform spread around the 50 mph limit, as in the simulator
   time_headway: [1.0, 1.8]          # s, IDM T
   min_gap: [2.0, 3.0]               # m, IDM s0
   max_accel: [1.0, 2.0]             # m/s^2, IDM a
   comfort_decel: [1.5, 2.5]         # m/s^2, IDM b
-  politeness: [0.2, 0.6]            # MOBIL p
+  politeness: [0.2, 0.6]            # MOBIL p, in [0, 1]
   length: [4.3, 5.0]                # m
   width: [1.8, 2.0]                 # m
-  assertive_share: 0.15             # share of drivers with low politeness and short headway
+  assertive_share: 0.15             # share of drivers (in [0, 1]) with low politeness and short headway
   assertive:
-    politeness: [0.0, 0.05]
-    time_headway: [0.7, 1.0]
+    politeness: [0.0, 0.05]         # MOBIL p, in [0, 1]
+    time_headway: [0.7, 1.0]        # s
 
 idm:
-  delta: 4.0                        # acceleration exponent
-  max_decel: 8.0                    # m/s^2, physical braking cap
+  delta: 4.0                        # acceleration exponent (dimensionless, > 0)
+  max_decel: 8.0                    # m/s^2, physical braking cap (>= the top of drivers.comfort_decel)
 
 mobil:
   threshold: 0.2                    # m/s^2, incentive threshold
@@ -46,7 +47,7 @@ mobil:
 # The driver the traffic assumes the ego to be when it judges a cut-in in front of it or its
 # effect on the ego (MOBIL's politeness term): a standard, careful IDM driver.
 ego_model:
-  desired_speed_mph: 50.0
+  desired_speed_mph: 50.0           # mph
   time_headway: 1.0                 # s
   min_gap: 2.0                      # m
   max_accel: 1.5                    # m/s^2
@@ -55,6 +56,6 @@ ego_model:
 # Where the cars start at reset (the ego's clear zone in its own lane comes from env.yaml).
 placement:
   min_gap: 4.0                      # m, least bumper-to-bumper gap between cars at reset
-  jitter: 0.5                       # each gap's share of the spare room is drawn in [1 - jitter, 1 + jitter]
+  jitter: 0.5                       # in [0, 1]: each gap's share of the spare room is drawn in [1 - jitter, 1 + jitter]
   adjacent_clear: 20.0              # m ahead of and behind the ego's centre kept free in the other lanes
   start_decel: 1.0                  # m/s^2, the hardest any car need brake at reset (speeds are set to allow it)
