@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour
 
 ALGORITHMS = ("ppo", "maskable_ppo")
@@ -32,16 +33,16 @@ def saved_algorithm(path: str) -> str:
     ValueError (naming the file) when it is missing, not a zip, or not an SB3 model.
     """
     if not os.path.isfile(path):
-        raise ValueError(f"ppo: model file {path!r} does not exist")
+        raise ConfigError(f"ppo: model file {path!r} does not exist")
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data").decode("utf-8"))
     except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError) as err:
-        raise ValueError(f"ppo: {path!r} is not a stable-baselines3 model .zip ({err})") from None
+        raise ConfigError(f"ppo: {path!r} is not a stable-baselines3 model .zip ({err})") from None
     policy = data.get("policy_class")
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
     if not module:
-        raise ValueError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
+        raise ConfigError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
     return "maskable_ppo" if "maskable" in module else "ppo"
 
 
@@ -63,9 +64,9 @@ class PpoAgent:
     def __init__(self, path: str | None = None, *, model: Any = None, algo: str | None = None,
                  deterministic: bool = True, device: str = "cpu") -> None:
         if (path is None) == (model is None):
-            raise ValueError("ppo: give the model file, agents.make('ppo', path='runs/NAME/best.zip')")
+            raise ConfigError("ppo: give the model file, agents.make('ppo', path='runs/NAME/best.zip')")
         if algo is not None and algo not in ALGORITHMS:
-            raise ValueError(f"ppo: algo must be one of {', '.join(ALGORITHMS)}, got {algo!r}")
+            raise ConfigError(f"ppo: algo must be one of {', '.join(ALGORITHMS)}, got {algo!r}")
         self.deterministic = bool(deterministic)
         if model is not None:
             self.model = model
@@ -75,15 +76,15 @@ class PpoAgent:
             self.path = _resolve(path)
             found = saved_algorithm(self.path)
             if algo is not None and algo != found:
-                raise ValueError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one")
+                raise ConfigError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one")
             self.algo = found
             self.model = self._load(self.path, found, device)
         self.name = self.algo
         self._shape = tuple(self.model.observation_space.shape)
         n = getattr(self.model.action_space, "n", None)
         if n != len(Behaviour):
-            raise ValueError(f"{self.name}: the model's action space is {self.model.action_space}, "
-                             f"not Discrete({len(Behaviour)}) of HighwayLoop-v0")
+            raise ConfigError(f"{self.name}: the model's action space is {self.model.action_space}, "
+                              f"not Discrete({len(Behaviour)}) of HighwayLoop-v0")
 
     @staticmethod
     def _load(path: str, algo: str, device: str):
@@ -96,7 +97,7 @@ class PpoAgent:
         try:
             return cls.load(path, device=device, custom_objects=custom)
         except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"
-            raise ValueError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
+            raise ConfigError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
 
     def reset(self, seed: int | None = None) -> None:
         if not self.deterministic and seed is not None:
@@ -118,17 +119,17 @@ class PpoAgent:
             hint = "it looks like a policy trained on HighwayLoop-v0: evaluate it without --env"
         else:
             hint = "evaluate it with the env and observation config it was trained on"
-        raise ValueError(f"{self.name}: {what} was trained with observations {own_obs} and actions {own_act}, "
-                         f"but {env_name} gives observations {observation_space} and actions {action_space}; "
-                         f"{hint}")
+        raise ConfigError(f"{self.name}: {what} was trained with observations {own_obs} and actions {own_act}, "
+                          f"but {env_name} gives observations {observation_space} and actions {action_space}; "
+                          f"{hint}")
 
     def action(self, obs: np.ndarray, info: dict) -> int:
         """The policy's action as a plain integer: a behaviour on HighwayLoop-v0, a meta-action
         (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER) for a policy trained on highway-env."""
         obs = np.asarray(obs)
         if obs.shape != self._shape:
-            raise ValueError(f"{self.name}: the model expects observations of shape {self._shape}, got "
-                             f"{obs.shape}; evaluate it with the observation config it was trained on")
+            raise ConfigError(f"{self.name}: the model expects observations of shape {self._shape}, got "
+                              f"{obs.shape}; evaluate it with the observation config it was trained on")
         if self.algo == "maskable_ppo":
             mask = info.get("action_mask")
             action, _ = self.model.predict(obs, deterministic=self.deterministic,

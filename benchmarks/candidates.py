@@ -1,6 +1,6 @@
 """Benchmark: candidate trajectories checked per second by ``envs.planning.jmt.check_candidates``.
 
-    python benchmarks/candidates.py [--repeat 7] [--seconds 0.2]
+    python benchmarks/candidates.py [--repeat 7] [--seconds 0.2] [--counts 60 600] [--ticks 50 100 150]
 
 On the default loop, for K = 60 and 600 candidates and horizons of 50, 100 and 150 ticks:
 
@@ -13,7 +13,8 @@ On the default loop, for K = 60 and 600 candidates and horizons of 50, 100 and 1
 
 Prints candidates/s, µs per candidate, ns per checked tick and the feasible share, on one core,
 after the JIT has compiled (the first call is not timed). Numbers are the median of
-``--repeat`` runs, each as many calls as fit in ``--seconds``.
+``--repeat`` runs, each as many calls as fit in ``--seconds``. ``--counts`` and ``--ticks`` choose
+K and the horizons (a quick check: ``--repeat 1 --seconds 0.01 --counts 60 --ticks 50``).
 """
 
 from __future__ import annotations
@@ -116,8 +117,12 @@ def time_batches(road: Road, batches, n_ticks: int, repeat: int, seconds: float)
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeat", type=int, default=7)
-    parser.add_argument("--seconds", type=float, default=0.2)
+    parser.add_argument("--repeat", type=int, default=7, help="timed runs per case; the median is printed")
+    parser.add_argument("--seconds", type=float, default=0.2, help="wall time of one timed run")
+    parser.add_argument("--counts", nargs="+", type=int, default=[60, 600], metavar="K",
+                        help="candidates per call (default 60 600)")
+    parser.add_argument("--ticks", nargs="+", type=int, default=[50, 100, 150], metavar="N",
+                        help="horizons in ticks of 0.02 s (default 50 100 150)")
     args = parser.parse_args()
 
     t0 = time.perf_counter()
@@ -133,9 +138,9 @@ def main() -> None:
     print(f"{'mix':<13} {'K':>4} {'ticks':>5} {'feasible':>8} {'ticks/cand':>10} "
           f"{'cand/s':>11} {'µs/cand':>8} {'ns/tick':>8}")
     for name, make in (("mixed", mixed), ("aggressive", aggressive), ("all feasible", all_feasible)):
-        for k in (60, 600):
+        for k in args.counts:
             batches = [make(road, k, rng) for _ in range(max(6000 // k, 10))]  # many situations
-            for n_ticks in (50, 100, 150):
+            for n_ticks in args.ticks:
                 per_cand, share, ticks = time_batches(road, batches, n_ticks, args.repeat, args.seconds)
                 print(f"{name:<13} {k:>4} {n_ticks:>5} {share:>8.0%} {ticks:>10.1f} "
                       f"{1.0 / per_cand:>11,.0f} {1e6 * per_cand:>8.3f} {1e9 * per_cand / ticks:>8.1f}")

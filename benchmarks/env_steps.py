@@ -1,11 +1,13 @@
 """Benchmark: environment steps per second, HighwayLoop-v0 against highway-env, in one run.
 
-    python benchmarks/env_steps.py [--seconds 20]
+    python benchmarks/env_steps.py [--seconds 20] [--envs loop-medium highway-fast-20 ...]
 
 Random behaviours, one decision per second, the full 0.02 s tick underneath; highway-env's
 ``highway-v0`` (50 and 20 cars) and ``highway-fast-v0`` (20 cars) with random meta-actions.
 One core, one process; each env is warmed up (numba compiles on first use) and then timed for
-about ``--seconds`` seconds of wall time. Prints steps/s and the ratio to each highway-env run.
+about ``--seconds`` seconds of wall time. Prints steps/s and the ratio of the first run
+(HighwayLoop-v0 medium by default) to each run. ``--envs`` times a subset (the keys of ``RUNS``),
+e.g. for a quick check: ``--seconds 0.2 --envs loop-medium highway-fast-20``.
 """
 
 from __future__ import annotations
@@ -39,33 +41,44 @@ def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float
     return steps / (time.perf_counter() - start), steps
 
 
+# key -> (label, env id, config, what the ratio column calls it when it is the first run)
+RUNS = {
+    "loop-medium": ("HighwayLoop-v0, medium (167 cars), safety filter on", "HighwayLoop-v0", {"traffic": "medium"},
+                    "HighwayLoop-v0 medium"),
+    "loop-heavy": ("HighwayLoop-v0, heavy (292 cars), safety filter on", "HighwayLoop-v0", {"traffic": "heavy"},
+                   "HighwayLoop-v0 heavy"),
+    "loop-medium-unfiltered": ("HighwayLoop-v0, medium, safety filter off", "HighwayLoop-v0",
+                               {"traffic": "medium", "safety_filter": False}, "HighwayLoop-v0 unfiltered"),
+    "highway-50": ("highway-v0, 50 cars", "highway-v0", {"vehicles_count": 50}, "highway-v0 50 cars"),
+    "highway-20": ("highway-v0, 20 cars", "highway-v0", {"vehicles_count": 20}, "highway-v0 20 cars"),
+    "highway-fast-20": ("highway-fast-v0, 20 cars", "highway-fast-v0", {"vehicles_count": 20},
+                        "highway-fast-v0 20 cars"),
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--seconds", type=float, default=20.0, help="wall time per env (default 20)")
+    parser.add_argument("--envs", nargs="+", choices=list(RUNS), default=list(RUNS), metavar="KEY",
+                        help=f"the runs to time, in order (default all: {' '.join(RUNS)})")
     args = parser.parse_args()
 
     import envs  # noqa: F401
     import highway_env  # noqa: F401
 
-    runs = [
-        ("HighwayLoop-v0, medium (167 cars), safety filter on", gym.make("HighwayLoop-v0", config={"traffic": "medium"})),
-        ("HighwayLoop-v0, heavy (292 cars), safety filter on", gym.make("HighwayLoop-v0", config={"traffic": "heavy"})),
-        ("HighwayLoop-v0, medium, safety filter off", gym.make("HighwayLoop-v0", config={"traffic": "medium", "safety_filter": False})),
-        ("highway-v0, 50 cars", gym.make("highway-v0", config={"vehicles_count": 50})),
-        ("highway-v0, 20 cars", gym.make("highway-v0", config={"vehicles_count": 20})),
-        ("highway-fast-v0, 20 cars", gym.make("highway-fast-v0", config={"vehicles_count": 20})),
-    ]
     results = []
-    for label, env in runs:
+    for key in args.envs:
+        label, env_id, config, _ = RUNS[key]
+        env = gym.make(env_id, config=config)
         rate, steps = steps_per_second(env, args.seconds)
         results.append((label, rate, steps))
         env.close()
-    ours = results[0][1]
-    print(f"env steps per second, one core, {args.seconds:.0f} s each (1 step = 1 decision)\n")
-    print("| env | steps/s | steps timed | HighwayLoop-v0 medium ÷ this |")
+    reference = results[0][1]
+    print(f"env steps per second, one core, {args.seconds:g} s each (1 step = 1 decision)\n")
+    print(f"| env | steps/s | steps timed | {RUNS[args.envs[0]][3]} ÷ this |")
     print("|---|---:|---:|---:|")
     for label, rate, steps in results:
-        print(f"| {label} | {rate:,.0f} | {steps:,} | {ours / rate:.1f}× |")
+        print(f"| {label} | {rate:,.0f} | {steps:,} | {reference / rate:.1f}× |")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import pytest
 
 import agents
 from envs import Behaviour
+from envs.config import ConfigError
 from training.bridges.highway_env import (FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, HighwayEnvBridge,
                                          check_config, episode_row, make_highway_env, run_highway_env_episode)
 
@@ -41,7 +42,7 @@ def test_behaviours_become_meta_actions():
 
 
 def test_unknown_env_id():
-    with pytest.raises(ValueError, match="--env must be one of"):
+    with pytest.raises(ConfigError, match="must be one of highway-v0, highway-fast-v0; got 'racetrack-v0'"):
         HighwayEnvBridge("racetrack-v0")
 
 
@@ -77,12 +78,45 @@ def test_episode_rows_hold_only_what_highway_env_measures():
     assert row["steps"] == 5 and row["time"] == pytest.approx(5.0) and row["seed"] == 4
     assert {"reward", "mean_speed_mph", "collisions", "lane_changes", "lane_changes_per_km"} <= set(row)
     assert not {"rms_jerk", "max_jerk", "lap_time", "incidents", "limit_violations", "min_ttc"} & set(row)
-    assert row["reward"] == pytest.approx(result.extra["reward"])
+    assert row["reward"] == pytest.approx(result.reward)
 
 
 def test_highway_env_config_is_checked():
     assert check_config("highway-fast-v0", {"duration": 12})["duration"] == 12
-    with pytest.raises(ValueError, match="unknown key 'traffic'"):
+    with pytest.raises(ConfigError, match="unknown key 'traffic'"):
         check_config("highway-fast-v0", {"traffic": "heavy"})
-    with pytest.raises(ValueError, match="duration must be like its default"):
+    with pytest.raises(ConfigError, match="duration must be like its default"):
         check_config("highway-fast-v0", {"duration": "long"})
+
+
+# --- the adapter: what the harness asks of highway-env ----------------------------------------------
+
+def test_one_adapter_per_env_id():
+    from training.bridges import ENV_IDS, adapter_for
+
+    assert ENV_IDS[0] == "HighwayLoop-v0" and set(ENV_IDS) == {"HighwayLoop-v0", "highway-v0", "highway-fast-v0"}
+    assert all(adapter_for(env_id).env_id == env_id for env_id in ENV_IDS)
+    loop, fast, slow = (adapter_for(e) for e in ("HighwayLoop-v0", "highway-fast-v0", "highway-v0"))
+    assert fast.family == slow.family != loop.family          # highway-env configs serve both of its ids
+    assert loop.algorithms == ("ppo", "maskable_ppo") and fast.algorithms == ("ppo",)
+    with pytest.raises(ConfigError, match="action masks"):
+        fast.check_algorithm("maskable_ppo", "--algo maskable_ppo")
+    with pytest.raises(ConfigError, match="--env must be one of HighwayLoop-v0, highway-v0, highway-fast-v0"):
+        adapter_for("racetrack-v0")
+
+
+def test_the_adapter_rows_are_the_bridge_episode_and_refuse_loop_options():
+    from training.bridges import adapter_for
+
+    adapter = adapter_for("highway-fast-v0")
+    config = adapter.benchmark_config({}, env_sets=["duration=4"])
+    assert config["duration"] == 4 and config == check_config("highway-fast-v0", {"duration": 4})
+    row, trace = adapter.run_episode(agents.make("idm"), 2, config, native_actions=False, want_trace=True)
+    assert trace is None                                             # highway-env records no trace
+    assert row == episode_row(run_highway_env_episode(agents.make("idm"), 2, "highway-fast-v0", config))
+    assert list(row) == ["seed", "distance", "time", "mean_speed_mph", "max_speed_mph", "lane_changes", "collisions",
+                         "steps", "terminated", "truncated", "env", "reward", "lane_changes_per_km"]
+    for option, given in (("--traffic", {"traffic": "heavy"}), ("--laps", {"laps": 2}),
+                          ("--no-safety-filter", {"safety_filter": False})):
+        with pytest.raises(ConfigError, match=f"{option} is an option of HighwayLoop-v0"):
+            adapter.benchmark_config({}, **given)

@@ -14,7 +14,8 @@ import agents
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs import Behaviour
 from training import cli
-from training.train import parse_value, resolve_config, train
+from training.overrides import parse_value
+from training.train import resolve_config, train
 
 TINY = ["n_steps=64", "batch_size=32", "n_epochs=2", "policy_kwargs.net_arch=[16, 16]"]
 SHORT_ENV = ["time_limit=12"]

@@ -1,11 +1,16 @@
 """The ``highway-loop`` command line: drive a lap, train a policy, evaluate drivers.
 
 ``highway-loop drive --agent idm --seed 0 --traffic medium`` drives laps of the loop and prints
-what was measured on the executed trace: distance, time, mean speed, incidents, worst
-acceleration and jerk. ``highway-loop train --algo ppo|maskable_ppo`` trains into a run folder
-(training/train.py); ``highway-loop evaluate --agents fsm idm ppo=runs/a/best.zip`` benchmarks
-drivers on paired seeds (training/evaluation/evaluate.py). Both take ``--env highway-v0|highway-fast-v0``
-to train and compare on highway-env instead (training/bridges/highway_env.py).
+what was measured on the executed trace (training/evaluation/rollout.py and judge.py): distance,
+time, mean speed, incidents, worst acceleration and jerk. ``highway-loop train --algo
+ppo|maskable_ppo`` trains into a run folder (training/train.py); ``highway-loop evaluate --agents
+fsm idm ppo=runs/a/best.zip`` benchmarks drivers on paired seeds (training/evaluation/evaluate.py,
+with stats.py and report.py). Both take ``--env highway-v0|highway-fast-v0`` to train and compare
+on highway-env instead: each simulator is one adapter in training/bridges/ (highway_loop.py,
+highway_env.py), chosen by ``adapter_for(env_id)``.
+
+A refused argument, config value, model file or output folder (``envs.config.ConfigError``) is
+printed as one line and exits with status 2; any other exception keeps its traceback.
 """
 
 from __future__ import annotations
@@ -16,8 +21,9 @@ import time
 from typing import Sequence
 
 import numpy as np
-from envs.units import MPH
 
+from envs.config import ConfigError
+from envs.units import MPH
 
 
 def _whole_number(minimum: int):
@@ -66,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_train(sub) -> None:
-    from training.train import ALGOS, ENV_IDS
+    from training.bridges import ENV_IDS
+    from training.train import ALGOS
 
     train = sub.add_parser(
         "train", help="train PPO or MaskablePPO into a run folder",
@@ -102,6 +109,7 @@ def _add_train(sub) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from training.bridges import adapter_for
     from training.train import resolve_config, train
 
     cfg = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
@@ -109,9 +117,8 @@ def _train(args: argparse.Namespace) -> int:
                                    "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
                                    "checkpoint_freq": args.checkpoint_freq}, env_id=args.env_id)
     t = cfg["training"]
-    on_loop = cfg["env_id"] == "HighwayLoop-v0"
-    prefix = cfg["algo"] if on_loop else f"{cfg['algo']}-{cfg['env_id'].removesuffix('-v0')}"
-    out = args.out or f"runs/{prefix}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
+    adapter = adapter_for(cfg["env_id"])
+    out = args.out or f"runs/{adapter.run_name(cfg['algo'])}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
     metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
     best = metrics["best"]
     print(f"{'interrupted; ' if metrics['interrupted'] else ''}{metrics['timesteps']} timesteps in "
@@ -119,16 +126,16 @@ def _train(args: argparse.Namespace) -> int:
           f"{t['n_envs']} env{'s' if t['n_envs'] > 1 else ''})")
     if best is not None:
         print(f"best evaluation at {best['timesteps']} timesteps: {best['mean_speed_mph']:.2f} mph, "
-              f"{best['incidents']:.2f} {'incidents' if on_loop else 'collisions'}/episode, "
-              f"reward {best['reward']:.{1 if on_loop else 2}f} "
+              f"{best['incidents']:.2f} {adapter.incidents_name}/episode, "
+              f"reward {best['reward']:{adapter.reward_format}} "
               f"({best['episodes']} episodes, seeds {t['eval_seed']}+)")
     print(f"run folder: {out}/ (config.yaml, model.zip, best.zip, metrics.json, learning_curve.png)")
     return 130 if metrics["interrupted"] else 0
 
 
 def _add_evaluate(sub) -> None:
+    from training.bridges import ENV_IDS
     from training.evaluation.evaluate import load_benchmark, traffic_presets
-    from training.train import ENV_IDS
 
     bench = load_benchmark()
     ev = sub.add_parser(
@@ -169,21 +176,12 @@ def _add_evaluate(sub) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     import agents
-    from training.evaluation.evaluate import LOOP_ENV, evaluate, load_benchmark, parse_agents, resolve_env, resolve_highway_env
+    from training.evaluation.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
-    if args.env_id == LOOP_ENV:
-        env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
-                              env_sets=args.env_sets)
-    else:
-        for option, given in (("--traffic", args.traffic is not None), ("--laps", args.laps is not None),
-                              ("--no-safety-filter", args.no_safety_filter)):
-            if given:
-                raise ValueError(f"{option} is an option of HighwayLoop-v0, not of {args.env_id}; set highway-env's "
-                                 "traffic with --env-config (e.g. vehicles_count=30, vehicles_density=1.5, "
-                                 "duration=40)")
-        env_cfg = resolve_highway_env(args.env_id, args.env_sets)
+    env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
+                          env_sets=args.env_sets, env_id=args.env_id)
     out = args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}"
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
@@ -199,7 +197,7 @@ def _drive(args: argparse.Namespace) -> int:
     from training.evaluation.rollout import run_episode
 
     if args.video is not None and not args.video.lower().endswith((".gif", ".mp4")):
-        raise ValueError(f"--video: the file must end in .gif or .mp4, got {args.video!r}")
+        raise ConfigError(f"--video: the file must end in .gif or .mp4, got {args.video!r}")
     config = {"traffic": args.traffic, "vehicles_count": args.vehicles, "laps": args.laps,
               "map": args.map, "safety_filter": not args.no_safety_filter,
               "time_limit": 600.0 * args.laps}
@@ -262,7 +260,7 @@ def _drive(args: argparse.Namespace) -> int:
             imageio.mimsave(args.video, frames, fps=5) if args.video.endswith(".mp4") else \
                 imageio.mimsave(args.video, frames, duration=200, loop=0)
         except (ValueError, RuntimeError, ImportError) as err:
-            raise ValueError(f"--video: cannot write {args.video!r} ({err}); .gif always works") from None
+            raise ConfigError(f"--video: cannot write {args.video!r} ({err}); .gif always works") from None
         print(f"{'video':<{width}}  {args.video} ({len(frames)} frames)")
     return 0
 
@@ -276,8 +274,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:  # bad config values, map files: a message, not a traceback
+    except ConfigError as err:  # refused input: a message naming it, not a traceback
         parser.exit(2, f"highway-loop {args.command}: error: {err}\n")
+    except KeyboardInterrupt:  # Ctrl-C before anything was measured or saved
+        parser.exit(130, f"highway-loop {args.command}: interrupted\n")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ highway-env's own observation (normalised Kinematics) and its meta-actions, from
 against highway-env's defaults). The run folder is the same; its evaluation measures mean speed,
 collisions (its "incidents") and highway-env's return with the episode loop of ``highway-loop
 evaluate --env``. MaskablePPO needs action masks, which highway-env does not give: refused.
+What differs per simulator (the defaults file, the env, the evaluation) is asked of its adapter,
+``training.bridges.adapter_for(env_id)``. Bad keys and values raise ``envs.config.ConfigError``.
 """
 
 from __future__ import annotations
@@ -43,13 +45,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-import numpy as np
 import yaml
 
-ALGOS = {"ppo": "ppo.yaml", "maskable_ppo": "maskable_ppo.yaml"}
-LOOP_ENV = "HighwayLoop-v0"
-ENV_IDS = (LOOP_ENV, "highway-v0", "highway-fast-v0")
-HIGHWAY_ENV_CONFIG = "ppo_highway_env.yaml"  # the defaults of PPO on highway-env
+from envs.config import ConfigError
+from training.overrides import assign, parse_assignments
+
+ALGOS = ("ppo", "maskable_ppo")
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 TOP_KEYS = ("algo", "env_id", "policy", "training", "hyperparameters", "env")
@@ -92,46 +93,7 @@ _HYPER_CHECKS: dict[str, tuple[str, Any, str]] = {
 }
 
 
-# --- parsing and validation ---------------------------------------------------------------------
-
-def parse_value(text: str) -> Any:
-    """A command-line value: an int, a float (``1e-4`` too), else YAML (``true``, ``[64, 64]``,
-    ``null``, a word)."""
-    text = text.strip()
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    if text in ("None", "none"):
-        return None
-    try:
-        return yaml.safe_load(text) if text else ""
-    except yaml.YAMLError as err:
-        raise ValueError(f"cannot read the value {text!r} ({err})") from None
-
-
-def parse_assignments(items: Iterable[str], option: str) -> list[tuple[list[str], Any]]:
-    """``KEY=VALUE`` strings (dotted keys for nested entries) as ``(path, value)`` pairs."""
-    out = []
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key or any(not part for part in key.split(".")):
-            raise ValueError(f"{option} {item!r}: expected KEY=VALUE (e.g. {option} "
-                             f"{'learning_rate=1e-4' if option == '--set' else 'traffic=heavy'})")
-        out.append((key.split("."), parse_value(value)))
-    return out
-
-
-def _assign(tree: dict, path: Sequence[str], value: Any) -> None:
-    node = tree
-    for part in path[:-1]:
-        if not isinstance(node.get(part), dict):
-            node[part] = {}
-        node = node[part]
-    node[path[-1]] = value
-
+# --- validation ---------------------------------------------------------------------------------
 
 def _check_value(where: str, value: Any, kind: str, test, wants: str) -> Any:
     optional = kind.endswith("?")
@@ -139,7 +101,7 @@ def _check_value(where: str, value: Any, kind: str, test, wants: str) -> Any:
     if value is None:
         if optional:
             return None
-        raise ValueError(f"{where} must be {'an integer' if base == 'int' else 'a ' + base} {wants}, got null")
+        raise ConfigError(f"{where} must be {'an integer' if base == 'int' else 'a ' + base} {wants}, got null")
     if base == "float" and isinstance(value, str):  # YAML reads 3e-4 as text
         try:
             value = float(value)
@@ -151,11 +113,11 @@ def _check_value(where: str, value: Any, kind: str, test, wants: str) -> Any:
           "dict": isinstance(value, dict)}[base]
     if not ok:
         noun = {"int": "an integer", "float": "a finite number", "bool": "true or false", "dict": "a mapping"}[base]
-        raise ValueError(f"{where} must be {noun}{' ' + wants if wants else ''}, got {value!r}")
+        raise ConfigError(f"{where} must be {noun}{' ' + wants if wants else ''}, got {value!r}")
     if base == "float":
         value = float(value)
     if test is not None and not test(value):
-        raise ValueError(f"{where} must be {wants}, got {value!r}")
+        raise ConfigError(f"{where} must be {wants}, got {value!r}")
     return value
 
 
@@ -167,7 +129,7 @@ def algorithm_class(algo: str):
     if algo == "maskable_ppo":
         from sb3_contrib import MaskablePPO
         return MaskablePPO
-    raise ValueError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    raise ConfigError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
 
 
 def hyperparameter_names(algo: str) -> list[str]:
@@ -176,42 +138,32 @@ def hyperparameter_names(algo: str) -> list[str]:
     return [p for p in params if p not in ("self", *RESERVED) and params[p].kind == inspect.Parameter.POSITIONAL_OR_KEYWORD]
 
 
-def check_env_id(env_id: str) -> str:
-    if env_id not in ENV_IDS:
-        raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {env_id!r}")
-    return env_id
+def load_config_file(path: str | None, algo: str | None, env_id: str | None = None) -> dict:
+    """``--config FILE``, else the defaults of ``algo`` on ``env_id`` (``configs/<algo>.yaml`` on
+    HighwayLoop-v0, ``configs/ppo_highway_env.yaml`` on highway-env)."""
+    from training.bridges import ENV_IDS, adapter_for
 
-
-def _check_algo_for(algo: str, env_id: str) -> None:
-    if env_id != LOOP_ENV and algo != "ppo":
-        raise ValueError(f"--algo {algo}: MaskablePPO needs action masks, which {env_id} (highway-env) does not "
-                         "give; train PPO there (--algo ppo)")
-
-
-def load_config_file(path: str | None, algo: str | None, env_id: str = LOOP_ENV) -> dict:
-    """``--config FILE``, else ``configs/<algo>.yaml`` (``configs/ppo_highway_env.yaml`` for a
-    highway-env id)."""
     if path is None:
         algo = algo or "ppo"
         if algo not in ALGOS:
-            raise ValueError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-        check_env_id(env_id)
-        _check_algo_for(algo, env_id)
-        name = ALGOS[algo] if env_id == LOOP_ENV else HIGHWAY_ENV_CONFIG
+            raise ConfigError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+        adapter = adapter_for(env_id or ENV_IDS[0])
+        adapter.check_algorithm(algo, f"--algo {algo}")
+        name = adapter.training_defaults(algo)
         text = resources.files("configs").joinpath(name).read_text(encoding="utf-8")
         where = f"configs/{name}"
     else:
         try:
             text = Path(path).read_text(encoding="utf-8")
         except OSError as err:
-            raise ValueError(f"--config: cannot read {path!r} ({err.strerror or err})") from None
+            raise ConfigError(f"--config: cannot read {path!r} ({err.strerror or err})") from None
         where = path
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise ValueError(f"{where}: not valid YAML ({err})") from None
+        raise ConfigError(f"{where}: not valid YAML ({err})") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: must hold a mapping with keys {', '.join(TOP_KEYS)}")
+        raise ConfigError(f"{where}: must hold a mapping with keys {', '.join(TOP_KEYS)}")
     return data
 
 
@@ -222,39 +174,62 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     then explicit ``training`` values (``--timesteps``, ``--n-envs``, ``--seed``...).
 
     ``env_id`` (``--env``): HighwayLoop-v0 (the default) or a highway-env id; without
-    ``config_file`` it picks the defaults file. Raises ValueError naming the first bad key or
+    ``config_file`` it picks the defaults file. Raises ConfigError naming the first bad key or
     value. The env section comes back in full (``configs/env.yaml``, or highway-env's config,
     with the overrides merged), so the saved config reproduces the run.
     """
+    from training.bridges import adapter_for
+
     if env_id is not None:
-        check_env_id(env_id)
-    cfg = load_config_file(config_file, algo, env_id or LOOP_ENV)
+        adapter_for(env_id)
+    cfg = load_config_file(config_file, algo, env_id)
+    algo, env_id = _algo_and_env(cfg, algo, env_id, config_file)
+    names = hyperparameter_names(algo)
+    _apply_overrides(cfg, algo, names, sets, env_sets, training)
+    defaults = load_config_file(None, algo, env_id)["training"]
+    cfg["training"] = _checked_training(cfg["training"], defaults)
+    _check_hyperparameters(cfg, algo, names)
+    # the env section: every key and value (the traffic preset, the map...), by building one env
+    cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
+    return {key: cfg[key] for key in TOP_KEYS}
+
+
+def _algo_and_env(cfg: dict, algo: str | None, env_id: str | None, config_file: str | None) -> tuple[str, str]:
+    """The algorithm and env id of the run, from the file and ``--algo`` / ``--env``, which must
+    agree with it; fills in ``algo``, ``env_id``, ``policy`` and the three sections of ``cfg``."""
+    from training.bridges import ENV_IDS, adapter_for
+
     unknown = sorted(set(cfg) - set(TOP_KEYS))
     if unknown:
-        raise ValueError(f"unknown key {unknown[0]!r} in the training config; known keys: {', '.join(TOP_KEYS)}")
+        raise ConfigError(f"unknown key {unknown[0]!r} in the training config; known keys: {', '.join(TOP_KEYS)}")
     file_algo = cfg.get("algo", algo or "ppo")
     if algo is not None and config_file is not None and file_algo != algo:
-        raise ValueError(f"--algo {algo} but {config_file} is a {file_algo!r} config")
+        raise ConfigError(f"--algo {algo} but {config_file} is a {file_algo!r} config")
     algo = algo or file_algo
     if algo not in ALGOS:
-        raise ValueError(f"algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-    file_env = cfg.get("env_id", LOOP_ENV)
+        raise ConfigError(f"algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    file_env = cfg.get("env_id", ENV_IDS[0])
     if file_env not in ENV_IDS:
-        raise ValueError(f"env_id: must be one of {', '.join(ENV_IDS)}, got {file_env!r}")
-    if env_id is not None and env_id != file_env and (env_id == LOOP_ENV or file_env == LOOP_ENV):
-        raise ValueError(f"--env {env_id} but {config_file} is a config for {file_env} (its env section holds "
-                         f"{file_env}'s keys); drop --config, or --env")
+        raise ConfigError(f"env_id: must be one of {', '.join(ENV_IDS)}, got {file_env!r}")
+    if env_id is not None and adapter_for(env_id).family != adapter_for(file_env).family:
+        raise ConfigError(f"--env {env_id} but {config_file} is a config for {file_env} (its env section holds "
+                          f"{file_env}'s keys); drop --config, or --env")
     env_id = env_id or file_env
-    _check_algo_for(algo, env_id)
+    adapter_for(env_id).check_algorithm(algo, f"--algo {algo}")
     cfg["algo"] = algo
     cfg["env_id"] = env_id
     cfg.setdefault("policy", "MlpPolicy")
     for key in ("training", "hyperparameters", "env"):
         cfg[key] = copy.deepcopy(cfg.get(key) or {})
         if not isinstance(cfg[key], dict):
-            raise ValueError(f"{key}: must be a mapping, got {cfg[key]!r}")
+            raise ConfigError(f"{key}: must be a mapping, got {cfg[key]!r}")
+    return algo, env_id
 
-    names = hyperparameter_names(algo)
+
+def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[str], env_sets: Iterable[str],
+                     training: Mapping[str, Any] | None) -> None:
+    """``--set`` into the hyper-parameters or the training section (by the key's name),
+    ``--env-config`` into the env section, then the explicit ``training`` values."""
     for path, value in parse_assignments(sets, "--set"):
         head = path[0]
         if head in ("training", "hyperparameters") and len(path) > 1:
@@ -269,85 +244,63 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
         else:
             hint = ("it is set by the trainer or its own option (--seed, --n-envs)" if head in RESERVED
                     else f"known hyper-parameters: {', '.join(names)}; training keys: {', '.join(_TRAINING_KEYS)}")
-            raise ValueError(f"--set {'.'.join(path)}: unknown key for {algo}; {hint}")
-        _assign(cfg[section], path, value)
+            raise ConfigError(f"--set {'.'.join(path)}: unknown key for {algo}; {hint}")
+        assign(cfg[section], path, value)
     for path, value in parse_assignments(env_sets, "--env-config"):
-        _assign(cfg["env"], path, value)
+        assign(cfg["env"], path, value)
     for key, value in (training or {}).items():
         if value is not None:
             cfg["training"][key] = value
 
-    # the training section
-    defaults = load_config_file(None, algo, env_id)["training"]
-    for key, value in cfg["training"].items():
+
+def _checked_training(section: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict:
+    """The training section over its defaults, every key known and every value checked; the
+    training envs' seeds kept apart from the evaluation seeds."""
+    for key in section:
         if key not in _TRAINING_KEYS:
-            raise ValueError(f"training.{key}: unknown key; known keys: {', '.join(_TRAINING_KEYS)}")
-    merged = {**defaults, **cfg["training"]}
+            raise ConfigError(f"training.{key}: unknown key; known keys: {', '.join(_TRAINING_KEYS)}")
+    merged = {**defaults, **section}
     for key, (kind, test, wants) in _TRAINING_KEYS.items():
         if key not in merged:
-            raise ValueError(f"training.{key}: missing")
+            raise ConfigError(f"training.{key}: missing")
         merged[key] = _check_value(f"training.{key}", merged[key], kind, test, wants)
-    cfg["training"] = merged
     if merged["eval_freq"] and merged["seed"] < merged["eval_seed"] + merged["eval_episodes"] \
             and merged["seed"] + merged["n_envs"] > merged["eval_seed"]:
-        raise ValueError(f"training.seed: the training envs' seeds {merged['seed']}..{merged['seed'] + merged['n_envs'] - 1} "
-                         f"overlap the evaluation seeds {merged['eval_seed']}..{merged['eval_seed'] + merged['eval_episodes'] - 1}; "
-                         "keep them apart")
+        raise ConfigError(f"training.seed: the training envs' seeds {merged['seed']}..{merged['seed'] + merged['n_envs'] - 1} "
+                          f"overlap the evaluation seeds {merged['eval_seed']}..{merged['eval_seed'] + merged['eval_episodes'] - 1}; "
+                          "keep them apart")
+    return merged
 
-    # hyper-parameters
+
+def _check_hyperparameters(cfg: dict, algo: str, names: Sequence[str]) -> None:
+    """The policy and every hyper-parameter: a parameter of ``algo``, not one the trainer sets,
+    its value checked where this module knows its rule (the constructor checks the rest)."""
     if cfg["policy"] not in POLICIES:
-        raise ValueError(f"policy: must be one of {', '.join(POLICIES)}, got {cfg['policy']!r}")
+        raise ConfigError(f"policy: must be one of {', '.join(POLICIES)}, got {cfg['policy']!r}")
     hp = cfg["hyperparameters"]
     for key in list(hp):
         if key in RESERVED:
-            raise ValueError(f"hyperparameters.{key}: set by the trainer, not the config")
+            raise ConfigError(f"hyperparameters.{key}: set by the trainer, not the config")
         if key not in names:
-            raise ValueError(f"hyperparameters.{key}: not a parameter of {algo}; known: {', '.join(names)}")
+            raise ConfigError(f"hyperparameters.{key}: not a parameter of {algo}; known: {', '.join(names)}")
         if key in _HYPER_CHECKS:
             hp[key] = _check_value(f"hyperparameters.{key}", hp[key], *_HYPER_CHECKS[key])
     n_steps = hp.get("n_steps", inspect.signature(algorithm_class(algo).__init__).parameters["n_steps"].default)
-    if n_steps * merged["n_envs"] < 2:
-        raise ValueError(f"hyperparameters.n_steps: n_steps * n_envs must be >= 2, got {n_steps} * {merged['n_envs']}")
+    n_envs = cfg["training"]["n_envs"]
+    if n_steps * n_envs < 2:
+        raise ConfigError(f"hyperparameters.n_steps: n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
     pk = hp.get("policy_kwargs") or {}
     if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
-        raise ValueError(f"hyperparameters.policy_kwargs.activation_fn: one of {', '.join(ACTIVATIONS)}, "
-                         f"got {pk['activation_fn']!r}")
+        raise ConfigError(f"hyperparameters.policy_kwargs.activation_fn: one of {', '.join(ACTIVATIONS)}, "
+                          f"got {pk['activation_fn']!r}")
     if "net_arch" in pk:
         arch = pk["net_arch"]
         layers = [arch] if isinstance(arch, list) else list(arch.values()) if isinstance(arch, dict) else None
         if layers is None or not all(isinstance(layer, list) and all(isinstance(u, int) and not isinstance(u, bool)
                                                                      and u >= 1 for u in layer) for layer in layers) \
                 or (isinstance(arch, dict) and set(arch) - {"pi", "vf"}):
-            raise ValueError("hyperparameters.policy_kwargs.net_arch: a list of layer widths ([128, 128]) or "
-                             f"{{pi: [...], vf: [...]}}, got {arch!r}")
-
-    # the env section: every key and value (the traffic preset and the map), by building one env
-    if env_id == LOOP_ENV:
-        cfg["env"] = check_env_config(cfg["env"])
-    else:
-        from training.bridges.highway_env import check_config
-        cfg["env"] = check_config(env_id, cfg["env"])
-    return {key: cfg[key] for key in TOP_KEYS}
-
-
-def check_env_config(overrides: Mapping[str, Any]) -> dict:
-    """The resolved env config for ``overrides``; ValueError naming a bad key or value.
-
-    Builds and resets one env, so the traffic preset and the map file are checked as well.
-    """
-    import gymnasium as gym
-
-    import envs  # noqa: F401
-    from envs.config import env_config
-
-    resolved = env_config(dict(overrides))
-    env = gym.make("HighwayLoop-v0", config=resolved)
-    try:
-        env.reset(seed=0)
-    finally:
-        env.close()
-    resolved["record_trace"] = False
-    return resolved
+            raise ConfigError("hyperparameters.policy_kwargs.net_arch: a list of layer widths ([128, 128]) or "
+                              f"{{pi: [...], vf: [...]}}, got {arch!r}")
 
 
 # --- the envs -----------------------------------------------------------------------------------
@@ -374,7 +327,7 @@ def limit_threads() -> None:
 class EnvFactory:
     """Builds one monitored training env inside a worker (picklable for SubprocVecEnv)."""
 
-    def __init__(self, config: dict, in_subprocess: bool, env_id: str = LOOP_ENV) -> None:
+    def __init__(self, config: dict, in_subprocess: bool, env_id: str) -> None:
         self.config = config
         self.in_subprocess = in_subprocess
         self.env_id = env_id
@@ -383,17 +336,13 @@ class EnvFactory:
         if self.in_subprocess:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
             limit_threads()
-        import gymnasium as gym
         from stable_baselines3.common.monitor import Monitor
 
-        if self.env_id != LOOP_ENV:   # highway-env as it is: its observation, its meta-actions
-            from training.bridges.highway_env import make_highway_env
-            return Monitor(make_highway_env(self.env_id, self.config))
-        import envs  # noqa: F401
-        return Monitor(gym.make(LOOP_ENV, config=self.config))
+        from training.bridges import adapter_for
+        return Monitor(adapter_for(self.env_id).make_env(self.config))
 
 
-def make_vec_env(env_config: dict, n_envs: int, env_id: str = LOOP_ENV):
+def make_vec_env(env_config: dict, n_envs: int, env_id: str):
     """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -417,75 +366,13 @@ def policy_kwargs_for_sb3(policy_kwargs: dict | None) -> dict | None:
 
 # --- evaluation during training -----------------------------------------------------------------
 
-def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool = True,
-                   env_id: str = LOOP_ENV) -> dict:
-    """Drive the seeds with ``model``; mean speed [mph], incidents, reward and more per episode."""
-    import gymnasium as gym
-
+def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool, env_id: str) -> dict:
+    """Drive the seeds with ``model`` (its native actions); the means its simulator's adapter
+    measures: mean speed [mph], incidents, reward and more per episode."""
     from agents.ppo import PpoAgent
-    from training.evaluation.rollout import run_episode
+    from training.bridges import adapter_for
 
-    if env_id != LOOP_ENV:
-        return evaluate_highway_env_model(model, env_id, env_config, seeds, deterministic)
-
-    class _Tally(gym.Wrapper):
-        total = 0.0
-
-        def reset(self, **kw):
-            self.total = 0.0
-            return self.env.reset(**kw)
-
-        def step(self, action):
-            out = self.env.step(action)
-            self.total += float(out[1])
-            return out
-
-    env = _Tally(gym.make("HighwayLoop-v0", config={**env_config, "record_trace": True}))
-    agent = PpoAgent(model=model, deterministic=deterministic)
-    results, rewards = [], []
-    try:
-        for seed in seeds:
-            results.append(run_episode(agent, int(seed), env_config, env=env))
-            rewards.append(env.total)
-    finally:
-        env.close()
-    laps = [r.lap_time for r in results if r.lap_time is not None]
-    return {
-        "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
-        "incidents": float(np.mean([r.incidents for r in results])),
-        "collisions": float(np.mean([r.collisions for r in results])),
-        "reward": float(np.mean(rewards)),
-        "lap_time": float(np.mean(laps)) if laps else None,
-        "laps_completed": float(np.mean([r.laps_completed for r in results])),
-        "lane_changes": float(np.mean([r.lane_changes for r in results])),
-        "overrides": float(np.mean([r.overrides for r in results])),
-        "episodes": len(results),
-    }
-
-
-def evaluate_highway_env_model(model, env_id: str, env_config: dict, seeds: Sequence[int],
-                               deterministic: bool = True) -> dict:
-    """The same on highway-env: its observation in, its meta-actions out. Incidents are its
-    collisions (an episode ends at the first one); nothing else there is measured."""
-    from agents.ppo import PpoAgent
-    from training.bridges.highway_env import make_highway_env, run_highway_env_episode
-
-    env = make_highway_env(env_id, env_config)
-    agent = PpoAgent(model=model, deterministic=deterministic)
-    try:
-        results = [run_highway_env_episode(agent, int(seed), env_id, meta_actions=True, env=env) for seed in seeds]
-    finally:
-        env.close()
-    collisions = float(np.mean([r.collisions for r in results]))
-    return {
-        "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
-        "incidents": collisions,
-        "collisions": collisions,
-        "reward": float(np.mean([r.extra["reward"] for r in results])),
-        "lane_changes": float(np.mean([r.lane_changes for r in results])),
-        "time": float(np.mean([r.time for r in results])),
-        "episodes": len(results),
-    }
+    return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
 def _better(a: dict, b: dict | None) -> bool:
@@ -500,8 +387,8 @@ def _better(a: dict, b: dict | None) -> bool:
 class Run:
     """The run folder and the bookkeeping that must survive a Ctrl-C."""
 
-    def __init__(self, out: Path, cfg: dict) -> None:
-        self.out, self.cfg = out, cfg
+    def __init__(self, out: Path, cfg: dict, env_id: str) -> None:
+        self.out, self.cfg, self.env_id = out, cfg, env_id
         self.history: list[dict] = []
         self.best: dict | None = None
         self.start = time.perf_counter()
@@ -513,7 +400,8 @@ class Run:
         train_wall = max(wall - self.eval_time, 1e-9)
         t = self.cfg["training"]
         return {
-            "algo": self.cfg["algo"], "env_id": self.cfg.get("env_id", LOOP_ENV), "timesteps": int(timesteps), "timesteps_requested": t["timesteps"],
+            "algo": self.cfg["algo"], "env_id": self.env_id, "timesteps": int(timesteps),
+            "timesteps_requested": t["timesteps"],
             "n_envs": t["n_envs"], "seed": t["seed"], "wall_time": wall, "eval_wall_time": self.eval_time,
             "steps_per_second": timesteps / train_wall, "interrupted": self.interrupted,
             "eval_seeds": [t["eval_seed"] + i for i in range(t["eval_episodes"])] if t["eval_freq"] else [],
@@ -539,8 +427,7 @@ def _callbacks(run: Run, model_holder: dict, progress: bool):
 
         def evaluate(self) -> None:
             started = time.perf_counter()
-            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"],
-                                 run.cfg.get("env_id", LOOP_ENV))
+            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"], run.env_id)
             run.eval_time += time.perf_counter() - started
             res = {"timesteps": int(self.num_timesteps), "wall_time": time.perf_counter() - run.start, **res}
             run.history.append(res)
@@ -603,10 +490,10 @@ def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
     """The run folder: refuses to mix a new run into an old one unless ``overwrite``."""
     path = Path(out)
     if path.exists() and not path.is_dir():
-        raise ValueError(f"--out: {str(path)!r} exists and is not a folder")
+        raise ConfigError(f"--out: {str(path)!r} exists and is not a folder")
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
-            raise ValueError(f"--out: {str(path)!r} already holds files; pick a new folder or pass --overwrite")
+            raise ConfigError(f"--out: {str(path)!r} already holds files; pick a new folder or pass --overwrite")
         for name in ("model.zip", "best.zip", "metrics.json", "learning_curve.png", "config.yaml"):
             (path / name).unlink(missing_ok=True)
         for name in ("checkpoints", "tb"):
@@ -621,13 +508,15 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     Returns the metrics written to ``metrics.json``. A KeyboardInterrupt (Ctrl-C) stops the
     learner and saves the model, metrics and curve it has.
     """
+    from training.bridges import ENV_IDS, adapter_for
+
     limit_threads()
     if progress is None:
         progress = sys.stderr.isatty()
     t, algo = cfg["training"], cfg["algo"]
-    env_id = cfg.get("env_id", LOOP_ENV)
-    check_env_id(env_id)
-    _check_algo_for(algo, env_id)
+    env_id = cfg.get("env_id", ENV_IDS[0])
+    adapter = adapter_for(env_id)
+    adapter.check_algorithm(algo, f"--algo {algo}")
     out_path = prepare_out(out, overwrite)
     cls = algorithm_class(algo)
     vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id)
@@ -640,14 +529,14 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
             model = cls(cfg["policy"], vec_env, seed=t["seed"], device="cpu", verbose=0,
                         tensorboard_log=str(out_path / "tb") if tb else None, **hp)
         except (AssertionError, TypeError, ValueError) as err:
-            raise ValueError(f"hyperparameters: {algo} rejected them: {err}") from None
+            raise ConfigError(f"hyperparameters: {algo} rejected them: {err}") from None
         out_path.mkdir(parents=True, exist_ok=True)
         (out_path / "config.yaml").write_text(
             "# resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE\n"
             + yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
         if not tb:
             print("highway-loop train: tensorboard is not installed; no TensorBoard logs", file=sys.stderr)
-        run = Run(out_path, cfg)
+        run = Run(out_path, cfg, env_id)
         holder: dict = {}
         callbacks, evaluate = _callbacks(run, holder, progress)
         from stable_baselines3.common.callbacks import CallbackList
@@ -672,8 +561,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
             plot_learning_curve(run.history, out_path / "learning_curve.png",
                                 title=f"{algo} on {env_id}, seed {t['seed']}",
                                 best_timesteps=None if run.best is None else run.best["timesteps"],
-                                incidents_label="incidents / episode" if env_id == LOOP_ENV
-                                else "collisions / episode")
+                                incidents_label=f"{adapter.incidents_name} / episode")
         return metrics
     finally:
         try:

@@ -26,7 +26,7 @@ from numba import njit
 from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
-from envs.config import load_yaml
+from envs.config import ConfigError, load_yaml
 from envs.sim.primitives import horner, locate
 
 DEFAULT_LENGTH = 6946.0  # m, the Udacity track's loop length
@@ -364,13 +364,13 @@ def default_waypoints(length: float = DEFAULT_LENGTH, spacing: float = 5.0) -> n
 def read_udacity_map(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a Udacity ``highway_map.csv``-style file: rows ``x y s dx dy``, space separated.
 
-    Returns (xy (N, 2), s (N,), normal (N, 2)). Raises ``ValueError`` naming the file and line
+    Returns (xy (N, 2), s (N,), normal (N, 2)). Raises ``ConfigError`` naming the file and line
     for a wrong column count, a non-numeric or non-finite field, fewer than 4 points,
     non-increasing s, a normal that is not a unit vector, or normals that point left of travel.
     """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"map file {str(path)!r} does not exist")
+        raise ConfigError(f"map file {str(path)!r} does not exist")
     rows: list[list[float]] = []
     lines: list[int] = []
     for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
@@ -378,30 +378,30 @@ def read_udacity_map(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
         if not fields:
             continue
         if len(fields) != 5:
-            raise ValueError(f"{path}:{number}: expected 5 columns 'x y s dx dy', got {len(fields)}")
+            raise ConfigError(f"{path}:{number}: expected 5 columns 'x y s dx dy', got {len(fields)}")
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            raise ValueError(f"{path}:{number}: non-numeric field in {line.strip()!r}") from None
+            raise ConfigError(f"{path}:{number}: non-numeric field in {line.strip()!r}") from None
         if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"{path}:{number}: non-finite field in {line.strip()!r}")
+            raise ConfigError(f"{path}:{number}: non-finite field in {line.strip()!r}")
         if rows and values[2] <= rows[-1][2]:
-            raise ValueError(f"{path}:{number}: s must increase, {values[2]} follows {rows[-1][2]}")
+            raise ConfigError(f"{path}:{number}: s must increase, {values[2]} follows {rows[-1][2]}")
         if abs(math.hypot(values[3], values[4]) - 1.0) > 0.05:
-            raise ValueError(f"{path}:{number}: (dx, dy) must be a unit normal, got length "
-                             f"{math.hypot(values[3], values[4]):.3f}")
+            raise ConfigError(f"{path}:{number}: (dx, dy) must be a unit normal, got length "
+                              f"{math.hypot(values[3], values[4]):.3f}")
         rows.append(values)
         lines.append(number)
     if len(rows) < 4:
-        raise ValueError(f"{path}: a map needs at least 4 waypoints, found {len(rows)}")
+        raise ConfigError(f"{path}: a map needs at least 4 waypoints, found {len(rows)}")
     data = np.array(rows)
     xy, s, normal = data[:, :2], data[:, 2], data[:, 3:5]
     tangent = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
     # right of travel: tangent × normal < 0 (z component)
     cross = tangent[:, 0] * normal[:, 1] - tangent[:, 1] * normal[:, 0]
     if np.mean(cross < 0) < 0.5:
-        raise ValueError(f"{path}: the normals (dx, dy) point to the left of travel; the Udacity "
-                         "format wants them to the right (d grows to the right)")
+        raise ConfigError(f"{path}: the normals (dx, dy) point to the left of travel; the Udacity "
+                          "format wants them to the right (d grows to the right)")
     return xy, s, normal
 
 

@@ -1,4 +1,4 @@
-"""highway-env, seen the way this project's drivers see HighwayLoop-v0.
+"""highway-env, seen the way this project's drivers see HighwayLoop-v0, and its adapter.
 
 So that the FSM and the baselines can be compared with highway-env's published PPO/DQN scripts
 on a simulator nobody here wrote, :class:`HighwayEnvBridge` wraps ``highway-v0`` /
@@ -16,23 +16,32 @@ FASTER, SLOWER).
 that picks behaviours) or, with ``meta_actions=True``, on highway-env's env itself (a policy
 trained there, whose actions already are meta-actions). Both measure the same things from the
 simulator's ego vehicle: distance, mean and top speed, lane changes, the crash, highway-env's
-return. highway-env has no trace of Cartesian points, no jerk limits and no lap, so nothing else
-is measured; :func:`episode_row` keeps only what was.
+return (:class:`HighwayEnvEpisode`). highway-env has no trace of Cartesian points, no jerk limits
+and no lap, so nothing else is measured.
+
+:class:`HighwayEnvAdapter` puts all of that behind :class:`training.bridges.base.EnvAdapter`
+for the trainer, the evaluation harness and the CLI.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from typing import Any, Callable, Mapping
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
 
+from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.sim.primitives import tiv, ttc
 from envs.sim.scene import Neighbour, Scene
 from envs.units import MPH
+from training.bridges.base import EnvAdapter
+from training.overrides import assign, parse_assignments
 
 HIGHWAY_ENVS = ("highway-v0", "highway-fast-v0")
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
@@ -42,13 +51,10 @@ SENSOR = {"type": "Kinematics", "vehicles_count": 15, "features": ["presence", "
           "absolute": False, "normalize": False, "see_behind": True, "order": "sorted"}
 
 
-def is_highway_env(env_id: str) -> bool:
-    return env_id in HIGHWAY_ENVS
-
-
 def check_env_id(env_id: str) -> str:
-    if not is_highway_env(env_id):
-        raise ValueError(f"--env must be one of HighwayLoop-v0, {', '.join(HIGHWAY_ENVS)}; got {env_id!r}")
+    """``env_id`` when it is one of the highway-env ids the bridge wraps; ConfigError otherwise."""
+    if env_id not in HIGHWAY_ENVS:
+        raise ConfigError(f"highway-env bridge: the env id must be one of {', '.join(HIGHWAY_ENVS)}; got {env_id!r}")
     return env_id
 
 
@@ -81,23 +87,23 @@ def _same_kind(default: Any, value: Any) -> bool:
 
 
 def check_config(env_id: str, overrides: Mapping[str, Any] | None = None) -> dict:
-    """highway-env's config of ``env_id`` with ``overrides``, in full; ValueError naming a key
+    """highway-env's config of ``env_id`` with ``overrides``, in full; ConfigError naming a key
     highway-env does not have or a value of the wrong kind. Builds and resets one env, so
     highway-env itself vets the values too."""
     defaults = default_config(env_id)
     overrides = dict(overrides or {})
     for key, value in overrides.items():
         if key not in defaults:
-            raise ValueError(f"{env_id} config: unknown key {key!r}; highway-env's keys: {', '.join(sorted(defaults))}")
+            raise ConfigError(f"{env_id} config: unknown key {key!r}; highway-env's keys: {', '.join(sorted(defaults))}")
         if not _same_kind(defaults[key], value):
-            raise ValueError(f"{env_id} config: {key} must be like its default {defaults[key]!r}, got {value!r}")
+            raise ConfigError(f"{env_id} config: {key} must be like its default {defaults[key]!r}, got {value!r}")
     env = None
     try:
         env = make_highway_env(env_id, overrides)
         env.reset(seed=0)
         resolved = copy.deepcopy(env.unwrapped.config)
     except Exception as err:  # highway-env rejects bad values with assorted errors
-        raise ValueError(f"{env_id} config: highway-env rejected {overrides!r} ({type(err).__name__}: {err})") from None
+        raise ConfigError(f"{env_id} config: highway-env rejected {overrides!r} ({type(err).__name__}: {err})") from None
     finally:
         if env is not None:
             env.close()
@@ -105,7 +111,7 @@ def check_config(env_id: str, overrides: Mapping[str, Any] | None = None) -> dic
 
 
 def make_highway_env(env_id: str, config: Mapping[str, Any] | None = None) -> gym.Env:
-    """highway-env's env by id, its own observation and meta-actions; ValueError for other ids."""
+    """highway-env's env by id, its own observation and meta-actions; ConfigError for other ids."""
     check_env_id(env_id)
     import highway_env  # noqa: F401  (registers the envs)
     return gym.make(env_id, config=copy.deepcopy(dict(config or {})))
@@ -129,7 +135,6 @@ class HighwayEnvBridge(gym.Wrapper):
         self.sensor = observation_factory(base, dict(SENSOR))
         self.lanes = int(base.config["lanes_count"])
         self.lane_width = 4.0  # highway-env's StraightLane.DEFAULT_WIDTH
-        self.period = 1.0 / float(base.config["policy_frequency"])
         self._scene: Scene | None = None
 
     # --- the scene from the bridge's own highway-env observer ---------------------------------
@@ -212,9 +217,29 @@ class HighwayEnvBridge(gym.Wrapper):
 
 # --- episodes -------------------------------------------------------------------------------------
 
+@dataclass
+class HighwayEnvEpisode:
+    """What one highway-env episode measures, from the simulator's ego vehicle (SI units, speeds
+    also in mph). highway-env keeps no trace of points, so nothing else is measured."""
+
+    agent: str
+    seed: int
+    env: str
+    distance: float          # m of progress along highway-env's straight road
+    time: float              # s driven (decisions × policy period)
+    mean_speed_mph: float
+    max_speed_mph: float
+    lane_changes: int
+    collisions: int          # 0 or 1: an episode ends at the first crash
+    steps: int
+    terminated: bool
+    truncated: bool
+    reward: float            # highway-env's return
+
+
 def run_highway_env_episode(agent, seed: int, env_id: str, config: Mapping[str, Any] | None = None, *,
                             meta_actions: bool = False, env: gym.Env | None = None,
-                            on_step: Callable[[gym.Env, dict], None] | None = None):
+                            on_step: Callable[[gym.Env, dict], None] | None = None) -> HighwayEnvEpisode:
     """One seeded episode of a highway-env env.
 
     ``meta_actions=False``: one of this project's drivers (``act(obs, info) -> Behaviour``)
@@ -222,8 +247,6 @@ def run_highway_env_episode(agent, seed: int, env_id: str, config: Mapping[str, 
     (``action(obs, info) -> int``, a meta-action) on highway-env's env itself. The seed places the
     same traffic either way (the bridge's observer draws no random numbers).
     """
-    from training.evaluation.rollout import EpisodeResult
-
     own_env = env is None
     if own_env:
         env = make_highway_env(env_id, config) if meta_actions else HighwayEnvBridge(env_id, config)
@@ -257,29 +280,132 @@ def run_highway_env_episode(agent, seed: int, env_id: str, config: Mapping[str, 
     finally:
         if own_env:
             env.close()
-    return EpisodeResult(
-        agent=getattr(agent, "name", type(agent).__name__), seed=int(seed), traffic=env_id,
-        laps_completed=0, lap_complete=False, distance=distance, time=time,
-        mean_speed_mph=distance / max(time, 1e-9) / MPH, lap_time=None, lane_changes=int(lane_changes),
-        overtakes=0, follower_hard_brakes=0, overrides=0, collisions=int(crashed), limit_violations=0,
-        off_road=0, longest_straddle=0.0, incidents=int(crashed), max_speed_mph=top_speed / MPH, max_accel=0.0,
-        max_jerk=0.0, max_smoothed_accel=0.0, max_smoothed_jerk=0.0, rms_jerk=0.0, min_ttc=None,
-        min_tiv=None, steps=steps, terminated=bool(terminated), truncated=bool(truncated),
-        extra={"reward": total_reward, "env": env_id})
+    return HighwayEnvEpisode(
+        agent=getattr(agent, "name", type(agent).__name__), seed=int(seed), env=env_id, distance=distance,
+        time=time, mean_speed_mph=distance / max(time, 1e-9) / MPH, max_speed_mph=top_speed / MPH,
+        lane_changes=int(lane_changes), collisions=int(crashed), steps=steps, terminated=bool(terminated),
+        truncated=bool(truncated), reward=total_reward)
 
 
-# what an episode on highway-env measures (the other EpisodeResult fields are placeholders)
-MEASURED = ("seed", "distance", "time", "mean_speed_mph", "max_speed_mph", "lane_changes", "collisions",
-            "steps", "terminated", "truncated")
+# the CSV columns of a highway-env episode, in order (lane changes per km is derived)
+ROW = ("seed", "distance", "time", "mean_speed_mph", "max_speed_mph", "lane_changes", "collisions",
+       "steps", "terminated", "truncated", "env", "reward")
 
 
-def episode_row(result) -> dict:
+def episode_row(result: HighwayEnvEpisode) -> dict:
     """The measured numbers of a highway-env episode, with highway-env's return as ``reward``
-    and lane changes per km; nothing that highway-env cannot measure."""
-    data = result.as_dict()
-    row = {key: data[key] for key in MEASURED}
-    row["env"] = result.extra.get("env", result.traffic)
-    row["reward"] = float(result.extra["reward"])
+    and lane changes per km."""
+    row = {key: getattr(result, key) for key in ROW}
+    row["reward"] = float(row["reward"])
     km = result.distance / 1000.0
     row["lane_changes_per_km"] = result.lane_changes / km if km > 0 else None
     return row
+
+
+# --- the adapter ----------------------------------------------------------------------------------
+
+# on highway-env the report holds only what it measures
+METRICS: dict[str, tuple[str, str]] = {
+    "collisions": ("collisions / episode", ".2f"),
+    "time": ("time driven [s]", ".1f"),
+    "mean_speed_mph": ("mean speed [mph]", ".2f"),
+    "max_speed_mph": ("top speed [mph]", ".1f"),
+    "reward": ("highway-env return", ".2f"),
+    "lane_changes": ("lane changes", ".2f"),
+    "lane_changes_per_km": ("lane changes / km", ".2f"),
+    "distance": ("distance [m]", ".0f"),
+}
+TABLES = (("Safety", ("collisions", "time")),
+          ("Driving", ("mean_speed_mph", "max_speed_mph", "reward", "lane_changes", "lane_changes_per_km",
+                       "distance")))
+IQM_METRICS = ("mean_speed_mph", "collisions", "reward", "lane_changes")
+# options of `highway-loop evaluate` that only HighwayLoop-v0 has
+LOOP_ONLY_OPTIONS = ("--traffic", "--laps", "--no-safety-filter")
+
+
+class HighwayEnvAdapter(EnvAdapter):
+    """highway-v0 / highway-fast-v0: highway-env's config keys, its observation and meta-actions for
+    a policy trained there, our drivers through :class:`HighwayEnvBridge`."""
+
+    family = "highway-env"
+    algorithms = ("ppo",)
+    incidents_name = "collisions"
+    reward_format = ".2f"
+    metrics = METRICS
+    tables = TABLES
+    iqm_metrics = IQM_METRICS
+    note = ("Our drivers act through the bridge (behaviours as meta-actions); a PPO model trained on highway-env "
+            "acts on its env directly. An episode ends at the first collision. Speed is progress along the "
+            "road over time driven; the return is highway-env's reward summed. highway-env measures no trace, "
+            "jerk or lap: those metrics are not reported.")
+
+    def __init__(self, env_id: str) -> None:
+        self.env_id = check_env_id(env_id)
+
+    def training_defaults(self, algo: str) -> str:
+        return "ppo_highway_env.yaml"  # PPO's: the only algorithm here
+
+    def check_algorithm(self, algo: str, where: str) -> None:
+        if algo not in self.algorithms:
+            raise ConfigError(f"{where}: {algo} needs action masks, which {self.env_id} (highway-env) does not "
+                              f"give; use PPO there (highway-loop train --env {self.env_id} --algo ppo)")
+
+    def check_config(self, overrides: Mapping[str, Any]) -> dict:
+        return check_config(self.env_id, overrides)
+
+    def benchmark_config(self, bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
+                         safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
+        """highway-env's config with the ``--env-config`` overrides; HighwayLoop-v0's options refused."""
+        for option, given in zip(LOOP_ONLY_OPTIONS, (traffic is not None, laps is not None, not safety_filter)):
+            if given:
+                raise ConfigError(f"{option} is an option of HighwayLoop-v0, not of {self.env_id}; set "
+                                  "highway-env's traffic with --env-config (e.g. vehicles_count=30, "
+                                  "vehicles_density=1.5, duration=40)")
+        env: dict = {}
+        for path, value in parse_assignments(env_sets, "--env-config"):
+            assign(env, path, value)
+        return self.check_config(env)
+
+    def make_env(self, config: Mapping[str, Any]) -> gym.Env:
+        return make_highway_env(self.env_id, config)
+
+    def run_episode(self, agent, seed: int, config: Mapping[str, Any], *, native_actions: bool,
+                    want_trace: bool) -> tuple[dict, None]:
+        """A driver through the bridge, a policy trained here on highway-env's env; no trace."""
+        result = run_highway_env_episode(agent, seed, self.env_id, config, meta_actions=native_actions)
+        return episode_row(result), None
+
+    def evaluate_policy(self, agent, config: Mapping[str, Any], seeds: Sequence[int]) -> dict:
+        """Mean speed, collisions (the ``incidents`` here), the return, lane changes and time driven."""
+        env = make_highway_env(self.env_id, config)
+        try:
+            results = [run_highway_env_episode(agent, int(seed), self.env_id, meta_actions=True, env=env)
+                       for seed in seeds]
+        finally:
+            env.close()
+        collisions = float(np.mean([r.collisions for r in results]))
+        return {
+            "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
+            "incidents": collisions,
+            "collisions": collisions,
+            "reward": float(np.mean([r.reward for r in results])),
+            "lane_changes": float(np.mean([r.lane_changes for r in results])),
+            "time": float(np.mean([r.time for r in results])),
+            "episodes": len(results),
+        }
+
+    def header(self, config: Mapping[str, Any]) -> dict:
+        return {"duration": config["duration"], "lanes": config["lanes_count"], "vehicles": config["vehicles_count"]}
+
+    def title(self, config: Mapping[str, Any]) -> str:
+        return (f"# highway-loop benchmark on {self.env_id} (highway-env): {config['lanes_count']} lanes, "
+                f"{config['vehicles_count']} vehicles, episodes of {config['duration']} s")
+
+    def write_plots(self, summary: Mapping[str, Mapping], traces: Mapping[str, Mapping], config: Mapping[str, Any],
+                    out: str | os.PathLike, confidence: float) -> None:
+        """Mean speed and return with their intervals (there is no trace to plot)."""
+        from training.evaluation import report
+
+        out = Path(out)
+        report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out / "speed.png", confidence=confidence)
+        report.plot_bars(summary, "reward", "highway-env return", out / "reward.png", confidence=confidence)

@@ -31,6 +31,10 @@ so its tables hold what it does measure: collisions, time driven, mean and top s
 highway-env's return, lane changes; the files are ``episodes.csv``, ``summary.md``,
 ``summary.json``, ``speed.png`` and ``reward.png``. A model trained on the other simulator is
 refused (its observation and action spaces are checked before any episode).
+
+What differs between the simulators (the env config, one episode's row, the tables and plots)
+is asked of the simulator's adapter, ``training.bridges.adapter_for(env_id)``; this module runs
+the tasks, the statistics and the files the same way for both.
 """
 
 from __future__ import annotations
@@ -46,56 +50,12 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
-from envs.units import MPH
+
+from envs.config import ConfigError
 
 MODEL_KINDS = ("ppo", "maskable_ppo")
 BENCHMARK_KEYS = ("agents", "episodes", "seed", "traffic", "jobs", "confidence", "bootstrap_reps",
                   "bootstrap_seed", "time_limit_per_lap", "env")
-
-# metric key -> (table label, format); the order of the tables and the JSON
-METRICS: dict[str, tuple[str, str]] = {
-    "incidents": ("incidents", ".2f"),
-    "collisions": ("collision ticks", ".2f"),
-    "limit_violations": ("limit violations", ".2f"),
-    "off_road": ("off-road ticks", ".2f"),
-    "straddle_incidents": ("straddles > limit", ".2f"),
-    "overrides": ("overrides", ".1f"),
-    "min_ttc": ("min TTC [s]", ".2f"),
-    "min_tiv": ("min TIV [s]", ".2f"),
-    "follower_hard_brakes": ("follower hard brakes", ".1f"),
-    "laps_completed": ("laps", ".2f"),
-    "mean_speed_mph": ("mean speed [mph]", ".2f"),
-    "lap_time": ("lap time [s]", ".1f"),
-    "lane_changes_per_km": ("lane changes / km", ".2f"),
-    "overtakes": ("overtakes", ".1f"),
-    "rms_jerk": ("RMS jerk [m/s³]", ".2f"),
-    "max_accel": ("max accel [m/s²]", ".2f"),
-    "max_jerk": ("max jerk [m/s³]", ".1f"),
-    "max_smoothed_accel": ("max smoothed accel", ".2f"),
-    "max_smoothed_jerk": ("max smoothed jerk", ".2f"),
-}
-SAFETY_TABLE = ("incidents", "collisions", "limit_violations", "off_road", "straddle_incidents", "overrides",
-                "min_ttc", "min_tiv", "follower_hard_brakes")
-DRIVING_TABLE = ("laps_completed", "mean_speed_mph", "lap_time", "lane_changes_per_km", "overtakes", "rms_jerk",
-                 "max_accel", "max_jerk")
-IQM_METRICS = ("mean_speed_mph", "lap_time", "incidents")
-
-# on highway-env: only what it measures
-HIGHWAY_ENV_METRICS: dict[str, tuple[str, str]] = {
-    "collisions": ("collisions / episode", ".2f"),
-    "time": ("time driven [s]", ".1f"),
-    "mean_speed_mph": ("mean speed [mph]", ".2f"),
-    "max_speed_mph": ("top speed [mph]", ".1f"),
-    "reward": ("highway-env return", ".2f"),
-    "lane_changes": ("lane changes", ".2f"),
-    "lane_changes_per_km": ("lane changes / km", ".2f"),
-    "distance": ("distance [m]", ".0f"),
-}
-HIGHWAY_ENV_TABLES = (("Safety", ("collisions", "time")),
-                      ("Driving", ("mean_speed_mph", "max_speed_mph", "reward", "lane_changes", "lane_changes_per_km",
-                                   "distance")))
-HIGHWAY_ENV_IQM = ("mean_speed_mph", "collisions", "reward", "lane_changes")
-LOOP_ENV = "HighwayLoop-v0"
 
 
 # --- the agents ---------------------------------------------------------------------------------
@@ -115,9 +75,9 @@ class AgentSpec:
 
 
 def parse_agents(texts: Sequence[str], available: Sequence[str]) -> list[AgentSpec]:
-    """``--agents`` entries as specs; ValueError naming a bad one."""
+    """``--agents`` entries as specs; ConfigError naming a bad one."""
     if not texts:
-        raise ValueError("--agents: name at least one agent")
+        raise ConfigError("--agents: name at least one agent")
     kinds = [k for k in available if k != "ppo"] + list(MODEL_KINDS)
     specs: list[AgentSpec] = []
     seen: set[tuple[str, str]] = set()
@@ -125,23 +85,23 @@ def parse_agents(texts: Sequence[str], available: Sequence[str]) -> list[AgentSp
         head, sep, path = text.partition("=")
         kind, colon, label = head.partition(":")
         if not kind or (colon and not label):
-            raise ValueError(f"--agents {text!r}: expected NAME, NAME:LABEL, ppo=PATH.zip or ppo:LABEL=PATH.zip")
+            raise ConfigError(f"--agents {text!r}: expected NAME, NAME:LABEL, ppo=PATH.zip or ppo:LABEL=PATH.zip")
         if kind not in kinds:
-            raise ValueError(f"--agents: unknown agent {kind!r}; choose one of {', '.join(sorted(kinds))} "
-                             "(ppo and maskable_ppo take a model: ppo=PATH.zip)")
+            raise ConfigError(f"--agents: unknown agent {kind!r}; choose one of {', '.join(sorted(kinds))} "
+                              "(ppo and maskable_ppo take a model: ppo=PATH.zip)")
         if kind in MODEL_KINDS and not (sep and path):
-            raise ValueError(f"--agents {text!r}: {kind} needs a model file: {kind}=PATH.zip")
+            raise ConfigError(f"--agents {text!r}: {kind} needs a model file: {kind}=PATH.zip")
         if kind not in MODEL_KINDS and sep:
-            raise ValueError(f"--agents {text!r}: {kind} takes no model file")
+            raise ConfigError(f"--agents {text!r}: {kind} takes no model file")
         spec = AgentSpec(text=text, kind=kind, group=label or kind, path=path or None)
         if (spec.group, spec.member) in seen:
-            raise ValueError(f"--agents: {text!r} is given twice (label a second copy: {kind}:LABEL)")
+            raise ConfigError(f"--agents: {text!r} is given twice (label a second copy: {kind}:LABEL)")
         seen.add((spec.group, spec.member))
         specs.append(spec)
     for group in {s.group for s in specs}:
         members = [s for s in specs if s.group == group]
         if len(members) > 1 and any(s.path is None for s in members):
-            raise ValueError(f"--agents: group {group!r} mixes drivers without a model; give them different labels")
+            raise ConfigError(f"--agents: group {group!r} mixes drivers without a model; give them different labels")
     return specs
 
 
@@ -180,7 +140,7 @@ def load_benchmark(path: str | None = None) -> dict:
     data = yaml.safe_load(text) or {}
     unknown = sorted(set(data) - set(BENCHMARK_KEYS))
     if unknown:
-        raise ValueError(f"benchmark config: unknown key {unknown[0]!r}; known keys: {', '.join(BENCHMARK_KEYS)}")
+        raise ConfigError(f"benchmark config: unknown key {unknown[0]!r}; known keys: {', '.join(BENCHMARK_KEYS)}")
     return data
 
 
@@ -196,73 +156,20 @@ def _init_worker() -> None:
     limit_threads()
 
 
-def _lap_trace(chunks: list[dict], dt: float, loop_length: float) -> dict[str, np.ndarray]:
-    """Speed against distance, and per-tick acceleration and jerk against time, over one lap,
-    all finite differences of the executed map points (as the judge measures them)."""
-    x = np.concatenate([c["x"] for c in chunks]) if chunks else np.zeros(0)
-    y = np.concatenate([c["y"] for c in chunks]) if chunks else np.zeros(0)
-    t = np.concatenate([c["t"] for c in chunks]) if chunks else np.zeros(0)
-    p = np.column_stack([x, y])
-    step = np.hypot(*np.diff(p, axis=0).T) if len(p) > 1 else np.zeros(0)
-    distance = np.concatenate([[0.0], np.cumsum(step)])
-    lap = distance <= loop_length + 1e-9
-    p, t, distance = p[lap], t[lap], distance[lap]
-    speed = np.hypot(*(np.diff(p, axis=0) / dt).T) if len(p) > 1 else np.zeros(0)
-    accel = np.hypot(*(np.diff(p, 2, axis=0) / dt**2).T) if len(p) > 2 else np.zeros(0)
-    jerk = np.hypot(*(np.diff(p, 3, axis=0) / dt**3).T) if len(p) > 3 else np.zeros(0)
-    return {"distance": distance[1:], "speed_mph": speed / MPH, "t_accel": t[1:-1], "accel": accel,
-            "t_jerk": t[2:-1] if len(t) > 3 else np.zeros(0), "jerk": jerk}
-
-
-def episode_row(spec: AgentSpec, episode: int, result, straddle_limit: float) -> dict:
-    """One CSV row: who, which seed, and every measured number."""
-    data = result.as_dict()
-    data.pop("extra", None)
-    data.pop("agent", None)
-    row: dict[str, Any] = {"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode}
-    row.update(data)
-    km = result.distance / 1000.0
-    row["lane_changes_per_km"] = result.lane_changes / km if km > 0 else None
-    row["straddle_incidents"] = int(result.longest_straddle > straddle_limit + 1e-9)
-    return row
-
-
-def run_highway_env_task(index: int, spec: AgentSpec, episode: int, seed: int, env_cfg: dict,
-                         env_id: str) -> tuple[int, int, dict, None, float]:
-    """One (agent, episode) on highway-env: a driver through the bridge, a model on the env itself."""
-    from training.bridges import highway_env as bridge
-
-    started = time.perf_counter()
-    agent = _agent_for(spec)
-    result = bridge.run_highway_env_episode(agent, seed, env_id, env_cfg, meta_actions=spec.kind in MODEL_KINDS)
-    wall = time.perf_counter() - started
-    row: dict[str, Any] = {"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode}
-    row.update(bridge.episode_row(result))
-    return index, episode, row, None, wall
-
-
 def run_task(task: tuple) -> tuple[int, int, dict, dict | None, float]:
-    """Drive one (agent, episode) task; returns its row and, when asked, its lap trace."""
-    from training.evaluation.rollout import run_episode
+    """Drive one (agent, episode) task on its simulator; returns its CSV row (who drove, which
+    episode, then what the simulator's adapter measured), the lap trace when asked and one was
+    recorded, and the wall time."""
+    from training.bridges import adapter_for
 
     index, spec, episode, seed, env_cfg, want_trace, env_id = task
-    if env_id != LOOP_ENV:
-        return run_highway_env_task(index, spec, episode, seed, env_cfg, env_id)
-    chunks: list[dict] = []
-    meta: dict = {}
-
-    def on_step(env, info):
-        if want_trace:
-            tr = info["trace"]
-            chunks.append({k: np.asarray(tr[k], float) for k in ("t", "x", "y")})
-            meta["dt"], meta["loop"] = env.unwrapped.dt, env.unwrapped.road.length
-
     started = time.perf_counter()
     agent = _agent_for(spec)
-    result = run_episode(agent, seed, env_cfg, on_step=on_step)
+    measured, trace = adapter_for(env_id).run_episode(agent, seed, env_cfg, native_actions=spec.kind in MODEL_KINDS,
+                                                      want_trace=want_trace)
     wall = time.perf_counter() - started
-    row = episode_row(spec, episode, result, float(env_cfg["limits"]["straddle_time"]))
-    trace = _lap_trace(chunks, meta["dt"], meta["loop"]) if want_trace and chunks else None
+    row: dict[str, Any] = {"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode}
+    row.update(measured)
     return index, episode, row, trace, wall
 
 
@@ -286,10 +193,11 @@ def _value(row: dict, key: str) -> float:
     return math.nan if v is None else float(v)
 
 
-def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequence[int], *, confidence: float = 0.95,
-              reps: int = 2000, seed: int = 0, metrics_spec: Mapping[str, tuple[str, str]] = METRICS,
-              iqm_keys: Sequence[str] = IQM_METRICS) -> dict[str, dict]:
-    """Per group: the mean and t-interval of every metric, and the IQM with its bootstrap interval."""
+def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequence[int], *,
+              metrics_spec: Mapping[str, tuple[str, str]], iqm_keys: Sequence[str], confidence: float = 0.95,
+              reps: int = 2000, seed: int = 0) -> dict[str, dict]:
+    """Per group: the mean and t-interval of every metric in ``metrics_spec``, and for ``iqm_keys``
+    the IQM with its bootstrap interval."""
     from training.evaluation.stats import finite, mean_ci, stratified_bootstrap_ci
 
     groups: dict[str, list[AgentSpec]] = {}
@@ -338,102 +246,44 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
 # --- the harness ----------------------------------------------------------------------------------
 
 def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
-                safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
-    """The checked env config of the benchmark (one env is built and reset to check it)."""
-    from training.train import _assign, check_env_config, parse_assignments
+                safety_filter: bool = True, env_sets: Iterable[str] = (), env_id: str | None = None) -> dict:
+    """The checked env config of the benchmark on ``env_id`` (default HighwayLoop-v0): the
+    benchmark file's, the options', then ``--env-config``'s; one env is built and reset to check it."""
+    from training.bridges import ENV_IDS, adapter_for
 
-    env = dict(bench.get("env") or {})
-    if traffic is not None:
-        env["traffic"] = traffic
-    elif "traffic" not in env and bench.get("traffic") is not None:
-        env["traffic"] = bench["traffic"]
-    if laps is not None:
-        env["laps"] = laps
-    env["safety_filter"] = bool(safety_filter)
-    explicit = "time_limit" in env
-    for path, value in parse_assignments(env_sets, "--env-config"):
-        _assign(env, path, value)
-        explicit |= path == ["time_limit"]
-    if not explicit:
-        env["time_limit"] = float(bench.get("time_limit_per_lap", 600.0)) * int(env.get("laps", 1))
-    return check_env_config(env)
+    return adapter_for(env_id or ENV_IDS[0]).benchmark_config(bench, traffic=traffic, laps=laps,
+                                                              safety_filter=safety_filter, env_sets=env_sets)
 
 
-def resolve_highway_env(env_id: str, env_sets: Iterable[str] = ()) -> dict:
-    """highway-env's config of ``env_id`` with the ``--env-config`` overrides, checked, in full."""
-    from training.bridges.highway_env import check_config
-    from training.train import _assign, parse_assignments
-
-    env: dict = {}
-    for path, value in parse_assignments(env_sets, "--env-config"):
-        _assign(env, path, value)
-    return check_config(env_id, env)
-
-
-def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, env_id: str = LOOP_ENV) -> None:
+def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, adapter) -> None:
     """Load every model once and let it act on a first observation: a missing or corrupt file,
-    or a model trained on another simulator or observation, fails before any episode runs."""
-    import gymnasium as gym
-
+    a kind the simulator does not allow, or a model trained on another simulator or observation,
+    fails before any episode runs."""
     models = [s for s in specs if s.kind in MODEL_KINDS]
     if not models:
         return
-    if env_id == LOOP_ENV:
-        env = gym.make(LOOP_ENV, config=env_cfg)
-    else:
-        from training.bridges.highway_env import make_highway_env
-        masked = [s.text for s in models if s.kind == "maskable_ppo"]
-        if masked:
-            raise ValueError(f"--agents {masked[0]}: MaskablePPO needs action masks, which {env_id} (highway-env) "
-                             "does not give; give a PPO model trained with highway-loop train --env " + env_id)
-        env = make_highway_env(env_id, env_cfg)
+    for spec in models:
+        adapter.check_algorithm(spec.kind, f"--agents {spec.text}")
+    env = adapter.make_env(env_cfg)
     try:
         obs, info = env.reset(seed=0)
         for spec in models:
             agent = make_agent(spec)
-            if env_id != LOOP_ENV and agent.algo == "maskable_ppo":
-                raise ValueError(f"--agents {spec.text}: {agent.path!r} holds a MaskablePPO model; highway-env "
-                                 "gives no action masks")
-            agent.check_env(env.observation_space, env.action_space, env_id)
+            adapter.check_algorithm(agent.algo, f"--agents {spec.text} ({agent.path!r} holds a {agent.algo} model)")
+            agent.check_env(env.observation_space, env.action_space, adapter.env_id)
             agent.reset(0)
             agent.action(obs, info)
     finally:
         env.close()
 
 
-def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: int, out: str | os.PathLike,
-             jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
-             progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str = LOOP_ENV) -> dict:
-    """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
-
-    ``env_id``: HighwayLoop-v0 (``env_cfg`` from :func:`resolve_env`) or a highway-env id
-    (``env_cfg`` from :func:`resolve_highway_env`)."""
+def _run_tasks(tasks: Sequence[tuple], jobs: int, progress: bool) -> tuple[list[tuple], bool]:
+    """Every task, in this process (``jobs == 1``) or over spawned workers; Ctrl-C stops early and
+    keeps what finished. Returns the results (in finishing order) and whether it was interrupted."""
     from tqdm import tqdm
 
-    from training.evaluation import report
-
-    if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    if jobs is not None and jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    on_loop = env_id == LOOP_ENV
-    if not on_loop:
-        from training.bridges.highway_env import check_env_id
-        check_env_id(env_id)
-    _check_agents(specs, env_cfg, env_id)
-    out_path = Path(out)
-    out_path.mkdir(parents=True, exist_ok=True)
-    first_of_group = {}
-    for i, s in enumerate(specs):
-        first_of_group.setdefault(s.group, i)
-    tasks = [(i, s, e, seed + e, env_cfg, on_loop and first_of_group[s.group] == i and e == 0, env_id)
-             for e in range(episodes) for i, s in enumerate(specs)]
-    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
-    if progress is None:
-        progress = sys.stderr.isatty()
     results: list[tuple] = []
     interrupted = False
-    started = time.perf_counter()
     bar = tqdm(total=len(tasks), unit="episode", desc="evaluate", disable=not progress, dynamic_ncols=True)
     pool = None
     try:
@@ -454,61 +304,77 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
         if pool is not None:
             pool.terminate()
             pool.join()
+        if not results:
+            print("\nhighway-loop evaluate: interrupted before any episode finished; nothing written",
+                  file=sys.stderr)
+            raise
         print(f"\nhighway-loop evaluate: interrupted after {len(results)} of {len(tasks)} episodes; "
               "writing what was measured", file=sys.stderr)
     finally:
         bar.close()
+    return results, interrupted
+
+
+def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: int, out: str | os.PathLike,
+             jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
+             progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str | None = None) -> dict:
+    """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
+
+    ``env_id``: HighwayLoop-v0 (the default) or a highway-env id, ``env_cfg`` from
+    :func:`resolve_env` with the same ``env_id``."""
+    from training.bridges import ENV_IDS, adapter_for
+
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {episodes}")
+    if jobs is not None and jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    adapter = adapter_for(env_id or ENV_IDS[0])
+    _check_agents(specs, env_cfg, adapter)
+    out_path = Path(out)
+    out_path.mkdir(parents=True, exist_ok=True)
+    first_of_group = {}
+    for i, s in enumerate(specs):
+        first_of_group.setdefault(s.group, i)
+    tasks = [(i, s, e, seed + e, env_cfg, first_of_group[s.group] == i and e == 0, adapter.env_id)
+             for e in range(episodes) for i, s in enumerate(specs)]
+    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
+    started = time.perf_counter()
+    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress)
     wall = time.perf_counter() - started
-    if not results:
-        raise ValueError("no episode finished; nothing to write")
     results.sort(key=lambda r: (r[0], r[1]))
+    header = {"env_id": adapter.env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
+              **adapter.header(env_cfg), "confidence": confidence, "bootstrap_reps": reps,
+              "agents": [s.text for s in specs], "jobs": jobs}
+    return _write_report(results, specs, env_cfg, header, adapter, out_path, wall=wall, interrupted=interrupted,
+                         bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
+
+
+def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg: dict, header: dict, adapter,
+                  out_path: Path, *, wall: float, interrupted: bool, bootstrap_seed: int, plots: bool,
+                  echo: bool) -> dict:
+    """The statistics of the finished episodes and every artefact: ``episodes.csv``, ``summary.md``,
+    ``summary.json`` and the adapter's plots; returns the JSON summary."""
+    from training.evaluation import report
+
     rows = [r[2] for r in results]
     traces = {specs[r[0]].group: r[3] for r in results if r[3] is not None}
     done_episodes = sorted({r[1] for r in results})
-    metrics_spec, iqm_keys = (METRICS, IQM_METRICS) if on_loop else (HIGHWAY_ENV_METRICS, HIGHWAY_ENV_IQM)
-    summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=reps, seed=bootstrap_seed,
-                        metrics_spec=metrics_spec, iqm_keys=iqm_keys)
-
+    confidence = header["confidence"]
+    summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=header["bootstrap_reps"],
+                        seed=bootstrap_seed, metrics_spec=adapter.metrics, iqm_keys=adapter.iqm_metrics)
     report.write_csv(rows, out_path / "episodes.csv")
-    if on_loop:
-        header = {"env_id": env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
-                  "traffic": env_cfg["traffic"], "laps": env_cfg["laps"], "safety_filter": env_cfg["safety_filter"],
-                  "confidence": confidence, "bootstrap_reps": reps, "agents": [s.text for s in specs], "jobs": jobs}
-        markdown = report.summary_markdown(summary, header, METRICS, SAFETY_TABLE, DRIVING_TABLE, IQM_METRICS)
-    else:
-        header = {"env_id": env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
-                  "duration": env_cfg["duration"], "lanes": env_cfg["lanes_count"],
-                  "vehicles": env_cfg["vehicles_count"], "confidence": confidence, "bootstrap_reps": reps,
-                  "agents": [s.text for s in specs], "jobs": jobs}
-        title = (f"# highway-loop benchmark on {env_id} (highway-env): {env_cfg['lanes_count']} lanes, "
-                 f"{env_cfg['vehicles_count']} vehicles, episodes of {env_cfg['duration']} s")
-        note = ("Our drivers act through the bridge (behaviours as meta-actions); a PPO model trained on highway-env "
-                "acts on its env directly. An episode ends at the first collision. Speed is progress along the "
-                "road over time driven; the return is highway-env's reward summed. highway-env measures no trace, "
-                "jerk or lap: those metrics are not reported.")
-        markdown = report.summary_markdown(summary, header, HIGHWAY_ENV_METRICS, (), (), HIGHWAY_ENV_IQM,
-                                           title=title, note=note, tables=HIGHWAY_ENV_TABLES)
+    markdown = report.summary_markdown(summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics,
+                                       title=adapter.title(env_cfg), note=adapter.note)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted,
             "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
                                   for i, s in enumerate(specs) if any(r[0] == i for r in results)},
             "groups": summary, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
-    if plots and not on_loop:
-        report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out_path / "speed.png", confidence=confidence)
-        report.plot_bars(summary, "reward", "highway-env return", out_path / "reward.png", confidence=confidence)
-    elif plots:
-        limits = {"speed_mph": float(env_cfg["road"]["speed_limit_mph"]),
-                  "accel": float(env_cfg["limits"]["max_accel"]), "jerk": float(env_cfg["limits"]["max_jerk"])}
-        report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out_path / "speed.png",
-                         limit=limits["speed_mph"], confidence=confidence)
-        report.plot_bars(summary, "lap_time", "lap time [s]", out_path / "lap_time.png", confidence=confidence)
-        report.plot_speed_over_distance(traces, out_path / "speed_over_distance.png", limits["speed_mph"])
-        report.plot_accel_jerk(traces, out_path / "accel_jerk.png", limits["accel"], limits["jerk"])
-        np.savez_compressed(out_path / "traces.npz",
-                            **{f"{g}/{k}": v for g, tr in traces.items() for k, v in tr.items()})
+    if plots:
+        adapter.write_plots(summary, traces, env_cfg, out_path, confidence)
     if echo:
         print(markdown)
-        print(f"{len(rows)} episodes in {wall:.1f} s over {jobs} process{'es' if jobs > 1 else ''}; "
+        print(f"{len(rows)} episodes in {wall:.1f} s over {header['jobs']} process{'es' if header['jobs'] > 1 else ''}; "
               f"written to {out_path}/")
     return _clean(data)

@@ -10,15 +10,13 @@ from the executed d.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
-
 from numba import njit
 
 from envs.sim.primitives import boxes_overlap
 from envs.units import MPH
-
 
 
 @dataclass
@@ -48,11 +46,6 @@ class Verdict:
                 + self.collisions + self.off_road + int(self.longest_straddle > self.straddle_limit))
 
     straddle_limit: float = 3.0
-
-    def as_dict(self) -> dict:
-        out = asdict(self)
-        out["incidents"] = self.incidents
-        return out
 
 
 def _moving_average(x: np.ndarray, n: int) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Reports: the CSV of episodes, the Markdown tables, and the plots (matplotlib, Agg backend).
 
 Every function takes what ``training.evaluation.evaluate`` / ``training.train`` measured and writes one file;
-nothing here runs an episode.
+nothing here runs an episode. Which tables and plots a simulator gets is its adapter's choice
+(``training.bridges``).
 """
 
 from __future__ import annotations
@@ -73,19 +74,13 @@ def format_interval(stat: Mapping[str, Any], fmt: str) -> str:
 
 
 def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], metrics: Mapping[str, tuple],
-                     safety: Sequence[str], driving: Sequence[str], iqm_keys: Sequence[str], *,
-                     title: str | None = None, note: str | None = None,
-                     tables: Sequence[tuple[str, Sequence[str]]] | None = None) -> str:
-    """The benchmark's tables: safety, driving, and the IQM aggregate. ``title``, ``note`` and
-    ``tables`` (``(heading, metric keys)`` pairs) replace HighwayLoop-v0's (highway-env's tables)."""
+                     tables: Sequence[tuple[str, Sequence[str]]], iqm_keys: Sequence[str], *, title: str,
+                     note: str) -> str:
+    """The benchmark's tables: one per ``(heading, metric keys)`` of ``tables`` (safety, driving...),
+    and the IQM aggregate of ``iqm_keys``, under ``title``; ``note`` says what the cells mean."""
     conf = round(100 * float(header["confidence"]))
     seeds = header["seeds"]
     seed_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    if title is None:
-        title = (f"# highway-loop benchmark: {header['traffic']} traffic, {header['laps']} lap(s), "
-                 f"safety filter {'on' if header['safety_filter'] else 'off'}")
-    if note is None:
-        note = "min TTC / TIV: the episode's least value, averaged."
     lines = [title,
              "",
              f"{header['episodes']} episodes per agent (per model), seeds {seed_text}, the same for every agent. "
@@ -97,7 +92,7 @@ def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], 
         k = len(g["members"])
         return f"{k}×{g['episodes'] // max(k, 1)}" if k > 1 else str(g["episodes"])
 
-    for heading, keys in tables or (("Safety", safety), ("Driving and comfort", driving)):
+    for heading, keys in tables:
         headers = ["agent", "runs×episodes" if any(len(g["members"]) > 1 for g in summary.values()) else "episodes"]
         headers += [metrics[k][0] for k in keys]
         rows = []

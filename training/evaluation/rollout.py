@@ -1,4 +1,4 @@
-"""Episodes: one agent drives one seeded episode; the result is measured on the executed trace.
+"""Episodes of HighwayLoop-v0: one agent drives one seeded episode; the result is measured on the executed trace.
 
 Shared by ``highway-loop drive`` and the evaluation harness, so that every number a user sees
 comes from the same loop and the same judge.
@@ -7,16 +7,15 @@ comes from the same loop and the same judge.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers HighwayLoop-v0)
-from training.evaluation.judge import StreamJudge, limits_from_config
 from envs.units import MPH
-
+from training.evaluation.judge import StreamJudge, limits_from_config
 
 
 @dataclass
@@ -52,7 +51,6 @@ class EpisodeResult:
     steps: int
     terminated: bool
     truncated: bool
-    extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return asdict(self)

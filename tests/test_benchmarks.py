@@ -1,0 +1,62 @@
+"""Every script in benchmarks/ runs: each with tiny arguments, in its own process, must exit 0 and
+print its table, so a benchmark broken by a change to the code it measures fails here."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT / "benchmarks"
+NUMBER = r"[\d,.]+"
+
+# script -> (tiny arguments, patterns the output must contain: the table's header and one row)
+RUNS: dict[str, tuple[list[str], list[str]]] = {
+    "world_tick.py": (["--ticks", "20"], [r"µs", rf"\| preset light \| {NUMBER} \| {NUMBER} \|"]),
+    "traffic_tick.py": (["--ticks", "20"], [r"µs/tick", rf"light\s+\d+\s+{NUMBER}\s+{NUMBER}"]),
+    "env_steps.py": (["--seconds", "0.2", "--envs", "loop-medium", "highway-fast-20"],
+                     [r"\| env \| steps/s \| steps timed \| HighwayLoop-v0 medium ÷ this \|",
+                      rf"\| HighwayLoop-v0, medium \(167 cars\), safety filter on \| {NUMBER} \| {NUMBER} \| 1\.0× \|",
+                      rf"\| highway-fast-v0, 20 cars \| {NUMBER} \| {NUMBER} \| {NUMBER}× \|"]),
+    "candidates.py": (["--repeat", "1", "--seconds", "0.01", "--counts", "60", "--ticks", "50"],
+                      [r"mix\s+K\s+ticks\s+feasible", rf"mixed\s+60\s+50\s+\d+%\s+{NUMBER}",
+                       rf"aggressive\s+60\s+50\s+\d+%", rf"all feasible\s+60\s+50\s+100%"]),
+    "fingerprint.py": (["--steps", "2", "--seeds", "0", "--drivers", "idm", "--traffic", "light"],
+                       [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
+    "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
+}
+
+
+def test_every_benchmark_script_is_run_here():
+    assert sorted(p.name for p in BENCHMARKS.glob("*.py")) == sorted(RUNS)
+
+
+def _fake_run(folder: Path, algo: str) -> Path:
+    """A run folder as ``highway-loop train`` leaves it, as far as the plot reads it."""
+    folder.mkdir()
+    history = [{"timesteps": t, "mean_speed_mph": 40.0 + t / 100, "incidents": 1.0 / (1 + t)} for t in (0, 64, 128)]
+    (folder / "metrics.json").write_text(json.dumps({"algo": algo, "eval_history": history}))
+    return folder
+
+
+@pytest.mark.parametrize("script", sorted(RUNS))
+def test_benchmark_runs_with_tiny_arguments_and_prints_its_table(script, tmp_path):
+    args, patterns = RUNS[script]
+    if script == "learning_curves.py":
+        out = tmp_path / "curves.png"
+        args = [str(_fake_run(tmp_path / "a", "ppo")), str(_fake_run(tmp_path / "b", "maskable_ppo")),
+                "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    for pattern in patterns:
+        assert re.search(pattern, proc.stdout), f"{script}: no {pattern!r} in\n{proc.stdout}"
+    if script == "learning_curves.py":
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
