@@ -9,19 +9,20 @@ design's: Adaptive Cruise Control (``Behaviour.ACC``), Acceleration Lane Change 
 
 How one decision is made
 ------------------------
-1. *Predict* (§6 step 1). The new trajectory can only start ``reuse_time`` seconds from now, so
-   every reported car is moved to that moment at constant speed, and so is the ego. Every
-   check below uses the predicted positions. Positions are kept as signed centre offsets
-   ``x_b − x_E`` along the lane, so the design's inequalities read literally: with
-   ``half = ½L_E + ½L_b``, B is *ahead* when ``x_b − x_E > half``, *"slightly" behind* (alongside)
-   when ``|x_b − x_E| ≤ half`` and *far behind* when ``x_b − x_E < −half``; the bumper-to-bumper
-   gap ``|x_b − x_E| − half`` is the numerator of the design's TTC and TIV.
+1. *Perceive and predict* (§6 step 1, ``agents.perception``): the new trajectory can only start
+   ``reuse_time`` seconds from now, so every reported car is moved to that moment at constant
+   speed, and so is the ego. Every check below uses the predicted positions, as signed centre
+   offsets ``x_b − x_E``: with ``half = ½L_E + ½L_b``, B is *ahead* when ``x_b − x_E > half``,
+   *"slightly" behind* (alongside) when ``|x_b − x_E| ≤ half`` and *far behind* when
+   ``x_b − x_E < −half``; the bumper-to-bumper gap ``|x_b − x_E| − half`` is the numerator of the
+   design's TTC and TIV.
 2. *Is vehicle A a constraint?* A (the own-lane leader) must be within a look-ahead
    (``constraint.lookahead_distance`` + ``lookahead_time``·V_E) and the own lane's *prospect*
    (below) must be under V_des by ``constraint.margin``. Otherwise: ACC towards V_des.
 3. *Each adjacent lane* that exists is run through the design's scenario list, with its nearest
    car behind as "B far behind" (the TTC/TIV test) and its nearest car ahead as "B ahead" (which
-   sets the manoeuvre and its target speed). The first rule that applies names the case:
+   sets the manoeuvre and its target speed). The first rule that applies names the case; each
+   line is a row of ``B_ALONGSIDE``, ``B_FAR_BEHIND`` or ``B_AHEAD`` below:
 
    ========================  =====================================================================
    a car alongside           faster-1.2 / faster-2.2 / slower-2.2 (slower-1.1 if it is a slower
@@ -75,15 +76,19 @@ Additions to the design (all in ``configs/fsm.yaml``)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from numbers import Real
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from agents.base import RuleBasedAgent
+from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
+
+STANDING = 1e-6
+"""m/s: a car slower than this has no time gap (TIV is undefined)."""
 
 
 @dataclass(frozen=True)
@@ -97,45 +102,153 @@ class Decision:
 
 
 @dataclass(frozen=True)
-class Car:
-    """One reported car, predicted to the moment the new trajectory starts."""
+class Speeds:
+    """The design's speeds for one decision, m/s."""
 
-    offset: float   # m, x_b − x_E along the lane (centre to centre)
-    speed: float    # m/s
-    length: float   # m
-    half: float     # m, ½L_E + ½L_b
-
-    @property
-    def gap(self) -> float:
-        """Bumper to bumper (negative: overlapping)."""
-        return abs(self.offset) - self.half
+    ego: float       # V_E
+    a: float         # V_a, vehicle A (the own-lane leader)
+    desired: float   # V_des
+    limit: float     # the road's speed limit
 
     @property
-    def ahead(self) -> bool:
-        return self.offset > self.half
-
-    @property
-    def behind(self) -> bool:
-        return self.offset < -self.half
+    def follow(self) -> float:
+        """What waiting means: ACC behind A, at min(V_a, V_des)."""
+        return min(self.a, self.desired)
 
 
-@dataclass
-class Lane:
-    """The cars of one relative lane, sorted by where they are."""
+class Refusal(NamedTuple):
+    """Why a lane change is not taken: the case that refuses it and the reason."""
 
-    exists: bool
-    ahead: list[Car] = field(default_factory=list)     # nearest first
-    alongside: list[Car] = field(default_factory=list)
-    behind: list[Car] = field(default_factory=list)    # nearest first
+    case: str
+    why: str
 
-    @property
-    def leader(self) -> Car | None:
-        return self.ahead[0] if self.ahead else None
 
-    @property
-    def follower(self) -> Car | None:
-        return self.behind[0] if self.behind else None
+# --- the case table ------------------------------------------------------------------------------
+# Each row is one case of the design's "Highway Generic Scenario" (§4): the speed (and position)
+# conditions on vehicle B under which it applies, and what the ego does. The rows of a table
+# partition the speeds, so exactly one applies; their order is the design's.
 
+BCondition = Callable[[Car, Speeds], bool]
+TargetSpeed = Callable[[Car | None, Speeds], float]
+
+
+@dataclass(frozen=True)
+class Wait:
+    """A row whose answer is to stay in lane behind A (ACC at ``Speeds.follow``)."""
+
+    case: str
+    applies: BCondition
+    why: str                   # the reason, a format string of ``b`` (the Car) and ``v`` (Speeds)
+
+
+@dataclass(frozen=True)
+class Change:
+    """A row whose answer is a lane change with the target speed ``target(b, v)``."""
+
+    case: str
+    applies: BCondition
+    target: TargetSpeed
+    accelerating: bool = True  # False: the design's normal lane change (see FsmAgent._manoeuvre)
+    refused: str = ""          # B far behind: the case when ``gap_test`` fails (1.3 → 1.4, ...)
+    gap_test: Callable[[Car, Speeds, Mapping[str, Any]], str | None] | None = None
+
+
+def keep_ego_speed(b: Car | None, v: Speeds) -> float:
+    """The normal lane change's target: V_E."""
+    return v.ego
+
+
+def speed_of_b(b: Car | None, v: Speeds) -> float:
+    """Follow B at its speed: V_E_final = V_b."""
+    return b.speed
+
+
+def speed_of_b_within_limit(b: Car | None, v: Speeds) -> float:
+    """Lead B at its speed, but never above the limit: min(V_b, limit)."""
+    return min(b.speed, v.limit)
+
+
+def desired(b: Car | None, v: Speeds) -> float:
+    """V_E_final = V_des."""
+    return v.desired
+
+
+def faster_b_gap_test(b: Car, v: Speeds, cfg: Mapping[str, Any]) -> str | None:
+    """Cases 1.3 / 2.3 against 1.4 / 2.4: TTC = gap/(V_b − V_E) > ``ttc_min``, TIV = gap/V_b >
+    ``tiv_min`` and V_b − V_a < V_Limit; None when all hold, else the one that fails."""
+    gap = b.gap - cfg["gap_margin"]
+    ttc = gap / (b.speed - v.ego)
+    tiv = gap / b.speed
+    if ttc <= cfg["ttc_min"]:
+        return f"B behind closing in: TTC {ttc:.2f} s <= {cfg['ttc_min']} s"
+    if tiv <= cfg["tiv_min"]:
+        return f"B behind too close: TIV {tiv:.2f} s <= {cfg['tiv_min']} s"
+    v_rel_limit = float(cfg["relative_speed_limit"] or v.limit)
+    if b.speed - v.a >= v_rel_limit:
+        return f"V_b - V_a = {b.speed - v.a:.1f} m/s >= V_Limit {v_rel_limit:.1f} m/s"
+    return None
+
+
+def slower_b_gap_test(b: Car, v: Speeds, cfg: Mapping[str, Any]) -> str | None:
+    """An addition to the design: the TIV test also for a *slower* car behind."""
+    gap = b.gap - cfg["gap_margin"]
+    if b.speed > STANDING and gap / b.speed <= cfg["tiv_min"]:
+        return f"slower B behind too close: TIV {gap / b.speed:.2f} s <= {cfg['tiv_min']} s"
+    return None
+
+
+_FASTER_ALONGSIDE = "B alongside ({b.offset:+.1f} m) and faster: let it pass"
+_SLOWER_ALONGSIDE = "B alongside ({b.offset:+.1f} m) and slower: wait until it is behind"
+
+B_ALONGSIDE: tuple[Wait, ...] = (
+    # B "slightly" behind, |x_b − x_E| ≤ ½L_E + ½L_b: wait until it has passed (or is behind)
+    Wait("faster-1.2", lambda b, v: b.speed > v.ego and b.speed > v.desired, _FASTER_ALONGSIDE),
+    Wait("faster-2.2", lambda b, v: v.ego < b.speed <= v.desired, _FASTER_ALONGSIDE),
+    # slower and leading (x_E ≤ x_b) and no faster than A: the lane is worse, stay behind A
+    Wait("slower-1.1", lambda b, v: b.speed <= v.ego and b.offset >= 0 and b.speed <= v.a, _SLOWER_ALONGSIDE),
+    Wait("slower-2.2", lambda b, v: b.speed <= v.ego and not (b.offset >= 0 and b.speed <= v.a), _SLOWER_ALONGSIDE),
+)
+
+B_FAR_BEHIND: tuple[Change, ...] = (
+    # B far behind, x_b − x_E < −(½L_E + ½L_b): a change if the gap test holds, else wait
+    Change("faster-1.3", lambda b, v: b.speed > v.ego and b.speed > v.desired, speed_of_b_within_limit,
+           refused="faster-1.4", gap_test=faster_b_gap_test),
+    Change("faster-2.3", lambda b, v: v.ego < b.speed <= v.desired, desired,
+           refused="faster-2.4", gap_test=faster_b_gap_test),
+    Change("slower-1.2", lambda b, v: b.speed <= v.ego and b.speed < v.a, keep_ego_speed, accelerating=False,
+           refused="slower-1.2", gap_test=slower_b_gap_test),
+    Change("slower-2.3", lambda b, v: v.a <= b.speed <= v.ego, desired,
+           refused="slower-2.3", gap_test=slower_b_gap_test),
+)
+
+B_AHEAD: tuple[Change | Wait, ...] = (
+    # B ahead, x_b − x_E > ½L_E + ½L_b (and within the relevance distance): it sets the target
+    Change("faster-1.1", lambda b, v: b.speed > v.ego and b.speed > v.desired, keep_ego_speed, accelerating=False),
+    Change("faster-2.1", lambda b, v: v.ego < b.speed <= v.desired, speed_of_b),
+    Wait("slower-1.1", lambda b, v: b.speed <= v.ego and b.speed <= v.a,
+         "B ahead ({b.speed:.1f} m/s) is slower than A ({v.a:.1f} m/s)"),
+    Change("slower-2.1", lambda b, v: v.a < b.speed <= v.ego, speed_of_b),
+)
+
+FREE = Change("free", lambda b, v: True, keep_ego_speed, accelerating=False)
+"""No car reported in the target lane: a normal lane change."""
+
+
+def case_row(rows: Sequence[Change | Wait], b: Car, v: Speeds) -> Change | Wait:
+    """The row of ``rows`` that applies to vehicle B."""
+    return next(row for row in rows if row.applies(b, v))
+
+
+def _first_breach(tiv: np.ndarray, limit: float, times: np.ndarray, T: float) -> str | None:
+    """Where the time gaps ``tiv`` over ``times`` are least, if that is not above ``limit``."""
+    k = int(np.argmin(tiv))
+    if not tiv[k] <= limit:
+        return None
+    when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
+    return f"{when}: TIV {tiv[k]:.2f} s <= {limit} s"
+
+
+# --- configuration ---------------------------------------------------------------------------------
 
 def fsm_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """``configs/fsm.yaml`` with ``overrides`` merged and checked (ValueError naming the key)."""
@@ -157,29 +270,7 @@ def fsm_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     return cfg
 
 
-def predict_lane(scene_lane: dict, v_ego: float, ego_length: float, tau: float) -> Lane:
-    """Sort one lane's reported cars into ahead / alongside / behind, ``tau`` seconds from now."""
-    if not scene_lane.get("exists", False):
-        return Lane(False)
-    reported: list[tuple[dict, float]] = []
-    seen: set[tuple[float, float]] = set()
-    for n in [*scene_lane.get("flow", []), scene_lane.get("leader")]:
-        if n is not None and (n["s"], n["d"]) not in seen:
-            seen.add((n["s"], n["d"]))
-            reported.append((n, +1.0))
-    follower = scene_lane.get("follower")
-    if follower is not None and (follower["s"], follower["d"]) not in seen:
-        reported.append((follower, -1.0))
-    lane = Lane(True)
-    for n, sign in reported:
-        half = 0.5 * (ego_length + float(n["length"]))
-        offset = sign * (float(n["gap"]) + half) + (float(n["speed"]) - v_ego) * tau
-        car = Car(offset, float(n["speed"]), float(n["length"]), half)
-        (lane.ahead if car.ahead else lane.behind if car.behind else lane.alongside).append(car)
-    lane.ahead.sort(key=lambda c: c.offset)
-    lane.behind.sort(key=lambda c: -c.offset)
-    return lane
-
+# --- the agent -------------------------------------------------------------------------------------
 
 class FsmAgent(RuleBasedAgent):
     """The design's TTC/TIV FSM: ``decide(info) -> Decision``; ``act`` returns its behaviour."""
@@ -188,170 +279,164 @@ class FsmAgent(RuleBasedAgent):
 
     configure = staticmethod(fsm_config)
 
-    # --- the decision ---------------------------------------------------------------------------
-
     def decide(self, info: Mapping[str, Any]) -> Decision:
         """One decision from ``info`` (the scene and the ego's own state) alone."""
-        cfg = self.config
-        v_limit = float(info["speed_limit"])
-        v_des = min(float(cfg["desired_speed"] or v_limit), v_limit)
-        if info["in_manoeuvre"]:
+        seen = perceive(info, self.config["predict_to_reuse_time"])
+        v_des = seen.capped(self.config["desired_speed"])
+        if seen.in_manoeuvre:
             return Decision(Behaviour.ACC, v_des, "in-manoeuvre",
                             "a lane change is under way: carry it through (no abort decision)")
-        v_e = float(info["speed"])
-        ego_length = float(info["vehicle_size"][0])
-        tau = float(info["reuse_time"]) if cfg["predict_to_reuse_time"] else 0.0
-        scene = info["scene"]
-        lanes = {rel: predict_lane(scene[rel], v_e, ego_length, tau) for rel in (-1, 0, 1)}
+        a = seen.own.leader
+        p_own = self._prospect(seen.own, v_des)
+        if not self._a_is_constraint(a, seen.speed, v_des, p_own):
+            return self._cruise(seen, a, v_des, p_own)
+        return self._pass_a(seen, Speeds(seen.speed, a.speed, v_des, seen.speed_limit), p_own)
 
-        own = lanes[0]
-        a = own.leader
-        p_own = self._prospect(own, v_des)
-        cons = cfg["constraint"]
+    # --- step 2: is vehicle A a constraint? ----------------------------------------------------
+
+    def _a_is_constraint(self, a: Car | None, v_e: float, v_des: float, p_own: float) -> bool:
+        """A is near (within the look-ahead) and the own lane's prospect is under V_des by a margin."""
+        cons = self.config["constraint"]
         reach = cons["lookahead_distance"] + cons["lookahead_time"] * v_e
-        if a is None or a.gap > reach or p_own >= v_des - cons["margin"]:
-            why = ("no vehicle A ahead" if a is None else
-                   f"vehicle A is no constraint (gap {a.gap:.1f} m, lane prospect {p_own:.1f} m/s)")
-            home = self._keep_left(lanes, a, v_e, v_des, v_limit, p_own)
-            if home is not None:
-                return home
-            return Decision(Behaviour.ACC, v_des, "acc-free", f"{why}: cruise at V_des")
-        v_a = a.speed
-        follow = min(v_a, v_des)
+        return not (a is None or a.gap > reach or p_own >= v_des - cons["margin"])
 
+    def _cruise(self, seen: Perception, a: Car | None, v_des: float, p_own: float) -> Decision:
+        """No constraint ahead: ACC towards V_des, or keep left."""
+        home = self._keep_left(seen, a, v_des, p_own)
+        if home is not None:
+            return home
+        why = ("no vehicle A ahead" if a is None else
+               f"vehicle A is no constraint (gap {a.gap:.1f} m, lane prospect {p_own:.1f} m/s)")
+        return Decision(Behaviour.ACC, v_des, "acc-free", f"{why}: cruise at V_des")
+
+    def _keep_left(self, seen: Perception, a: Car | None, v_des: float, p_own: float) -> Decision | None:
+        """With no constraint ahead, move one lane left when that lane is as good and the change is safe."""
+        kl = self.config["keep_left"]
+        left = seen.lanes[-1]
+        if not kl["enabled"] or not left.exists:
+            return None
+        if self._prospect(left, v_des) < p_own - kl["tolerance"]:
+            return None
+        v = Speeds(seen.speed, a.speed if a is not None else v_des, v_des, seen.speed_limit)
+        decision = self._side(-1, left, v)
+        if decision.behaviour == Behaviour.ACC:
+            return None
+        return Decision(decision.behaviour, decision.target_speed, "keep-left",
+                        f"no constraint ahead and the left lane is as good ({decision.case}): {decision.reason}")
+
+    # --- steps 3 and 4: each adjacent lane, then the better one ----------------------------------
+
+    def _pass_a(self, seen: Perception, v: Speeds, p_own: float) -> Decision:
+        """Vehicle A is a constraint: a change to the better adjacent lane that allows one, or wait."""
+        cfg = self.config
         options: dict[int, tuple[Decision, float]] = {}
         refusals: list[Decision] = []
         for rel in (-1, 1):
-            if not lanes[rel].exists:
+            lane = seen.lanes[rel]
+            if not lane.exists:
                 continue
-            decision = self._side(rel, lanes[rel], v_e, v_a, v_des, v_limit)
+            decision = self._side(rel, lane, v)
             if decision.behaviour == Behaviour.ACC:
                 refusals.append(decision)
                 continue
-            p_side = self._prospect(lanes[rel], v_des)
+            p_side = self._prospect(lane, v.desired)
             if p_side < p_own + cfg["min_gain"]:
-                refusals.append(Decision(Behaviour.ACC, follow, decision.case,
+                refusals.append(Decision(Behaviour.ACC, v.follow, decision.case,
                                          f"{decision.reason}; but the lane is no better "
                                          f"(prospect {p_side:.1f} vs {p_own:.1f} m/s)"))
                 continue
             options[rel] = (decision, p_side)
         if -1 in options and 1 in options:
             left, right = options[-1], options[1]
-            pick = right if right[1] > left[1] + cfg["right_gain_over_left"] else left
-            return pick[0]
+            return (right if right[1] > left[1] + cfg["right_gain_over_left"] else left)[0]
         if options:
             return next(iter(options.values()))[0]
         if refusals:
-            first = refusals[0]
             reason = "; ".join(r.reason for r in refusals)
-            return Decision(Behaviour.ACC, follow, first.case, f"wait behind A: {reason}")
-        return Decision(Behaviour.ACC, follow, "acc-no-lane", "no adjacent lane: follow vehicle A")
+            return Decision(Behaviour.ACC, v.follow, refusals[0].case, f"wait behind A: {reason}")
+        return Decision(Behaviour.ACC, v.follow, "acc-no-lane", "no adjacent lane: follow vehicle A")
 
-    def _side(self, rel: int, lane: Lane, v_e: float, v_a: float, v_des: float, v_limit: float) -> Decision:
+    def _side(self, rel: int, lane: Lane, v: Speeds) -> Decision:
         """The design's scenario list for the lane on side ``rel``: a lane change or a wait (ACC)."""
-        cfg = self.config
         side = "left" if rel < 0 else "right"
-        follow = min(v_a, v_des)
-        margin = cfg["gap_margin"]
+        refusal = self._b_alongside(lane, v) or self._b_far_behind_too_close(lane, v)
+        if refusal is None:
+            row, b = self._manoeuvre_row(lane, v)
+            if isinstance(row, Wait):
+                refusal = Refusal(row.case, row.why.format(b=b, v=v))
+            else:
+                behaviour, target = self._manoeuvre(rel, row, b, v)
+                refusal = self._during_manoeuvre(row.case, lane, v, target)
+                if refusal is None:
+                    kind = "accelerating" if behaviour.accelerating else "normal"
+                    return Decision(behaviour, target, row.case,
+                                    f"{side}: {kind} lane change, target {target:.1f} m/s")
+        return Decision(Behaviour.ACC, v.follow, refusal.case, f"{side}: {refusal.why}")
 
-        def wait(case: str, why: str) -> Decision:
-            return Decision(Behaviour.ACC, follow, case, f"{side}: {why}")
+    def _b_alongside(self, lane: Lane, v: Speeds) -> Refusal | None:
+        """Cases faster-1.2, faster-2.2, slower-1.1, slower-2.2: B alongside, so wait."""
+        if not lane.alongside:
+            return None
+        b = lane.alongside[0]
+        row = case_row(B_ALONGSIDE, b, v)
+        return Refusal(row.case, row.why.format(b=b, v=v))
 
-        # B "slightly" behind: alongside, within half the two car lengths
-        for b in lane.alongside:
-            if b.speed > v_e:
-                return wait("faster-1.2" if b.speed > v_des else "faster-2.2",
-                            f"B alongside ({b.offset:+.1f} m) and faster: let it pass")
-            leading_slower = b.offset >= 0 and b.speed <= v_a
-            return wait("slower-1.1" if leading_slower else "slower-2.2",
-                        f"B alongside ({b.offset:+.1f} m) and slower: wait until it is behind")
+    def _b_far_behind_too_close(self, lane: Lane, v: Speeds) -> Refusal | None:
+        """Cases faster-1.4 and faster-2.4 (and the slower car's TIV): B behind fails its gap test."""
+        b = lane.follower
+        if b is None:
+            return None
+        row = case_row(B_FAR_BEHIND, b, v)
+        why = row.gap_test(b, v, self.config)
+        return None if why is None else Refusal(row.refused, why)
 
-        # B far behind: the TTC / TIV / V_Limit conditions
-        fol = lane.follower
-        v_rel_limit = float(cfg["relative_speed_limit"] or v_limit)
-        if fol is not None:
-            gap = fol.gap - margin
-            if fol.speed > v_e:
-                ttc = gap / (fol.speed - v_e)
-                tiv = gap / fol.speed
-                case = "faster-1.4" if fol.speed > v_des else "faster-2.4"
-                if ttc <= cfg["ttc_min"]:
-                    return wait(case, f"B behind closing in: TTC {ttc:.2f} s <= {cfg['ttc_min']} s")
-                if tiv <= cfg["tiv_min"]:
-                    return wait(case, f"B behind too close: TIV {tiv:.2f} s <= {cfg['tiv_min']} s")
-                if fol.speed - v_a >= v_rel_limit:
-                    return wait(case, f"V_b - V_a = {fol.speed - v_a:.1f} m/s >= V_Limit {v_rel_limit:.1f} m/s")
-            elif fol.speed > 1e-6 and gap / fol.speed <= cfg["tiv_min"]:
-                case = "slower-1.2" if fol.speed < v_a else "slower-2.3"
-                return wait(case, f"slower B behind too close: TIV {gap / fol.speed:.2f} s <= {cfg['tiv_min']} s")
-
-        # the manoeuvre and its target speed
+    def _manoeuvre_row(self, lane: Lane, v: Speeds) -> tuple[Change | Wait, Car | None]:
+        """The row that sets the manoeuvre: B ahead when it is near enough to matter, else B far
+        behind, else the free lane."""
+        cfg = self.config
         lead = lane.leader
-        relevant = cfg["leader_relevance_distance"] + cfg["leader_relevance_time"] * v_e
+        relevant = cfg["leader_relevance_distance"] + cfg["leader_relevance_time"] * v.ego
         if lead is not None and lead.gap <= relevant:
-            if lead.speed > v_e:
-                if lead.speed > v_des:
-                    case, (behaviour, target) = "faster-1.1", self._normal(rel, v_e, v_des)
-                else:
-                    case, behaviour, target = "faster-2.1", lane_change(rel, True), lead.speed
-            elif lead.speed <= v_a:
-                return wait("slower-1.1", f"B ahead ({lead.speed:.1f} m/s) is slower than A ({v_a:.1f} m/s)")
-            else:
-                case, behaviour, target = "slower-2.1", lane_change(rel, True), lead.speed
-        elif fol is not None:
-            if fol.speed > v_e:
-                if fol.speed > v_des:
-                    case, behaviour, target = "faster-1.3", lane_change(rel, True), min(fol.speed, v_limit)
-                else:
-                    case, behaviour, target = "faster-2.3", lane_change(rel, True), v_des
-            elif fol.speed < v_a:
-                case, (behaviour, target) = "slower-1.2", self._normal(rel, v_e, v_des)
-            else:
-                case, behaviour, target = "slower-2.3", lane_change(rel, True), v_des
-        else:
-            case, (behaviour, target) = "free", self._normal(rel, v_e, v_des)
+            return case_row(B_AHEAD, lead, v), lead
+        if lane.follower is not None:
+            return case_row(B_FAR_BEHIND, lane.follower, v), lane.follower
+        return FREE, None
 
-        # the end of the manoeuvre (and, with check_during, every moment of it): the ego's speed
-        # goes linearly from V_E to the target over T
-        T = cfg["manoeuvre_time"]
+    def _manoeuvre(self, rel: int, row: Change, b: Car | None, v: Speeds) -> tuple[Behaviour, float]:
+        """The row's lane change and target speed. A normal change only when V_E is near V_des:
+        a slower ego takes the accelerating one to V_des (the design's "slower, case 1.2")."""
+        if row.accelerating:
+            return lane_change(rel, True), row.target(b, v)
+        if v.ego >= v.desired - self.config["plain_speed_tolerance"]:
+            return lane_change(rel, False), row.target(b, v)
+        return lane_change(rel, True), v.desired
+
+    def _during_manoeuvre(self, case: str, lane: Lane, v: Speeds, target: float) -> Refusal | None:
+        """Case 2.1's end-of-manoeuvre TIV, for every change: the new leader at TIV > ``end_tiv_min``
+        and (``end_check_follower``) the new follower at TIV > ``tiv_min``, at the end of the change
+        or, with ``check_during``, at every moment of it. The ego's speed goes linearly from V_E to
+        the target over T."""
+        cfg = self.config
+        margin, T = cfg["gap_margin"], cfg["manoeuvre_time"]
         times = np.linspace(0.0, T, 7) if cfg["check_during"] else np.array([T])
-        travel = v_e * times + 0.5 * (target - v_e) * times**2 / T
-        speed = v_e + (target - v_e) * times / T
+        travel = v.ego * times + 0.5 * (target - v.ego) * times**2 / T
+        speed = v.ego + (target - v.ego) * times / T
+        lead, fol = lane.leader, lane.follower
         if lead is not None:
-            tiv = (lead.gap - margin + lead.speed * times - travel) / np.maximum(speed, 1e-6)
-            k = int(np.argmin(tiv))
-            if tiv[k] <= cfg["end_tiv_min"]:
-                when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
-                return wait(case, f"new leader too close {when}: TIV {tiv[k]:.2f} s <= {cfg['end_tiv_min']} s")
-        if cfg["end_check_follower"] and fol is not None and fol.speed > 1e-6:
+            tiv = (lead.gap - margin + lead.speed * times - travel) / np.maximum(speed, STANDING)
+            breach = _first_breach(tiv, cfg["end_tiv_min"], times, T)
+            if breach is not None:
+                return Refusal(case, f"new leader too close {breach}")
+        if cfg["end_check_follower"] and fol is not None and fol.speed > STANDING:
             tiv = (fol.gap - margin + travel - fol.speed * times) / fol.speed
-            k = int(np.argmin(tiv))
-            if tiv[k] <= cfg["tiv_min"]:
-                end_case = case if case.startswith("slower") else ("faster-1.4" if fol.speed > v_des else "faster-2.4")
-                when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
-                return wait(end_case, f"new follower too close {when}: TIV {tiv[k]:.2f} s <= {cfg['tiv_min']} s")
-        kind = "accelerating" if behaviour.accelerating else "normal"
-        return Decision(behaviour, target, case, f"{side}: {kind} lane change, target {target:.1f} m/s")
+            breach = _first_breach(tiv, cfg["tiv_min"], times, T)
+            if breach is not None:
+                end_case = case if case.startswith("slower") else ("faster-1.4" if fol.speed > v.desired
+                                                                   else "faster-2.4")
+                return Refusal(end_case, f"new follower too close {breach}")
+        return None
 
-    def _keep_left(self, lanes: dict[int, Lane], a: Car | None, v_e: float, v_des: float, v_limit: float,
-                   p_own: float) -> Decision | None:
-        """With no constraint ahead, move one lane left when that lane is as good and the change is safe."""
-        kl = self.config["keep_left"]
-        if not kl["enabled"] or not lanes[-1].exists:
-            return None
-        if self._prospect(lanes[-1], v_des) < p_own - kl["tolerance"]:
-            return None
-        decision = self._side(-1, lanes[-1], v_e, a.speed if a is not None else v_des, v_des, v_limit)
-        if decision.behaviour == Behaviour.ACC:
-            return None
-        return Decision(decision.behaviour, decision.target_speed, "keep-left",
-                        f"no constraint ahead and the left lane is as good ({decision.case}): {decision.reason}")
-
-    def _normal(self, rel: int, v_e: float, v_des: float) -> tuple[Behaviour, float]:
-        """A normal lane change at V_E, or, when the ego is well under V_des, the accelerating one."""
-        if v_e >= v_des - self.config["plain_speed_tolerance"]:
-            return lane_change(rel, False), v_e
-        return lane_change(rel, True), v_des
+    # --- the prospect of a lane ---------------------------------------------------------------------
 
     def _prospect(self, lane: Lane, v_des: float) -> float:
         """Mean speed the ego could hold over the horizon behind the cars reported ahead in ``lane``."""

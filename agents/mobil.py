@@ -8,11 +8,12 @@ accelerations after the change:
     safety     ã_n ≥ −b_safe                     (and here also ã_c ≥ −b_safe for the ego)
     incentive  ã_c − a_c + p·[(ã_n − a_n) + (ã_o − a_o)] > a_th
 
-Every acceleration is computed from ``info["scene"]`` (predicted, like the FSM, to the moment the
-new trajectory can start), with one IDM parameter set for every car (``configs/mobil.yaml``); the
-others' desired speed is taken as the larger of v0 and their current speed, so a car already
-faster than v0 is not thought to want to brake. A car alongside in the target lane makes the change
-unsafe. When both sides qualify the larger incentive wins (``left_bias`` can tilt it).
+Every acceleration is computed from ``info["scene"]``, read by ``agents.perception`` (predicted,
+like the FSM, to the moment the new trajectory can start), with one IDM parameter set for every
+car (``configs/mobil.yaml``); the others' desired speed is taken as the larger of v0 and their
+current speed, so a car already faster than v0 is not thought to want to brake. A car alongside
+in the target lane makes the change unsafe. When both sides qualify the larger incentive wins
+(``left_bias`` can tilt it).
 
 MOBIL takes the *accelerating* lane change by default: its decision rests on the acceleration the
 ego would have in the new lane, i.e. on taking up that lane's speed at once; a constant-speed
@@ -27,9 +28,8 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any, Mapping
 
-
-from agents.fsm import Car, Lane, predict_lane
 from agents.base import RuleBasedAgent
+from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
 
@@ -80,66 +80,84 @@ class MobilAgent(RuleBasedAgent):
         s_star = p["min_gap"] + max(0.0, v * p["time_headway"] + v * dv / (2.0 * math.sqrt(p["max_accel"] * p["comfort_decel"])))
         return p["max_accel"] * (free - (s_star / gap) ** 2)
 
+    def _behind(self, v: float, v0: float, leader: Car | None) -> float:
+        """IDM acceleration of a car at speed v behind ``leader`` (None: a free road)."""
+        if leader is None:
+            return self.idm(v, v0, None, None)
+        return self.idm(v, v0, leader.speed, leader.gap)
+
+    def _without_ego(self, fol: Car, v0: float, lead: Car | None, ego_length: float) -> float:
+        """IDM acceleration of ``fol`` (behind the ego) if it followed ``lead`` (ahead of the ego)
+        with the ego out of the way."""
+        if lead is None:
+            return self.idm(fol.speed, v0, None, None)
+        return self.idm(fol.speed, v0, lead.speed, fol.gap + ego_length + lead.gap)
+
     # --- the decision -----------------------------------------------------------------------------
 
     def decide(self, info: Mapping[str, Any]) -> MobilDecision:
+        """One decision from ``info`` (the scene and the ego's own state) alone."""
         cfg = self.config
-        if info["in_manoeuvre"]:
+        seen = perceive(info, cfg["predict_to_reuse_time"])
+        if seen.in_manoeuvre:
             return MobilDecision(Behaviour.ACC, {}, "a lane change is under way: carry it through")
-        v_limit = float(info["speed_limit"])
-        v0 = min(float(cfg["idm"]["desired_speed"] or v_limit), v_limit)
-        v_e = float(info["speed"])
-        ego_length = float(info["vehicle_size"][0])
-        tau = float(info["reuse_time"]) if cfg["predict_to_reuse_time"] else 0.0
-        lanes = {rel: predict_lane(info["scene"][rel], v_e, ego_length, tau) for rel in (-1, 0, 1)}
-        own = lanes[0]
-        a, old_f = own.leader, own.follower
-
-        def other_v0(car: Car) -> float:
-            return max(v0, car.speed)
-
-        def behind(lead: Car | None, fol: Car) -> tuple[float | None, float | None]:
-            """(leader speed, gap) of ``fol`` if it followed ``lead`` with the ego out of the way."""
-            if lead is None:
-                return None, None
-            return lead.speed, fol.gap + ego_length + lead.gap
-
-        a_c = self.idm(v_e, v0, *((a.speed, a.gap) if a else (None, None)))
-        old_term = 0.0
-        if old_f is not None:
-            a_o = self.idm(old_f.speed, other_v0(old_f), v_e, old_f.gap)
-            a_o_new = self.idm(old_f.speed, other_v0(old_f), *behind(a, old_f))
-            old_term = a_o_new - a_o
-
+        v0 = seen.capped(cfg["idm"]["desired_speed"])
+        # how the ego accelerates now, behind vehicle A
+        a_c = self._behind(seen.speed, v0, seen.own.leader)
+        # what the old follower gains when the ego leaves
+        old_term = self._old_follower_gain(seen, v0)
         incentives: dict[int, float] = {}
         notes: list[str] = []
         for rel in (-1, 1):
-            lane: Lane = lanes[rel]
-            side = "left" if rel < 0 else "right"
+            lane = seen.lanes[rel]
             if not lane.exists:
                 continue
-            if lane.alongside:
-                notes.append(f"{side}: a car alongside")
-                continue
-            lead, new_f = lane.leader, lane.follower
-            a_c_new = self.idm(v_e, v0, *((lead.speed, lead.gap) if lead else (None, None)))
-            if a_c_new < -cfg["safe_decel"]:
-                notes.append(f"{side}: the ego would brake {a_c_new:.1f} m/s^2")
-                continue
-            new_term = 0.0
-            if new_f is not None:
-                a_n_new = self.idm(new_f.speed, other_v0(new_f), v_e, new_f.gap)
-                if a_n_new < -cfg["safe_decel"]:
-                    notes.append(f"{side}: unsafe, the new follower would brake {a_n_new:.1f} m/s^2")
-                    continue
-                a_n = self.idm(new_f.speed, other_v0(new_f), *behind(lead, new_f))
-                new_term = a_n_new - a_n
-            incentive = a_c_new - a_c + cfg["politeness"] * (new_term + old_term)
-            if rel < 0:
-                incentive += cfg["left_bias"]
-            incentives[rel] = incentive
-            notes.append(f"{side}: incentive {incentive:.2f} m/s^2")
+            incentive, note = self._incentive(rel, lane, seen, v0, a_c, old_term)
+            notes.append(f"{'left' if rel < 0 else 'right'}: {note}")
+            if incentive is not None:
+                incentives[rel] = incentive
         best = max(incentives, key=lambda r: (incentives[r], -r), default=None)
         if best is None or incentives[best] <= cfg["threshold"]:
             return MobilDecision(Behaviour.ACC, incentives, "; ".join(notes) or "no adjacent lane")
         return MobilDecision(lane_change(best, bool(cfg["accelerating"])), incentives, "; ".join(notes))
+
+    def _old_follower_gain(self, seen: Perception, v0: float) -> float:
+        """ã_o − a_o: the old follower's acceleration behind A once the ego has left, less its
+        acceleration behind the ego now (0 with no old follower)."""
+        own = seen.own
+        old_f = own.follower
+        if old_f is None:
+            return 0.0
+        v0_o = max(v0, old_f.speed)
+        a_o = self.idm(old_f.speed, v0_o, seen.speed, old_f.gap)
+        a_o_new = self._without_ego(old_f, v0_o, own.leader, seen.ego_length)
+        return a_o_new - a_o
+
+    def _incentive(self, rel: int, lane: Lane, seen: Perception, v0: float, a_c: float,
+                   old_term: float) -> tuple[float | None, str]:
+        """MOBIL's questions for the adjacent lane on side ``rel``: the incentive of a change to
+        it, or None when the change is unsafe; and a note saying which."""
+        cfg = self.config
+        b_safe = cfg["safe_decel"]
+        # is there room? a car alongside makes the change unsafe
+        if lane.alongside:
+            return None, "a car alongside"
+        # is it safe for the ego, behind its new leader?
+        lead, new_f = lane.leader, lane.follower
+        a_c_new = self._behind(seen.speed, v0, lead)
+        if a_c_new < -b_safe:
+            return None, f"the ego would brake {a_c_new:.1f} m/s^2"
+        # is it safe for the new follower, and what does it lose?
+        new_term = 0.0
+        if new_f is not None:
+            v0_n = max(v0, new_f.speed)
+            a_n_new = self.idm(new_f.speed, v0_n, seen.speed, new_f.gap)
+            if a_n_new < -b_safe:
+                return None, f"unsafe, the new follower would brake {a_n_new:.1f} m/s^2"
+            a_n = self._without_ego(new_f, v0_n, lead, seen.ego_length)
+            new_term = a_n_new - a_n
+        # is it worth it? the ego's gain plus the followers' weighted by politeness
+        incentive = a_c_new - a_c + cfg["politeness"] * (new_term + old_term)
+        if rel < 0:
+            incentive += cfg["left_bias"]
+        return incentive, f"incentive {incentive:.2f} m/s^2"
