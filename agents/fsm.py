@@ -86,9 +86,7 @@ from agents.base import RuleBasedAgent
 from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
-
-STANDING = 1e-6
-"""m/s: a car slower than this has no time gap (TIV is undefined)."""
+from envs.sim.primitives import CLOSING_EPS, tiv, ttc
 
 
 @dataclass(frozen=True)
@@ -168,7 +166,7 @@ def speed_of_b_within_limit(b: Car | None, v: Speeds) -> float:
     return min(b.speed, v.limit)
 
 
-def desired(b: Car | None, v: Speeds) -> float:
+def desired_speed(b: Car | None, v: Speeds) -> float:
     """V_E_final = V_des."""
     return v.desired
 
@@ -177,12 +175,11 @@ def faster_b_gap_test(b: Car, v: Speeds, cfg: Mapping[str, Any]) -> str | None:
     """Cases 1.3 / 2.3 against 1.4 / 2.4: TTC = gap/(V_b − V_E) > ``ttc_min``, TIV = gap/V_b >
     ``tiv_min`` and V_b − V_a < V_Limit; None when all hold, else the one that fails."""
     gap = b.gap - cfg["gap_margin"]
-    ttc = gap / (b.speed - v.ego)
-    tiv = gap / b.speed
-    if ttc <= cfg["ttc_min"]:
-        return f"B behind closing in: TTC {ttc:.2f} s <= {cfg['ttc_min']} s"
-    if tiv <= cfg["tiv_min"]:
-        return f"B behind too close: TIV {tiv:.2f} s <= {cfg['tiv_min']} s"
+    b_ttc, b_tiv = ttc(gap, b.speed, v.ego), tiv(gap, b.speed)
+    if b_ttc is not None and b_ttc <= cfg["ttc_min"]:
+        return f"B behind closing in: TTC {b_ttc:.2f} s <= {cfg['ttc_min']} s"
+    if b_tiv is not None and b_tiv <= cfg["tiv_min"]:
+        return f"B behind too close: TIV {b_tiv:.2f} s <= {cfg['tiv_min']} s"
     v_rel_limit = float(cfg["relative_speed_limit"] or v.limit)
     if b.speed - v.a >= v_rel_limit:
         return f"V_b - V_a = {b.speed - v.a:.1f} m/s >= V_Limit {v_rel_limit:.1f} m/s"
@@ -191,9 +188,9 @@ def faster_b_gap_test(b: Car, v: Speeds, cfg: Mapping[str, Any]) -> str | None:
 
 def slower_b_gap_test(b: Car, v: Speeds, cfg: Mapping[str, Any]) -> str | None:
     """An addition to the design: the TIV test also for a *slower* car behind."""
-    gap = b.gap - cfg["gap_margin"]
-    if b.speed > STANDING and gap / b.speed <= cfg["tiv_min"]:
-        return f"slower B behind too close: TIV {gap / b.speed:.2f} s <= {cfg['tiv_min']} s"
+    b_tiv = tiv(b.gap - cfg["gap_margin"], b.speed)
+    if b_tiv is not None and b_tiv <= cfg["tiv_min"]:
+        return f"slower B behind too close: TIV {b_tiv:.2f} s <= {cfg['tiv_min']} s"
     return None
 
 
@@ -213,11 +210,11 @@ B_FAR_BEHIND: tuple[Change, ...] = (
     # B far behind, x_b − x_E < −(½L_E + ½L_b): a change if the gap test holds, else wait
     Change("faster-1.3", lambda b, v: b.speed > v.ego and b.speed > v.desired, speed_of_b_within_limit,
            refused="faster-1.4", gap_test=faster_b_gap_test),
-    Change("faster-2.3", lambda b, v: v.ego < b.speed <= v.desired, desired,
+    Change("faster-2.3", lambda b, v: v.ego < b.speed <= v.desired, desired_speed,
            refused="faster-2.4", gap_test=faster_b_gap_test),
     Change("slower-1.2", lambda b, v: b.speed <= v.ego and b.speed < v.a, keep_ego_speed, accelerating=False,
            refused="slower-1.2", gap_test=slower_b_gap_test),
-    Change("slower-2.3", lambda b, v: v.a <= b.speed <= v.ego, desired,
+    Change("slower-2.3", lambda b, v: v.a <= b.speed <= v.ego, desired_speed,
            refused="slower-2.3", gap_test=slower_b_gap_test),
 )
 
@@ -239,13 +236,13 @@ def case_row(rows: Sequence[Change | Wait], b: Car, v: Speeds) -> Change | Wait:
     return next(row for row in rows if row.applies(b, v))
 
 
-def _first_breach(tiv: np.ndarray, limit: float, times: np.ndarray, T: float) -> str | None:
-    """Where the time gaps ``tiv`` over ``times`` are least, if that is not above ``limit``."""
-    k = int(np.argmin(tiv))
-    if not tiv[k] <= limit:
+def _first_breach(time_gap: np.ndarray, limit: float, times: np.ndarray, T: float) -> str | None:
+    """Where the TIVs ``time_gap`` over ``times`` are least, if that is not above ``limit``."""
+    k = int(np.argmin(time_gap))
+    if not time_gap[k] <= limit:
         return None
     when = "at the end of the change" if times[k] == T else f"{times[k]:.1f} s into the change"
-    return f"{when}: TIV {tiv[k]:.2f} s <= {limit} s"
+    return f"{when}: TIV {time_gap[k]:.2f} s <= {limit} s"
 
 
 # --- configuration ---------------------------------------------------------------------------------
@@ -423,13 +420,13 @@ class FsmAgent(RuleBasedAgent):
         speed = v.ego + (target - v.ego) * times / T
         lead, fol = lane.leader, lane.follower
         if lead is not None:
-            tiv = (lead.gap - margin + lead.speed * times - travel) / np.maximum(speed, STANDING)
-            breach = _first_breach(tiv, cfg["end_tiv_min"], times, T)
+            time_gap = (lead.gap - margin + lead.speed * times - travel) / np.maximum(speed, CLOSING_EPS)
+            breach = _first_breach(time_gap, cfg["end_tiv_min"], times, T)
             if breach is not None:
                 return Refusal(case, f"new leader too close {breach}")
-        if cfg["end_check_follower"] and fol is not None and fol.speed > STANDING:
-            tiv = (fol.gap - margin + travel - fol.speed * times) / fol.speed
-            breach = _first_breach(tiv, cfg["tiv_min"], times, T)
+        if cfg["end_check_follower"] and fol is not None and fol.speed > CLOSING_EPS:
+            time_gap = (fol.gap - margin + travel - fol.speed * times) / fol.speed
+            breach = _first_breach(time_gap, cfg["tiv_min"], times, T)
             if breach is not None:
                 end_case = case if case.startswith("slower") else ("faster-1.4" if fol.speed > v.desired
                                                                    else "faster-2.4")

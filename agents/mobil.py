@@ -9,11 +9,12 @@ accelerations after the change:
     incentive  ã_c − a_c + p·[(ã_n − a_n) + (ã_o − a_o)] > a_th
 
 Every acceleration is computed from ``info["scene"]``, read by ``agents.perception`` (predicted,
-like the FSM, to the moment the new trajectory can start), with one IDM parameter set for every
-car (``configs/mobil.yaml``); the others' desired speed is taken as the larger of v0 and their
-current speed, so a car already faster than v0 is not thought to want to brake. A car alongside
-in the target lane makes the change unsafe. When both sides qualify the larger incentive wins
-(``left_bias`` can tilt it).
+like the FSM, to the moment the new trajectory can start), with the traffic's IDM
+(``envs.sim.primitives.idm_accel``: braking capped at ``idm.max_decel``, an overlap asks for the
+full cap) and one parameter set for every car (``configs/mobil.yaml``); the others' desired speed
+is taken as the larger of v0 and their current speed, so a car already faster than v0 is not
+thought to want to brake. A car alongside in the target lane makes the change unsafe. When both
+sides qualify the larger incentive wins (``left_bias`` can tilt it).
 
 MOBIL takes the *accelerating* lane change by default: its decision rests on the acceleration the
 ego would have in the new lane, i.e. on taking up that lane's speed at once; a constant-speed
@@ -32,6 +33,7 @@ from agents.base import RuleBasedAgent
 from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import load_yaml, merge, require
+from envs.sim.primitives import idm_accel
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,9 @@ def mobil_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
         require(idm[key] > 0, f"mobil.idm.{key}", f"must be > 0, got {idm[key]!r}")
     require(cfg["politeness"] >= 0, "mobil.politeness", f"must be >= 0, got {cfg['politeness']!r}")
     require(cfg["safe_decel"] > 0, "mobil.safe_decel", f"must be > 0, got {cfg['safe_decel']!r}")
+    # with the cap at or under b_safe no acceleration could fall below −b_safe: the safety test would be void
+    require(idm["max_decel"] > cfg["safe_decel"], "mobil.idm.max_decel",
+            f"must be > mobil.safe_decel ({cfg['safe_decel']!r}), got {idm['max_decel']!r}")
     return cfg
 
 
@@ -69,16 +74,14 @@ class MobilAgent(RuleBasedAgent):
     # --- IDM --------------------------------------------------------------------------------------
 
     def idm(self, v: float, v0: float, leader_speed: float | None, gap: float | None) -> float:
-        """IDM acceleration of a car at speed v behind a leader (``gap`` bumper to bumper), or free."""
+        """IDM acceleration of a car at speed v behind a leader (``gap`` bumper to bumper), or on a
+        free road (``leader_speed``/``gap`` None): the traffic's own model,
+        :func:`envs.sim.primitives.idm_accel`, so braking is capped at ``idm.max_decel``."""
         p = self.config["idm"]
-        free = 1.0 - (max(v, 0.0) / v0) ** p["delta"]
         if leader_speed is None or gap is None:
-            return p["max_accel"] * free
-        if gap <= 0.0:
-            return -math.inf
-        dv = v - leader_speed
-        s_star = p["min_gap"] + max(0.0, v * p["time_headway"] + v * dv / (2.0 * math.sqrt(p["max_accel"] * p["comfort_decel"])))
-        return p["max_accel"] * (free - (s_star / gap) ** 2)
+            gap, leader_speed = math.inf, v
+        return float(idm_accel(v, v0, p["time_headway"], p["min_gap"], p["max_accel"], p["comfort_decel"],
+                               gap, v - leader_speed, p["delta"], p["max_decel"]))
 
     def _behind(self, v: float, v0: float, leader: Car | None) -> float:
         """IDM acceleration of a car at speed v behind ``leader`` (None: a free road)."""

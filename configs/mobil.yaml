@@ -9,6 +9,9 @@ idm:                       # the car-following model MOBIL evaluates (the ego an
   max_accel: 1.5           # m/s^2, a
   comfort_decel: 2.0       # m/s^2, b
   delta: 4.0               # acceleration exponent
+  max_decel: 8.0           # m/s^2, braking cap (the traffic's physical one, traffic.idm.max_decel): no
+                           # car brakes harder, so MOBIL weighs a blocked lane as this, not as worse;
+                           # must exceed safe_decel
 
 politeness: 0.3            # p: weight of the followers' acceleration changes
 threshold: 0.2             # m/s^2, a_th: least net gain worth a lane change

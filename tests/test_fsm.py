@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import agents
-from agents.fsm import Decision, FsmAgent, fsm_config
+from agents.fsm import B_AHEAD, B_ALONGSIDE, B_FAR_BEHIND, Decision, FsmAgent, Speeds, fsm_config
+from agents.perception import Car
 from envs.planning.behaviour import Behaviour
 
 V_LIMIT = 50.0 * 0.44704    # m/s, the road's limit (= V_des by default)
@@ -200,6 +201,19 @@ def test_left_has_priority_when_both_changes_possible(fsm):
     left_blocked = make_info(18.0, a=car(25.0, 15.0), ego_lane=1, left=dict(follower=car(-1.0, 21.0)),
                              right=dict(leader=car(15.0, 21.0)))
     check(fsm.decide(left_blocked), Behaviour.ACCEL_LANE_CHANGE_RIGHT, 21.0, "faster-2.1")
+
+
+def test_each_case_table_names_exactly_one_case_for_every_b():
+    # the rows of a table partition the speeds (and positions): the first applicable row is the only one
+    rng = np.random.default_rng(7)
+    grid = [10.0, 15.0, 18.0, 21.0, 22.352]   # equal speeds on purpose: the edges of each row
+    for _ in range(3000):
+        v_e, v_a, v_b = rng.choice(grid, 3)
+        v_des = min(float(rng.choice(grid)), V_LIMIT)
+        b = Car(offset=float(rng.uniform(-10.0, 10.0)), speed=float(v_b), length=CAR_LENGTH, half=4.8)
+        v = Speeds(float(v_e), float(v_a), v_des, V_LIMIT)
+        for table in (B_ALONGSIDE, B_FAR_BEHIND, B_AHEAD):
+            assert sum(row.applies(b, v) for row in table) == 1, (table, b, v)
 
 
 def _random_side(rng) -> dict:

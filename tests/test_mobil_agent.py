@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 import agents
 from agents.mobil import MobilAgent, mobil_config
 from envs.planning.behaviour import Behaviour
+from envs.sim.primitives import idm_accel
 from test_fsm import car, make_info  # the scene builder (pytest puts tests/ on sys.path)
 
 
@@ -63,6 +66,24 @@ def test_in_manoeuvre_and_missing_lanes():
     assert mobil.decide(lane0).behaviour == Behaviour.ACCEL_LANE_CHANGE_RIGHT
 
 
+def test_idm_is_the_traffics_with_its_braking_cap():
+    mobil = MobilAgent()
+    p = mobil.config["idm"]
+    # 10 m behind a car 8 m/s slower: the uncapped IDM asks for far more than the cap
+    s_star = p["min_gap"] + 20.0 * p["time_headway"] + 20.0 * 8.0 / (2.0 * math.sqrt(p["max_accel"] * p["comfort_decel"]))
+    uncapped = p["max_accel"] * (1.0 - (20.0 / 22.0) ** p["delta"] - (s_star / 10.0) ** 2)
+    assert uncapped < -p["max_decel"]
+    assert mobil.idm(20.0, 22.0, 12.0, 10.0) == -p["max_decel"]
+    # an overlap asks for the full cap, not for −inf
+    assert mobil.idm(20.0, 22.0, 12.0, -1.0) == -p["max_decel"]
+    # the same numbers as the traffic's model, free road included
+    for v, v0, lead, gap in ((18.0, 22.0, 15.0, 25.0), (22.0, 22.0, 25.0, 40.0), (5.0, 22.0, None, None)):
+        dv, g = (0.0, math.inf) if lead is None else (v - lead, gap)
+        assert mobil.idm(v, v0, lead, gap) == idm_accel(v, v0, p["time_headway"], p["min_gap"], p["max_accel"],
+                                                        p["comfort_decel"], g, dv, p["delta"], p["max_decel"])
+    assert mobil.idm(5.0, 22.0, None, None) == pytest.approx(p["max_accel"] * (1.0 - (5.0 / 22.0) ** 4))
+
+
 def test_config_errors():
     assert agents.make("mobil", politeness=0.5).config["politeness"] == 0.5
     assert mobil_config({"idm": {"time_headway": 1.5}})["idm"]["time_headway"] == 1.5
@@ -70,6 +91,8 @@ def test_config_errors():
         MobilAgent(politenes=0.5)
     with pytest.raises(ValueError, match="mobil.idm.max_accel"):
         MobilAgent(idm={"max_accel": 0.0})
+    with pytest.raises(ValueError, match="mobil.idm.max_decel"):   # at b_safe the safety test could never fail
+        MobilAgent(idm={"max_decel": 3.0}, safe_decel=3.0)
 
 
 def test_mobil_laps_medium_traffic_without_incidents():
