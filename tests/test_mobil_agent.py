@@ -70,7 +70,8 @@ def test_idm_is_the_traffics_with_its_braking_cap():
     mobil = MobilAgent()
     p = mobil.config["idm"]
     # 10 m behind a car 8 m/s slower: the uncapped IDM asks for far more than the cap
-    s_star = p["min_gap"] + 20.0 * p["time_headway"] + 20.0 * 8.0 / (2.0 * math.sqrt(p["max_accel"] * p["comfort_decel"]))
+    approach = 20.0 * 8.0 / (2.0 * math.sqrt(p["max_accel"] * p["comfort_decel"]))
+    s_star = p["min_gap"] + 20.0 * p["time_headway"] + approach
     uncapped = p["max_accel"] * (1.0 - (20.0 / 22.0) ** p["delta"] - (s_star / 10.0) ** 2)
     assert uncapped < -p["max_decel"]
     assert mobil.idm(20.0, 22.0, 12.0, 10.0) == -p["max_decel"]
