@@ -77,7 +77,6 @@ Additions to the design (all in ``configs/fsm.yaml``)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Real
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
@@ -85,7 +84,7 @@ import numpy as np
 from agents.base import RuleBasedAgent
 from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
-from envs.config import load_yaml, merge, require
+from envs.config import flag, load_yaml, number, resolve
 from envs.sim.primitives import CLOSING_EPS, tiv, ttc
 
 
@@ -247,24 +246,28 @@ def _first_breach(time_gap: np.ndarray, limit: float, times: np.ndarray, T: floa
 
 # --- configuration ---------------------------------------------------------------------------------
 
+FSM_SCHEMA = {
+    "desired_speed": number(gt=0, null=True),           # m/s; null = the speed limit
+    "relative_speed_limit": number(gt=0, null=True),    # m/s; null = the speed limit
+    "ttc_min": number(ge=0), "tiv_min": number(ge=0), "end_tiv_min": number(ge=0),
+    "manoeuvre_time": number(gt=0),
+    "predict_to_reuse_time": flag(),
+    "gap_margin": number(ge=0),
+    "end_check_follower": flag(), "check_during": flag(),
+    "plain_speed_tolerance": number(ge=0),
+    "prospect.use_flow": flag(), "prospect.horizon": number(gt=0),
+    "prospect.headway": number(ge=0), "prospect.min_gap": number(ge=0),
+    "constraint.*": number(ge=0),
+    "min_gain": number(ge=0), "right_gain_over_left": number(ge=0),
+    "leader_relevance_distance": number(ge=0), "leader_relevance_time": number(ge=0),
+    "keep_left.enabled": flag(), "keep_left.tolerance": number(ge=0),
+}
+"""Every key of ``configs/fsm.yaml`` and what it allows."""
+
+
 def fsm_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """``configs/fsm.yaml`` with ``overrides`` merged and checked (ValueError naming the key)."""
-    cfg = merge(load_yaml("fsm.yaml"), overrides, where="fsm")
-    for key in ("desired_speed", "relative_speed_limit"):
-        value = cfg[key]
-        require(value is None or (isinstance(value, Real) and not isinstance(value, bool) and value > 0),
-                f"fsm.{key}", f"must be null or a speed > 0 (m/s), got {value!r}")
-    for key in ("ttc_min", "tiv_min", "end_tiv_min", "manoeuvre_time", "min_gain", "plain_speed_tolerance",
-                "right_gain_over_left", "leader_relevance_distance", "leader_relevance_time", "gap_margin"):
-        require(cfg[key] >= 0, f"fsm.{key}", f"must be >= 0, got {cfg[key]!r}")
-    require(cfg["manoeuvre_time"] > 0, "fsm.manoeuvre_time", f"must be > 0, got {cfg['manoeuvre_time']!r}")
-    pr = cfg["prospect"]
-    require(pr["horizon"] > 0, "fsm.prospect.horizon", f"must be > 0, got {pr['horizon']!r}")
-    for key in ("headway", "min_gap"):
-        require(pr[key] >= 0, f"fsm.prospect.{key}", f"must be >= 0, got {pr[key]!r}")
-    for key in ("lookahead_distance", "lookahead_time", "margin"):
-        require(cfg["constraint"][key] >= 0, f"fsm.constraint.{key}", f"must be >= 0, got {cfg['constraint'][key]!r}")
-    return cfg
+    """``configs/fsm.yaml`` with ``overrides`` merged and checked (ConfigError naming the key)."""
+    return resolve(load_yaml("fsm.yaml"), overrides, FSM_SCHEMA, where="fsm")
 
 
 # --- the agent -------------------------------------------------------------------------------------

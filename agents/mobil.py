@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from numbers import Real
 from typing import Any, Mapping
 
 from agents.base import RuleBasedAgent
 from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
-from envs.config import load_yaml, merge, require
+from envs.config import flag, load_yaml, number, resolve
 from envs.sim.primitives import idm_accel
 
 
@@ -45,23 +44,28 @@ class MobilDecision:
     reason: str = ""
 
 
-def mobil_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """``configs/mobil.yaml`` with ``overrides`` merged and checked (ValueError naming the key)."""
-    cfg = merge(load_yaml("mobil.yaml"), overrides, where="mobil")
-    idm = cfg["idm"]
-    v0 = idm["desired_speed"]
-    require(v0 is None or (isinstance(v0, Real) and not isinstance(v0, bool) and v0 > 0), "mobil.idm.desired_speed",
-            f"must be null or a speed > 0 (m/s), got {v0!r}")
-    for key in ("time_headway", "min_gap"):
-        require(idm[key] >= 0, f"mobil.idm.{key}", f"must be >= 0, got {idm[key]!r}")
-    for key in ("max_accel", "comfort_decel", "delta"):
-        require(idm[key] > 0, f"mobil.idm.{key}", f"must be > 0, got {idm[key]!r}")
-    require(cfg["politeness"] >= 0, "mobil.politeness", f"must be >= 0, got {cfg['politeness']!r}")
-    require(cfg["safe_decel"] > 0, "mobil.safe_decel", f"must be > 0, got {cfg['safe_decel']!r}")
+def _brakes_past_safe_decel(max_decel: float, cfg: Mapping[str, Any]) -> str | None:
     # with the cap at or under b_safe no acceleration could fall below −b_safe: the safety test would be void
-    require(idm["max_decel"] > cfg["safe_decel"], "mobil.idm.max_decel",
-            f"must be > mobil.safe_decel ({cfg['safe_decel']!r}), got {idm['max_decel']!r}")
-    return cfg
+    if max_decel <= cfg["safe_decel"]:
+        return f"must be > mobil.safe_decel ({cfg['safe_decel']!r}), got {max_decel!r}"
+    return None
+
+
+MOBIL_SCHEMA = {
+    "idm.desired_speed": number(gt=0, null=True),       # m/s; null = the speed limit
+    "idm.time_headway": number(ge=0), "idm.min_gap": number(ge=0),
+    "idm.max_accel": number(gt=0), "idm.comfort_decel": number(gt=0), "idm.delta": number(gt=0),
+    "idm.max_decel": number(gt=0, check=_brakes_past_safe_decel),
+    "politeness": number(ge=0), "threshold": number(), "left_bias": number(),
+    "safe_decel": number(gt=0),
+    "accelerating": flag(), "predict_to_reuse_time": flag(),
+}
+"""Every key of ``configs/mobil.yaml`` and what it allows."""
+
+
+def mobil_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``configs/mobil.yaml`` with ``overrides`` merged and checked (ConfigError naming the key)."""
+    return resolve(load_yaml("mobil.yaml"), overrides, MOBIL_SCHEMA, where="mobil")
 
 
 class MobilAgent(RuleBasedAgent):

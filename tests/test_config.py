@@ -4,6 +4,7 @@ every key checked against ENV_SCHEMA and TRAFFIC_SCHEMA."""
 import copy
 import math
 import pathlib
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -350,3 +351,27 @@ def test_bad_counts_and_roads_name_the_argument(count, length, lanes, message):
     with pytest.raises(ConfigError) as err:
         resolve_traffic_config("medium", count, length, lanes)
     assert str(err.value).startswith(message), str(err.value)
+
+
+# --- the drivers' configs: the same mechanism ------------------------------------------------------
+
+def test_driver_schemas_cover_every_key_of_their_yaml():
+    from agents.fsm import FSM_SCHEMA
+    from agents.mobil import MOBIL_SCHEMA
+    from envs.config import load_yaml, schema_gaps
+    for name, schema in (("fsm.yaml", FSM_SCHEMA), ("mobil.yaml", MOBIL_SCHEMA)):
+        assert schema_gaps(load_yaml(name), schema) == ([], []), name
+
+
+@pytest.mark.parametrize("make, overrides, key", [
+    ("fsm", {"ttc_min": float("nan")}, "fsm.ttc_min"),
+    ("fsm", {"prospect": {"horizon": 0.0}}, "fsm.prospect.horizon"),
+    ("fsm", {"constraint": {"margin": -1.0}}, "fsm.constraint.margin"),
+    ("mobil", {"idm": {"max_decel": 2.0}}, "mobil.idm.max_decel"),
+    ("mobil", {"threshold": float("inf")}, "mobil.threshold"),
+    ("mobil", {"politness": 0.5}, "mobil.politness"),
+])
+def test_driver_configs_refuse_bad_values_naming_the_key(make, overrides, key):
+    import agents
+    with pytest.raises(ValueError, match=re.escape(key)):
+        agents.make(make, **overrides)
