@@ -13,7 +13,10 @@ import pytest
 
 from envs.config import load_yaml
 from envs.sim.scene import lane_neighbours
-from envs.sim.traffic import (MPH, Traffic, idm_accel, resolve_traffic_config)
+from envs.sim.primitives import idm_accel
+from envs.sim.traffic import Traffic
+from envs.sim.traffic_config import resolve_traffic_config
+from envs.units import MPH
 
 DT = 0.02
 LOOP = 6946.0

@@ -6,6 +6,8 @@
 * The oriented-rectangle overlap test that defines a collision (separating axes).
 * The Intelligent Driver Model's acceleration.
 * Time to collision and inter-vehicular time of a rear car behind a front car.
+* :class:`Specialised`: calling a kernel that takes named groups of arrays without paying numba's
+  per-call type resolution for them.
 
 All compiled with numba (``inline="always"`` where a hot kernel calls them per tick or per
 candidate sample); the arithmetic is written once so that every user computes the same bits.
@@ -14,7 +16,9 @@ candidate sample); the arithmetic is written once so that every user computes th
 from __future__ import annotations
 
 import math
+from typing import Any, Callable
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -159,3 +163,39 @@ def tiv(gap: float, v_rear: float) -> float | None:
     if v_rear <= CLOSING_EPS:
         return None
     return max(gap, 0.0) / v_rear
+
+
+# --- calling kernels that take named groups ------------------------------------------------------
+
+
+class Specialised:
+    """A numba kernel called straight through the one compiled specialisation its callers need.
+
+    numba's dispatcher resolves the type of every argument on every call. Arrays and numbers take
+    a fast path, but a named tuple falls back to Python at ~2 µs each, so a tick kernel taking ten
+    named groups of arrays would spend longer in the call than in the tick. The groups are built
+    in one place each (``Traffic.__init__``, ``World.__init__``, ``World.commit``) with fixed
+    dtypes, dimensions and C layout, and copies (``copy.deepcopy``, pickle) keep those, so their
+    types never change: the specialisation is resolved once per process, on the first call
+    (compiled, or loaded from numba's on-disk cache), and called directly from then on.
+
+    The price is that nothing checks the types of later calls: pass only groups built by the
+    module that owns them. :meth:`matches` tells whether arguments have the resolved types.
+    """
+
+    def __init__(self, kernel: Any) -> None:
+        self.kernel = kernel
+        self.signature: tuple | None = None
+        self._call: Callable | None = None
+
+    def __call__(self, *args: Any) -> Any:
+        call = self._call
+        if call is None:
+            self.signature = tuple(numba.typeof(a) for a in args)
+            call = self._call = self.kernel.compile(self.signature)
+        return call(*args)
+
+    def matches(self, *args: Any) -> bool:
+        """Whether ``args`` have the numba types of the resolved specialisation (before the
+        first call: of none)."""
+        return self.signature == tuple(numba.typeof(a) for a in args)

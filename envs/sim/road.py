@@ -19,17 +19,29 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numba import njit
 from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
-from envs.config import load_yaml
 from envs.sim.primitives import horner, locate
 
 DEFAULT_LENGTH = 6946.0  # m, the Udacity track's loop length
+
+
+class RoadPieces(NamedTuple):
+    """The reference line as compiled kernels read it: one quintic per interval of ``step`` metres.
+
+    Row i of ``cx`` / ``cy`` holds the Taylor coefficients of x(s) / y(s) about s = i·step
+    (evaluate with :func:`envs.sim.primitives.locate` and :func:`envs.sim.primitives.horner`).
+    """
+
+    cx: np.ndarray   # (n, 6) m, coefficients of x in powers of (s - i·step)
+    cy: np.ndarray   # (n, 6) m, the same for y
+    step: float      # m, interval length (length / n)
+    length: float    # m, loop length L = n·step
 
 
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
@@ -152,16 +164,28 @@ class Road:
         derivs = [by_arc(s_grid, nu=k) for k in range(5)] + [by_arc(mid, nu=5)]
         factorial = [1.0, 1.0, 2.0, 6.0, 24.0, 120.0]
         coef = np.stack([derivs[k] / factorial[k] for k in range(6)], axis=-1)  # (n, 2, 6)
-        self._cx = np.ascontiguousarray(coef[:, 0, :])
-        self._cy = np.ascontiguousarray(coef[:, 1, :])
+        self.pieces = RoadPieces(cx=np.ascontiguousarray(coef[:, 0, :]), cy=np.ascontiguousarray(coef[:, 1, :]),
+                                 step=float(self.step), length=total)
         self.length = total
 
         # Lookup tables other layers use: curvature on the grid, and a tree for projection.
         x, y, self.heading_grid, self.kappa_grid = self.frame(s_grid, np.zeros(n))
         self.grid_step = self.step
         self._tree_s = np.arange(0.0, total, 0.5)
-        tx, ty = self.to_xy(self._tree_s, np.zeros_like(self._tree_s))
+        tx, ty, _, tree_kappa = self.frame(self._tree_s, np.zeros_like(self._tree_s))
         self._tree = cKDTree(np.column_stack([tx, ty]))
+        # 1/m, the largest |κ| of the reference line, sampled every 0.5 m and at the grid nodes
+        self.max_curvature = float(max(np.max(np.abs(self.kappa_grid)), np.max(np.abs(tree_kappa))))
+
+    @property
+    def _cx(self) -> np.ndarray:
+        """``pieces.cx``; kept for ``envs/planning/jmt.py`` until it reads :attr:`pieces`."""
+        return self.pieces.cx
+
+    @property
+    def _cy(self) -> np.ndarray:
+        """``pieces.cy`` (see :attr:`_cx`)."""
+        return self.pieces.cy
 
     @staticmethod
     def _arc_correction(deriv, u_tab, s_tab, u):
@@ -205,11 +229,11 @@ class Road:
         if isinstance(s, np.ndarray) and isinstance(d, np.ndarray) and s.shape == d.shape and s.ndim == 1 \
                 and s.dtype == np.float64 and d.dtype == np.float64:
             out = [np.empty(s.size) for _ in range(4)]  # the common case on the hot path
-            frame_kernel(self._cx, self._cy, self.step, np.ascontiguousarray(s), np.ascontiguousarray(d), *out)
+            frame_kernel(self.pieces.cx, self.pieces.cy, self.step, np.ascontiguousarray(s), np.ascontiguousarray(d), *out)
             return tuple(out)
         if isinstance(s, (float, int)) and isinstance(d, (float, int)):
             out = [np.empty(1) for _ in range(4)]
-            frame_kernel(self._cx, self._cy, self.step, np.array([float(s)]), np.array([float(d)]), *out)
+            frame_kernel(self.pieces.cx, self.pieces.cy, self.step, np.array([float(s)]), np.array([float(d)]), *out)
             return tuple(float(o[0]) for o in out)
         s_arr, d_arr = np.broadcast_arrays(np.asarray(s, dtype=np.float64),
                                            np.asarray(d, dtype=np.float64))
@@ -217,7 +241,7 @@ class Road:
         s_flat = np.ascontiguousarray(s_arr.ravel())
         d_flat = np.ascontiguousarray(d_arr.ravel())
         out = [np.empty(s_flat.size) for _ in range(4)]
-        frame_kernel(self._cx, self._cy, self.step, s_flat, d_flat, *out)
+        frame_kernel(self.pieces.cx, self.pieces.cy, self.step, s_flat, d_flat, *out)
         return tuple(o.reshape(shape) for o in out)
 
     def to_xy(self, s, d) -> tuple[np.ndarray, np.ndarray]:
@@ -242,7 +266,7 @@ class Road:
         yf = np.ascontiguousarray(y_arr.ravel())
         _, nearest = self._tree.query(np.column_stack([xf, yf]))
         s_out, d_out = np.empty(xf.size), np.empty(xf.size)
-        project_kernel(self._cx, self._cy, self.step, xf, yf, self._tree_s[nearest], s_out, d_out)
+        project_kernel(self.pieces.cx, self.pieces.cy, self.step, xf, yf, self._tree_s[nearest], s_out, d_out)
         return s_out.reshape(shape), d_out.reshape(shape)
 
     def wrap(self, s):
@@ -415,9 +439,5 @@ def write_udacity_map(road: Road, path: str | Path, spacing: float = 38.4) -> No
     Path(path).write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
 
 
-def road_defaults() -> dict:
-    """The ``road`` block of configs/env.yaml."""
-    return load_yaml("env.yaml")["road"]
-
-
-__all__: Sequence[str] = ("Road", "default_waypoints", "read_udacity_map", "write_udacity_map", "DEFAULT_LENGTH")
+__all__: Sequence[str] = ("Road", "RoadPieces", "default_waypoints", "read_udacity_map", "write_udacity_map",
+                          "DEFAULT_LENGTH")

@@ -33,25 +33,89 @@ bit. Every number of the model lives in ``configs/traffic.yaml``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from envs.config import require
-from envs.sim.primitives import idm_accel
-from envs.sim.traffic_config import resolve_traffic_config  # noqa: F401  (re-exported)
+from envs.sim.primitives import Specialised, idm_accel
 from envs.units import MPH
 
 
-# Indices into the packed vector of model constants handed to the kernel.
-_P_DELTA = 0
-_P_MAX_DECEL = 1
-_P_THRESHOLD = 2
-_P_SAFE_DECEL = 3
-_P_EGO_SAFE_DECEL = 4
-_P_DECISION_INTERVAL = 5
-_P_COOLDOWN = 6
-_P_MIN_SPEED = 7
-_N_PARAMS = 8
+# --- the kernels' named state ---------------------------------------------------------------------
+#
+# The tick kernel reads five groups instead of a long positional list, each built in one place
+# (Traffic.__init__). Per-vehicle arrays that the kernel also reads for the ego have N+1 entries,
+# index N being the ego; the others have N.
+
+
+class LaneGeometry(NamedTuple):
+    """The road as the traffic sees it: lane offsets and the θ(s), κ(s) tables along the loop."""
+
+    loop_length: float        # m, length L of the reference line; s wraps there
+    lane_width: float         # m
+    centre: np.ndarray        # (lanes,) m, d of each lane's centre
+    total: np.ndarray         # (lanes,) m, length of each lane's centre line round the loop
+    grid_step: float          # m, spacing of the node tables (the loop holds M of them exactly)
+    kappa_nodes: np.ndarray   # (M+1,) 1/m, reference-line curvature at s = i·grid_step (node M = node 0)
+    theta_nodes: np.ndarray   # (M+1,) rad, heading change θ(s) = ∫κ ds from s = 0 at the nodes
+
+
+class CarState(NamedTuple):
+    """What changes as the cars drive, plus their bodies (length, width)."""
+
+    s: np.ndarray                 # (N+1,) m, station in [0, L); [N] is the ego's, set each tick
+    v: np.ndarray                 # (N+1,) m/s, true speed along the lane; [N] the ego's
+    length: np.ndarray            # (N+1,) m; [N] the ego's
+    d: np.ndarray                 # (N,) m, lateral offset
+    a: np.ndarray                 # (N,) m/s², acceleration of the last tick
+    lane: np.ndarray              # (N,) int64, the lane the car is in or heading to
+    lane_from: np.ndarray         # (N,) int64, the lane it is leaving (= lane unless changing)
+    changing: np.ndarray          # (N,) bool, in a lane change
+    began_change: np.ndarray      # (N,) bool, began a change in the last tick
+    lane_change_time: np.ndarray  # (N,) s, elapsed in the current change
+    cooldown_left: np.ndarray     # (N,) s, until the car may change again
+    next_decision: np.ndarray     # (N,) s, until the car next considers a change
+    width: np.ndarray             # (N,) m
+    lane_changes: np.ndarray      # (1,) int64, lane changes begun since reset
+
+
+class DriverParams(NamedTuple):
+    """Each driver's IDM / MOBIL parameters, fixed at reset; [N] is the model of the ego."""
+
+    desired_speed: np.ndarray         # (N+1,) m/s, IDM v0
+    time_headway: np.ndarray          # (N+1,) s, IDM T
+    min_gap: np.ndarray               # (N+1,) m, IDM s0
+    max_accel: np.ndarray             # (N+1,) m/s², IDM a
+    comfort_decel: np.ndarray         # (N+1,) m/s², IDM b
+    politeness: np.ndarray            # (N,) MOBIL p
+    lane_change_duration: np.ndarray  # (N,) s, lateral motion of a change
+
+
+class ModelConstants(NamedTuple):
+    """The constants of the traffic model shared by every car (configs/traffic.yaml idm, mobil)."""
+
+    delta: float              # IDM acceleration exponent
+    max_decel: float          # m/s², physical braking cap
+    threshold: float          # m/s², MOBIL incentive threshold
+    safe_decel: float         # m/s², the most a new follower may be made to brake
+    ego_safe_decel: float     # m/s², the same when the new follower is the ego
+    decision_interval: float  # s between a car's lane-change considerations
+    cooldown: float           # s after a change before the next
+    min_speed: float          # m/s, slower cars start no change
+
+
+class Scratch(NamedTuple):
+    """Work space of the kernel. ``order`` is kept sorted by s between ticks (a warm start for the
+    insertion sort); the rest is rewritten every tick."""
+
+    order: np.ndarray   # (N,) int64, car indices by increasing s
+    lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
+    counts: np.ndarray  # (lanes,) int64, occupants of each lane
+    theta: np.ndarray   # (N+1,) rad, θ(s) of every vehicle this tick
+    kappa: np.ndarray   # (N,) 1/m, κ(s) of every car this tick
+    d_dot: np.ndarray   # (N,) m/s, lateral rates (see lateral_rates)
 
 
 # --- numba helpers: geometry along a lane ---------------------------------------------------------
@@ -68,31 +132,31 @@ def _segment(s: float, grid_step: float, n: int) -> tuple[int, float]:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gap(f: int, ld: int, lane_d: float, lane_total: float, s: np.ndarray, theta: np.ndarray,
-         length: np.ndarray) -> float:
+def _gap(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, theta: np.ndarray) -> float:
     """Bumper-to-bumper metres along a lane from vehicle f forward to vehicle ld.
 
     ``theta`` holds θ(s) of every vehicle this tick, so the lane distance
     Δs + lane_d·Δθ needs no table look-up.
     """
+    s = cars.s
     dist = s[ld] - s[f] + lane_d * (theta[ld] - theta[f])
     if s[ld] < s[f]:
         dist += lane_total
-    return dist - 0.5 * (length[f] + length[ld])
+    return dist - 0.5 * (cars.length[f] + cars.length[ld])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_accel(f: int, ld: int, lane_d: float, lane_total: float, s: np.ndarray, theta: np.ndarray,
-                v: np.ndarray, length: np.ndarray, v0: np.ndarray, headway: np.ndarray, s0: np.ndarray,
-                a_max: np.ndarray, b_comf: np.ndarray, delta: float, max_decel: float) -> float:
+def _pair_accel(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
+                model: ModelConstants, theta: np.ndarray) -> float:
     """IDM acceleration of vehicle f behind vehicle ld in one lane (ld < 0 or ld == f: free road)."""
     if ld < 0 or ld == f:
         gap = np.inf
         dv = 0.0
     else:
-        gap = _gap(f, ld, lane_d, lane_total, s, theta, length)
-        dv = v[f] - v[ld]
-    return idm_accel(v[f], v0[f], headway[f], s0[f], a_max[f], b_comf[f], gap, dv, delta, max_decel)
+        gap = _gap(f, ld, lane_d, lane_total, cars, theta)
+        dv = cars.v[f] - cars.v[ld]
+    return idm_accel(cars.v[f], drivers.desired_speed[f], drivers.time_headway[f], drivers.min_gap[f],
+                     drivers.max_accel[f], drivers.comfort_decel[f], gap, dv, model.delta, model.max_decel)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -135,33 +199,12 @@ def _quintic_rate(tau: float) -> float:
     return 30.0 * u * u
 
 
-# --- the tick kernel ------------------------------------------------------------------------------
+# --- the phases of one tick -----------------------------------------------------------------------
 
-@njit(cache=True, error_model="numpy")
-def _tick(dt: float, loop_length: float, lane_width: float, lane_d: np.ndarray, lane_total: np.ndarray,
-          kappa_nodes: np.ndarray, theta_nodes: np.ndarray, grid_step: float, params: np.ndarray,
-          s: np.ndarray, v: np.ndarray, length: np.ndarray, v0: np.ndarray, headway: np.ndarray,
-          s0: np.ndarray, a_max: np.ndarray, b_comf: np.ndarray,
-          d: np.ndarray, accel: np.ndarray, lane: np.ndarray, lane_from: np.ndarray,
-          changing: np.ndarray, lc_time: np.ndarray, lc_duration: np.ndarray,
-          cooldown_left: np.ndarray, next_decision: np.ndarray, politeness: np.ndarray,
-          began: np.ndarray, ego_d: float, ego_width: float,
-          order: np.ndarray, lists: np.ndarray, counts: np.ndarray) -> int:
-    """Advance every traffic car by dt; return the number of lane changes begun.
-
-    Vehicle arrays ``s, v, length, v0, headway, s0, a_max, b_comf`` have N+1 entries: index N is
-    the ego (its s, v, length are set by the caller; its model is ``ego_model``). The others have
-    N. ``order`` (N,) is kept sorted by s between ticks; ``lists`` (lanes, N+1) and ``counts``
-    (lanes,) are scratch space for the s-sorted occupants of each lane.
-    """
-    n_cars = d.shape[0]
-    ego = n_cars
-    lanes = lists.shape[0]
-    delta = params[_P_DELTA]
-    max_decel = params[_P_MAX_DECEL]
-
-    # 1. keep `order` sorted by s; it barely changes between ticks, so insertion sort is ~O(N)
-    for j in range(1, n_cars):
+@njit(cache=True, error_model="numpy", inline="always")
+def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> None:
+    """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N)."""
+    for j in range(1, order.shape[0]):
         key = order[j]
         sk = s[key]
         m = j - 1
@@ -170,57 +213,125 @@ def _tick(dt: float, loop_length: float, lane_width: float, lane_d: np.ndarray, 
             m -= 1
         order[m + 1] = key
 
-    # θ(s) and κ(s) of every vehicle, looked up once per tick
-    theta = np.empty(n_cars + 1)
-    kappa = np.empty(n_cars)
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _look_up_curvature(cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
+    """θ(s) of every vehicle and κ(s) of every car, interpolated once per tick."""
+    n_cars = cars.d.shape[0]
+    theta_nodes, kappa_nodes = geometry.theta_nodes, geometry.kappa_nodes
     n_nodes = theta_nodes.shape[0] - 1
     for c in range(n_cars + 1):
-        i, f = _segment(s[c], grid_step, n_nodes)
-        theta[c] = theta_nodes[i] + f * (theta_nodes[i + 1] - theta_nodes[i])
+        i, f = _segment(cars.s[c], geometry.grid_step, n_nodes)
+        scratch.theta[c] = theta_nodes[i] + f * (theta_nodes[i + 1] - theta_nodes[i])
         if c < n_cars:
-            kappa[c] = kappa_nodes[i] + f * (kappa_nodes[i + 1] - kappa_nodes[i])
+            scratch.kappa[c] = kappa_nodes[i] + f * (kappa_nodes[i + 1] - kappa_nodes[i])
 
-    # 2. per-lane occupant lists in s order: a changing car is in both lanes, the ego in every
-    #    lane its footprint overlaps
-    for k in range(lanes):
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
+                     ego_width: float) -> None:
+    """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
+    every lane its footprint overlaps."""
+    n_cars = cars.d.shape[0]
+    ego = n_cars
+    s, order, lists, counts = cars.s, scratch.order, scratch.lists, scratch.counts
+    for k in range(lists.shape[0]):
         counts[k] = 0
     ego_s = s[ego]
-    half_reach = 0.5 * (lane_width + ego_width)
+    half_reach = 0.5 * (geometry.lane_width + ego_width)
     ego_placed = False
     for j in range(n_cars + 1):
         c = order[j] if j < n_cars else ego
         if not ego_placed and (c == ego or s[c] >= ego_s):
             ego_placed = True
-            for k in range(lanes):
-                if abs(ego_d - lane_d[k]) < half_reach:
+            for k in range(lists.shape[0]):
+                if abs(ego_d - geometry.centre[k]) < half_reach:
                     lists[k, counts[k]] = ego
                     counts[k] += 1
         if c == ego:
             break
-        k = lane[c]
+        k = cars.lane[c]
         lists[k, counts[k]] = c
         counts[k] += 1
-        if changing[c] and lane_from[c] != k:
-            k = lane_from[c]
+        if cars.changing[c] and cars.lane_from[c] != k:
+            k = cars.lane_from[c]
             lists[k, counts[k]] = c
             counts[k] += 1
 
-    # 3. MOBIL for the cars due this tick, one after another
-    threshold = params[_P_THRESHOLD]
-    safe_decel = params[_P_SAFE_DECEL]
-    ego_safe_decel = params[_P_EGO_SAFE_DECEL]
-    interval = params[_P_DECISION_INTERVAL]
-    min_speed = params[_P_MIN_SPEED]
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, cars: CarState,
+                drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
+                scratch: Scratch) -> tuple[float, int]:
+    """MOBIL's incentive for car i to move into lane k, and where it would go in k's list.
+
+    The gain is −inf when the move is unsafe: a gap to the new leader or follower that is not
+    positive, or car i or its new follower braking harder than allowed.
+    """
+    ego = cars.d.shape[0]
+    s, theta, lists = cars.s, scratch.theta, scratch.lists
+    dk, tk = geometry.centre[k], geometry.total[k]
+    cntk = scratch.counts[k]
+    m = _bisect(lists[k], cntk, s, s[i])
+    new_leader = -1
+    new_follower = -1
+    if cntk > 0:
+        new_leader = lists[k, m % cntk]
+        new_follower = lists[k, (m - 1 + cntk) % cntk]
+    # safety: positive gaps, and nobody brakes harder than allowed
+    if new_leader >= 0:
+        if _gap(i, new_leader, dk, tk, cars, theta) <= 0.0:
+            return -np.inf, m
+    a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, theta)
+    if a_self_new < -model.safe_decel:
+        return -np.inf, m
+    gain_new_follower = 0.0
+    if new_follower >= 0:
+        if _gap(new_follower, i, dk, tk, cars, theta) <= 0.0:
+            return -np.inf, m
+        after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, theta)
+        limit = model.ego_safe_decel if new_follower == ego else model.safe_decel
+        if after < -limit:
+            return -np.inf, m
+        before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, theta)
+        gain_new_follower = after - before
+    # incentive
+    return a_self_new - a_self_old + drivers.politeness[i] * (gain_new_follower + gain_old_follower), m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: Scratch) -> None:
+    """Car i starts a change from lane ``cur`` to lane k; from now on it occupies both lanes
+    (also for the decisions of the cars after it this tick)."""
+    lists = scratch.lists
+    for q in range(scratch.counts[k], pos, -1):
+        lists[k, q] = lists[k, q - 1]
+    lists[k, pos] = i
+    scratch.counts[k] += 1
+    cars.lane_from[i] = cur
+    cars.lane[i] = k
+    cars.changing[i] = True
+    cars.lane_change_time[i] = 0.0
+    cars.began_change[i] = True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                     model: ModelConstants, scratch: Scratch) -> int:
+    """MOBIL for the cars due this tick, one after another; the number of changes begun."""
+    n_cars = cars.d.shape[0]
+    s, theta, lists, counts = cars.s, scratch.theta, scratch.lists, scratch.counts
+    lanes = lists.shape[0]
     began_count = 0
     for i in range(n_cars):
-        began[i] = False
-        next_decision[i] -= dt
-        if next_decision[i] > 0.0:
+        cars.began_change[i] = False
+        cars.next_decision[i] -= dt
+        if cars.next_decision[i] > 0.0:
             continue
-        next_decision[i] += interval
-        if changing[i] or cooldown_left[i] > 0.0 or v[i] < min_speed:
+        cars.next_decision[i] += model.decision_interval
+        if cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed:
             continue
-        cur = lane[i]
+        cur = cars.lane[i]
         cnt = counts[cur]
         p = _find(lists[cur], cnt, s, i)
         old_leader = -1
@@ -228,94 +339,63 @@ def _tick(dt: float, loop_length: float, lane_width: float, lane_d: np.ndarray, 
         if cnt > 1:
             old_leader = lists[cur, (p + 1) % cnt]
             old_follower = lists[cur, (p - 1 + cnt) % cnt]
-        dc, tc = lane_d[cur], lane_total[cur]
-        a_self_old = _pair_accel(i, old_leader, dc, tc, s, theta, v, length, v0, headway, s0, a_max,
-                                 b_comf, delta, max_decel)
+        dc, tc = geometry.centre[cur], geometry.total[cur]
+        a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, theta)
         # what the old follower gains when i leaves (the same for both target lanes)
         gain_old_follower = 0.0
         if old_follower >= 0:
-            before = _pair_accel(old_follower, i, dc, tc, s, theta, v, length, v0, headway, s0,
-                                 a_max, b_comf, delta, max_decel)
-            after = _pair_accel(old_follower, old_leader, dc, tc, s, theta, v, length, v0, headway,
-                                s0, a_max, b_comf, delta, max_decel)
+            before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, theta)
+            after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, theta)
             gain_old_follower = after - before
 
-        best_gain = threshold
+        best_gain = model.threshold
         best_lane = -1
         best_pos = -1
         for side in range(2):
             k = cur - 1 if side == 0 else cur + 1
             if k < 0 or k >= lanes:
                 continue
-            dk, tk = lane_d[k], lane_total[k]
-            cntk = counts[k]
-            m = _bisect(lists[k], cntk, s, s[i])
-            new_leader = -1
-            new_follower = -1
-            if cntk > 0:
-                new_leader = lists[k, m % cntk]
-                new_follower = lists[k, (m - 1 + cntk) % cntk]
-            # safety: positive gaps, and nobody brakes harder than allowed
-            if new_leader >= 0:
-                if _gap(i, new_leader, dk, tk, s, theta, length) <= 0.0:
-                    continue
-            a_self_new = _pair_accel(i, new_leader, dk, tk, s, theta, v, length, v0, headway, s0, a_max,
-                                     b_comf, delta, max_decel)
-            if a_self_new < -safe_decel:
-                continue
-            gain_new_follower = 0.0
-            if new_follower >= 0:
-                if _gap(new_follower, i, dk, tk, s, theta, length) <= 0.0:
-                    continue
-                after = _pair_accel(new_follower, i, dk, tk, s, theta, v, length, v0, headway, s0,
-                                    a_max, b_comf, delta, max_decel)
-                limit = ego_safe_decel if new_follower == ego else safe_decel
-                if after < -limit:
-                    continue
-                before = _pair_accel(new_follower, new_leader, dk, tk, s, theta, v, length, v0, headway,
-                                     s0, a_max, b_comf, delta, max_decel)
-                gain_new_follower = after - before
-            # incentive
-            gain = a_self_new - a_self_old + politeness[i] * (gain_new_follower + gain_old_follower)
+            gain, m = _mobil_gain(i, k, a_self_old, gain_old_follower, cars, drivers, geometry, model, scratch)
             if gain > best_gain:
                 best_gain = gain
                 best_lane = k
                 best_pos = m
-
         if best_lane >= 0:
-            # begin the change; from now on i occupies both lanes (also for later decisions)
-            k = best_lane
-            for q in range(counts[k], best_pos, -1):
-                lists[k, q] = lists[k, q - 1]
-            lists[k, best_pos] = i
-            counts[k] += 1
-            lane_from[i] = cur
-            lane[i] = k
-            changing[i] = True
-            lc_time[i] = 0.0
-            began[i] = True
+            _begin_change(i, cur, best_lane, best_pos, cars, scratch)
             began_count += 1
+    return began_count
 
-    # 4. IDM for every car: the smallest acceleration over the leaders of the lanes it occupies
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                       model: ModelConstants, scratch: Scratch) -> None:
+    """IDM for every car: the smallest acceleration over the leaders of the lanes it occupies."""
+    n_cars = cars.d.shape[0]
+    ego = n_cars
+    accel, lists, counts = cars.a, scratch.lists, scratch.counts
     for i in range(n_cars):
         accel[i] = np.inf
-    for k in range(lanes):
+    for k in range(lists.shape[0]):
         cnt = counts[k]
-        dk, tk = lane_d[k], lane_total[k]
+        dk, tk = geometry.centre[k], geometry.total[k]
         for p in range(cnt):
             c = lists[k, p]
             if c == ego:
                 continue
             leader = lists[k, (p + 1) % cnt] if cnt > 1 else -1
-            acc = _pair_accel(c, leader, dk, tk, s, theta, v, length, v0, headway, s0, a_max,
-                              b_comf, delta, max_decel)
+            acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch.theta)
             if acc < accel[c]:
                 accel[c] = acc
 
-    # 5. integrate: speed (never backwards), station along the car's offset, lateral quintic
-    cooldown = params[_P_COOLDOWN]
-    for c in range(n_cars):
-        a = accel[c]
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _integrate(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+               model: ModelConstants, scratch: Scratch) -> None:
+    """Speed (never backwards), station along the car's offset, lateral quintic of a change."""
+    s, v, d, lane, lane_from = cars.s, cars.v, cars.d, cars.lane, cars.lane_from
+    lane_d, loop_length = geometry.centre, geometry.loop_length
+    for c in range(d.shape[0]):
+        a = cars.a[c]
         vc = v[c]
         v_new = vc + a * dt
         if v_new < 0.0:
@@ -323,38 +403,74 @@ def _tick(dt: float, loop_length: float, lane_width: float, lane_d: np.ndarray, 
             v_new = 0.0
         else:
             dist = 0.5 * (vc + v_new) * dt
-        sc = s[c] + dist / (1.0 + kappa[c] * d[c])
+        sc = s[c] + dist / (1.0 + scratch.kappa[c] * d[c])
         if sc >= loop_length:
             sc -= loop_length
         s[c] = sc
         v[c] = v_new
-        if changing[c]:
-            lc_time[c] += dt
-            tau = lc_time[c] / lc_duration[c]
+        if cars.changing[c]:
+            cars.lane_change_time[c] += dt
+            tau = cars.lane_change_time[c] / drivers.lane_change_duration[c]
             if tau >= 1.0:
                 d[c] = lane_d[lane[c]]
-                changing[c] = False
+                cars.changing[c] = False
                 lane_from[c] = lane[c]
-                lc_time[c] = 0.0
-                cooldown_left[c] = cooldown
+                cars.lane_change_time[c] = 0.0
+                cars.cooldown_left[c] = model.cooldown
             else:
                 d0 = lane_d[lane_from[c]]
                 d[c] = d0 + (lane_d[lane[c]] - d0) * _quintic(tau)
-        elif cooldown_left[c] > 0.0:
-            cooldown_left[c] -= dt
-    return began_count
+        elif cars.cooldown_left[c] > 0.0:
+            cars.cooldown_left[c] -= dt
+
+
+# --- the tick kernel ------------------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
+         cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
+         scratch: Scratch) -> int:
+    """Advance every traffic car by dt around the ego; return the number of lane changes begun
+    (also added to ``cars.lane_changes``).
+
+    The ego, at station ``ego_s`` (wrapped here) and offset ``ego_d``, takes slot N of the
+    vehicle arrays and is a leader / follower in every lane its footprint overlaps; it is not
+    moved. Decisions within the tick are sequential, so a car that begins a change is in its
+    new lane for the next car's decision.
+    """
+    ego = cars.d.shape[0]
+    cars.s[ego] = ego_s % geometry.loop_length
+    cars.v[ego] = ego_v
+    cars.length[ego] = ego_length
+    _keep_order_sorted(scratch.order, cars.s)
+    _look_up_curvature(cars, geometry, scratch)
+    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width)
+    began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
+    _idm_accelerations(cars, drivers, geometry, model, scratch)
+    _integrate(dt, cars, drivers, geometry, model, scratch)
+    cars.lane_changes[0] += began
+    return began
+
+
+tick_specialised = Specialised(tick)
+""":func:`tick` without numba's per-call type resolution of the groups (see ``Specialised``)."""
 
 
 @njit(cache=True, error_model="numpy")
-def _lateral_rate(d_dot: np.ndarray, changing: np.ndarray, lane: np.ndarray, lane_from: np.ndarray,
-                  lc_time: np.ndarray, lc_duration: np.ndarray, lane_d: np.ndarray) -> None:
-    """dd/dt of every car (zero unless it is changing lanes)."""
-    for c in range(d_dot.shape[0]):
-        if changing[c]:
-            tau = lc_time[c] / lc_duration[c]
-            d_dot[c] = (lane_d[lane[c]] - lane_d[lane_from[c]]) * _quintic_rate(tau) / lc_duration[c]
+def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, out: np.ndarray) -> None:
+    """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes."""
+    lane_d = geometry.centre
+    for c in range(out.shape[0]):
+        if cars.changing[c]:
+            duration = drivers.lane_change_duration[c]
+            tau = cars.lane_change_time[c] / duration
+            out[c] = (lane_d[cars.lane[c]] - lane_d[cars.lane_from[c]]) * _quintic_rate(tau) / duration
         else:
-            d_dot[c] = 0.0
+            out[c] = 0.0
+
+
+lateral_rates_specialised = Specialised(lateral_rates)
+""":func:`lateral_rates` without numba's per-call type resolution of the groups."""
 
 
 # --- the traffic ----------------------------------------------------------------------------------
@@ -423,19 +539,79 @@ def _start_speeds(gap: np.ndarray, leader: np.ndarray, ego_speed: float, v0: np.
     return v
 
 
+def _lane_geometry(road, lanes: int, lane_width: float) -> LaneGeometry:
+    """Curvature and heading change θ = ∫κ ds at the grid nodes, node M closing the loop."""
+    loop_length = float(road.length)
+    kappa = np.asarray(road.kappa_grid, dtype=np.float64)
+    m = kappa.shape[0]
+    grid_step = loop_length / m  # the grid covers the loop exactly
+    require(abs(grid_step - float(road.grid_step)) <= 1e-6 * grid_step, "road.grid_step",
+            f"kappa_grid of {m} samples at {road.grid_step} m does not cover {loop_length} m")
+    kappa_nodes = np.append(kappa, kappa[0])
+    theta_nodes = np.concatenate([[0.0], np.cumsum(0.5 * (kappa_nodes[1:] + kappa_nodes[:-1]) * grid_step)])
+    centres = (np.arange(lanes) + 0.5) * lane_width
+    require(bool(np.all(1.0 + np.outer(centres, kappa) > 0.0)), "road",
+            "a lane centre lies beyond a centre of curvature (1 + kappa*d <= 0)")
+    return LaneGeometry(loop_length=loop_length, lane_width=lane_width, centre=centres,
+                        total=loop_length + centres * theta_nodes[-1], grid_step=grid_step,
+                        kappa_nodes=kappa_nodes, theta_nodes=theta_nodes)
+
+
+def _state_view(group: str, field: str, doc: str, ego_slot: bool = False) -> property:
+    """A read-only attribute for one array of a kernel group: the array itself, or for arrays with
+    the ego's slot the view of the first N entries. Built on every read, so a copy (deepcopy,
+    pickle) of the traffic reads the copy's own group."""
+    if ego_slot:
+        def get(self) -> np.ndarray:
+            return getattr(getattr(self, group), field)[:-1]
+    else:
+        def get(self) -> np.ndarray:
+            return getattr(getattr(self, group), field)
+    return property(get, doc=doc)
+
+
 class Traffic:
     """The other cars: arrays of shape (N,) moved one tick at a time by :meth:`step`.
 
-    Public arrays (float64 unless noted; views, do not rebind them):
-    ``s`` station [m, in [0, L)], ``d`` lateral offset [m], ``v`` true speed along the lane [m/s],
-    ``a`` last acceleration [m/s²], ``lane`` (int64: the lane it is in or heading to),
-    ``lane_from`` (int64: the lane it is leaving; equals ``lane`` unless changing), ``changing``
-    (bool), ``began_change`` (bool: began a change during the last step), ``length``, ``width``
-    [m], the driver ``desired_speed`` [m/s], ``time_headway`` [s], ``min_gap`` [m], ``max_accel``,
-    ``comfort_decel`` [m/s²], ``politeness``, ``assertive`` (bool), and the lane-change state
-    ``lane_change_time`` (elapsed) / ``lane_change_duration`` [s], ``cooldown_left`` [s] and
-    ``next_decision`` [s until the car next considers a change].
+    The state lives in the kernel's named groups, built here once and public for callers that
+    run :func:`tick` inside their own compiled loop (the world): ``cars`` (:class:`CarState`),
+    ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry`), ``model``
+    (:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). Every array is stored once, so
+    ``copy.deepcopy`` and pickle give a traffic that drives on exactly like the original.
+
+    Read-only attributes, each an array of a group (write into them, do not rebind them; float64
+    unless noted): ``s`` station [m, in [0, L)], ``d`` lateral offset [m], ``v`` true speed along
+    the lane [m/s], ``a`` last acceleration [m/s²], ``lane`` (int64: the lane it is in or heading
+    to), ``lane_from`` (int64: the lane it is leaving; equals ``lane`` unless changing),
+    ``changing`` (bool), ``began_change`` (bool: began a change during the last step),
+    ``length``, ``width`` [m], the driver ``desired_speed`` [m/s], ``time_headway`` [s],
+    ``min_gap`` [m], ``max_accel``, ``comfort_decel`` [m/s²], ``politeness``, ``assertive``
+    (bool), and the lane-change state ``lane_change_time`` (elapsed) / ``lane_change_duration``
+    [s], ``cooldown_left`` [s] and ``next_decision`` [s until the car next considers a change];
+    ``lane_centres`` [m] of the lanes.
     """
+
+    s = _state_view("cars", "s", "m, station of each car in [0, L)", ego_slot=True)
+    v = _state_view("cars", "v", "m/s, true speed along the lane", ego_slot=True)
+    length = _state_view("cars", "length", "m", ego_slot=True)
+    d = _state_view("cars", "d", "m, lateral offset")
+    a = _state_view("cars", "a", "m/s², acceleration of the last tick")
+    lane = _state_view("cars", "lane", "int64, the lane each car is in or heading to")
+    lane_from = _state_view("cars", "lane_from", "int64, the lane it is leaving (= lane unless changing)")
+    changing = _state_view("cars", "changing", "bool, in a lane change")
+    began_change = _state_view("cars", "began_change", "bool, began a change during the last step")
+    lane_change_time = _state_view("cars", "lane_change_time", "s, elapsed in the current change")
+    cooldown_left = _state_view("cars", "cooldown_left", "s until the car may change again")
+    next_decision = _state_view("cars", "next_decision", "s until the car next considers a change")
+    width = _state_view("cars", "width", "m")
+    desired_speed = _state_view("drivers", "desired_speed", "m/s, IDM v0", ego_slot=True)
+    time_headway = _state_view("drivers", "time_headway", "s, IDM T", ego_slot=True)
+    min_gap = _state_view("drivers", "min_gap", "m, IDM s0", ego_slot=True)
+    max_accel = _state_view("drivers", "max_accel", "m/s², IDM a", ego_slot=True)
+    comfort_decel = _state_view("drivers", "comfort_decel", "m/s², IDM b", ego_slot=True)
+    politeness = _state_view("drivers", "politeness", "MOBIL p")
+    lane_change_duration = _state_view("drivers", "lane_change_duration", "s, lateral motion of a change")
+    lane_centres = _state_view("geometry", "centre", "m, d of each lane's centre")
 
     def __init__(self, road, config: dict, rng: np.random.Generator, ego_s: float, ego_lane: int,
                  clear_behind: float = 120.0, clear_ahead: float = 30.0, ego_speed: float = 0.0):
@@ -445,7 +621,7 @@ class Traffic:
         self.lanes = int(road.lanes)
         self.lane_width = float(road.lane_width)
         n = int(config["vehicles_count"])
-        drv, mob, idm, ego_model = config["drivers"], config["mobil"], config["idm"], config["ego_model"]
+        drv, mob, idm = config["drivers"], config["mobil"], config["idm"]
         require(0 <= ego_lane < self.lanes, "ego_lane", f"must be in [0, {self.lanes}), got {ego_lane!r}")
         require(clear_behind >= 0 and clear_ahead >= 0, "clear_zone",
                 f"must be >= 0, got behind={clear_behind!r}, ahead={clear_ahead!r}")
@@ -456,84 +632,28 @@ class Traffic:
                 f"a {mob['duration'][1]} s change keeps a {drv['width'][1]} m car across the line "
                 f"{straddle:.2f} s, above mobil.max_straddle_time")
 
-        self._build_tables()
-        self.lane_centres = (np.arange(self.lanes) + 0.5) * self.lane_width
-        self._params = np.zeros(_N_PARAMS)
-        self._params[_P_DELTA] = idm["delta"]
-        self._params[_P_MAX_DECEL] = idm["max_decel"]
-        self._params[_P_THRESHOLD] = mob["threshold"]
-        self._params[_P_SAFE_DECEL] = mob["safe_decel"]
-        self._params[_P_EGO_SAFE_DECEL] = mob["ego_safe_decel"]
-        self._params[_P_DECISION_INTERVAL] = mob["decision_interval"]
-        self._params[_P_COOLDOWN] = mob["cooldown"]
-        self._params[_P_MIN_SPEED] = mob["min_speed"]
-
-        # Arrays the kernel reads for the ego too get one extra slot (index n = the ego); the
-        # public names are views of the first n.
-        def ext(value: float) -> np.ndarray:
-            out = np.empty(n + 1)
-            out[n] = value
-            return out
-        self._s, self._v, self._length = ext(0.0), ext(0.0), ext(0.0)
-        self._v0 = ext(ego_model["desired_speed_mph"] * MPH)
-        self._headway = ext(ego_model["time_headway"])
-        self._s0 = ext(ego_model["min_gap"])
-        self._a_max = ext(ego_model["max_accel"])
-        self._b_comf = ext(ego_model["comfort_decel"])
-        self.s, self.v, self.length = self._s[:n], self._v[:n], self._length[:n]
-        self.desired_speed, self.time_headway, self.min_gap = self._v0[:n], self._headway[:n], self._s0[:n]
-        self.max_accel, self.comfort_decel = self._a_max[:n], self._b_comf[:n]
-
-        # Drivers (a fixed sequence of draws, so a seed gives the same cars bit for bit).
-        def draw(pair) -> np.ndarray:
-            return rng.uniform(pair[0], pair[1], n)
-        self.assertive = rng.random(n) < drv["assertive_share"]
-        self.desired_speed[:] = draw(drv["desired_speed_mph"]) * MPH
-        self.time_headway[:] = np.where(self.assertive, draw(drv["assertive"]["time_headway"]),
-                                        draw(drv["time_headway"]))
-        self.politeness = np.where(self.assertive, draw(drv["assertive"]["politeness"]),
-                                   draw(drv["politeness"]))
-        self.min_gap[:] = draw(drv["min_gap"])
-        self.max_accel[:] = draw(drv["max_accel"])
-        self.comfort_decel[:] = draw(drv["comfort_decel"])
-        self.length[:] = draw(drv["length"])
-        self.width = draw(drv["width"])
-        self.lane_change_duration = draw(mob["duration"])
-        self.next_decision = rng.uniform(0.0, mob["decision_interval"], n)  # staggered decisions
-
-        self.d = np.empty(n)
-        self.a = np.zeros(n)
-        self.lane = np.empty(n, dtype=np.int64)
-        self.lane_from = np.empty(n, dtype=np.int64)
-        self.changing = np.zeros(n, dtype=bool)
-        self.began_change = np.zeros(n, dtype=bool)
-        self.lane_change_time = np.zeros(n)
-        self.cooldown_left = np.zeros(n)
-        self._lane_changes = 0
+        self.geometry = _lane_geometry(road, self.lanes, self.lane_width)
+        self.model = ModelConstants(
+            delta=float(idm["delta"]), max_decel=float(idm["max_decel"]), threshold=float(mob["threshold"]),
+            safe_decel=float(mob["safe_decel"]), ego_safe_decel=float(mob["ego_safe_decel"]),
+            decision_interval=float(mob["decision_interval"]), cooldown=float(mob["cooldown"]),
+            min_speed=float(mob["min_speed"]))
+        self.assertive, self.drivers, length, width = _draw_drivers(config, rng, n)
+        self.cars = CarState(
+            s=np.zeros(n + 1), v=np.zeros(n + 1), length=length, d=np.empty(n), a=np.zeros(n),
+            lane=np.empty(n, dtype=np.int64), lane_from=np.empty(n, dtype=np.int64),
+            changing=np.zeros(n, dtype=bool), began_change=np.zeros(n, dtype=bool),
+            lane_change_time=np.zeros(n), cooldown_left=np.zeros(n),
+            next_decision=rng.uniform(0.0, mob["decision_interval"], n),  # staggered decisions
+            width=width, lane_changes=np.zeros(1, dtype=np.int64))
         self._place(rng, float(ego_s) % self.loop_length, int(ego_lane), float(clear_behind),
                     float(clear_ahead), float(ego_speed))
-
-        self._order = np.argsort(self.s, kind="stable").astype(np.int64)
-        self._lists = np.empty((self.lanes, n + 1), dtype=np.int64)
-        self._counts = np.zeros(self.lanes, dtype=np.int64)
-        self._d_dot = np.zeros(n)
+        self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
+                               lists=np.empty((self.lanes, n + 1), dtype=np.int64),
+                               counts=np.zeros(self.lanes, dtype=np.int64),
+                               theta=np.empty(n + 1), kappa=np.empty(n), d_dot=np.zeros(n))
 
     # -- set-up ------------------------------------------------------------------------------------
-
-    def _build_tables(self) -> None:
-        """Curvature and heading-change θ = ∫κ ds at the grid nodes, node n closing the loop."""
-        kappa = np.asarray(self.road.kappa_grid, dtype=np.float64)
-        m = kappa.shape[0]
-        self._grid_step = self.loop_length / m  # the grid covers the loop exactly
-        require(abs(self._grid_step - float(self.road.grid_step)) <= 1e-6 * self._grid_step, "road.grid_step",
-                f"kappa_grid of {m} samples at {self.road.grid_step} m does not cover {self.loop_length} m")
-        self._kappa_nodes = np.append(kappa, kappa[0])
-        self._theta_nodes = np.concatenate(
-            [[0.0], np.cumsum(0.5 * (self._kappa_nodes[1:] + self._kappa_nodes[:-1]) * self._grid_step)])
-        centres = (np.arange(self.lanes) + 0.5) * self.lane_width
-        require(bool(np.all(1.0 + np.outer(centres, kappa) > 0.0)), "road",
-                "a lane centre lies beyond a centre of curvature (1 + kappa*d <= 0)")
-        self._lane_total = self.loop_length + centres * self._theta_nodes[-1]
 
     def _place(self, rng: np.random.Generator, ego_s: float, ego_lane: int, clear_behind: float,
                clear_ahead: float, ego_speed: float) -> None:
@@ -549,9 +669,10 @@ class Traffic:
         n = self.count
         place, idm = self.config["placement"], self.config["idm"]
         min_gap, jitter, adjacent = place["min_gap"], place["jitter"], place["adjacent_clear"]
+        lane_total, theta_nodes = self.geometry.total, self.geometry.theta_nodes
         zones = np.array([(clear_behind, clear_ahead) if k == ego_lane else (adjacent, adjacent)
                           for k in range(self.lanes)])
-        room = self._lane_total - zones.sum(axis=1)
+        room = lane_total - zones.sum(axis=1)
         require(bool(np.all(room > 0.0)), "clear_zone", "the ego's clear zone is longer than the loop")
 
         # cars per lane in proportion to room (largest remainder; no randomness needed)
@@ -562,40 +683,40 @@ class Traffic:
 
         first = 0
         for k in range(self.lanes):
-            cars = np.arange(first, first + per_lane[k])
+            members = np.arange(first, first + per_lane[k])
             first += per_lane[k]
-            self.lane[cars] = k
-            if cars.size == 0:
+            self.lane[members] = k
+            if members.size == 0:
                 continue
-            lengths = self.length[cars]
-            spare = room[k] - lengths.sum() - (cars.size - 1) * min_gap
+            lengths = self.length[members]
+            spare = room[k] - lengths.sum() - (members.size - 1) * min_gap
             require(spare >= 0.0, "vehicles_count",
                     f"{n} cars do not fit round the loop outside the ego's clear zone")
-            weights = rng.uniform(1.0 - jitter, 1.0 + jitter, cars.size + 1)
+            weights = rng.uniform(1.0 - jitter, 1.0 + jitter, members.size + 1)
             shares = spare * weights / weights.sum()
             gaps_between = min_gap + shares[1:-1]
             rear = shares[0] + np.concatenate([[0.0], np.cumsum(lengths[:-1] + gaps_between)])
             centre = rear + 0.5 * lengths
             # from metres past the zone's front edge to stations on the reference line
             lane_d = self.lane_centres[k]
-            nodes_s = np.arange(self._theta_nodes.size) * self._grid_step
-            nodes_pos = nodes_s + lane_d * self._theta_nodes
+            nodes_s = np.arange(theta_nodes.size) * self.geometry.grid_step
+            nodes_pos = nodes_s + lane_d * theta_nodes
             ego_pos = float(np.interp(ego_s, nodes_s, nodes_pos))
-            pos = np.mod(ego_pos + zones[k, 1] + centre, self._lane_total[k])
-            self.s[cars] = np.mod(np.interp(pos, nodes_pos, nodes_s), self.loop_length)
+            pos = np.mod(ego_pos + zones[k, 1] + centre, lane_total[k])
+            self.s[members] = np.mod(np.interp(pos, nodes_pos, nodes_s), self.loop_length)
             # gap to the next car; the last one's leader is the ego (its lane) or the first car
-            gap = np.empty(cars.size)
+            gap = np.empty(members.size)
             gap[:-1] = gaps_between
             if k == ego_lane:
                 gap[-1] = shares[-1] + zones[k, 0]
             else:
                 gap[-1] = shares[-1] + zones[k].sum() + shares[0]
-            leader = np.arange(1, cars.size + 1)
+            leader = np.arange(1, members.size + 1)
             leader[-1] = -1 if k == ego_lane else 0
-            self.v[cars] = _start_speeds(gap, leader, ego_speed, self.desired_speed[cars],
-                                         self.time_headway[cars], self.min_gap[cars], self.max_accel[cars],
-                                         self.comfort_decel[cars], idm["delta"], idm["max_decel"],
-                                         place["start_decel"])
+            self.v[members] = _start_speeds(gap, leader, ego_speed, self.desired_speed[members],
+                                            self.time_headway[members], self.min_gap[members],
+                                            self.max_accel[members], self.comfort_decel[members],
+                                            idm["delta"], idm["max_decel"], place["start_decel"])
         self.lane_from[:] = self.lane
         self.d[:] = self.lane_centres[self.lane]
 
@@ -609,39 +730,26 @@ class Traffic:
         """
         if not dt > 0.0:
             raise ValueError(f"dt: must be > 0, got {dt!r}")
-        n = self.count
-        self._s[n] = float(ego_s) % self.loop_length
-        self._v[n] = float(ego_v)
-        self._length[n] = float(ego_length)
-        self._lane_changes += _tick(float(dt), self.loop_length, *self.kernel_arguments(), float(ego_d),
-                                    float(ego_width), self._order, self._lists, self._counts)
-
-    def kernel_arguments(self) -> tuple:
-        """The arrays of ``_tick`` from ``lane_width`` to ``began``, for callers that run the
-        tick kernel inside their own compiled loop (the world)."""
-        return (self.lane_width, self.lane_centres, self._lane_total, self._kappa_nodes, self._theta_nodes,
-                self._grid_step, self._params, self._s, self._v, self._length, self._v0, self._headway,
-                self._s0, self._a_max, self._b_comf, self.d, self.a, self.lane, self.lane_from,
-                self.changing, self.lane_change_time, self.lane_change_duration, self.cooldown_left,
-                self.next_decision, self.politeness, self.began_change)
+        tick_specialised(float(dt), float(ego_s), float(ego_d), float(ego_v), float(ego_length),
+                         float(ego_width), self.cars, self.drivers, self.geometry, self.model, self.scratch)
 
     # -- read-outs ---------------------------------------------------------------------------------
 
     @property
     def count(self) -> int:
         """Number of traffic cars N."""
-        return int(self.d.shape[0])
+        return int(self.cars.d.shape[0])
 
     @property
     def lane_change_count(self) -> int:
         """Lane changes begun since reset."""
-        return self._lane_changes
+        return int(self.cars.lane_changes[0])
 
     def d_dot(self) -> np.ndarray:
         """Lateral velocity dd/dt [m/s] of every car (positive towards larger d, i.e. rightwards)."""
-        _lateral_rate(self._d_dot, self.changing, self.lane, self.lane_from, self.lane_change_time,
-                      self.lane_change_duration, self.lane_centres)
-        return self._d_dot.copy()
+        out = np.empty(self.count)
+        lateral_rates_specialised(self.cars, self.drivers, self.geometry, out)
+        return out
 
     def heading_offset(self) -> np.ndarray:
         """Yaw of each car relative to the road tangent at its (s, d) [rad], counter-clockwise positive.
@@ -654,10 +762,43 @@ class Traffic:
 
     def lane_distance(self, lane, s_from, s_to) -> np.ndarray:
         """Metres along lane ``lane``'s centre from station ``s_from`` forward to ``s_to`` (wraps)."""
-        lane_d = self.lane_centres[np.asarray(lane)]
-        nodes_s = np.arange(self._theta_nodes.size) * self._grid_step
+        geometry = self.geometry
+        lane_d = geometry.centre[np.asarray(lane)]
+        nodes_s = np.arange(geometry.theta_nodes.size) * geometry.grid_step
         s_from = np.mod(np.asarray(s_from, dtype=np.float64), self.loop_length)
         s_to = np.mod(np.asarray(s_to, dtype=np.float64), self.loop_length)
-        pos_from = s_from + lane_d * np.interp(s_from, nodes_s, self._theta_nodes)
-        pos_to = s_to + lane_d * np.interp(s_to, nodes_s, self._theta_nodes)
-        return pos_to - pos_from + np.where(s_to < s_from, self._lane_total[np.asarray(lane)], 0.0)
+        pos_from = s_from + lane_d * np.interp(s_from, nodes_s, geometry.theta_nodes)
+        pos_to = s_to + lane_d * np.interp(s_to, nodes_s, geometry.theta_nodes)
+        return pos_to - pos_from + np.where(s_to < s_from, geometry.total[np.asarray(lane)], 0.0)
+
+
+def _draw_drivers(config: dict, rng: np.random.Generator,
+                  n: int) -> tuple[np.ndarray, DriverParams, np.ndarray, np.ndarray]:
+    """The drivers and bodies of n cars, in a fixed sequence of draws (a seed gives the same cars
+    bit for bit): (assertive (N,) bool, the driver parameters with the ego model in slot N,
+    length (N+1,) and width (N,) [m])."""
+    drv, mob, ego_model = config["drivers"], config["mobil"], config["ego_model"]
+
+    def draw(pair) -> np.ndarray:
+        return rng.uniform(pair[0], pair[1], n)
+
+    def with_ego(values: np.ndarray, ego_value: float) -> np.ndarray:
+        return np.append(values, ego_value)
+
+    assertive = rng.random(n) < drv["assertive_share"]
+    desired_speed = draw(drv["desired_speed_mph"]) * MPH
+    time_headway = np.where(assertive, draw(drv["assertive"]["time_headway"]), draw(drv["time_headway"]))
+    politeness = np.where(assertive, draw(drv["assertive"]["politeness"]), draw(drv["politeness"]))
+    min_gap = draw(drv["min_gap"])
+    max_accel = draw(drv["max_accel"])
+    comfort_decel = draw(drv["comfort_decel"])
+    length = with_ego(draw(drv["length"]), 0.0)  # the ego's slot is set every tick
+    width = draw(drv["width"])
+    drivers = DriverParams(
+        desired_speed=with_ego(desired_speed, ego_model["desired_speed_mph"] * MPH),
+        time_headway=with_ego(time_headway, ego_model["time_headway"]),
+        min_gap=with_ego(min_gap, ego_model["min_gap"]),
+        max_accel=with_ego(max_accel, ego_model["max_accel"]),
+        comfort_decel=with_ego(comfort_decel, ego_model["comfort_decel"]),
+        politeness=politeness, lane_change_duration=draw(mob["duration"]))
+    return assertive, drivers, length, width

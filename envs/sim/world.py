@@ -6,138 +6,245 @@ executor) commits Frenet points ahead of the ego; the world turns them into map 
 the ego onto the next one each tick, steps the traffic (which sees the ego as a leader and
 follower like any other car), and keeps the books: collisions of oriented rectangles, leaving
 the road, straddling a lane line, distance, laps, and an optional trace of every tick.
+
+One compiled kernel runs the ticks of a :meth:`World.advance` call. Its state travels as named
+groups: the ego vector (indices ``X`` … ``MAX_JERK``), the :class:`CommittedPath`, the
+:class:`WorldRules`, the :class:`Watch` of the call, the :class:`TraceRows` to fill, the road's
+:class:`~envs.sim.road.RoadPieces` and the traffic's kernel groups (``envs.sim.traffic``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from envs.sim.primitives import boxes_overlap, horner, locate
-from envs.sim.road import Road
-from envs.sim.traffic import Traffic, _lateral_rate, _tick
+from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
+from envs.sim.road import Road, RoadPieces
+from envs.sim.traffic import CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates, tick
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
 X, Y, YAW, S, D, SPEED, TIME, PROGRESS, DISTANCE, STRADDLE, ACCEL, JERK, MAX_ACCEL, MAX_JERK = range(14)
 # layout of the per-call event counters
-EV_TICKS, EV_COLLISION, EV_OFF_ROAD, EV_STRADDLE, EV_LANE_CHANGES, EV_TRIGGER, EV_HARD_BRAKE = range(7)
+EV_TICKS, EV_COLLISION, EV_OFF_ROAD, EV_STRADDLE, EV_TRIGGER, EV_HARD_BRAKE = range(6)
+
+CURVATURE_MARGIN = 1.05
+"""Factor on the road's sampled largest curvature in :func:`collision_reach`: κ is sampled every
+0.5 m, and between samples a quintic piece may curve a little more; 5 % on κ moves the reach by
+well under 1 %."""
 
 
-@njit(cache=True)
-def _pose(cx, cy, step, s, d):
+class WorldRules(NamedTuple):
+    """The constants of the books, from the env config (``dt``, ``ego``, ``limits``)."""
+
+    dt: float               # s, one tick
+    ego_length: float       # m
+    ego_width: float        # m
+    d_min: float            # m, the ego is off the road at d <= d_min ...
+    d_max: float            # m, ... or d >= d_max
+    straddle_limit: float   # s, longest stretch across a lane line
+    hard_brake: float       # m/s², a follower braking harder than this was made to brake hard
+    collision_reach: float  # m, |Δs| beyond which no car can touch the ego (collision_reach)
+    lane_lines: np.ndarray  # (lanes - 1,) m, d of the lines between lanes
+
+
+class CommittedPath(NamedTuple):
+    """The committed points and what has been executed of them."""
+
+    path: np.ndarray        # (n, 4) x, y, s, d of the committed points
+    next_index: np.ndarray  # (1,) int64, the next point the ego moves onto
+    history: np.ndarray     # (128, 2) the last executed map points, newest last
+
+
+class Watch(NamedTuple):
+    """What ends an :meth:`World.advance` call early besides a collision or leaving the road."""
+
+    stop_on_trigger: bool  # stop after a tick at which the watched lane triggered
+    lane: int              # the watched lane (-1: none)
+    within: float          # m, |Δs| of the cars watched
+    brake_trigger: float   # m/s², a leader in the lane braking harder than this triggers
+
+
+class TraceRows(NamedTuple):
+    """Where the kernel writes one row per tick when ``record`` (see :meth:`World.take_trace`)."""
+
+    record: bool
+    ego: np.ndarray     # (ticks, 7) t, x, y, yaw, s, d, speed
+    others: np.ndarray  # (5, ticks, N) x, y, yaw, s, d of every car
+
+
+def collision_reach(ego_radius: float, car_radius: float, max_curvature: float, max_offset: float) -> float:
+    """The largest |Δs| [m] at which a car can touch the ego: the collision check's broad phase.
+
+    Two boxes cannot overlap while their centres are farther apart than the sum R of their
+    circumscribed radii. Let the ego be at station s₁ (any offset) and a car at s₂ = s₁ + Δs,
+    offset |d₂| <= ``max_offset`` = D, on a reference line with |κ| <= ``max_curvature`` = K.
+    Projected on the ego's tangent t₁, the car is ahead by
+    ``∫cos(θ(u) − θ₁) du + d₂ sin(θ₂ − θ₁) >= sin(KΔs)/K − D sin(KΔs) = sin(KΔs)(1 − KD)/K``
+    (the ego's own offset lies along the normal and drops out; valid for KΔs <= π/2). So no
+    overlap is possible beyond ``Δs = asin(R K / (1 − KD)) / K``. Returns inf (check every car)
+    when the road is too tight for the bound to hold.
+    """
+    reach = ego_radius + car_radius
+    if max_curvature <= 0.0:
+        return reach
+    stretch = 1.0 - max_curvature * max_offset
+    if stretch <= 0.0 or reach * max_curvature >= stretch:
+        return math.inf
+    return math.asin(reach * max_curvature / stretch) / max_curvature
+
+
+# --- the phases of one tick -----------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _pose(pieces: RoadPieces, s: float, d: float) -> tuple[float, float, float]:
     """Map position and road heading at (s, d) (the road's quintic pieces, inlined)."""
-    i, t = locate(s, step, cx.shape[0])
+    cx, cy = pieces.cx, pieces.cy
+    i, t = locate(s, pieces.step, cx.shape[0])
     x, dx, _, _ = horner(cx, i, t)
     y, dy, _, _ = horner(cy, i, t)
     norm = math.sqrt(dx * dx + dy * dy)
     return x + d * dy / norm, y - d * dx / norm, math.atan2(dy, dx)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float, loop_length: float) -> None:
+    """The ego onto its next committed point: heading, speed, progress and distance of the move."""
+    half_loop = 0.5 * loop_length
+    dx, dy = x - ego[X], y - ego[Y]
+    moved = math.sqrt(dx * dx + dy * dy)
+    if moved > 1e-9:  # a car at rest keeps its heading
+        ego[YAW] = math.atan2(dy, dx)
+    ego[SPEED] = moved / dt
+    ego[PROGRESS] += (s - ego[S] + half_loop) % loop_length - half_loop
+    ego[DISTANCE] += moved
+    ego[X], ego[Y], ego[S], ego[D] = x, y, s, d
+    ego[TIME] += dt
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _measure_accel_jerk(ego: np.ndarray, history: np.ndarray, x: float, y: float, dt: float) -> None:
+    """Acceleration and jerk of what was executed, from the last map points themselves."""
+    m = history.shape[0]
+    for j in range(m - 1):
+        history[j, 0] = history[j + 1, 0]
+        history[j, 1] = history[j + 1, 1]
+    history[m - 1, 0], history[m - 1, 1] = x, y
+    ax = history[m - 1, 0] - 2.0 * history[m - 2, 0] + history[m - 3, 0]
+    ay = history[m - 1, 1] - 2.0 * history[m - 2, 1] + history[m - 3, 1]
+    ego[ACCEL] = math.sqrt(ax * ax + ay * ay) / (dt * dt)
+    jx = history[m - 1, 0] - 3.0 * history[m - 2, 0] + 3.0 * history[m - 3, 0] - history[m - 4, 0]
+    jy = history[m - 1, 1] - 3.0 * history[m - 2, 1] + 3.0 * history[m - 3, 1] - history[m - 4, 1]
+    ego[JERK] = math.sqrt(jx * jx + jy * jy) / (dt * dt * dt)
+    ego[MAX_ACCEL] = max(ego[MAX_ACCEL], ego[ACCEL])
+    ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces, cars: CarState,
+                d_dot: np.ndarray) -> tuple[bool, bool, int]:
+    """Whether a car's box overlaps the ego's, whether the watched lane triggered, and the car
+    right behind the ego in its path (-1: none)."""
+    n_cars = cars.d.shape[0]
+    loop_length = pieces.length
+    half_loop = 0.5 * loop_length
+    x, y, d = ego[X], ego[Y], ego[D]
+    hit = False
+    triggered = False
+    follower, follower_ds = -1, -1e9
+    for c in range(n_cars):
+        ds = cars.s[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
+        if ds > half_loop:
+            ds -= loop_length
+        elif ds < -half_loop:
+            ds += loop_length
+        if ds < 0.0 and ds > follower_ds and abs(cars.d[c] - d) < 0.5 * (cars.width[c] + rules.ego_width):
+            follower, follower_ds = c, ds  # the car right behind the ego, in its path
+        if abs(ds) <= rules.collision_reach and not hit:
+            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
+            yaw = heading - math.atan2(d_dot[c], cars.v[c])
+            hit = boxes_overlap(x, y, ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
+                                cars.length[c], cars.width[c], 0.0)
+        if cars.lane[c] == watch.lane and abs(ds) < watch.within:
+            # a car cutting into the ego's lane, or its leader braking harder than foreseen
+            if cars.began_change[c] or (ds > 0.0 and cars.a[c] < -watch.brake_trigger):
+                triggered = True
+    return hit, triggered, follower
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _keep_books(ego: np.ndarray, rules: WorldRules, events: np.ndarray, hit: bool, triggered: bool,
+                follower: int, cars: CarState) -> bool:
+    """Count this tick's events: straddling a lane line, leaving the road (returned), collision,
+    trigger, and the follower made to brake hard."""
+    d = ego[D]
+    off_road = not (rules.d_min < d < rules.d_max)
+    straddling = False
+    for line in rules.lane_lines:
+        if abs(d - line) < 0.5 * rules.ego_width:
+            straddling = True
+    ego[STRADDLE] = ego[STRADDLE] + rules.dt if straddling else 0.0
+    events[EV_TICKS] += 1
+    events[EV_COLLISION] += hit
+    events[EV_OFF_ROAD] += off_road
+    events[EV_STRADDLE] += ego[STRADDLE] > rules.straddle_limit + 1e-9  # 1e-9 s: float sums of dt
+    events[EV_TRIGGER] += triggered
+    if follower >= 0 and cars.a[follower] < -rules.hard_brake:
+        events[EV_HARD_BRAKE] += 1  # the ego made its follower brake hard
+    return off_road
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState,
+               d_dot: np.ndarray) -> None:
+    """Row r of the trace: the ego and the map pose of every car."""
+    rows.ego[r, 0], rows.ego[r, 1], rows.ego[r, 2] = ego[TIME], ego[X], ego[Y]
+    rows.ego[r, 3], rows.ego[r, 4] = ego[YAW], ego[S] % pieces.length
+    rows.ego[r, 5], rows.ego[r, 6] = ego[D], ego[SPEED]
+    others = rows.others
+    for c in range(cars.d.shape[0]):
+        px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
+        others[0, r, c], others[1, r, c] = px, py
+        others[2, r, c] = heading - math.atan2(d_dot[c], cars.v[c]) if d_dot[c] != 0.0 else heading
+        others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
+
+
 @njit(cache=True, error_model="numpy")
-def _advance(n_ticks, stop_on_trigger, dt, ego, ego_length, ego_width, d_min, d_max, straddle_limit,
-             lane_lines, history, path, next_index, events, watch_lane, watch_range, brake_trigger, hard_brake,
-             cx, cy, step, loop_length,
-             lane_width, lane_d, lane_total, kappa_nodes, theta_nodes, grid_step, params,
-             ts, tv, tlength, v0, headway, s0, a_max, b_comf, td, ta, lane, lane_from, changing,
-             lc_time, lc_duration, cooldown_left, next_decision, politeness, began, twidth, d_dot,
-             order, lists, counts, record, tr_ego, tr_others):
+def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
+             events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
+             geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
     """Run up to ``n_ticks`` ticks: ego to its next point, traffic IDM/MOBIL, the books.
 
     Stops early (after the tick) on a collision or leaving the road, and, with
-    ``stop_on_trigger``, when a car within ``watch_range`` begins a lane change into
-    ``watch_lane`` (the executor then replans). Trace rows go to ``tr_ego`` (n, 7) and
-    ``tr_others`` (5, n, N) when ``record``.
+    ``watch.stop_on_trigger``, when a car within ``watch.within`` begins a lane change into
+    ``watch.lane`` (the executor then replans).
     """
-    n_cars = td.shape[0]
-    half_loop = 0.5 * loop_length
-    for k in range(n_ticks):
-        i = next_index[0]
+    path = committed.path
+    for _ in range(n_ticks):
+        i = committed.next_index[0]
         if i >= path.shape[0]:
             break
-        next_index[0] = i + 1
+        committed.next_index[0] = i + 1
         x, y, s, d = path[i, 0], path[i, 1], path[i, 2], path[i, 3]
-        dx, dy = x - ego[X], y - ego[Y]
-        moved = math.sqrt(dx * dx + dy * dy)
-        if moved > 1e-9:  # a car at rest keeps its heading
-            ego[YAW] = math.atan2(dy, dx)
-        ego[SPEED] = moved / dt
-        ego[PROGRESS] += (s - ego[S] + half_loop) % loop_length - half_loop
-        ego[DISTANCE] += moved
-        ego[X], ego[Y], ego[S], ego[D] = x, y, s, d
-        ego[TIME] += dt
-        # acceleration and jerk of what was executed, from the map points themselves
-        m = history.shape[0]
-        for j in range(m - 1):
-            history[j, 0] = history[j + 1, 0]
-            history[j, 1] = history[j + 1, 1]
-        history[m - 1, 0], history[m - 1, 1] = x, y
-        ax = history[m - 1, 0] - 2.0 * history[m - 2, 0] + history[m - 3, 0]
-        ay = history[m - 1, 1] - 2.0 * history[m - 2, 1] + history[m - 3, 1]
-        ego[ACCEL] = math.sqrt(ax * ax + ay * ay) / (dt * dt)
-        jx = history[m - 1, 0] - 3.0 * history[m - 2, 0] + 3.0 * history[m - 3, 0] - history[m - 4, 0]
-        jy = history[m - 1, 1] - 3.0 * history[m - 2, 1] + 3.0 * history[m - 3, 1] - history[m - 4, 1]
-        ego[JERK] = math.sqrt(jx * jx + jy * jy) / (dt * dt * dt)
-        ego[MAX_ACCEL] = max(ego[MAX_ACCEL], ego[ACCEL])
-        ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
-
+        _move_ego(ego, x, y, s, d, rules.dt, pieces.length)
+        _measure_accel_jerk(ego, committed.history, x, y, rules.dt)
         # the traffic sees the ego as car index N
-        ts[n_cars] = s % loop_length
-        tv[n_cars] = ego[SPEED]
-        tlength[n_cars] = ego_length
-        events[EV_LANE_CHANGES] += _tick(dt, loop_length, lane_width, lane_d, lane_total, kappa_nodes,
-                                         theta_nodes, grid_step, params, ts, tv, tlength, v0, headway,
-                                         s0, a_max, b_comf, td, ta, lane, lane_from, changing, lc_time,
-                                         lc_duration, cooldown_left, next_decision, politeness, began,
-                                         d, ego_width, order, lists, counts)
-        _lateral_rate(d_dot, changing, lane, lane_from, lc_time, lc_duration, lane_d)
-
-        hit = False
-        triggered = False
-        follower, follower_ds = -1, -1e9
-        for c in range(n_cars):
-            ds = ts[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
-            if ds > half_loop:
-                ds -= loop_length
-            elif ds < -half_loop:
-                ds += loop_length
-            if ds < 0.0 and ds > follower_ds and abs(td[c] - d) < 0.5 * (twidth[c] + ego_width):
-                follower, follower_ds = c, ds  # the car right behind the ego, in its path
-            if abs(ds) < 12.0 and not hit:
-                px, py, heading = _pose(cx, cy, step, ts[c], td[c])
-                yaw = heading - math.atan2(d_dot[c], tv[c])
-                hit = boxes_overlap(x, y, ego[YAW], ego_length, ego_width, px, py, yaw, tlength[c], twidth[c], 0.0)
-            if lane[c] == watch_lane and abs(ds) < watch_range:
-                # a car cutting into the ego's lane, or its leader braking harder than foreseen
-                if began[c] or (ds > 0.0 and ta[c] < -brake_trigger):
-                    triggered = True
-        off_road = not (d_min < d < d_max)
-        straddling = False
-        for line in lane_lines:
-            if abs(d - line) < 0.5 * ego_width:
-                straddling = True
-        ego[STRADDLE] = ego[STRADDLE] + dt if straddling else 0.0
-        events[EV_TICKS] += 1
-        events[EV_COLLISION] += hit
-        events[EV_OFF_ROAD] += off_road
-        events[EV_STRADDLE] += ego[STRADDLE] > straddle_limit + 1e-9
-        events[EV_TRIGGER] += triggered
-        if follower >= 0 and ta[follower] < -hard_brake:
-            events[EV_HARD_BRAKE] += 1  # the ego made its follower brake hard
-        if record:
-            r = events[EV_TICKS] - 1
-            tr_ego[r, 0], tr_ego[r, 1], tr_ego[r, 2] = ego[TIME], x, y
-            tr_ego[r, 3], tr_ego[r, 4], tr_ego[r, 5], tr_ego[r, 6] = ego[YAW], s % loop_length, d, ego[SPEED]
-            for c in range(n_cars):
-                px, py, heading = _pose(cx, cy, step, ts[c], td[c])
-                tr_others[0, r, c], tr_others[1, r, c] = px, py
-                tr_others[2, r, c] = heading - math.atan2(d_dot[c], tv[c]) if d_dot[c] != 0.0 else heading
-                tr_others[3, r, c], tr_others[4, r, c] = ts[c], td[c]
-        if hit or off_road or (stop_on_trigger and triggered):
+        tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
+             scratch)
+        lateral_rates(cars, drivers, geometry, scratch.d_dot)
+        hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch.d_dot)
+        off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
+        if rows.record:
+            _trace_row(events[EV_TICKS] - 1, ego, rows, pieces, cars, scratch.d_dot)
+        if hit or off_road or (watch.stop_on_trigger and triggered):
             break
+
+
+_advance_specialised = Specialised(_advance)
 
 
 @dataclass
@@ -158,8 +265,14 @@ def _ego_property(index: int, doc: str) -> property:
     return property(get, doc=doc)
 
 
+
 class World:
-    """Ego + traffic on a road; advanced by :meth:`advance` (or one :meth:`tick`)."""
+    """Ego + traffic on a road; advanced by :meth:`advance` (or one :meth:`tick`).
+
+    Every array is stored once (the ego vector, the :class:`CommittedPath`, the traffic's kernel
+    groups), so ``copy.deepcopy`` and pickle give a world that runs on like the original, bit for
+    bit.
+    """
 
     # executed points kept for measuring: the simulator's smoothed jerk spans 1.2 s of ticks
     _HISTORY = 128
@@ -182,16 +295,8 @@ class World:
     def __init__(self, road: Road, config: dict, rng: np.random.Generator) -> None:
         self.road = road
         self.config = config
-        self.dt = float(config["dt"])
         ego = config["ego"]
         limits = config["limits"]
-        self.ego_length = float(ego["length"])
-        self.ego_width = float(ego["width"])
-        self.d_min, self.d_max = float(limits["road_d_min"]), float(limits["road_d_max"])
-        self.straddle_limit = float(limits["straddle_time"])
-        self.hard_brake = float(limits["follower_hard_brake"])
-        self.lane_lines = road.lane_width * np.arange(1, road.lanes, dtype=np.float64)
-
         self.traffic_config = resolve_traffic_config(config["traffic"], config["vehicles_count"],
                                                      road.length, road.lanes)
         s0 = float(road.wrap(ego["initial_s"]))
@@ -199,6 +304,16 @@ class World:
         self.traffic = Traffic(road, self.traffic_config, rng, s0, int(ego["initial_lane"]),
                                clear_behind=float(ego["clear_zone_behind"]),
                                clear_ahead=float(ego["clear_zone_ahead"]))
+        drivers = self.traffic_config["drivers"]
+        ego_length, ego_width = float(ego["length"]), float(ego["width"])
+        reach = collision_reach(0.5 * math.hypot(ego_length, ego_width),
+                                0.5 * math.hypot(drivers["length"][1], drivers["width"][1]),
+                                CURVATURE_MARGIN * road.max_curvature, road.width)
+        self.rules = WorldRules(
+            dt=float(config["dt"]), ego_length=ego_length, ego_width=ego_width,
+            d_min=float(limits["road_d_min"]), d_max=float(limits["road_d_max"]),
+            straddle_limit=float(limits["straddle_time"]), hard_brake=float(limits["follower_hard_brake"]),
+            collision_reach=reach, lane_lines=road.lane_width * np.arange(1, road.lanes, dtype=np.float64))
 
         x, y, heading, _ = road.frame(s0, d0)
         self._ego = np.zeros(14)
@@ -206,26 +321,37 @@ class World:
         self.ticks = 0
         # as if it had been moving at its initial speed, so the first ticks measure no false jolt
         hx, hy = road.to_xy(s0 - self.speed * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
-        self._history = np.column_stack([hx, hy])  # the last executed map points, newest last
-
-        # committed points not yet executed
-        self._path = np.empty((0, 4))  # columns: x, y, s, d
-        self._next = np.zeros(1, dtype=np.int64)
-        self._d_dot = np.zeros(self.traffic.count)
-
+        # no committed points yet (columns: x, y, s, d)
+        self._committed = CommittedPath(path=np.empty((0, 4)), next_index=np.zeros(1, dtype=np.int64),
+                                        history=np.column_stack([hx, hy]))
         self.recording = bool(config["record_trace"])
         self._trace_chunks: list[tuple[np.ndarray, np.ndarray]] = []
+
+    @property
+    def dt(self) -> float:
+        """s, one tick."""
+        return self.rules.dt
+
+    @property
+    def ego_length(self) -> float:
+        """m."""
+        return self.rules.ego_length
+
+    @property
+    def ego_width(self) -> float:
+        """m."""
+        return self.rules.ego_width
 
     # --- the committed path ---------------------------------------------------------------
 
     @property
     def remaining(self) -> int:
         """Committed points the ego has not reached yet."""
-        return len(self._path) - int(self._next[0])
+        return len(self._committed.path) - int(self._committed.next_index[0])
 
     def pending(self) -> np.ndarray:
         """The remaining committed points as an (n, 4) array of x, y, s, d."""
-        return self._path[int(self._next[0]):]
+        return self._committed.path[int(self._committed.next_index[0]):]
 
     def commit(self, s: np.ndarray, d: np.ndarray, keep: int | None = None, xy: np.ndarray | None = None) -> None:
         """Keep the next ``keep`` committed points (all if None) and append the points (s, d)
@@ -238,12 +364,13 @@ class World:
             raise ValueError("committed points must be finite")
         kept = self.pending() if keep is None else self.pending()[:max(int(keep), 0)]
         x, y = self.road.to_xy(s, d) if xy is None else (xy[:, 0], xy[:, 1])
-        self._path = np.ascontiguousarray(np.vstack([kept, np.column_stack([x, y, self.road.wrap(s), d])]))
-        self._next[0] = 0
+        path = np.ascontiguousarray(np.vstack([kept, np.column_stack([x, y, self.road.wrap(s), d])]))
+        self._committed.next_index[0] = 0
+        self._committed = self._committed._replace(path=path)
 
     def executed_xy(self, n: int) -> np.ndarray:
         """The last ``n`` executed map points (n, 2), oldest first (n <= 128)."""
-        return self._history[-n:].copy()
+        return self._committed.history[-n:].copy()
 
     # --- ticks ------------------------------------------------------------------------------
 
@@ -257,23 +384,17 @@ class World:
                                "points ahead of the world before each tick")
         n_ticks = min(int(n_ticks), self.remaining)
         tr = self.traffic
-        events = np.zeros(7, dtype=np.int64)
+        events = np.zeros(6, dtype=np.int64)
         self._ego[MAX_ACCEL] = self._ego[MAX_JERK] = 0.0
-        if self.recording:
-            tr_ego, tr_others = np.empty((n_ticks, 7)), np.empty((5, n_ticks, tr.count))
-        else:
-            tr_ego, tr_others = np.empty((0, 7)), np.empty((5, 0, tr.count))
-        _advance(n_ticks, watch_lane >= 0, self.dt, self._ego, self.ego_length, self.ego_width,
-                 self.d_min, self.d_max, self.straddle_limit, self.lane_lines, self._history,
-                 self._path, self._next, events, int(watch_lane), float(watch_range), float(brake_trigger), self.hard_brake,
-                 self.road._cx, self.road._cy, self.road.step, self.road.length,
-                 *tr.kernel_arguments(), tr.width, self._d_dot,
-                 tr._order, tr._lists, tr._counts, self.recording, tr_ego, tr_others)
+        rows = TraceRows(self.recording, np.empty((n_ticks if self.recording else 0, 7)),
+                         np.empty((5, n_ticks if self.recording else 0, tr.count)))
+        watch = Watch(watch_lane >= 0, int(watch_lane), float(watch_range), float(brake_trigger))
+        _advance_specialised(n_ticks, self._ego, self._committed, self.rules, watch, events, rows, self.road.pieces,
+                 tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
         done = int(events[EV_TICKS])
         self.ticks += done
-        tr._lane_changes += int(events[EV_LANE_CHANGES])
         if self.recording:
-            self._trace_chunks.append((tr_ego[:done], tr_others[:, :done]))
+            self._trace_chunks.append((rows.ego[:done], rows.others[:, :done]))
         return TickEvents(ticks=done, collision=bool(events[EV_COLLISION]), off_road=bool(events[EV_OFF_ROAD]),
                           straddle_exceeded=bool(events[EV_STRADDLE]), triggered=bool(events[EV_TRIGGER]),
                           follower_hard_brakes=int(events[EV_HARD_BRAKE]))
