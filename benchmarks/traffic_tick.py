@@ -1,11 +1,13 @@
 """Benchmark: wall time of one 0.02 s traffic tick (envs.sim.traffic.Traffic.step) on one core.
 
-Runs the density presets and fixed car counts on the default-size loop (the project's road if
-``envs.sim.road`` is importable, else a circle of the same length) around an ego driven by the
+Runs the density presets and fixed car counts on the default loop around an ego driven by the
 traffic's own ego model (IDM) in lane 1. JIT compilation is excluded: each case warms up first,
 and only the ``step`` calls are timed.
 
-    python benchmarks/traffic_tick.py [--ticks 5000]
+    python benchmarks/traffic_tick.py [--ticks 5000] [--warmup 250] [--presets light medium heavy]
+                                      [--cars 20 100 300 1000]   (see tick_cases.py)
+
+``--ticks 20 --warmup 5 --presets light --cars`` runs in seconds (a smoke test).
 """
 
 from __future__ import annotations
@@ -19,32 +21,29 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from envs.sim.traffic import MPH, Traffic, idm_accel, leaders_followers, resolve_traffic_config  # noqa: E402
+from envs.sim.primitives import idm_accel  # noqa: E402
+from envs.sim.road import Road  # noqa: E402
+from envs.sim.traffic import Traffic  # noqa: E402
+from envs.sim.traffic_config import resolve_traffic_config  # noqa: E402
+from envs.units import MPH  # noqa: E402
+from tick_cases import parse_cases  # noqa: E402
 
 DT = 0.02
 EGO_LENGTH, EGO_WIDTH, EGO_LANE = 4.8, 1.9, 1
 
 
-class CircleRoad:
-    """Fallback road: a circle of the Udacity loop's length (duck-typed like envs.sim.road.Road)."""
-
-    def __init__(self, length: float = 6946.0, step: float = 1.0):
-        self.length, self.lanes, self.lane_width = length, 3, 4.0
-        n = int(round(length / step))
-        self.grid_step = length / n
-        self.kappa_grid = np.full(n, 2.0 * math.pi / length)
-
-
-def load_road():
-    try:
-        from envs.sim.road import Road
-        return Road.default(), "envs.sim.road.Road.default()"
-    except Exception as exc:  # the road module may not be there yet
-        return CircleRoad(), f"circle of 6946 m (envs.sim.road unavailable: {exc.__class__.__name__})"
+def ego_leader(tr: Traffic, ego_s: float, lane: int) -> int:
+    """Index of the nearest car ahead of the ego that occupies its lane (-1 if none)."""
+    in_lane = (tr.lane == lane) | (tr.lane_from == lane)
+    if not in_lane.any():
+        return -1
+    ahead = np.where(in_lane, np.mod(tr.s - ego_s, tr.loop_length), np.inf)
+    return int(np.argmin(ahead))
 
 
-def run_case(road, traffic, count, ticks: int, warmup: int = 250) -> tuple[int, float, float, int]:
+def run_case(road: Road, traffic: str, count: int | None, ticks: int, warmup: int = 250) -> tuple[int, float, float, int]:
     """Mean and 99th-percentile µs per tick, car count and lane changes over the timed ticks."""
     cfg = resolve_traffic_config(traffic, count, road.length, road.lanes)
     tr = Traffic(road, cfg, np.random.default_rng(0), 124.8, EGO_LANE)
@@ -56,8 +55,7 @@ def run_case(road, traffic, count, ticks: int, warmup: int = 250) -> tuple[int, 
     for k in range(warmup + ticks):
         if k == warmup:
             changes_before = tr.lane_change_count
-        lead, _ = leaders_followers(tr.s, tr.lane, tr.lane_from, ego_s, EGO_LANE, road.length)
-        j = int(lead[0, 0])
+        j = ego_leader(tr, ego_s, EGO_LANE)
         if j >= 0:
             gap = float(tr.lane_distance(EGO_LANE, ego_s, tr.s[j])) - 0.5 * (tr.length[j] + EGO_LENGTH)
             dv = ego_v - tr.v[j]
@@ -77,14 +75,12 @@ def run_case(road, traffic, count, ticks: int, warmup: int = 250) -> tuple[int, 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ticks", type=int, default=5000, help="timed ticks per case (default 5000)")
-    args = parser.parse_args()
-    road, name = load_road()
-    print(f"road: {name}, {road.length:.0f} m, {road.lanes} lanes; {args.ticks} timed ticks per case")
+    args, cases = parse_cases(parser, ticks=5000, warmup=250)
+    road = Road.default()
+    print(f"road: the default loop, {road.length:.0f} m, {road.lanes} lanes; {args.ticks} timed ticks per case")
     print(f"{'case':>10} {'cars':>6} {'µs/tick':>9} {'p99 µs':>8} {'ms/50 ticks':>12} {'changes':>8}")
-    cases = [(p, None) for p in ("light", "medium", "heavy")] + [("medium", n) for n in (20, 100, 300, 1000)]
     for traffic, count in cases:
-        cars, mean, p99, changes = run_case(road, traffic, count, args.ticks)
+        cars, mean, p99, changes = run_case(road, traffic, count, args.ticks, args.warmup)
         label = traffic if count is None else f"{count} cars"
         print(f"{label:>10} {cars:>6} {mean:>9.1f} {p99:>8.1f} {mean * 50e-3:>12.2f} {changes:>8}")
 

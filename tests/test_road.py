@@ -144,3 +144,23 @@ def test_good_small_file_loads(tmp_path):
 def test_missing_map_file_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         Road.from_udacity_file(tmp_path / "nope.csv")
+
+
+def test_the_pieces_are_the_reference_line(road):
+    """``road.pieces`` (what compiled kernels read) evaluates to the road's own map points."""
+    from envs.sim.primitives import horner, locate
+    pieces = road.pieces
+    assert pieces.length == road.length and pieces.step == road.step
+    assert pieces.cx.shape == pieces.cy.shape == (round(road.length / road.step), 6)
+    s = np.linspace(0.0, road.length, 997, endpoint=False)
+    x, y = road.to_xy(s, np.zeros_like(s))
+    for k in range(0, s.size, 37):
+        i, t = locate(s[k], pieces.step, pieces.cx.shape[0])
+        assert horner(pieces.cx, i, t)[0] == pytest.approx(x[k], abs=1e-9)
+        assert horner(pieces.cy, i, t)[0] == pytest.approx(y[k], abs=1e-9)
+
+
+def test_max_curvature_bounds_the_curvature_between_samples(road):
+    s = np.arange(0.0, road.length, 0.05)
+    assert np.abs(road.curvature(s)).max() <= road.max_curvature * 1.001
+    assert road.max_curvature == pytest.approx(np.abs(road.curvature(s)).max(), rel=1e-3)

@@ -139,3 +139,35 @@ def test_trace_holds_every_tick_in_float64(road):
     ox, oy = road.to_xy(trace["others"]["s"], trace["others"]["d"])
     assert np.allclose(ox, trace["others"]["x"]) and np.allclose(oy, trace["others"]["y"])
     assert world.take_trace()["x"].shape == (0,)
+
+
+def test_the_traffic_counts_its_own_lane_changes(road):
+    """Every change begun during world ticks is counted once, by the traffic itself."""
+    world = make_world(road, vehicles_count=None, traffic="heavy")
+    world.commit(*lane_path(world, 15.0, 400))
+    seen = 0
+    for _ in range(400):
+        world.tick()
+        seen += int(world.traffic.began_change.sum())
+    assert seen > 0 and world.traffic.lane_change_count == seen
+
+
+def test_no_car_beyond_the_collision_reach_can_touch_the_ego(road):
+    """The broad phase: at |Δs| just beyond ``rules.collision_reach`` the centres are farther
+    apart than the two circumscribed radii, on the tightest curve, for any pair of offsets."""
+    world = make_world(road, traffic="heavy", vehicles_count=None)
+    rules, drivers = world.rules, world.traffic_config["drivers"]
+    radii = 0.5 * np.hypot(world.ego_length, world.ego_width) + 0.5 * np.hypot(drivers["length"][1],
+                                                                               drivers["width"][1])
+    s = np.arange(0.0, road.length, 0.5)
+    tightest = s[np.argsort(-np.abs(road.curvature(s)))[:40]]  # both hands, around the sharpest bends
+    offsets = np.linspace(-1.0, road.width + 1.0, 15)
+    for s_ego in tightest:
+        for side in (-1.0, 1.0):
+            s_car = s_ego + side * rules.collision_reach * 1.0001
+            for d_ego in offsets:
+                ex, ey = road.to_xy(s_ego, d_ego)
+                cx, cy = road.to_xy(np.full(offsets.size, s_car), np.clip(offsets, 0.0, road.width))
+                assert np.all(np.hypot(cx - ex, cy - ey) > radii)
+    # and a car right at the sum of the radii on a straight is caught
+    assert rules.collision_reach >= radii

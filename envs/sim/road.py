@@ -169,7 +169,7 @@ class Road:
         self.length = total
 
         # Lookup tables other layers use: curvature on the grid, and a tree for projection.
-        x, y, self.heading_grid, self.kappa_grid = self.frame(s_grid, np.zeros(n))
+        _, _, _, self.kappa_grid = self.frame(s_grid, np.zeros(n))
         self.grid_step = self.step
         self._tree_s = np.arange(0.0, total, 0.5)
         tx, ty, _, tree_kappa = self.frame(self._tree_s, np.zeros_like(self._tree_s))

@@ -27,6 +27,13 @@ Geometry: ``s`` wraps at ``road.length``; a point at lateral offset d moving at 
 ``ds/dt = v / (1 + κ(s) d)``. Distances along lane k between two stations are exact integrals of
 ``1 + κ d_k`` from a table of the reference line's heading change θ(s) = ∫κ ds.
 
+State: the kernel :func:`tick` reads five named groups, built once in ``Traffic.__init__`` and
+public on the traffic - ``cars`` (:class:`CarState`: what changes as they drive, and their
+bodies), ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry`), ``model``
+(:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). A tick runs in phases, each a small
+inlined function: keep the order sorted, look up θ and κ, fill the lane lists, MOBIL decisions,
+IDM accelerations, integrate. The world runs :func:`tick` inside its own compiled loop.
+
 All randomness comes from the ``np.random.Generator`` passed in: same seed, same traffic, bit for
 bit. Every number of the model lives in ``configs/traffic.yaml``.
 """

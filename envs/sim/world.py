@@ -24,7 +24,8 @@ from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces
-from envs.sim.traffic import CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates, tick
+from envs.sim.traffic import (CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates,
+                              tick)
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
@@ -87,7 +88,12 @@ def collision_reach(ego_radius: float, car_radius: float, max_curvature: float, 
     ``∫cos(θ(u) − θ₁) du + d₂ sin(θ₂ − θ₁) >= sin(KΔs)/K − D sin(KΔs) = sin(KΔs)(1 − KD)/K``
     (the ego's own offset lies along the normal and drops out; valid for KΔs <= π/2). So no
     overlap is possible beyond ``Δs = asin(R K / (1 − KD)) / K``. Returns inf (check every car)
-    when the road is too tight for the bound to hold.
+    when the road is too tight for the bound to hold. Like any bound in Δs it assumes the loop
+    does not come back near itself (a self-intersecting map would).
+
+    On the default loop (K ≈ 1/122 m, D = 12 m, R ≈ 5.3 m) this is about 5.9 m, so fewer cars
+    reach the exact test than with the fixed 12 m it replaces, and every one that can touch
+    the ego still does: the same hits, bit for bit.
     """
     reach = ego_radius + car_radius
     if max_curvature <= 0.0:
