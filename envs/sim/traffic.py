@@ -32,7 +32,7 @@ public on the traffic - ``cars`` (:class:`CarState`: what changes as they drive,
 bodies), ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry`), ``model``
 (:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). A tick runs in phases, each a small
 inlined function: keep the order sorted, look up θ and κ, fill the lane lists, MOBIL decisions,
-IDM accelerations, integrate. The world runs :func:`tick` inside its own compiled loop.
+IDM accelerations, integrate, lateral motion. The world runs :func:`tick` inside its own compiled loop.
 
 All randomness comes from the ``np.random.Generator`` passed in: same seed, same traffic, bit for
 bit. Every number of the model lives in ``configs/traffic.yaml``.
@@ -396,11 +396,10 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _integrate(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
-               model: ModelConstants, scratch: Scratch) -> None:
-    """Speed (never backwards), station along the car's offset, lateral quintic of a change."""
-    s, v, d, lane, lane_from = cars.s, cars.v, cars.d, cars.lane, cars.lane_from
-    lane_d, loop_length = geometry.centre, geometry.loop_length
+def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
+    """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd)."""
+    s, v, d = cars.s, cars.v, cars.d
+    loop_length = geometry.loop_length
     for c in range(d.shape[0]):
         a = cars.a[c]
         vc = v[c]
@@ -415,6 +414,14 @@ def _integrate(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneG
             sc -= loop_length
         s[c] = sc
         v[c] = v_new
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                    model: ModelConstants) -> None:
+    """The lane changes' quintic in d(t), ending in the new lane's centre and a cooldown."""
+    d, lane, lane_from, lane_d = cars.d, cars.lane, cars.lane_from, geometry.centre
+    for c in range(d.shape[0]):
         if cars.changing[c]:
             cars.lane_change_time[c] += dt
             tau = cars.lane_change_time[c] / drivers.lane_change_duration[c]
@@ -454,7 +461,8 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width)
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
-    _integrate(dt, cars, drivers, geometry, model, scratch)
+    _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
+    _move_laterally(dt, cars, drivers, geometry, model)
     cars.lane_changes[0] += began
     return began
 

@@ -123,7 +123,7 @@ def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float
     half_loop = 0.5 * loop_length
     dx, dy = x - ego[X], y - ego[Y]
     moved = math.sqrt(dx * dx + dy * dy)
-    if moved > 1e-9:  # a car at rest keeps its heading
+    if moved > 1e-9:  # a car at rest keeps its heading (1 nm: rounding, not motion)
         ego[YAW] = math.atan2(dy, dx)
     ego[SPEED] = moved / dt
     ego[PROGRESS] += (s - ego[S] + half_loop) % loop_length - half_loop
@@ -161,7 +161,7 @@ def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPi
     x, y, d = ego[X], ego[Y], ego[D]
     hit = False
     triggered = False
-    follower, follower_ds = -1, -1e9
+    follower, follower_ds = -1, -1e9  # none yet: any car behind is nearer than 1e9 m
     for c in range(n_cars):
         ds = cars.s[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
         if ds > half_loop:
