@@ -115,7 +115,8 @@ class ModelConstants(NamedTuple):
 
 class Scratch(NamedTuple):
     """Work space of the kernel. ``order`` is kept sorted by s between ticks (a warm start for the
-    insertion sort); the rest is rewritten every tick."""
+    insertion sort); the rest is rewritten every tick before it is read (zeros until the first, so
+    that two copies compare equal)."""
 
     order: np.ndarray   # (N,) int64, car indices by increasing s
     lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
@@ -664,9 +665,9 @@ class Traffic:
         self._place(rng, float(ego_s) % self.loop_length, int(ego_lane), float(clear_behind),
                     float(clear_ahead), float(ego_speed))
         self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
-                               lists=np.empty((self.lanes, n + 1), dtype=np.int64),
+                               lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
                                counts=np.zeros(self.lanes, dtype=np.int64),
-                               theta=np.empty(n + 1), kappa=np.empty(n), d_dot=np.zeros(n))
+                               theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n))
 
     # -- set-up ------------------------------------------------------------------------------------
 
