@@ -18,8 +18,8 @@ NUMBER = r"[\d,.]+"
 
 # script -> (tiny arguments, patterns the output must contain: the table's header and one row)
 RUNS: dict[str, tuple[list[str], list[str]]] = {
-    "world_tick.py": (["--ticks", "20"], [r"µs", rf"\| preset light \| {NUMBER} \| {NUMBER} \|"]),
-    "traffic_tick.py": (["--ticks", "20"], [r"µs/tick", rf"light\s+\d+\s+{NUMBER}\s+{NUMBER}"]),
+    "world_tick.py": (["--ticks", "20", "--warmup", "5", "--presets", "light", "--cars", "20"], [r"µs", rf"\| preset light \| {NUMBER} \| {NUMBER} \|"]),
+    "traffic_tick.py": (["--ticks", "20", "--warmup", "5", "--presets", "light", "--cars", "20"], [r"µs/tick", rf"light\s+\d+\s+{NUMBER}\s+{NUMBER}"]),
     "env_steps.py": (["--seconds", "0.2", "--envs", "loop-medium", "highway-fast-20"],
                      [r"\| env \| steps/s \| steps timed \| HighwayLoop-v0 medium ÷ this \|",
                       rf"\| HighwayLoop-v0, medium \(167 cars\), safety filter on \| {NUMBER} \| {NUMBER} \| 1\.0× \|",
@@ -33,8 +33,13 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
 }
 
 
+def _scripts() -> list[str]:
+    """The runnable scripts (modules they share, like tick_cases.py, have no ``__main__``)."""
+    return sorted(p.name for p in BENCHMARKS.glob("*.py") if '__name__ == "__main__"' in p.read_text(encoding="utf-8"))
+
+
 def test_every_benchmark_script_is_run_here():
-    assert sorted(p.name for p in BENCHMARKS.glob("*.py")) == sorted(RUNS)
+    assert _scripts() == sorted(RUNS)
 
 
 def _fake_run(folder: Path, algo: str) -> Path:
