@@ -2,7 +2,9 @@
 # Any entry can be overridden from the command line: `--set learning_rate=1e-4 --set n_steps=512`
 # (hyper-parameters and `training` keys), `--env-config traffic=heavy` (env keys, dotted for nested
 # ones: `--env-config observation.type=kinematics`). Unknown keys and bad values stop the run
-# before training starts. Write floats with a dot (3.0e-4): YAML reads `3e-4` as text.
+# before training starts (TRAINING_SCHEMA and HYPER_SCHEMA in training/train.py; the env section
+# against configs/env.yaml). Write floats with a dot (3.0e-4): YAML reads `3e-4` as text (the
+# float hyper-parameters take that text too).
 algo: ppo
 policy: MlpPolicy
 

@@ -4,7 +4,8 @@
 # example script for PPO on highway-fast-v0; that script spreads each rollout of 768 decisions over
 # 6 processes (128 each), here over the 2 cores (384 each). Overrides as for configs/ppo.yaml:
 # `--set learning_rate=1.0e-4`, `--env-config duration=40` (highway-env config keys, checked against
-# its defaults). Write floats with a dot (5.0e-4): YAML reads `5e-4` as text.
+# its defaults: a value of its default's kind, ints and floats alike). Write floats with a dot
+# (5.0e-4): YAML reads `5e-4` as text (the float hyper-parameters take that text too).
 algo: ppo
 env_id: highway-fast-v0   # or highway-v0; --env on the command line picks one
 policy: MlpPolicy

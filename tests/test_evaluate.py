@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from scipy import stats as st
 
+from envs.config import ConfigError, load_yaml, schema_gaps
 from training import cli
-from training.evaluation.evaluate import AgentSpec, evaluate, parse_agents, resolve_env, load_benchmark
+from training.evaluation.evaluate import (BENCHMARK_SCHEMA, AgentSpec, evaluate, load_benchmark, parse_agents,
+                                          resolve_benchmark, resolve_env)
 from training.evaluation.stats import iqm, mean_ci, stratified_bootstrap_ci
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -163,6 +165,7 @@ def test_stratified_bootstrap_resamples_within_tasks():
     (["--episodes", "0"], "--episodes"),
     (["--jobs", "0"], "--jobs"),
     (["--env-config", "time_limt=5"], "time_limt"),
+    (["--env-config", "laps=abc"], "laps"),               # before: a ValueError's traceback
 ])
 def test_bad_arguments_give_a_message_and_exit_2(tmp_path, capsys, args, named):
     out = tmp_path / "never"
@@ -200,3 +203,45 @@ def test_agent_specs():
     assert specs[1] == AgentSpec("idm:twin", "idm", "twin", None)
     assert (specs[2].group, specs[2].path, specs[2].member) == ("big", "a.zip", "a.zip")
     assert (specs[3].kind, specs[3].group) == ("maskable_ppo", "maskable_ppo")
+
+
+# --- the benchmark config ---------------------------------------------------------------------------
+
+def test_every_benchmark_key_has_a_spec():
+    assert schema_gaps(load_yaml("benchmark.yaml"), BENCHMARK_SCHEMA) == ([], [])
+
+
+@pytest.mark.parametrize("given, message", [
+    ({"agent": ["idm"]}, "unknown key 'benchmark.agent'; known keys here: agents, bootstrap_reps"),
+    ({"episodes": 0}, "benchmark.episodes: must be an integer >= 1, got 0"),
+    ({"seed": -1}, "benchmark.seed: must be an integer >= 0, got -1"),
+    ({"traffic": "jammed"}, "benchmark.traffic: must be one of light, medium, heavy, got 'jammed'"),
+    ({"jobs": 0}, "benchmark.jobs: must be null or an integer >= 1, got 0"),
+    ({"confidence": 95}, r"benchmark.confidence: must be a finite number in \(0, 1\), got 95"),
+    ({"bootstrap_reps": 1.5}, "benchmark.bootstrap_reps: must be an integer >= 1, got 1.5"),
+    ({"bootstrap_seed": -3}, "benchmark.bootstrap_seed: must be an integer >= 0, got -3"),
+    ({"time_limit_per_lap": 0}, "benchmark.time_limit_per_lap: must be a finite number > 0, got 0"),
+    ({"agents": "idm"}, "benchmark.agents: must be a non-empty list of --agents entries"),
+    ({"agents": []}, "benchmark.agents: must be a non-empty list of --agents entries"),
+    ({"env": ["laps"]}, "benchmark.env: must be null or a mapping"),
+])
+def test_a_bad_benchmark_value_is_refused_naming_the_key(given, message):
+    """Before, only unknown keys were refused; each of these values failed later, or not at all."""
+    with pytest.raises(ConfigError, match=message):
+        resolve_benchmark(given)
+
+
+def test_a_benchmark_file_is_merged_over_the_defaults(tmp_path):
+    path = tmp_path / "bench.yaml"
+    path.write_text("episodes: 3\nenv: {laps: 2, traffic: light}\n")
+    bench = load_benchmark(str(path))
+    assert bench["episodes"] == 3 and bench["env"] == {"laps": 2, "traffic": "light"}   # env taken whole
+    assert {k: v for k, v in bench.items() if k not in ("episodes", "env")} == \
+        {k: v for k, v in load_yaml("benchmark.yaml").items() if k not in ("episodes", "env")}
+    env = resolve_env(bench)
+    assert env["laps"] == 2 and env["traffic"] == "light" and env["time_limit"] == 2 * bench["time_limit_per_lap"]
+    with pytest.raises(ConfigError, match="benchmark config: cannot read"):
+        load_benchmark(str(tmp_path / "missing.yaml"))
+    path.write_text("episodes: 0\n")
+    with pytest.raises(ConfigError, match="benchmark.episodes: must be an integer >= 1, got 0"):
+        load_benchmark(str(path))

@@ -3,6 +3,7 @@ bridge's own highway-env observer, behaviours become meta-actions."""
 
 import numpy as np
 import pytest
+import yaml
 
 import agents
 from envs import Behaviour
@@ -85,8 +86,33 @@ def test_highway_env_config_is_checked():
     assert check_config("highway-fast-v0", {"duration": 12})["duration"] == 12
     with pytest.raises(ConfigError, match="unknown key 'traffic'"):
         check_config("highway-fast-v0", {"traffic": "heavy"})
-    with pytest.raises(ConfigError, match="duration must be like its default"):
+    with pytest.raises(ConfigError, match="highway-fast-v0 config: duration: must be a finite number, got 'long'"):
         check_config("highway-fast-v0", {"duration": "long"})
+
+
+@pytest.mark.parametrize("key, value, wants", [
+    ("duration", float("nan"), "a finite number"),
+    ("duration", None, "a finite number"),                   # null only where highway-env's default is null
+    ("lanes_count", True, "a finite number"),
+    ("normalize_reward", 1, "true or false"),
+    ("other_vehicles_type", 3, "a string"),
+    ("observation", "Kinematics", "a mapping"),
+    ("reward_speed_range", "fast", "list of finite numbers"),
+    ("reward_speed_range", ["a", "b"], "list of finite numbers"),  # before: passed on to highway-env
+])
+def test_a_highway_env_value_of_the_wrong_kind_is_named(key, value, wants):
+    with pytest.raises(ConfigError, match=f"highway-fast-v0 config: {key}: must be .*{wants}"):
+        check_config("highway-fast-v0", {key: value})
+
+
+def test_highway_env_values_are_taken_as_plain_numbers():
+    """Ints and floats stand for each other (a float duration, an int density) and numpy scalars
+    come back as Python numbers, so the resolved config is YAML-dumpable."""
+    config = check_config("highway-fast-v0", {"duration": 12.5, "vehicles_density": np.float64(1.5),
+                                              "lanes_count": np.int64(2), "initial_lane_id": 1})
+    assert config["duration"] == 12.5 and config["lanes_count"] == 2 and config["initial_lane_id"] == 1
+    assert type(config["vehicles_density"]) is float and type(config["lanes_count"]) is int
+    assert yaml.safe_load(yaml.safe_dump(config)) == config
 
 
 # --- the adapter: what the harness asks of highway-env ----------------------------------------------

@@ -13,9 +13,11 @@ import yaml
 import agents
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs import Behaviour
+from envs.config import ConfigError, load_yaml, schema_gaps
 from training import cli
 from training.overrides import parse_value
-from training.train import resolve_config, train
+from training.train import (HYPER_SCHEMA, RUN_SCHEMA, TRAINING_SCHEMA, hyperparameter_defaults, resolve_config,
+                            train)
 
 TINY = ["n_steps=64", "batch_size=32", "n_epochs=2", "policy_kwargs.net_arch=[16, 16]"]
 SHORT_ENV = ["time_limit=12"]
@@ -170,3 +172,93 @@ def test_ppo_driver_rejects_missing_and_corrupt_files(tmp_path):
     with pytest.raises(ValueError, match="model file"):
         agents.make("ppo")
     assert "ppo" in agents.available()
+
+
+# --- the schemas of the training config ---------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["ppo.yaml", "maskable_ppo.yaml", "ppo_highway_env.yaml"])
+def test_every_training_key_of_the_defaults_has_a_spec(name):
+    defaults = load_yaml(name)
+    assert schema_gaps(defaults["training"], TRAINING_SCHEMA) == ([], [])
+    assert schema_gaps(defaults, RUN_SCHEMA)[0] == []       # (env_id may be left to its default)
+
+
+def test_every_hyperparameter_of_both_algorithms_has_a_spec():
+    gaps = {algo: schema_gaps(hyperparameter_defaults(algo), HYPER_SCHEMA) for algo in ("ppo", "maskable_ppo")}
+    assert gaps["ppo"] == ([], [])
+    assert gaps["maskable_ppo"] == ([], ["use_sde", "sde_sample_freq"])  # MaskablePPO has no gSDE
+
+
+@pytest.mark.parametrize("sets, training, message", [
+    (["n_steps=12.5"], {}, "hyperparameters.n_steps: must be an integer >= 1, got 12.5"),
+    (["gamma=0"], {}, r"hyperparameters.gamma: must be a finite number in \(0, 1\], got 0"),
+    (["learning_rate=inf"], {}, "hyperparameters.learning_rate: must be a finite number > 0, got inf"),
+    (["learning_rate=abc"], {}, "hyperparameters.learning_rate: must be a finite number > 0, got 'abc'"),
+    (["clip_range_vf=0"], {}, r"hyperparameters.clip_range_vf: must be null or a finite number > 0, got 0"),
+    (["use_sde=true"], {}, r"hyperparameters.use_sde: must be false \(the action space is discrete\)"),
+    (["normalize_advantage=1"], {}, "hyperparameters.normalize_advantage: must be true or false, got 1"),
+    (["policy_kwargs=3"], {}, "hyperparameters.policy_kwargs: must be null or a mapping, got 3"),
+    (["policy_kwargs.net_arch=[0]"], {}, r"hyperparameters.policy_kwargs.net_arch: must be a list of integers, "
+                                         r"each >= 1, got \[0\]"),
+    (["policy_kwargs.net_arch={pi: [8], qf: [8]}"], {}, "unknown key 'hyperparameters.policy_kwargs.net_arch.qf'"),
+    (["policy_kwargs.net_arch={pi: [8], vf: [true]}"], {}, "hyperparameters.policy_kwargs.net_arch.vf: must be"),
+    (["hyperparameters.foo=1"], {}, "unknown key 'hyperparameters.foo'; known keys here: batch_size"),
+    (["hyperparameters.seed=1"], {}, "hyperparameters.seed: set by the trainer"),
+    (["n_steps=1"], {"n_envs": 1}, r"hyperparameters.n_steps: n_steps \* n_envs must be >= 2, got 1 \* 1"),
+    (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: checkpoint_freq"),
+    ([], {"n_envs": 0}, "training.n_envs: must be an integer >= 1, got 0"),
+    ([], {"timesteps": True}, "training.timesteps: must be an integer >= 1, got True"),
+    (["eval_freq=-1"], {}, r"training.eval_freq: must be an integer >= 0, got -1 \(0: no evaluation\)"),
+    (["deterministic_eval=yes please"], {}, "training.deterministic_eval: must be true or false"),
+    (["checkpoint_freq=null"], {}, "training.checkpoint_freq: must be an integer >= 0, got None"),
+    (["policy=CnnPolicy"], {}, "policy: must be one of 'MlpPolicy', got 'CnnPolicy'"),
+])
+def test_each_bad_value_is_refused_naming_its_key(sets, training, message):
+    with pytest.raises(ConfigError, match=message):
+        resolve_config("ppo", sets=sets, training=training)
+
+
+def test_seeds_overlap_only_when_the_ranges_meet():
+    # evaluation seeds 10000..10002; two training envs from seed s use s, s + 1
+    for seed in (9999, 10002):
+        with pytest.raises(ConfigError, match=f"training.seed: the training envs' seeds {seed}..{seed + 1} overlap"):
+            resolve_config("ppo", training={"seed": seed})
+    assert resolve_config("ppo", training={"seed": 9998})["training"]["seed"] == 9998
+    assert resolve_config("ppo", training={"seed": 10003})["training"]["seed"] == 10003
+    assert resolve_config("ppo", training={"seed": 10000, "eval_freq": 0})["training"]["eval_freq"] == 0
+
+
+@pytest.mark.parametrize("text, message", [
+    ("algo: dqn\n", "algo: must be one of 'ppo', 'maskable_ppo', got 'dqn'"),
+    ("env_id: racetrack-v0\n", "env_id: must be one of HighwayLoop-v0, highway-v0, highway-fast-v0"),
+    ("polcy: MlpPolicy\n", "unknown key 'polcy'; known keys here: algo, env, env_id"),
+    ("training: [1, 2]\n", r"training: must be null or a mapping, got \[1, 2\]"),
+    ("hyperparameters: []\n", r"hyperparameters: must be null or a mapping, got \[\]"),   # before: taken as {}
+    ("env: 3\n", "env: must be null or a mapping, got 3"),
+    ("[1, 2]\n", "must hold a mapping of config keys, got list"),
+    ("algo: [\n", "not valid YAML"),
+])
+def test_a_bad_config_file_is_named(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        resolve_config(config_file=str(path))
+
+
+def test_a_config_file_names_only_what_it_changes(tmp_path):
+    """What a file leaves out (all of it, in an empty file) takes the defaults: the training keys
+    the algorithm's defaults file's, the env configs/env.yaml's; the hyper-parameters stay as
+    given (the constructor fills in the rest). The YAML text form of a float is read as the number."""
+    empty, short = tmp_path / "empty.yaml", tmp_path / "short.yaml"
+    empty.write_text("")
+    short.write_text("algo: maskable_ppo\ntraining: {n_envs: 1}\nhyperparameters: {learning_rate: 1e-4}\n"
+                     "env: {traffic: light}\n")
+    cfg = resolve_config(config_file=str(empty))
+    assert cfg["algo"] == "ppo" and cfg["training"] == load_yaml("ppo.yaml")["training"]
+    assert cfg["hyperparameters"] == {} and cfg["env"]["laps"] == load_yaml("env.yaml")["laps"]
+    cfg = resolve_config(config_file=str(short))
+    assert cfg["algo"] == "maskable_ppo" and cfg["env_id"] == "HighwayLoop-v0" and cfg["policy"] == "MlpPolicy"
+    assert cfg["training"] == {**load_yaml("maskable_ppo.yaml")["training"], "n_envs": 1}
+    assert cfg["hyperparameters"] == {"learning_rate": pytest.approx(1e-4)}
+    assert type(cfg["hyperparameters"]["learning_rate"]) is float
+    assert cfg["env"]["traffic"] == "light" and cfg["env"]["laps"] == 1      # the env in full

@@ -1,17 +1,37 @@
-"""Command-line overrides: ``--set KEY=VALUE`` and ``--env-config KEY=VALUE`` items, dotted keys
-for nested entries, read into ``(path, value)`` pairs and written into a config tree.
+"""The user's config input: a YAML file named on the command line, and ``--set KEY=VALUE`` /
+``--env-config KEY=VALUE`` items (dotted keys for nested entries), read into ``(path, value)``
+pairs and written into a config tree.
 
 Shared by ``highway-loop train`` and ``highway-loop evaluate``; the keys and values are checked
-by whoever owns the config they land in.
+by whoever owns the config they land in (``envs.config.resolve`` against its schema).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import yaml
 
 from envs.config import ConfigError
+
+
+def read_yaml_file(path: str, option: str) -> dict:
+    """The mapping a YAML file holds (``{}`` for an empty file); ConfigError naming ``option``
+    (``--config``) when the file cannot be read, naming the file when it is not YAML or not a mapping."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{option}: cannot read {path!r} ({err.strerror or err})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: must hold a mapping of config keys, got {type(data).__name__}")
+    return data
 
 
 def parse_value(text: str) -> Any:

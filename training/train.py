@@ -27,115 +27,160 @@ against highway-env's defaults). The run folder is the same; its evaluation meas
 collisions (its "incidents") and highway-env's return with the episode loop of ``highway-loop
 evaluate --env``. MaskablePPO needs action masks, which highway-env does not give: refused.
 What differs per simulator (the defaults file, the env, the evaluation) is asked of its adapter,
-``training.bridges.adapter_for(env_id)``. Bad keys and values raise ``envs.config.ConfigError``.
+``training.bridges.adapter_for(env_id)``.
+
+The config is checked the way every config of the project is, by ``envs.config.resolve`` against
+a schema: ``RUN_SCHEMA`` for the file's top level, ``TRAINING_SCHEMA`` for the ``training``
+section (over the defaults file's), ``HYPER_SCHEMA`` for the hyper-parameters (over the
+constructor's own defaults), the simulator's adapter for the ``env`` section. Bad keys and values
+raise ``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must be an integer
+>= 1, got 0``.
 """
 
 from __future__ import annotations
 
-import copy
 import inspect
 import json
-import math
 import os
 import shutil
 import signal
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
 
-from envs.config import ConfigError
-from training.overrides import assign, parse_assignments
+from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
+                         require, resolve, text)
+from training.overrides import assign, parse_assignments, read_yaml_file
 
 ALGOS = ("ppo", "maskable_ppo")
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-TOP_KEYS = ("algo", "env_id", "policy", "training", "hyperparameters", "env")
 # keyword arguments of PPO that the trainer sets itself
 RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model",
             "rollout_buffer_class")
 
-# the `training` section: key -> (kind, test, what the test asks)
-_TRAINING_KEYS: dict[str, tuple[str, Any, str]] = {
-    "timesteps": ("int", lambda v: v >= 1, ">= 1"),
-    "n_envs": ("int", lambda v: v >= 1, ">= 1"),
-    "seed": ("int", lambda v: v >= 0, ">= 0"),
-    "eval_freq": ("int", lambda v: v >= 0, ">= 0 (0: no evaluation)"),
-    "eval_episodes": ("int", lambda v: v >= 1, ">= 1"),
-    "eval_seed": ("int", lambda v: v >= 0, ">= 0"),
-    "deterministic_eval": ("bool", None, ""),
-    "checkpoint_freq": ("int", lambda v: v >= 0, ">= 0 (0: no checkpoints)"),
+
+# --- the schemas of a training config -----------------------------------------------------------
+
+def _known_env_id(value: str, cfg: Mapping[str, Any]) -> str | None:
+    from training.bridges import ENV_IDS  # here: the bridges import numba, which limit_threads must precede
+
+    return None if value in ENV_IDS else f"must be one of {', '.join(ENV_IDS)}, got {value!r}"
+
+
+RUN_SCHEMA: dict[str, Spec] = {
+    "algo": choice(*ALGOS),
+    "env_id": text(check=_known_env_id),
+    "policy": choice(*POLICIES),
+    "training": mapping(null=True),           # resolved against TRAINING_SCHEMA
+    "hyperparameters": mapping(null=True),    # against HYPER_SCHEMA, over the algorithm's own defaults
+    "env": mapping(null=True),                # by the simulator's adapter
 }
+"""The top level of a training config file (``configs/ppo.yaml``, a run's ``config.yaml``)."""
+TOP_KEYS = tuple(RUN_SCHEMA)
+SECTIONS = ("training", "hyperparameters", "env")
 
-# hyper-parameters whose values are checked here (others pass to the constructor, which checks them)
-_HYPER_CHECKS: dict[str, tuple[str, Any, str]] = {
-    "learning_rate": ("float", lambda v: v > 0, "> 0"),
-    "n_steps": ("int", lambda v: v >= 1, ">= 1"),
-    "batch_size": ("int", lambda v: v >= 2, ">= 2"),
-    "n_epochs": ("int", lambda v: v >= 1, ">= 1"),
-    "gamma": ("float", lambda v: 0 < v <= 1, "in (0, 1]"),
-    "gae_lambda": ("float", lambda v: 0 <= v <= 1, "in [0, 1]"),
-    "clip_range": ("float", lambda v: v > 0, "> 0"),
-    "clip_range_vf": ("float?", lambda v: v > 0, "> 0 or null"),
-    "normalize_advantage": ("bool", None, ""),
-    "ent_coef": ("float", lambda v: v >= 0, ">= 0"),
-    "vf_coef": ("float", lambda v: v >= 0, ">= 0"),
-    "max_grad_norm": ("float", lambda v: v > 0, "> 0"),
-    "use_sde": ("bool", lambda v: v is False, "false (the action space is discrete)"),
-    "sde_sample_freq": ("int", None, ""),
-    "target_kl": ("float?", lambda v: v > 0, "> 0 or null"),
-    "stats_window_size": ("int", lambda v: v >= 1, ">= 1"),
-    "policy_kwargs": ("dict?", None, ""),
-    "rollout_buffer_kwargs": ("dict?", None, ""),
+
+def _seeds_apart(seed: int, cfg: Mapping[str, Any]) -> str | None:
+    """The training envs (seeds ``seed .. seed + n_envs - 1``) never replay an evaluation episode."""
+    last, eval_last = seed + cfg["n_envs"] - 1, cfg["eval_seed"] + cfg["eval_episodes"] - 1
+    if not cfg["eval_freq"] or last < cfg["eval_seed"] or seed > eval_last:
+        return None
+    return (f"the training envs' seeds {seed}..{last} overlap the evaluation seeds "
+            f"{cfg['eval_seed']}..{eval_last}; keep them apart")
+
+
+TRAINING_SCHEMA: dict[str, Spec] = {
+    "timesteps": integer(ge=1),
+    "n_envs": integer(ge=1),
+    "seed": integer(ge=0, check=_seeds_apart),
+    "eval_freq": integer(ge=0, why="0: no evaluation"),
+    "eval_episodes": integer(ge=1),
+    "eval_seed": integer(ge=0),
+    "deterministic_eval": flag(),
+    "checkpoint_freq": integer(ge=0, why="0: no checkpoints"),
 }
+"""Every key of a config's ``training`` section (units in ``configs/ppo.yaml``); its defaults
+are the algorithm's defaults file on the run's simulator."""
+
+_LAYERS = numbers(item="int", ge=1, min_len=0, why="layer widths, e.g. [128, 128], or {pi: [...], vf: [...]}")
+_NET_ARCH = "hyperparameters.policy_kwargs.net_arch"
 
 
-# --- validation ---------------------------------------------------------------------------------
+def _layer_widths(arch: Any, cfg: Mapping[str, Any]) -> str | None:
+    """``net_arch``: one list of layer widths for both networks, or one per network (pi, vf)."""
+    if isinstance(arch, Mapping):
+        resolve({"pi": [], "vf": []}, arch, {"pi": _LAYERS, "vf": _LAYERS}, where=_NET_ARCH)
+    else:
+        _LAYERS.parse(arch, _NET_ARCH)
+    return None
 
-def _check_value(where: str, value: Any, kind: str, test, wants: str) -> Any:
-    optional = kind.endswith("?")
-    base = kind.rstrip("?")
-    if value is None:
-        if optional:
-            return None
-        raise ConfigError(f"{where} must be {'an integer' if base == 'int' else 'a ' + base} {wants}, got null")
-    if base == "float" and isinstance(value, str):  # YAML reads 3e-4 as text
-        try:
-            value = float(value)
-        except ValueError:
-            pass
-    ok = {"int": isinstance(value, int) and not isinstance(value, bool),
-          "float": isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
-          "bool": isinstance(value, bool),
-          "dict": isinstance(value, dict)}[base]
-    if not ok:
-        noun = {"int": "an integer", "float": "a finite number", "bool": "true or false", "dict": "a mapping"}[base]
-        raise ConfigError(f"{where} must be {noun}{' ' + wants if wants else ''}, got {value!r}")
-    if base == "float":
-        value = float(value)
-    if test is not None and not test(value):
-        raise ConfigError(f"{where} must be {wants}, got {value!r}")
-    return value
+
+POLICY_KWARGS_SCHEMA: dict[str, Spec] = {
+    "activation_fn": choice(*ACTIVATIONS),
+    "net_arch": free(check=_layer_widths),
+}
+"""The entries of ``policy_kwargs`` checked here (SB3's policy checks any others)."""
+
+
+def _policy_kwargs(value: Mapping[str, Any], cfg: Mapping[str, Any]) -> str | None:
+    known = {key: value[key] for key in POLICY_KWARGS_SCHEMA if key in value}
+    resolve(known, None, POLICY_KWARGS_SCHEMA, where="hyperparameters.policy_kwargs")
+    return None
+
+
+def _discrete_actions(value: bool, cfg: Mapping[str, Any]) -> str | None:
+    return None if value is False else f"must be false (the action space is discrete), got {value!r}"
+
+
+HYPER_SCHEMA: dict[str, Spec] = {
+    # YAML 1.1 reads 3e-4 (no dot) as text: the float parameters accept it
+    "learning_rate": number(gt=0, from_text=True),
+    "n_steps": integer(ge=1),
+    "batch_size": integer(ge=2),
+    "n_epochs": integer(ge=1),
+    "gamma": number(gt=0, le=1, from_text=True),
+    "gae_lambda": number(ge=0, le=1, from_text=True),
+    "clip_range": number(gt=0, from_text=True),
+    "clip_range_vf": number(gt=0, null=True, from_text=True),
+    "normalize_advantage": flag(),
+    "ent_coef": number(ge=0, from_text=True),
+    "vf_coef": number(ge=0, from_text=True),
+    "max_grad_norm": number(gt=0, from_text=True),
+    "use_sde": flag(check=_discrete_actions),
+    "sde_sample_freq": integer(),
+    "target_kl": number(gt=0, null=True, from_text=True),
+    "stats_window_size": integer(ge=1),
+    "policy_kwargs": mapping(null=True, check=_policy_kwargs),
+    "rollout_buffer_kwargs": mapping(null=True),
+}
+"""Every keyword argument of PPO and MaskablePPO a config may set (MaskablePPO has no ``use_sde``
+or ``sde_sample_freq``); resolved over the constructor's own defaults, so a parameter a new
+stable-baselines3 adds is held to its default's kind until it gets a line here."""
 
 
 def algorithm_class(algo: str):
     """The SB3 class of ``algo`` (``ppo`` or ``maskable_ppo``)."""
-    if algo == "ppo":
+    if RUN_SCHEMA["algo"].parse(algo, "--algo") == "ppo":
         from stable_baselines3 import PPO
         return PPO
-    if algo == "maskable_ppo":
-        from sb3_contrib import MaskablePPO
-        return MaskablePPO
-    raise ConfigError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    from sb3_contrib import MaskablePPO
+    return MaskablePPO
+
+
+def hyperparameter_defaults(algo: str) -> dict[str, Any]:
+    """The keyword arguments of the algorithm's constructor that a config may set, with their defaults."""
+    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    return {name: p.default for name, p in params.items()
+            if name not in ("self", *RESERVED) and p.kind == inspect.Parameter.POSITIONAL_OR_KEYWORD}
 
 
 def hyperparameter_names(algo: str) -> list[str]:
     """The keyword arguments of the algorithm's constructor that a config may set."""
-    params = inspect.signature(algorithm_class(algo).__init__).parameters
-    return [p for p in params if p not in ("self", *RESERVED) and params[p].kind == inspect.Parameter.POSITIONAL_OR_KEYWORD]
+    return list(hyperparameter_defaults(algo))
 
 
 def load_config_file(path: str | None, algo: str | None, env_id: str | None = None) -> dict:
@@ -143,28 +188,13 @@ def load_config_file(path: str | None, algo: str | None, env_id: str | None = No
     HighwayLoop-v0, ``configs/ppo_highway_env.yaml`` on highway-env)."""
     from training.bridges import ENV_IDS, adapter_for
 
-    if path is None:
-        algo = algo or "ppo"
-        if algo not in ALGOS:
-            raise ConfigError(f"--algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-        adapter = adapter_for(env_id or ENV_IDS[0])
-        adapter.check_algorithm(algo, f"--algo {algo}")
-        name = adapter.training_defaults(algo)
-        text = resources.files("configs").joinpath(name).read_text(encoding="utf-8")
-        where = f"configs/{name}"
-    else:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"--config: cannot read {path!r} ({err.strerror or err})") from None
-        where = path
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{where}: not valid YAML ({err})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: must hold a mapping with keys {', '.join(TOP_KEYS)}")
-    return data
+    if path is not None:
+        return read_yaml_file(path, "--config")
+    algo = algo or "ppo"
+    RUN_SCHEMA["algo"].parse(algo, "--algo")
+    adapter = adapter_for(env_id or ENV_IDS[0])
+    adapter.check_algorithm(algo, f"--algo {algo}")
+    return load_yaml(adapter.training_defaults(algo))
 
 
 def resolve_config(algo: str | None = None, config_file: str | None = None, *,
@@ -176,54 +206,44 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     ``env_id`` (``--env``): HighwayLoop-v0 (the default) or a highway-env id; without
     ``config_file`` it picks the defaults file. Raises ConfigError naming the first bad key or
     value. The env section comes back in full (``configs/env.yaml``, or highway-env's config,
-    with the overrides merged), so the saved config reproduces the run.
+    with the overrides merged), so the saved config reproduces the run; the hyper-parameters
+    as given (the algorithm's defaults fill in the rest).
     """
     from training.bridges import adapter_for
 
     if env_id is not None:
         adapter_for(env_id)
-    cfg = load_config_file(config_file, algo, env_id)
-    algo, env_id = _algo_and_env(cfg, algo, env_id, config_file)
-    names = hyperparameter_names(algo)
-    _apply_overrides(cfg, algo, names, sets, env_sets, training)
+    cfg = _run_of(load_config_file(config_file, algo, env_id), algo, env_id, config_file)
+    algo, env_id = cfg["algo"], cfg["env_id"]
+    _apply_overrides(cfg, algo, hyperparameter_names(algo), sets, env_sets, training)
+    cfg["policy"] = RUN_SCHEMA["policy"].parse(cfg["policy"], "policy")
     defaults = load_config_file(None, algo, env_id)["training"]
-    cfg["training"] = _checked_training(cfg["training"], defaults)
-    _check_hyperparameters(cfg, algo, names)
+    cfg["training"] = resolve(defaults, cfg["training"], TRAINING_SCHEMA, where="training")
+    cfg["hyperparameters"] = _hyperparameters(cfg["hyperparameters"], algo, cfg["training"]["n_envs"])
     # the env section: every key and value (the traffic preset, the map...), by building one env
     cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
-    return {key: cfg[key] for key in TOP_KEYS}
+    return cfg
 
 
-def _algo_and_env(cfg: dict, algo: str | None, env_id: str | None, config_file: str | None) -> tuple[str, str]:
-    """The algorithm and env id of the run, from the file and ``--algo`` / ``--env``, which must
-    agree with it; fills in ``algo``, ``env_id``, ``policy`` and the three sections of ``cfg``."""
+def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, config_file: str | None) -> dict:
+    """The file's top level resolved (``RUN_SCHEMA``), its algorithm and env id agreeing with
+    ``--algo`` and ``--env`` (which win); the three sections as mappings, empty when unset."""
     from training.bridges import ENV_IDS, adapter_for
 
-    unknown = sorted(set(cfg) - set(TOP_KEYS))
-    if unknown:
-        raise ConfigError(f"unknown key {unknown[0]!r} in the training config; known keys: {', '.join(TOP_KEYS)}")
-    file_algo = cfg.get("algo", algo or "ppo")
-    if algo is not None and config_file is not None and file_algo != algo:
-        raise ConfigError(f"--algo {algo} but {config_file} is a {file_algo!r} config")
-    algo = algo or file_algo
-    if algo not in ALGOS:
-        raise ConfigError(f"algo: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
-    file_env = cfg.get("env_id", ENV_IDS[0])
-    if file_env not in ENV_IDS:
-        raise ConfigError(f"env_id: must be one of {', '.join(ENV_IDS)}, got {file_env!r}")
+    base = {"algo": algo or "ppo", "env_id": ENV_IDS[0], "policy": POLICIES[0],
+            **{section: {} for section in SECTIONS}}
+    cfg = resolve(base, data, RUN_SCHEMA)
+    if algo is not None and config_file is not None and cfg["algo"] != algo:
+        raise ConfigError(f"--algo {algo} but {config_file} is a {cfg['algo']!r} config")
+    file_env = cfg["env_id"]
     if env_id is not None and adapter_for(env_id).family != adapter_for(file_env).family:
         raise ConfigError(f"--env {env_id} but {config_file} is a config for {file_env} (its env section holds "
                           f"{file_env}'s keys); drop --config, or --env")
-    env_id = env_id or file_env
-    adapter_for(env_id).check_algorithm(algo, f"--algo {algo}")
-    cfg["algo"] = algo
-    cfg["env_id"] = env_id
-    cfg.setdefault("policy", "MlpPolicy")
-    for key in ("training", "hyperparameters", "env"):
-        cfg[key] = copy.deepcopy(cfg.get(key) or {})
-        if not isinstance(cfg[key], dict):
-            raise ConfigError(f"{key}: must be a mapping, got {cfg[key]!r}")
-    return algo, env_id
+    cfg["env_id"] = env_id or file_env
+    adapter_for(cfg["env_id"]).check_algorithm(cfg["algo"], f"--algo {cfg['algo']}")
+    for section in SECTIONS:
+        cfg[section] = cfg[section] or {}
+    return cfg
 
 
 def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[str], env_sets: Iterable[str],
@@ -239,11 +259,11 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
             continue
         elif head in names:
             section = "hyperparameters"
-        elif head in _TRAINING_KEYS:
+        elif head in TRAINING_SCHEMA:
             section = "training"
         else:
             hint = ("it is set by the trainer or its own option (--seed, --n-envs)" if head in RESERVED
-                    else f"known hyper-parameters: {', '.join(names)}; training keys: {', '.join(_TRAINING_KEYS)}")
+                    else f"known hyper-parameters: {', '.join(names)}; training keys: {', '.join(TRAINING_SCHEMA)}")
             raise ConfigError(f"--set {'.'.join(path)}: unknown key for {algo}; {hint}")
         assign(cfg[section], path, value)
     for path, value in parse_assignments(env_sets, "--env-config"):
@@ -253,54 +273,17 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
             cfg["training"][key] = value
 
 
-def _checked_training(section: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict:
-    """The training section over its defaults, every key known and every value checked; the
-    training envs' seeds kept apart from the evaluation seeds."""
-    for key in section:
-        if key not in _TRAINING_KEYS:
-            raise ConfigError(f"training.{key}: unknown key; known keys: {', '.join(_TRAINING_KEYS)}")
-    merged = {**defaults, **section}
-    for key, (kind, test, wants) in _TRAINING_KEYS.items():
-        if key not in merged:
-            raise ConfigError(f"training.{key}: missing")
-        merged[key] = _check_value(f"training.{key}", merged[key], kind, test, wants)
-    if merged["eval_freq"] and merged["seed"] < merged["eval_seed"] + merged["eval_episodes"] \
-            and merged["seed"] + merged["n_envs"] > merged["eval_seed"]:
-        raise ConfigError(f"training.seed: the training envs' seeds {merged['seed']}..{merged['seed'] + merged['n_envs'] - 1} "
-                          f"overlap the evaluation seeds {merged['eval_seed']}..{merged['eval_seed'] + merged['eval_episodes'] - 1}; "
-                          "keep them apart")
-    return merged
-
-
-def _check_hyperparameters(cfg: dict, algo: str, names: Sequence[str]) -> None:
-    """The policy and every hyper-parameter: a parameter of ``algo``, not one the trainer sets,
-    its value checked where this module knows its rule (the constructor checks the rest)."""
-    if cfg["policy"] not in POLICIES:
-        raise ConfigError(f"policy: must be one of {', '.join(POLICIES)}, got {cfg['policy']!r}")
-    hp = cfg["hyperparameters"]
-    for key in list(hp):
+def _hyperparameters(given: Mapping[str, Any], algo: str, n_envs: int) -> dict:
+    """The hyper-parameters ``given``, checked over the constructor's defaults (``HYPER_SCHEMA``),
+    none of them one the trainer sets; a rollout of ``n_steps`` on ``n_envs`` envs of 2+ steps."""
+    for key in given:
         if key in RESERVED:
             raise ConfigError(f"hyperparameters.{key}: set by the trainer, not the config")
-        if key not in names:
-            raise ConfigError(f"hyperparameters.{key}: not a parameter of {algo}; known: {', '.join(names)}")
-        if key in _HYPER_CHECKS:
-            hp[key] = _check_value(f"hyperparameters.{key}", hp[key], *_HYPER_CHECKS[key])
-    n_steps = hp.get("n_steps", inspect.signature(algorithm_class(algo).__init__).parameters["n_steps"].default)
-    n_envs = cfg["training"]["n_envs"]
-    if n_steps * n_envs < 2:
-        raise ConfigError(f"hyperparameters.n_steps: n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
-    pk = hp.get("policy_kwargs") or {}
-    if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
-        raise ConfigError(f"hyperparameters.policy_kwargs.activation_fn: one of {', '.join(ACTIVATIONS)}, "
-                          f"got {pk['activation_fn']!r}")
-    if "net_arch" in pk:
-        arch = pk["net_arch"]
-        layers = [arch] if isinstance(arch, list) else list(arch.values()) if isinstance(arch, dict) else None
-        if layers is None or not all(isinstance(layer, list) and all(isinstance(u, int) and not isinstance(u, bool)
-                                                                     and u >= 1 for u in layer) for layer in layers) \
-                or (isinstance(arch, dict) and set(arch) - {"pi", "vf"}):
-            raise ConfigError("hyperparameters.policy_kwargs.net_arch: a list of layer widths ([128, 128]) or "
-                              f"{{pi: [...], vf: [...]}}, got {arch!r}")
+    resolved = resolve(hyperparameter_defaults(algo), given, HYPER_SCHEMA, where="hyperparameters")
+    n_steps = resolved["n_steps"]
+    require(n_steps * n_envs >= 2, "hyperparameters.n_steps",
+            f"n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
+    return {key: resolved[key] for key in given}
 
 
 # --- the envs -----------------------------------------------------------------------------------

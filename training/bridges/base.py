@@ -68,8 +68,9 @@ class EnvAdapter(ABC):
     @abstractmethod
     def benchmark_config(self, bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
                          safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
-        """The checked env config of ``highway-loop evaluate``: ``configs/benchmark.yaml`` (``bench``),
-        its command-line options and the ``--env-config KEY=VALUE`` items."""
+        """The checked env config of ``highway-loop evaluate``: ``configs/benchmark.yaml`` (``bench``,
+        resolved: every key, as ``training.evaluation.evaluate.load_benchmark`` returns it), its
+        command-line options and the ``--env-config KEY=VALUE`` items."""
 
     # --- envs and episodes ------------------------------------------------------------------
 

@@ -26,7 +26,6 @@ for the trainer, the evaluation harness and the CLI.
 from __future__ import annotations
 
 import copy
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
-from envs.config import ConfigError
+from envs.config import ConfigError, infer_schema, resolve
 from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.sim.primitives import tiv, ttc
 from envs.sim.scene import Neighbour, Scene
@@ -70,40 +69,25 @@ def default_config(env_id: str) -> dict:
     return copy.deepcopy(cls.default_config())
 
 
-def _same_kind(default: Any, value: Any) -> bool:
-    if default is None or value is None:
-        return True
-    if isinstance(default, bool):
-        return isinstance(value, bool)
-    if isinstance(default, (int, float)):
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if isinstance(default, (list, tuple)):
-        return isinstance(value, (list, tuple))
-    if isinstance(default, dict):
-        return isinstance(value, dict)
-    if isinstance(default, str):
-        return isinstance(value, str)
-    return True
-
-
 def check_config(env_id: str, overrides: Mapping[str, Any] | None = None) -> dict:
     """highway-env's config of ``env_id`` with ``overrides``, in full; ConfigError naming a key
-    highway-env does not have or a value of the wrong kind. Builds and resets one env, so
+    highway-env does not have or a value not of its default's kind (a finite number where the
+    default is a number, an int or a float either way; a list of numbers where it is one; a dict
+    taken whole; any value where the default is null). Builds and resets one env, so
     highway-env itself vets the values too."""
     defaults = default_config(env_id)
-    overrides = dict(overrides or {})
-    for key, value in overrides.items():
-        if key not in defaults:
-            raise ConfigError(f"{env_id} config: unknown key {key!r}; highway-env's keys: {', '.join(sorted(defaults))}")
-        if not _same_kind(defaults[key], value):
-            raise ConfigError(f"{env_id} config: {key} must be like its default {defaults[key]!r}, got {value!r}")
+    try:
+        merged = resolve(defaults, overrides, infer_schema(defaults, sections=False, loose_numbers=True))
+    except ConfigError as err:
+        raise ConfigError(f"{env_id} config: {err}") from None
+    given = {key: merged[key] for key in overrides or {}}  # parsed: numpy scalars as Python ones
     env = None
     try:
-        env = make_highway_env(env_id, overrides)
+        env = make_highway_env(env_id, given)
         env.reset(seed=0)
         resolved = copy.deepcopy(env.unwrapped.config)
     except Exception as err:  # highway-env rejects bad values with assorted errors
-        raise ConfigError(f"{env_id} config: highway-env rejected {overrides!r} ({type(err).__name__}: {err})") from None
+        raise ConfigError(f"{env_id} config: highway-env rejected {given!r} ({type(err).__name__}: {err})") from None
     finally:
         if env is not None:
             env.close()

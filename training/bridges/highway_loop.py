@@ -131,10 +131,12 @@ class HighwayLoopAdapter(EnvAdapter):
                          safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
         """The benchmark's env section, the options, then ``--env-config``; the time limit is
         ``time_limit_per_lap`` times the laps unless set explicitly."""
-        env = dict(bench.get("env") or {})
+        from envs.config import env_config
+
+        env = dict(bench["env"] or {})
         if traffic is not None:
             env["traffic"] = traffic
-        elif "traffic" not in env and bench.get("traffic") is not None:
+        elif "traffic" not in env and bench["traffic"] is not None:
             env["traffic"] = bench["traffic"]
         if laps is not None:
             env["laps"] = laps
@@ -143,8 +145,8 @@ class HighwayLoopAdapter(EnvAdapter):
         for path, value in parse_assignments(env_sets, "--env-config"):
             assign(env, path, value)
             explicit |= path == ["time_limit"]
-        if not explicit:
-            env["time_limit"] = float(bench.get("time_limit_per_lap", 600.0)) * int(env.get("laps", 1))
+        if not explicit:  # the laps checked (or their default) before they scale the limit
+            env["time_limit"] = bench["time_limit_per_lap"] * env_config(env)["laps"]
         return self.check_config(env)
 
     def make_env(self, config: Mapping[str, Any]) -> gym.Env:

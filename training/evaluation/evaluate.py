@@ -51,11 +51,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from envs.config import ConfigError
+from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
+from training.overrides import read_yaml_file
 
 MODEL_KINDS = ("ppo", "maskable_ppo")
-BENCHMARK_KEYS = ("agents", "episodes", "seed", "traffic", "jobs", "confidence", "bootstrap_reps",
-                  "bootstrap_seed", "time_limit_per_lap", "env")
 
 
 # --- the agents ---------------------------------------------------------------------------------
@@ -128,25 +127,45 @@ def _agent_for(spec: AgentSpec):
 
 # --- config -------------------------------------------------------------------------------------
 
-def load_benchmark(path: str | None = None) -> dict:
-    """``configs/benchmark.yaml`` (or ``path``), checked for unknown keys."""
-    import yaml
-    from importlib import resources
-
-    if path is None:
-        text = resources.files("configs").joinpath("benchmark.yaml").read_text(encoding="utf-8")
-    else:
-        text = Path(path).read_text(encoding="utf-8")
-    data = yaml.safe_load(text) or {}
-    unknown = sorted(set(data) - set(BENCHMARK_KEYS))
-    if unknown:
-        raise ConfigError(f"benchmark config: unknown key {unknown[0]!r}; known keys: {', '.join(BENCHMARK_KEYS)}")
-    return data
-
-
 def traffic_presets() -> list[str]:
-    from envs.config import load_yaml
     return list(load_yaml("traffic.yaml")["presets"])
+
+
+def _known_preset(value: str, cfg: Mapping[str, Any]) -> str | None:
+    presets = traffic_presets()
+    return None if value in presets else f"must be one of {', '.join(presets)}, got {value!r}"
+
+
+def _agent_names(value: Any, cfg: Mapping[str, Any]) -> str | None:
+    if isinstance(value, list) and value and all(isinstance(v, str) and v for v in value):
+        return None  # each entry is read by parse_agents, as --agents is
+    return f"must be a non-empty list of --agents entries (fsm, ppo=PATH.zip, ...), got {value!r}"
+
+
+BENCHMARK_SCHEMA: dict[str, Spec] = {
+    "agents": free(check=_agent_names),
+    "episodes": integer(ge=1),
+    "seed": integer(ge=0),
+    "traffic": text(null=True, check=_known_preset),
+    "jobs": integer(ge=1, null=True),
+    "confidence": number(gt=0, lt=1),
+    "bootstrap_reps": integer(ge=1),
+    "bootstrap_seed": integer(ge=0),
+    "time_limit_per_lap": number(gt=0),
+    "env": mapping(null=True),    # overrides of configs/env.yaml, checked by the simulator's adapter
+}
+"""Every key of ``configs/benchmark.yaml`` (units in its comments)."""
+
+
+def resolve_benchmark(overrides: Mapping[str, Any] | None = None) -> dict:
+    """``configs/benchmark.yaml`` with ``overrides`` merged in (an ``env`` given replaces the
+    file's whole), every value checked; ConfigError naming a ``benchmark.*`` key."""
+    return resolve(load_yaml("benchmark.yaml"), overrides, BENCHMARK_SCHEMA, where="benchmark")
+
+
+def load_benchmark(path: str | None = None) -> dict:
+    """``configs/benchmark.yaml``, or the file ``path`` merged over it, checked."""
+    return resolve_benchmark(None if path is None else read_yaml_file(path, "benchmark config"))
 
 
 # --- one episode (in a worker) --------------------------------------------------------------------
@@ -248,10 +267,11 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
 def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
                 safety_filter: bool = True, env_sets: Iterable[str] = (), env_id: str | None = None) -> dict:
     """The checked env config of the benchmark on ``env_id`` (default HighwayLoop-v0): the
-    benchmark file's, the options', then ``--env-config``'s; one env is built and reset to check it."""
+    benchmark file's (``bench``, over ``configs/benchmark.yaml``), the options', then
+    ``--env-config``'s; one env is built and reset to check it."""
     from training.bridges import ENV_IDS, adapter_for
 
-    return adapter_for(env_id or ENV_IDS[0]).benchmark_config(bench, traffic=traffic, laps=laps,
+    return adapter_for(env_id or ENV_IDS[0]).benchmark_config(resolve_benchmark(bench), traffic=traffic, laps=laps,
                                                               safety_filter=safety_filter, env_sets=env_sets)
 
 
@@ -324,10 +344,8 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
     :func:`resolve_env` with the same ``env_id``."""
     from training.bridges import ENV_IDS, adapter_for
 
-    if episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {episodes}")
-    if jobs is not None and jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
+    jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
     adapter = adapter_for(env_id or ENV_IDS[0])
     _check_agents(specs, env_cfg, adapter)
     out_path = Path(out)
