@@ -17,9 +17,12 @@ and the executor query it every tick.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+from numbers import Integral, Real
 from pathlib import Path
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 from numba import njit
@@ -122,22 +125,171 @@ def _arc_length_table(spline, period: float, samples: int) -> tuple[np.ndarray, 
     return u, np.concatenate([[0.0], np.cumsum(cell)])
 
 
+# --- what a map may be ---------------------------------------------------------------------------
+
+MAX_MAP_BYTES = 16 * 1024 * 1024
+"""bytes: the largest map file read (the Udacity map has 181 rows, 8 kB; 100,000 rows fit in 7 MB)."""
+MAX_WAYPOINTS = 100_000
+"""The most waypoints a loop may have (the arc-length table grows with them: about 3 s to build)."""
+MAX_COORDINATE = 1.0e7
+"""m: the largest |x| or |y| of a waypoint (UTM coordinates stay below it; beyond, a float64
+position loses the sub-micrometre resolution the per-tick jerk needs)."""
+MAX_LENGTH = 100_000.0
+"""m: the longest loop (the road keeps a projection sample every 0.5 m and a piece every step)."""
+MAX_PIECES = 1_000_000
+"""The most quintic pieces of the reference line, length / step (about 4 s to build)."""
+MAX_TURN = 150.0
+"""deg: the largest change of direction at one waypoint; more is a cusp, the loop doubling back."""
+REPEAT = 1e-6
+"""m: waypoints closer than this are one point repeated."""
+
+
+def _place(name: str, lines: Sequence[int] | None, k: int) -> str:
+    """Where waypoint ``k`` is, for a message: ``map.txt:12`` (its line) or ``NAME: waypoint 12``."""
+    return f"{name}:{lines[k]}" if lines is not None else f"{name}: waypoint {k}"
+
+
+def _point(lines: Sequence[int] | None, k: int) -> str:
+    """Waypoint ``k`` inside a message about its map: ``line 12`` or ``waypoint 12``."""
+    return f"line {lines[k]}" if lines is not None else f"waypoint {k}"
+
+
+def _check_pieces(length: float, step: float, name: str) -> None:
+    """Refuse a loop too long to build, or too finely cut, before the work (a 1e8 m loop takes hours)."""
+    if length > MAX_LENGTH:
+        raise ConfigError(f"{name}: the loop is {length:.6g} m long; at most {MAX_LENGTH:.0f} m is allowed "
+                          "(are the coordinates in metres?)")
+    if length / step > MAX_PIECES:
+        raise ConfigError(f"{name}: a {length:.0f} m loop cut every {step:g} m is {length / step:.3g} pieces; "
+                          f"at most {MAX_PIECES} are allowed: use a longer road.reference_step "
+                          f"(>= {length / MAX_PIECES:.3g} m)")
+
+
+def check_waypoints(waypoints_xy: Any, step: float = 1.0, *, name: str = "custom",
+                    lines: Sequence[int] | None = None) -> np.ndarray:
+    """The waypoints of a loop as an (N, 2) float array, a closing repeat of the first dropped.
+
+    Raises :class:`ConfigError` naming ``name`` and the waypoint (its file line when ``lines``
+    is given) for: fewer than 4 or more than ``MAX_WAYPOINTS`` points, a coordinate that is
+    not finite or beyond ``MAX_COORDINATE``, a point repeated (next to itself or anywhere
+    else), all points on one line, a turn sharper than ``MAX_TURN`` at one point (a cusp), or a
+    loop longer than ``MAX_LENGTH`` or of more than ``MAX_PIECES`` pieces of ``step`` metres.
+    """
+    try:
+        pts = np.array(waypoints_xy, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise ConfigError(f"{name}: waypoints must be an (N, 2) array of numbers ({err})") from None
+    if pts.ndim != 2 or pts.shape[1] != 2 or not 4 <= len(pts) <= MAX_WAYPOINTS:
+        raise ConfigError(f"{name}: waypoints must be an (N, 2) array with 4 <= N <= {MAX_WAYPOINTS}, "
+                          f"got shape {pts.shape}")
+    bad = ~(np.isfinite(pts).all(axis=1) & (np.abs(pts) <= MAX_COORDINATE).all(axis=1))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ConfigError(f"{_place(name, lines, k)}: coordinates must be finite and within "
+                          f"±{MAX_COORDINATE:.0e} m, got ({float(pts[k, 0])!r}, {float(pts[k, 1])!r})")
+    if np.hypot(*(pts[-1] - pts[0])) < REPEAT:  # a closing duplicate of the first point
+        pts = pts[:-1]
+        lines = None if lines is None else list(lines)[:-1]
+    if len(pts) < 4:
+        raise ConfigError(f"{name}: a loop needs at least 4 distinct waypoints, got {len(pts)}")
+    pairs = cKDTree(pts).query_pairs(REPEAT, output_type="ndarray")
+    if len(pairs):
+        j, k = sorted(int(i) for i in pairs[0])
+        raise ConfigError(f"{_place(name, lines, k)}: repeats {_point(lines, j)} "
+                          f"({float(pts[k, 0]):g}, {float(pts[k, 1]):g}); every waypoint must be a new point of the loop")
+    centred = pts - pts.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False)
+    if spread[1] <= 1e-9 * spread[0]:
+        raise ConfigError(f"{name}: all {len(pts)} waypoints lie on one line; a loop must enclose an area "
+                          "(an out-and-back line has a cusp at each end)")
+    chord = np.roll(pts, -1, axis=0) - pts
+    before = np.roll(chord, 1, axis=0)
+    turn = np.degrees(np.abs(np.arctan2(before[:, 0] * chord[:, 1] - before[:, 1] * chord[:, 0],
+                                        (before * chord).sum(axis=1))))
+    if turn.max() > MAX_TURN:
+        k = int(np.argmax(turn))
+        raise ConfigError(f"{_place(name, lines, k)}: the loop turns by {turn[k]:.0f} degrees at this waypoint "
+                          f"(a cusp: it doubles back); at most {MAX_TURN:.0f} degrees are allowed")
+    _check_pieces(float(np.hypot(*chord.T).sum()), step, name)  # the chords: a lower bound of the length
+    return pts
+
+
+def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Whether segment p1p2 meets segment q1q2 (rows of (n, 2) arrays; touching counts)."""
+    def side(a, b, c):
+        return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+
+    straddle = (side(q1, q2, p1) * side(q1, q2, p2) <= 0) & (side(p1, p2, q1) * side(p1, p2, q2) <= 0)
+    boxes = ((np.minimum(p1, p2) <= np.maximum(q1, q2)) & (np.minimum(q1, q2) <= np.maximum(p1, p2))).all(axis=1)
+    return straddle & boxes  # the boxes settle the collinear case
+
+
+def check_band(road: "Road", waypoint_s: np.ndarray, *, lines: Sequence[int] | None = None) -> None:
+    """Refuse a road whose lanes overlap themselves: two parts of the loop must stay a lane width
+    apart, lanes included (else the env, which tells cars apart by s, misses cars that are metres
+    apart in x-y across a crossing, and an outside judge counts them as collisions).
+
+    The road is the band d ∈ [−c, W + c] (W: its width, c = lane_width / 2: a car's reach past an
+    edge, and half of the clearance). Its Frenet map must not fold, 1 + κ·d > 0 across the band
+    (every right-hand curve wider than W + c in radius, every left-hand one than c), and its two
+    edges, sampled every 0.5 m of s, must neither cross themselves nor each other. An immersed
+    annulus whose boundary is two disjoint simple curves is embedded (its degree is 1 between
+    them and 0 elsewhere), so those three checks say that no two parts of the band overlap.
+    ``waypoint_s``: the s of each waypoint, to name the one near a problem (by its file line when
+    ``lines`` is given).
+    """
+    clear = 0.5 * road.lane_width
+    s = np.arange(0.0, road.length, 0.5)
+    kappa = road.curvature(s)
+    wp = np.asarray(waypoint_s)
+
+    def near(at: float) -> str:
+        return f"{_point(lines, int(np.argmin(np.abs(road.ds(wp, at)))))} (s = {at:.1f} m)"
+
+    inner, outer = -clear, road.width + clear
+    fold = np.maximum(kappa * -inner, -kappa * outer)  # ≥ 1 where 1 + κ·d ≤ 0 somewhere in the band
+    if fold.max() >= 1.0:
+        k = int(np.argmax(fold))
+        if kappa[k] < 0:
+            why = (f"tighter than the road's width plus half a lane ({outer:g} m): its lanes would fold over "
+                   "each other on the inside of the curve")
+        else:
+            why = f"tighter than half a lane ({-inner:g} m), the clearance left of the reference line"
+        raise ConfigError(f"{road.name}: near {near(float(s[k]))} the road turns {'right' if kappa[k] < 0 else 'left'} with a "
+                          f"radius of {1.0 / abs(kappa[k]):.3g} m, {why}")
+    n = s.size
+    edges = [np.column_stack(road.to_xy(s, np.full(n, d))) for d in (inner, outer)]
+    starts = np.vstack(edges)
+    ends = np.vstack([np.roll(e, -1, axis=0) for e in edges])
+    lengths = np.hypot(*(ends - starts).T)
+    pairs = cKDTree(0.5 * (starts + ends)).query_pairs(float(lengths.max()), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    gap = np.abs(i - j)
+    neighbours = (i // n == j // n) & ((gap <= 1) | (gap >= n - 1))
+    i, j = i[~neighbours], j[~neighbours]
+    hit = _segments_cross(starts[i], ends[i], starts[j], ends[j])
+    if hit.any():
+        a, b = sorted((float(s[i[hit][0] % n]), float(s[j[hit][0] % n])))
+        raise ConfigError(f"{road.name}: the road overlaps itself: its lanes near {near(a)} and near {near(b)} "
+                          f"come within a lane width ({2 * clear:g} m) of each other; parts of the loop must "
+                          "stay that far apart, lanes included")
+
+
 class Road:
     """A closed-loop highway in the Frenet frame (see the module docstring for conventions)."""
 
     def __init__(self, waypoints_xy: np.ndarray, *, lanes: int = 3, lane_width: float = 4.0,
-                 step: float = 1.0, name: str = "custom") -> None:
-        pts = np.asarray(waypoints_xy, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 4:
-            raise ValueError(f"waypoints must be an (N >= 4, 2) array, got shape {pts.shape}")
-        if np.hypot(*(pts[-1] - pts[0])) < 1e-6:  # a closing duplicate of the first point
-            pts = pts[:-1]
-        chords = np.hypot(*np.diff(np.vstack([pts, pts[:1]]), axis=0).T)
-        if np.any(chords < 1e-6):
-            raise ValueError("waypoints contain repeated points")
-        if lanes < 1 or lane_width <= 0 or step <= 0:
-            raise ValueError("lanes must be >= 1, lane_width and step > 0")
+                 step: float = 1.0, name: str = "custom", lines: Sequence[int] | None = None) -> None:
+        """``lines``: the file line of each waypoint, named in messages (a map file's loader gives
+        them). Raises :class:`ConfigError` naming ``name`` (and the line or waypoint) for a map
+        it refuses: see :func:`check_waypoints` and :func:`check_band`."""
         self.name = name
+        if isinstance(lanes, (bool, np.bool_)) or not isinstance(lanes, Integral) or lanes < 1:
+            raise ConfigError(f"{name}: lanes must be an integer >= 1, got {lanes!r}")
+        if not all(isinstance(v, Real) and math.isfinite(v) and v > 0 for v in (lane_width, step)):
+            raise ConfigError(f"{name}: lane_width and step must be finite numbers > 0, got {lane_width!r} and {step!r}")
+        pts = check_waypoints(waypoints_xy, step, name=name, lines=lines)
+        chords = np.hypot(*np.diff(np.vstack([pts, pts[:1]]), axis=0).T)
         self.lanes = int(lanes)
         self.lane_width = float(lane_width)
         self.width = self.lanes * self.lane_width
@@ -145,11 +297,15 @@ class Road:
         # 1. A periodic quintic through the waypoints, by chord length u.
         u = np.concatenate([[0.0], np.cumsum(chords[:-1])])
         period = float(chords.sum())
-        by_chord = _periodic_quintic(u, pts, period)
+        try:
+            by_chord = _periodic_quintic(u, pts, period)
+        except (ValueError, np.linalg.LinAlgError) as err:
+            raise ConfigError(f"{name}: no smooth loop fits these waypoints ({err})") from None
 
         # 2. Its arc length s(u), and the parameters at uniform arc length.
         u_tab, s_tab = _arc_length_table(by_chord, period, samples=max(20 * len(pts), 20000))
         total = float(s_tab[-1])
+        _check_pieces(total, step, name)
         n = max(int(round(total / step)), 8)
         self.step = total / n
         s_grid = np.arange(n) * self.step
@@ -177,6 +333,7 @@ class Road:
         self._tree = cKDTree(np.column_stack([tx, ty]))
         # 1/m, the largest |κ| of the reference line, sampled every 0.5 m and at the grid nodes
         self.max_curvature = float(max(np.max(np.abs(self.kappa_grid)), np.max(np.abs(tree_kappa))))
+        check_band(self, np.interp(u, u_tab, s_tab), lines=None if lines is None else list(lines)[:len(pts)])
 
     @property
     def _cx(self) -> np.ndarray:
@@ -207,11 +364,16 @@ class Road:
         return cls(default_waypoints(), lanes=lanes, lane_width=lane_width, step=step, name="default")
 
     @classmethod
-    def from_udacity_file(cls, path: str | Path, *, lanes: int = 3, lane_width: float = 4.0,
+    def from_udacity_file(cls, path: str | os.PathLike, *, lanes: int = 3, lane_width: float = 4.0,
                           step: float = 1.0) -> "Road":
         """Load a Udacity-format map: rows ``x y s dx dy`` (see :func:`read_udacity_map`)."""
-        xy, _, _ = read_udacity_map(path)
-        return cls(xy, lanes=lanes, lane_width=lane_width, step=step, name=str(path))
+        path, data = _map_bytes(path)
+        return cls._from_map_bytes(path, data, lanes=lanes, lane_width=lane_width, step=step)
+
+    @classmethod
+    def _from_map_bytes(cls, path: Path, data: bytes, **size: Any) -> "Road":
+        xy, _, _, lines = _parse_udacity(path, _map_text(path, data))
+        return cls(xy, **size, name=str(path), lines=lines)
 
     @classmethod
     def from_config(cls, config: dict) -> "Road":
@@ -386,19 +548,44 @@ def default_waypoints(length: float = DEFAULT_LENGTH, spacing: float = 5.0) -> n
 
 # --- the Udacity map format -----------------------------------------------------------------
 
-def read_udacity_map(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a Udacity ``highway_map.csv``-style file: rows ``x y s dx dy``, space separated.
-
-    Returns (xy (N, 2), s (N,), normal (N, 2)). Raises ``ConfigError`` naming the file and line
-    for a wrong column count, a non-numeric or non-finite field, fewer than 4 points,
-    non-increasing s, a normal that is not a unit vector, or normals that point left of travel.
-    """
-    path = Path(path)
-    if not path.is_file():
+def _map_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
+    """The bytes of a map file; ConfigError naming it when it is missing, a folder, unreadable or too large."""
+    try:
+        path = Path(os.fspath(path))
+    except TypeError:
+        raise ConfigError(f"map: must be a file path (str or pathlib.Path), got {path!r}") from None
+    if not path.exists():
         raise ConfigError(f"map file {str(path)!r} does not exist")
+    if not path.is_file():
+        raise ConfigError(f"map file {str(path)!r} is not a file (a folder?)")
+    try:
+        size = path.stat().st_size
+        if size > MAX_MAP_BYTES:
+            raise ConfigError(f"map file {str(path)!r} is {size / 2**20:.1f} MiB; at most "
+                              f"{MAX_MAP_BYTES // 2**20} MiB ({MAX_WAYPOINTS} waypoints) are read")
+        return path, path.read_bytes()
+    except OSError as err:
+        raise ConfigError(f"map file {str(path)!r} cannot be read ({err.strerror or err})") from None
+
+
+def _map_text(path: Path, data: bytes) -> str:
+    """The map's text (UTF-8, a byte-order mark allowed); ConfigError naming the file and line otherwise."""
+    if b"\0" in data:
+        line = data[:data.index(b"\0")].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: a binary file (a NUL byte), not a text map of rows 'x y s dx dy'")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = data[:err.start].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start}); "
+                          "a map is a text file of rows 'x y s dx dy'") from None
+
+
+def _parse_udacity(path: Path, text: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    """The rows of a Udacity-format map: (xy, s, normal, the line of each row); see :func:`read_udacity_map`."""
     rows: list[list[float]] = []
     lines: list[int] = []
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for number, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
         if not fields:
             continue
@@ -407,14 +594,19 @@ def read_udacity_map(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            raise ConfigError(f"{path}:{number}: non-numeric field in {line.strip()!r}") from None
+            raise ConfigError(f"{path}:{number}: non-numeric field in {line.strip()[:80]!r}") from None
         if not all(math.isfinite(v) for v in values):
             raise ConfigError(f"{path}:{number}: non-finite field in {line.strip()!r}")
+        if max(abs(values[0]), abs(values[1])) > MAX_COORDINATE:
+            raise ConfigError(f"{path}:{number}: x and y must be within ±{MAX_COORDINATE:.0e} m, got "
+                              f"({values[0]!r}, {values[1]!r})")
         if rows and values[2] <= rows[-1][2]:
             raise ConfigError(f"{path}:{number}: s must increase, {values[2]} follows {rows[-1][2]}")
         if abs(math.hypot(values[3], values[4]) - 1.0) > 0.05:
             raise ConfigError(f"{path}:{number}: (dx, dy) must be a unit normal, got length "
                               f"{math.hypot(values[3], values[4]):.3f}")
+        if len(rows) == MAX_WAYPOINTS:
+            raise ConfigError(f"{path}:{number}: more than {MAX_WAYPOINTS} waypoints")
         rows.append(values)
         lines.append(number)
     if len(rows) < 4:
@@ -427,7 +619,51 @@ def read_udacity_map(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
     if np.mean(cross < 0) < 0.5:
         raise ConfigError(f"{path}: the normals (dx, dy) point to the left of travel; the Udacity "
                           "format wants them to the right (d grows to the right)")
+    return xy, s, normal, lines
+
+
+def read_udacity_map(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a Udacity ``highway_map.csv``-style file: rows ``x y s dx dy``, space separated.
+
+    ``path``: a ``str`` or ``pathlib.Path``; the text is UTF-8 (a byte-order mark is allowed).
+    Returns (xy (N, 2), s (N,), normal (N, 2)). Raises ``ConfigError`` naming the file (and the
+    line, where there is one) for a file that is missing, a folder, unreadable, larger than
+    ``MAX_MAP_BYTES``, binary or not UTF-8; a wrong column count, a non-numeric or non-finite
+    field, a coordinate beyond ``MAX_COORDINATE``, fewer than 4 or more than ``MAX_WAYPOINTS``
+    points, non-increasing s, a normal that is not a unit vector, or normals that point left of
+    travel. The loop's geometry is checked when a :class:`Road` is built from it.
+    """
+    path, data = _map_bytes(path)
+    xy, s, normal, _ = _parse_udacity(path, _map_text(path, data))
     return xy, s, normal
+
+
+ROAD_CACHE_SIZE = 8
+"""Roads :func:`load_road` keeps (a few MB each for a 7 km loop)."""
+_ROADS: dict[tuple, "Road"] = {}
+
+
+def load_road(map_name: str | os.PathLike, lanes: int = 3, lane_width: float = 4.0, step: float = 1.0) -> Road:
+    """The road of ``map_name`` (``"default"`` or a Udacity-format file), shared between envs.
+
+    A road costs about a second to build and is never modified, so the last ``ROAD_CACHE_SIZE``
+    are kept, keyed on the file's resolved path *and* the SHA-256 of its bytes (read on every
+    call): a rewritten file, or the same relative path after a ``chdir``, builds a new road.
+    """
+    size = {"lanes": lanes, "lane_width": lane_width, "step": step}
+    if isinstance(map_name, str) and map_name == "default":
+        path, data, key = None, b"", ("default", "")
+    else:
+        path, data = _map_bytes(map_name)
+        key = (str(path.resolve()), hashlib.sha256(data).hexdigest())
+    key += (int(lanes), float(lane_width), float(step))
+    road = _ROADS.pop(key, None)
+    if road is None:
+        road = Road.default(**size) if path is None else Road._from_map_bytes(path, data, **size)
+    _ROADS[key] = road  # the most recently used last
+    while len(_ROADS) > ROAD_CACHE_SIZE:
+        _ROADS.pop(next(iter(_ROADS)))
+    return road
 
 
 def write_udacity_map(road: Road, path: str | Path, spacing: float = 38.4) -> None:
@@ -441,4 +677,5 @@ def write_udacity_map(road: Road, path: str | Path, spacing: float = 38.4) -> No
 
 
 __all__: Sequence[str] = ("Road", "RoadPieces", "default_waypoints", "read_udacity_map", "write_udacity_map",
-                          "DEFAULT_LENGTH")
+                          "load_road", "check_waypoints", "check_band", "DEFAULT_LENGTH", "MAX_MAP_BYTES",
+                          "MAX_WAYPOINTS", "MAX_COORDINATE", "MAX_LENGTH", "MAX_PIECES", "MAX_TURN")
