@@ -1,14 +1,25 @@
-"""Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``."""
+"""Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``.
+
+``ppo`` and ``maskable_ppo`` take the model file, ``path=``, and optionally the env they will
+drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`).
+"""
 
 from __future__ import annotations
+
+import inspect
 
 from agents.base import Agent
 from agents.baselines import IdmAgent, RandomAgent
 from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
+from envs.config import ConfigError
 
-from agents.ppo import PpoAgent  # noqa: E402  (light: SB3 and torch load with a model)
-_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
+from agents.ppo import MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
+
+_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "maskable_ppo": MaskablePpoAgent, "mobil": MobilAgent,
+             "ppo": PpoAgent, "random": RandomAgent}
+MODEL_AGENTS = ("ppo", "maskable_ppo")
+"""The drivers that take a trained model: ``make(name, path="runs/NAME/best.zip")``."""
 
 
 def available() -> list[str]:
@@ -17,12 +28,17 @@ def available() -> list[str]:
 
 
 def make(name: str, **kwargs) -> Agent:
-    """A driver by name (see :func:`available`); ValueError naming the choices otherwise."""
+    """A driver by name (see :func:`available`); ConfigError (a ValueError) naming the choices, or
+    the argument the driver does not take, otherwise."""
     try:
         cls = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(available())}") from None
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown agent {name!r}; choose one of {', '.join(available())}") from None
+    try:
+        inspect.signature(cls).bind(**kwargs)
+    except TypeError as err:
+        raise ConfigError(f"agents.make({name!r}): {err}") from None
     return cls(**kwargs)
 
 
-__all__ = ["Agent", "make", "available"]
+__all__ = ["Agent", "make", "available", "MODEL_AGENTS"]

@@ -2,7 +2,11 @@
 MaskablePPO), loaded from its ``.zip``.
 
 ``agents.make("ppo", path="runs/a/best.zip")`` finds out which of the two algorithms saved the
-file; a MaskablePPO policy is given the env's ``info["action_mask"]`` at every decision. Actions
+file (``agents.make("maskable_ppo", path=...)`` insists on MaskablePPO); a MaskablePPO policy is
+given the env's ``info["action_mask"]`` at every decision. The model must have been trained on an
+env with the same spaces: ``env=`` (or :meth:`PpoAgent.check_env`) compares the spaces in full,
+shape, dtype and bounds, and says what differs; without it the first observation of every
+episode is checked against the model's bounds. Actions
 are the policy's most likely behaviour (``deterministic=True``) unless asked otherwise. The torch
 and SB3 imports happen when a model is loaded, so ``import agents`` stays light.
 
@@ -61,10 +65,11 @@ class PpoAgent:
     hold that algorithm's model.
     """
 
-    def __init__(self, path: str | None = None, *, model: Any = None, algo: str | None = None,
-                 deterministic: bool = True, device: str = "cpu") -> None:
+    def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, algo: str | None = None,
+                 deterministic: bool = True, device: str = "cpu", env: Any = None) -> None:
         if (path is None) == (model is None):
-            raise ConfigError("ppo: give the model file, agents.make('ppo', path='runs/NAME/best.zip')")
+            what = algo or "ppo"
+            raise ConfigError(f"{what}: give the model file, agents.make({what!r}, path='runs/NAME/best.zip')")
         if algo is not None and algo not in ALGORITHMS:
             raise ConfigError(f"ppo: algo must be one of {', '.join(ALGORITHMS)}, got {algo!r}")
         self.deterministic = bool(deterministic)
@@ -85,6 +90,9 @@ class PpoAgent:
         if n != len(Behaviour):
             raise ConfigError(f"{self.name}: the model's action space is {self.model.action_space}, "
                               f"not Discrete({len(Behaviour)}) of HighwayLoop-v0")
+        self._first_obs = True  # the first observation of an episode is checked against the model's space
+        if env is not None:
+            self.check_env(env.observation_space, env.action_space, _env_name(env))
 
     @staticmethod
     def _load(path: str, algo: str, device: str):
@@ -100,15 +108,18 @@ class PpoAgent:
             raise ConfigError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
 
     def reset(self, seed: int | None = None) -> None:
+        self._first_obs = True
         if not self.deterministic and seed is not None:
             self.model.set_random_seed(int(seed))
 
-    def check_env(self, observation_space, action_space, env_name: str) -> None:
-        """ValueError, saying where the model seems to come from, unless it was trained on an
-        env with these observation and action spaces (HighwayLoop-v0's, or highway-env's)."""
+    def check_env(self, observation_space, action_space, env_name: str = "HighwayLoop-v0") -> None:
+        """ConfigError, saying what differs and where the model seems to come from, unless it was
+        trained on an env with these observation and action spaces (shape, dtype and bounds)."""
         own_obs, own_act = self.model.observation_space, self.model.action_space
         if own_obs == observation_space and own_act == action_space:
             return
+        differs = "; ".join(d for d in (space_difference("observations", own_obs, observation_space),
+                                        space_difference("actions", own_act, action_space)) if d)
         what = self.path or "the model"
         low, high = np.asarray(own_obs.low), np.asarray(own_obs.high)
         unbounded = bool(np.isinf(low).any() or np.isinf(high).any())   # highway-env's Kinematics space
@@ -120,8 +131,8 @@ class PpoAgent:
         else:
             hint = "evaluate it with the env and observation config it was trained on"
         raise ConfigError(f"{self.name}: {what} was trained with observations {own_obs} and actions {own_act}, "
-                          f"but {env_name} gives observations {observation_space} and actions {action_space}; "
-                          f"{hint}")
+                          f"but {env_name} gives observations {observation_space} and actions {action_space} "
+                          f"({differs}); {hint}")
 
     def action(self, obs: np.ndarray, info: dict) -> int:
         """The policy's action as a plain integer: a behaviour on HighwayLoop-v0, a meta-action
@@ -130,6 +141,8 @@ class PpoAgent:
         if obs.shape != self._shape:
             raise ConfigError(f"{self.name}: the model expects observations of shape {self._shape}, got "
                               f"{obs.shape}; evaluate it with the observation config it was trained on")
+        if self._first_obs:
+            self._check_first(obs)
         if self.algo == "maskable_ppo":
             mask = info.get("action_mask")
             action, _ = self.model.predict(obs, deterministic=self.deterministic,
@@ -138,5 +151,62 @@ class PpoAgent:
             action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return int(np.asarray(action).reshape(-1)[0])
 
+    def _check_first(self, obs: np.ndarray) -> None:
+        """The first observation of an episode lies inside the model's observation space (an env
+        with other bounds shows here when its spaces were not given to :meth:`check_env`)."""
+        space = self.model.observation_space
+        low, high = getattr(space, "low", None), getattr(space, "high", None)
+        if low is not None and high is not None:
+            outside = ~((obs >= low) & (obs <= high))
+            if outside.any():
+                k = np.unravel_index(int(np.argmax(outside)), obs.shape)
+                where = k[0] if len(k) == 1 else k
+                raise ConfigError(f"{self.name}: observation entry {where} is {float(obs[k]):g}, outside the model's "
+                                  f"bounds [{float(low[k]):g}, {float(high[k]):g}] ({int(outside.sum())} of "
+                                  f"{obs.size} entries are); "
+                                  "the model was trained with another observation config")
+        self._first_obs = False
+
     def act(self, obs: np.ndarray, info: dict) -> Behaviour:
         return Behaviour(self.action(obs, info))
+
+
+class MaskablePpoAgent(PpoAgent):
+    """``agents.make("maskable_ppo", path=...)``: a :class:`PpoAgent` whose file must hold a
+    MaskablePPO model."""
+
+    def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, deterministic: bool = True,
+                 device: str = "cpu", env: Any = None) -> None:
+        super().__init__(path, model=model, algo="maskable_ppo", deterministic=deterministic, device=device,
+                         env=env)
+
+
+def _env_name(env: Any) -> str:
+    spec = getattr(getattr(env, "unwrapped", env), "spec", None) or getattr(env, "spec", None)
+    return getattr(spec, "id", None) or type(getattr(env, "unwrapped", env)).__name__
+
+
+def space_difference(what: str, model_space: Any, env_space: Any) -> str:
+    """What differs between the model's space and the env's, in words ("" when they are equal):
+    the kind, the shape, the dtype, the number of actions, or the bounds (the first entry that
+    differs, and how many do)."""
+    if model_space == env_space:
+        return ""
+    if type(model_space) is not type(env_space):
+        return f"{what}: the env's space is a {type(env_space).__name__}, the model's a {type(model_space).__name__}"
+    if hasattr(env_space, "n") and not hasattr(env_space, "low"):
+        return f"{what}: the env has {env_space.n}, the model {model_space.n}"
+    if tuple(model_space.shape) != tuple(env_space.shape):
+        return f"{what}: shape {tuple(env_space.shape)} in the env, {tuple(model_space.shape)} in the model"
+    if hasattr(env_space, "low"):
+        for bound in ("low", "high"):
+            mine, theirs = np.asarray(getattr(model_space, bound)), np.asarray(getattr(env_space, bound))
+            differ = mine != theirs
+            if differ.any():
+                k = np.unravel_index(int(np.argmax(differ)), differ.shape)
+                where = k[0] if len(k) == 1 else k
+                return (f"{what}: the {bound} bound differs at {int(differ.sum())} of {differ.size} entries, "
+                        f"e.g. entry {where}: {float(theirs[k]):g} in the env, {float(mine[k]):g} in the model")
+    if getattr(model_space, "dtype", None) != getattr(env_space, "dtype", None):
+        return f"{what}: dtype {env_space.dtype} in the env, {model_space.dtype} in the model"
+    return f"{what}: {env_space} in the env, {model_space} in the model"

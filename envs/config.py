@@ -588,6 +588,17 @@ def _decision_ticks(value: float, cfg: Mapping[str, Any]) -> str | None:
     return f"must be a positive multiple of dt={cfg['dt']!r}, got {value!r}"
 
 
+MAX_DECISION_TICKS = 10_000
+"""The most simulator ticks in one decision period (a finer dt makes each step take minutes)."""
+
+
+def _tick_count(value: float, cfg: Mapping[str, Any]) -> str | None:
+    if cfg["decision_period"] / value <= MAX_DECISION_TICKS:
+        return None
+    return (f"must be >= decision_period / {MAX_DECISION_TICKS} = {cfg['decision_period'] / MAX_DECISION_TICKS:g} s "
+            f"(at most {MAX_DECISION_TICKS} ticks per decision period), got {value!r}")
+
+
 def _latency(value: int, cfg: Mapping[str, Any]) -> str | None:
     ticks = round(cfg["decision_period"] / cfg["dt"])
     if value < ticks:
@@ -617,7 +628,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "road.speed_limit_mph": number(gt=0, le=100, why="posted limits stop near 85 mph"),
     "road.reference_step": number(ge=0.1, le=10, why="finer steps build millions of pieces for no accuracy; "
                                                      "coarser ones are longer than a car"),
-    "dt": number(gt=0),
+    "dt": number(gt=0, check=_tick_count),
     "laps": integer(ge=1),
     "time_limit": number(gt=0, derive=lambda cfg, base: base["time_limit"] * cfg["laps"]),
     "decision_period": number(gt=0, check=_decision_ticks),

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from envs.sim.road import DEFAULT_LENGTH, Road, read_udacity_map, write_udacity_map
+from envs.config import ConfigError
+from envs.sim.road import DEFAULT_LENGTH, Road, load_road, read_udacity_map, write_udacity_map
 
 DT = 0.02
 
@@ -164,3 +165,159 @@ def test_max_curvature_bounds_the_curvature_between_samples(road):
     s = np.arange(0.0, road.length, 0.05)
     assert np.abs(road.curvature(s)).max() <= road.max_curvature * 1.001
     assert road.max_curvature == pytest.approx(np.abs(road.curvature(s)).max(), rel=1e-3)
+
+
+# --- maps the road refuses, and the ones it keeps ---------------------------------------------
+
+def udacity_rows(xy: np.ndarray) -> list[list[float]]:
+    """Rows ``x y s dx dy`` of a loop through ``xy`` with its normals to the right of travel."""
+    ahead = np.roll(xy, -1, 0) - np.roll(xy, 1, 0)
+    heading = np.arctan2(ahead[:, 1], ahead[:, 0])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return [[x, y, si, math.sin(h), -math.cos(h)] for (x, y), si, h in zip(xy, s, heading)]
+
+
+def figure_eight(n: int = 81, size: float = 200.0) -> np.ndarray:
+    t = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    return np.column_stack([size * np.sin(t), size * np.sin(t) * np.cos(t)])
+
+
+def dumbbell(waist: float, n: int = 120) -> np.ndarray:
+    """A counter-clockwise loop of two lobes whose sides come within ``waist`` metres of each
+    other at x = 0 (curvature radius there ≈ 270 m; the lanes, to the right, face outwards)."""
+    t = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    return np.column_stack([400.0 * np.cos(t), np.sin(t) * (0.5 * waist + 300.0 * np.cos(t) ** 2)])
+
+
+def test_a_self_crossing_map_is_refused_with_the_lines_of_both_parts(tmp_path):
+    path = write_rows(tmp_path / "eight.txt", udacity_rows(figure_eight()))
+    with pytest.raises(ConfigError, match="overlaps itself") as err:
+        Road.from_udacity_file(path)
+    message = str(err.value)
+    assert message.startswith(str(path)) and message.count("near line") == 2
+    # the lines named are those of the waypoints next to the crossing (x = 0: rows 1 and 42)
+    lines = sorted(int(part.split()[0]) for part in message.split("near line ")[1:])
+    assert lines == [1, 42]
+
+
+@pytest.mark.parametrize("waist, clockwise, legal", [
+    (30.0, True, True),     # lanes facing each other: 2 × (12 m + 2 m) = 28 m needed
+    (26.0, True, False),
+    (5.0, False, True),     # reference lines facing each other: 2 × 2 m = 4 m needed
+    (3.8, False, False),
+])
+def test_parts_of_the_loop_must_stay_a_lane_width_apart_lanes_included(waist, clockwise, legal):
+    xy = dumbbell(waist)[::-1] if clockwise else dumbbell(waist)
+    if legal:
+        road = Road(xy)
+        # the two parts at the waist are distinct in Frenet too: each point maps back onto itself
+        s = np.linspace(0.0, road.length, 4000, endpoint=False)
+        for d in (0.0, road.width):
+            x, y = road.to_xy(s, np.full_like(s, d))
+            s2, d2 = road.to_frenet(x, y)
+            assert np.abs(road.ds(s2, s)).max() < 0.01 and np.abs(d2 - d).max() < 0.01
+    else:
+        with pytest.raises(ConfigError, match=r"overlaps itself.*come within a lane width \(4 m\)"):
+            Road(xy)
+
+
+def test_a_curve_tighter_than_the_road_is_refused_and_a_30_m_circle_is_legal():
+    for clockwise in (False, True):   # lanes outside, then inside, the 30 m circle
+        road = Road(circle_waypoints(30.0, clockwise=clockwise))
+        assert road.length == pytest.approx(2 * math.pi * 30.0, rel=1e-4)
+    with pytest.raises(ConfigError, match=r"turns right with a radius of 13 m, tighter than the road's width "
+                                          r"plus half a lane \(14 m\)"):
+        Road(circle_waypoints(13.0, clockwise=True))
+    with pytest.raises(ConfigError, match=r"turns left with a radius of 1.5 m"):
+        Road(circle_waypoints(1.5))
+
+
+@pytest.mark.parametrize("xy, message", [
+    ([[0, 0], [1, 0], [2, 0], [3, 0]], "all 4 waypoints lie on one line"),
+    ([[0, 0], [100, 0], [200, 0], [300, 1], [200, 0.5], [100, 0.5]], ":4: the loop turns by 180 degrees"),
+    ([[0, 0], [100, 0], [100, 0], [100, 100], [0, 100]], ":3: repeats line 2"),
+    ([[0, 0], [100, 0], [100, 100], [100, 0], [0, 100]], ":4: repeats line 2"),
+    ([[0, 0], [300, 0], [300, 300], [1e300, 300], [0, 300]], ":4: x and y must be within ±1e+07 m"),
+])
+def test_degenerate_maps_are_refused_naming_the_line(tmp_path, xy, message):
+    rows = [[x, y, i * 10.0, dx, dy] for i, (x, y, _, dx, dy) in enumerate(udacity_rows(np.array(xy, float)))]
+    path = write_rows(tmp_path / "map.txt", rows)
+    with pytest.raises(ConfigError) as err:
+        Road.from_udacity_file(path)
+    assert str(err.value).startswith(str(path)) and message in str(err.value), str(err.value)
+
+
+def test_absurd_sizes_are_refused_before_building():
+    import time
+    started = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"the loop is 1\.0\d+e\+06 m long; at most 100000 m"):
+        Road(circle_waypoints(1.6e5, n=2000))
+    with pytest.raises(ConfigError, match=r"cut every 0\.001 m is 1\.88e\+06 pieces; at most 1000000"):
+        Road(circle_waypoints(300.0), step=1e-3)
+    with pytest.raises(ConfigError, match=r"waypoint 1: coordinates must be finite and within ±1e\+07 m"):
+        Road(np.vstack([[0.0, 0.0], [1e300, 0.0], circle_waypoints(300.0, n=10)[2:]]))
+    assert time.perf_counter() - started < 2.0   # refused, not built (a 1e6 m loop took minutes)
+
+
+def test_undecodable_and_oversized_files_name_the_file(tmp_path, monkeypatch):
+    import envs.sim.road as road_module
+    binary = tmp_path / "map.bin"
+    binary.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(ConfigError, match=r"map\.bin:1: a binary file"):
+        Road.from_udacity_file(binary)
+    text = "\n".join(" ".join(str(v) for v in row) for row in good_rows()) + "\n"
+    latin = tmp_path / "latin.txt"
+    latin.write_bytes(text.encode() + "caf\xe9\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match=rf"latin\.txt:{len(good_rows()) + 1}: not UTF-8 text"):
+        read_udacity_map(latin)
+    huge = tmp_path / "huge.txt"
+    with huge.open("wb") as f:
+        f.truncate(road_module.MAX_MAP_BYTES + 1)
+    with pytest.raises(ConfigError, match=r"huge\.txt' is 16\.0 MiB; at most 16 MiB"):
+        read_udacity_map(huge)
+    monkeypatch.setattr(road_module, "MAX_WAYPOINTS", 5)
+    with pytest.raises(ConfigError, match=r"map\.txt:6: more than 5 waypoints"):
+        read_udacity_map(write_rows(tmp_path / "map.txt", good_rows()))
+    with pytest.raises(ConfigError, match="is not a file"):
+        read_udacity_map(tmp_path)
+
+
+def test_a_bom_and_a_pathlib_path_are_accepted(tmp_path):
+    plain = write_rows(tmp_path / "plain.txt", good_rows())
+    bom = tmp_path / "bom.txt"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    a, b = Road.from_udacity_file(plain), Road.from_udacity_file(str(bom))
+    assert np.array_equal(a.pieces.cx, b.pieces.cx) and np.array_equal(a.pieces.cy, b.pieces.cy)
+    assert np.array_equal(read_udacity_map(bom)[0], read_udacity_map(plain)[0])
+
+
+def test_every_map_error_is_a_config_error_naming_the_file(tmp_path):
+    cases = {"short.txt": good_rows()[:3], "eight.txt": udacity_rows(figure_eight()),
+             "line.txt": [[i, 0.0, float(i), 0.0, -1.0] for i in range(6)]}
+    for name, rows in cases.items():
+        path = write_rows(tmp_path / name, rows)
+        with pytest.raises(ConfigError) as err:
+            load_road(path)
+        assert str(path) in str(err.value)
+
+
+def test_load_road_is_keyed_on_the_resolved_path_and_the_content(tmp_path, monkeypatch):
+    path = write_rows(tmp_path / "map.txt", good_rows())
+    first = load_road(path)
+    assert load_road(str(path)) is first and load_road(path, 3, 4.0, 1.0) is first
+    assert load_road(path, lanes=2) is not first
+    # the same file rewritten: a new road, of the new loop
+    write_rows(path, udacity_rows(circle_waypoints(400.0, n=12)))
+    rewritten = load_road(path)
+    assert rewritten is not first and rewritten.length == pytest.approx(2 * math.pi * 400.0, rel=2e-3)
+    # the same relative path in another folder: that folder's file
+    other = tmp_path / "other"
+    other.mkdir()
+    write_rows(other / "map.txt", good_rows())
+    monkeypatch.chdir(tmp_path)
+    here = load_road("map.txt")
+    monkeypatch.chdir(other)
+    there = load_road("map.txt")
+    assert here is rewritten and there is not here and there.length == pytest.approx(first.length)
+    default = load_road("default")
+    assert load_road("default") is default and np.array_equal(default.pieces.cx, Road.default().pieces.cx)

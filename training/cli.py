@@ -2,15 +2,17 @@
 
 ``highway-loop drive --agent idm --seed 0 --traffic medium`` drives laps of the loop and prints
 what was measured on the executed trace (training/evaluation/rollout.py and judge.py): distance,
-time, mean speed, incidents, worst acceleration and jerk. ``highway-loop train --algo
+time, mean speed, incidents, worst acceleration and jerk (``--agent ppo --model runs/a/best.zip``
+drives a trained policy; ``--video lap.gif`` or ``lap.mp4`` films it). ``highway-loop train --algo
 ppo|maskable_ppo`` trains into a run folder (training/train.py); ``highway-loop evaluate --agents
 fsm idm ppo=runs/a/best.zip`` benchmarks drivers on paired seeds (training/evaluation/evaluate.py,
 with stats.py and report.py). Both take ``--env highway-v0|highway-fast-v0`` to train and compare
 on highway-env instead: each simulator is one adapter in training/bridges/ (highway_loop.py,
 highway_env.py), chosen by ``adapter_for(env_id)``.
 
-A refused argument, config value, model file or output folder (``envs.config.ConfigError``) is
-printed as one line and exits with status 2; any other exception keeps its traceback.
+A refused argument, config value, map, model file or output path (``envs.config.ConfigError``) is
+printed as one line and exits with status 2; any other exception keeps its traceback. Output
+paths (``--out``, ``--video``) are checked before any work starts (training/outputs.py).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 
 from envs.config import ConfigError
 from envs.units import MPH
+from training.outputs import check_folder, check_video
 
 
 def _whole_number(minimum: int):
@@ -56,7 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     drive = sub.add_parser("drive", help="drive laps with one driver and print the measured statistics")
-    drive.add_argument("--agent", default="idm", choices=agents.available(), help="the driver")
+    drive.add_argument("--agent", default="idm", choices=agents.available(),
+                       help=f"the driver ({' and '.join(agents.MODEL_AGENTS)} take --model)")
+    drive.add_argument("--model", default=None, metavar="PATH.zip",
+                       help="the model file of --agent ppo or maskable_ppo (saved by highway-loop train)")
     drive.add_argument("--seed", type=_count, default=0, help="episode seed (traffic placement and drivers)")
     drive.add_argument("--traffic", default="medium", help="traffic preset: light, medium or heavy")
     drive.add_argument("--vehicles", type=_count, default=None, help="number of other cars (overrides the preset)")
@@ -64,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     drive.add_argument("--map", default="default", help="'default' or a Udacity-format map file")
     drive.add_argument("--no-safety-filter", action="store_true", help="run the behaviours unvetted")
     drive.add_argument("--video", default=None, metavar="FILE.gif|FILE.mp4",
-                       help="write a top-down video of the drive (5 frames per simulated second)")
+                       help="write a top-down video of the drive (5 frames per simulated second); "
+                            "the path is checked before driving")
     drive.set_defaults(func=_drive)
     _add_train(sub)
     _add_evaluate(sub)
@@ -112,6 +119,8 @@ def _train(args: argparse.Namespace) -> int:
     from training.bridges import adapter_for
     from training.train import resolve_config, train
 
+    if args.out is not None:
+        check_folder(args.out, "--out")  # before the config is checked by building an env
     cfg = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
                          training={"timesteps": args.timesteps, "n_envs": args.n_envs, "seed": args.seed,
                                    "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
@@ -180,9 +189,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
+    out = check_folder(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}", "--out")
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
-    out = args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}"
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
@@ -190,44 +199,102 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 130 if data["interrupted"] else 0
 
 
+class _Video:
+    """The frames of a drive, streamed into a ``.gif`` or ``.mp4`` (opened at the first frame)."""
+
+    def __init__(self, path: str) -> None:
+        self.path, self.writer, self.frames = path, None, 0
+
+    def add(self, frame: np.ndarray) -> None:
+        try:
+            if self.writer is None:
+                import imageio.v2 as imageio
+                mp4 = self.path.lower().endswith(".mp4")
+                options = dict(fps=5, macro_block_size=8) if mp4 else dict(mode="I", duration=200, loop=0)
+                self.writer = imageio.get_writer(self.path, **options)
+            self.writer.append_data(frame)
+        except (ValueError, RuntimeError, OSError) as err:
+            raise ConfigError(f"--video: cannot write {self.path!r} ({err})") from None
+        self.frames += 1
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _drive_agent(args: argparse.Namespace):
+    """The driver ``--agent`` names; ``ppo`` and ``maskable_ppo`` load ``--model``."""
+    import agents
+
+    if args.agent in agents.MODEL_AGENTS:
+        if args.model is None:
+            raise ConfigError(f"--agent {args.agent} needs --model PATH.zip (a model saved by highway-loop train, "
+                              "e.g. models/maskable_ppo_medium.zip)")
+        return agents.make(args.agent, path=args.model)
+    if args.model is not None:
+        raise ConfigError(f"--model: only --agent {' or '.join(agents.MODEL_AGENTS)} takes a model, "
+                          f"not --agent {args.agent}")
+    return agents.make(args.agent)
+
+
 def _drive(args: argparse.Namespace) -> int:
+    import gymnasium as gym
     from tqdm import tqdm
 
-    import agents
     from training.evaluation.rollout import run_episode
 
-    if args.video is not None and not args.video.lower().endswith((".gif", ".mp4")):
-        raise ConfigError(f"--video: the file must end in .gif or .mp4, got {args.video!r}")
+    video = None if args.video is None else _Video(str(check_video(args.video)))
     config = {"traffic": args.traffic, "vehicles_count": args.vehicles, "laps": args.laps,
               "map": args.map, "safety_filter": not args.no_safety_filter,
-              "time_limit": 600.0 * args.laps}
-    agent = agents.make(args.agent)
-    frames: list[np.ndarray] = []
+              "time_limit": 600.0 * args.laps, "record_trace": True}
+    env = gym.make("HighwayLoop-v0", config=config)   # the config and the map are checked here
     renderer = None
-    bar = tqdm(total=args.laps, unit="lap", desc=f"{args.agent} drive", disable=not sys.stderr.isatty(),
-               bar_format="{l_bar}{bar}| {n:.2f}/{total} laps [{elapsed}<{remaining}]")
+    bar = None
+    try:
+        agent = _drive_agent(args)
+        if hasattr(agent, "check_env"):   # a trained model: its spaces must be this env's
+            agent.check_env(env.observation_space, env.action_space, "HighwayLoop-v0")
+        bar = tqdm(total=args.laps, unit="lap", desc=f"{args.agent} drive", disable=not sys.stderr.isatty(),
+                   bar_format="{l_bar}{bar}| {n:.2f}/{total} laps [{elapsed}<{remaining}]")
 
-    def on_step(env, info):
-        nonlocal renderer
-        road = env.unwrapped.road
-        bar.update(info["progress"] / road.length - bar.n)
-        if args.video is not None:
-            from envs.render import TopDownRenderer
-            if renderer is None:
-                renderer = TopDownRenderer(road, env.unwrapped.config)
-            tr, w = info["trace"], env.unwrapped.world
-            for k in range(0, len(tr["t"]), 10):
-                ego = {key: tr[key][k] for key in ("x", "y", "yaw", "s")}
-                ego.update(length=w.ego_length, width=w.ego_width)
-                others = {key: tr["others"][key][k] for key in ("x", "y", "yaw")}
-                others.update(length=w.traffic.length, width=w.traffic.width)
-                text = f"t {tr['t'][k]:6.1f} s  {tr['speed'][k] / MPH:5.1f} mph  {info['behaviour_executed'].name}"
-                frames.append(renderer.draw_snapshot(ego, others, None, text))
+        def on_step(env, info):
+            nonlocal renderer
+            road = env.unwrapped.road
+            bar.update(info["progress"] / road.length - bar.n)
+            if video is not None:
+                from envs.render import TopDownRenderer
+                if renderer is None:
+                    renderer = TopDownRenderer(road, env.unwrapped.config)
+                for frame in _frames(renderer, info, env.unwrapped.world):
+                    video.add(frame)
 
-    wall = time.perf_counter()
-    result = run_episode(agent, args.seed, config, on_step=on_step)
-    wall = time.perf_counter() - wall
-    bar.close()
+        wall = time.perf_counter()
+        result = run_episode(agent, args.seed, config, on_step=on_step, env=env)
+        wall = time.perf_counter() - wall
+    finally:
+        if bar is not None:
+            bar.close()
+        if video is not None:
+            video.close()
+        env.close()
+    _print_drive(args, result, wall, video)
+    return 0
+
+
+def _frames(renderer, info: dict, world):
+    """Top-down frames of one step's trace, 5 per simulated second (every 10th tick)."""
+    tr = info["trace"]
+    for k in range(0, len(tr["t"]), 10):
+        ego = {key: tr[key][k] for key in ("x", "y", "yaw", "s")}
+        ego.update(length=world.ego_length, width=world.ego_width)
+        others = {key: tr["others"][key][k] for key in ("x", "y", "yaw")}
+        others.update(length=world.traffic.length, width=world.traffic.width)
+        text = f"t {tr['t'][k]:6.1f} s  {tr['speed'][k] / MPH:5.1f} mph  {info['behaviour_executed'].name}"
+        yield renderer.draw_snapshot(ego, others, None, text)
+
+
+def _print_drive(args: argparse.Namespace, result, wall: float, video: _Video | None) -> None:
+    """The table ``drive`` prints: what the judge measured on the executed trace."""
     rows = [
         ("agent", f"{args.agent} (safety filter {'off' if args.no_safety_filter else 'on'})"),
         ("traffic", f"{args.traffic}, seed {args.seed}"),
@@ -251,18 +318,11 @@ def _drive(args: argparse.Namespace) -> int:
         ("min TTC / TIV", f"{_fmt(result.min_ttc)} s / {_fmt(result.min_tiv)} s"),
         ("wall time", f"{wall:.1f} s ({result.steps / wall:.0f} steps/s with the trace recorded)"),
     ]
+    if video is not None:
+        rows.append(("video", f"{args.video} ({video.frames} frames)"))
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
-    if args.video is not None and frames:
-        import imageio.v2 as imageio
-        try:
-            imageio.mimsave(args.video, frames, fps=5) if args.video.endswith(".mp4") else \
-                imageio.mimsave(args.video, frames, duration=200, loop=0)
-        except (ValueError, RuntimeError, ImportError) as err:
-            raise ConfigError(f"--video: cannot write {args.video!r} ({err}); .gif always works") from None
-        print(f"{'video':<{width}}  {args.video} ({len(frames)} frames)")
-    return 0
 
 
 def _fmt(x: float | None) -> str:

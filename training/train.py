@@ -53,6 +53,7 @@ import yaml
 
 from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
                          require, resolve, text)
+from training.outputs import check_folder
 from training.overrides import assign, parse_assignments, read_yaml_file
 
 ALGOS = ("ppo", "maskable_ppo")
@@ -470,10 +471,9 @@ def _tensorboard_available() -> bool:
 
 
 def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
-    """The run folder: refuses to mix a new run into an old one unless ``overwrite``."""
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"--out: {str(path)!r} exists and is not a folder")
+    """The run folder: one that can be written (:func:`training.outputs.check_folder`); refuses to
+    mix a new run into an old one unless ``overwrite``. Creates nothing."""
+    path = check_folder(out, "--out")
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
             raise ConfigError(f"--out: {str(path)!r} already holds files; pick a new folder or pass --overwrite")

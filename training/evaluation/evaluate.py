@@ -52,6 +52,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
+from training.outputs import check_folder
 from training.overrides import read_yaml_file
 
 MODEL_KINDS = ("ppo", "maskable_ppo")
@@ -77,7 +78,7 @@ def parse_agents(texts: Sequence[str], available: Sequence[str]) -> list[AgentSp
     """``--agents`` entries as specs; ConfigError naming a bad one."""
     if not texts:
         raise ConfigError("--agents: name at least one agent")
-    kinds = [k for k in available if k != "ppo"] + list(MODEL_KINDS)
+    kinds = [k for k in available if k not in MODEL_KINDS] + list(MODEL_KINDS)
     specs: list[AgentSpec] = []
     seen: set[tuple[str, str]] = set()
     for text in texts:
@@ -346,9 +347,9 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
 
     episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
+    out_path = check_folder(out, "--out")
     adapter = adapter_for(env_id or ENV_IDS[0])
     _check_agents(specs, env_cfg, adapter)
-    out_path = Path(out)
     out_path.mkdir(parents=True, exist_ok=True)
     first_of_group = {}
     for i, s in enumerate(specs):
