@@ -182,8 +182,12 @@ class MaskablePpoAgent(PpoAgent):
 
 
 def _env_name(env: Any) -> str:
-    spec = getattr(getattr(env, "unwrapped", env), "spec", None) or getattr(env, "spec", None)
-    return getattr(spec, "id", None) or type(getattr(env, "unwrapped", env)).__name__
+    """The env's id for messages and hints: its spec's, else HighwayLoop-v0 for the bare class."""
+    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", env), "spec", None)
+    if getattr(spec, "id", None):
+        return spec.id
+    from envs.env import HighwayLoopEnv
+    return "HighwayLoop-v0" if isinstance(getattr(env, "unwrapped", env), HighwayLoopEnv) else type(env).__name__
 
 
 def space_difference(what: str, model_space: Any, env_space: Any) -> str:

@@ -13,6 +13,15 @@ in a left-hand curve. The right normal is n = (sin ψ, −cos ψ), so a lane at 
 The reference line is stored as one quintic polynomial per uniform interval of ``step`` metres,
 so evaluation is an index and a Horner sum: vectorised and numba-compiled, because the world
 and the executor query it every tick.
+
+A map is refused, with a :class:`ConfigError` naming the file and the line (or the waypoint of an
+array), unless its road is one the env can simulate faithfully: the waypoints distinct, not on
+one line and without cusps (:func:`check_waypoints`); the loop and its pieces of a bounded size,
+checked before anything is built (``MAX_*``); the lanes never folding in a tight curve and two
+parts of the loop never closer than a lane width, lanes included (:func:`check_band`), because
+the env tells cars apart by s and would miss two cars side by side at a crossing. Maps are
+UTF-8 text (a byte-order mark allowed); :func:`load_road` shares built roads, keyed on the
+file's resolved path and content.
 """
 
 from __future__ import annotations
