@@ -29,6 +29,13 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                        rf"aggressive\s+60\s+50\s+\d+%", rf"all feasible\s+60\s+50\s+100%"]),
     "fingerprint.py": (["--steps", "2", "--seeds", "0", "--drivers", "idm", "--traffic", "light"],
                        [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
+    "soak.py": (["--drivers", "idm", "random", "--laps", "1", "--traffic", "light", "--env-config", "time_limit=5",
+                 "--jobs", "1"],
+                [r"\| driver \| laps \| laps driven \| collision \| per-tick limit \| smoothed limit \| off-road \| "
+                 r"straddle > 3 s \| not completed \| crash \| laps with incidents \| wall \[s\] \| laps/s \|",
+                 rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{7}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
+                 rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
+                 rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
 }
 
