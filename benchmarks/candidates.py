@@ -30,7 +30,7 @@ from envs.planning import jmt  # noqa: E402
 from envs.sim.road import Road  # noqa: E402
 
 DT = 0.02
-LIMITS = dict(v_max=50 * 0.44704, a_max=10.0, j_max=50.0, d_min=0.8, d_max=11.2)
+LIMITS = jmt.Limits(v_max=50 * 0.44704, a_max=10.0, j_max=50.0, d_min=0.8, d_max=11.2)
 
 
 def mixed(road: Road, k: int, rng: np.random.Generator):
@@ -90,10 +90,10 @@ def history(road: Road, s0: float, v0: float, a0: float, d0: float) -> np.ndarra
 
 def time_batches(road: Road, batches, n_ticks: int, repeat: int, seconds: float):
     """Median seconds per candidate over the batches; the feasible share and ticks checked."""
-    cx, cy, step = jmt.road_arrays(road)
-    args = [(cs, cd, T_s, T_d, n_ticks, DT, h, cx, cy, step, *LIMITS.values())
+    pieces = jmt.road_pieces(road)
+    args = [(jmt.CandidateSet(cs, cd, T_s, T_d), n_ticks, DT, h, pieces, LIMITS)
             for cs, cd, T_s, T_d, h in batches]
-    candidates = sum(a[0].shape[0] for a in args)
+    candidates = sum(a[0].cs.shape[0] for a in args)
     feasible, ticks = 0, 0
     for a in args:
         f, first, *_ = jmt.check_candidates(*a)
@@ -125,9 +125,8 @@ def main() -> None:
     print(f"default road built in {time.perf_counter() - t0:.2f} s ({road.length:.0f} m)")
     rng = np.random.default_rng(0)
     warm = mixed(road, 8, rng)
-    cx, cy, step = jmt.road_arrays(road)
     t0 = time.perf_counter()
-    jmt.check_candidates(*warm[:4], 50, DT, warm[4], cx, cy, step, *LIMITS.values())
+    jmt.check_candidates(jmt.CandidateSet(*warm[:4]), 50, DT, warm[4], jmt.road_pieces(road), LIMITS)
     print(f"first call (JIT compile or cache load): {1e3 * (time.perf_counter() - t0):.0f} ms\n")
 
     print(f"{'mix':<13} {'K':>4} {'ticks':>5} {'feasible':>8} {'ticks/cand':>10} "

@@ -184,10 +184,12 @@ def consistent_history(road, cs, cd):
     return np.stack([x, y], axis=-1)  # (K, 3, 2)
 
 
+LIMITS = jmt.Limits(V_MAX, A_MAX, J_MAX, D_MIN, D_MAX)
+
+
 def run_kernel(road, cs, cd, T_s, T_d, n, history):
-    cx, cy, step = jmt.road_arrays(road)
-    return jmt.check_candidates(cs, cd, T_s, T_d, n, DT, history, cx, cy, step,
-                                V_MAX, A_MAX, J_MAX, D_MIN, D_MAX)
+    return jmt.check_candidates(jmt.CandidateSet(cs, cd, T_s, T_d), n, DT, history, jmt.road_pieces(road),
+                                LIMITS)
 
 
 def kernel_each(road, cs, cd, T_s, T_d, n, histories):
@@ -277,7 +279,8 @@ def _reparameterised(road, cs, cd, dv):
 
 def test_sampled_points_are_the_checked_points(road, mix):
     cs, cd, T_s, T_d, hist = mix
-    cx, cy, step = jmt.road_arrays(road)
+    pieces = jmt.road_pieces(road)
+    no_limits = jmt.Limits(1e9, 1e9, 1e9, -1e9, 1e9)
     n = 150
     t = np.arange(1, n + 1) * DT
     for k in range(0, 300, 13):
@@ -288,9 +291,8 @@ def test_sampled_points_are_the_checked_points(road, mix):
         np.testing.assert_allclose(d, p_d[0], rtol=0, atol=1e-12)
         x, y = road.to_xy(s, d)
         pts = np.vstack([hist[k], np.column_stack([x, y])])
-        f, first, v, a, j = jmt.check_candidates(cs[k:k + 1], cd[k:k + 1], T_s[k:k + 1],
-                                                 T_d[k:k + 1], n, DT, hist[k], cx, cy, step,
-                                                 1e9, 1e9, 1e9, -1e9, 1e9)
+        one = jmt.CandidateSet(cs, cd, T_s, T_d).take(slice(k, k + 1))
+        f, first, v, a, j = jmt.check_candidates(one, n, DT, hist[k], pieces, no_limits)
         assert f[0] and first[0] == -1
         assert v[0] == pytest.approx(np.linalg.norm(np.diff(pts, axis=0), axis=1)[2:].max() / DT, rel=1e-12)
         assert j[0] == pytest.approx(np.linalg.norm(np.diff(pts, 3, axis=0), axis=1).max() / DT ** 3,

@@ -18,8 +18,10 @@ The limits are not judged on these polynomials but on the map points the car wil
 through, every 0.02 s tick, the way the simulator judges them (curvature and the lane offset
 included). :func:`check_candidates` does that for K candidates at once, numba-compiled, and
 gives up on a candidate at its first violating tick, which is what makes it cheap: most bad
-candidates fail within a few ticks. :func:`sample_candidate` produces the points of the chosen
-candidate with the same sampling code, so what was checked is exactly what is committed.
+candidates fail within a few ticks. :func:`sample_states` (and :func:`sample_candidate`) produce the points of the
+chosen candidate with the same sampling code, so what was checked is exactly what is committed.
+The kernels take their arrays in named groups: :class:`CandidateSet`, :class:`RoadPieces`,
+:class:`Limits`, and return :class:`Verdicts`.
 :func:`smoothed_accel_jerk` measures the simulator's smoothed acceleration and jerk on the one
 chosen candidate joined to the recently driven points.
 
@@ -27,8 +29,9 @@ Notes for callers. Holding the end state means a goal with a non-zero end accele
 to zero acceleration at T; the checker sees (and rejects) that jump like any other. The
 checker follows the road's intervals incrementally instead of calling ``locate`` every tick,
 so its points agree with ``Road.to_xy`` of the sampled (s, d) to ~1e-12 m rather than bit for
-bit. The compiled kernels inline ``envs.sim.primitives.locate``/``horner``; numba's on-disk cache does
-not notice edits to another module, so after changing those, delete ``envs/__pycache__/jmt.*``.
+bit. The compiled kernels inline ``envs.sim.primitives.locate``/``horner``/``held_position``;
+numba's on-disk cache does not notice edits to another module, so after changing those, delete
+``envs/planning/__pycache__/jmt.*``.
 
 Closed forms used below. With the start state (p0, v0, a0), the end state (p1, v1, a1) and the
 duration T, the first three coefficients are c0 = p0, c1 = v0, c2 = a0/2. What is left for the
@@ -59,21 +62,12 @@ The jerk j(t) = 6c3 + 24c4·t + 60c5·t² squared and integrated over [0, T]:
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numba import njit
 
 from envs.sim.primitives import end_state, held_position, held_rates, horner, locate
-
-
-def road_arrays(road) -> tuple[np.ndarray, np.ndarray, float]:
-    """(coefficients of x, coefficients of y, interval length) of the road's reference line.
-
-    The one place that knows where a :class:`envs.sim.road.Road` keeps its per-interval quintics,
-    so that renaming them is a one-line change.
-    """
-    return road._cx, road._cy, float(road.step)
 
 
 # --- the polynomials (numpy, vectorised over candidates) --------------------------------------
@@ -218,6 +212,65 @@ def jerk_cost(coef, T) -> np.ndarray:
     return np.array([jerk_integral(c[k], T[k]) for k in range(c.shape[0])])
 
 
+# --- the named groups the compiled kernels take -------------------------------------------------
+
+class CandidateSet(NamedTuple):
+    """K candidate trajectories: the polynomials s(t) and d(t) and their durations.
+
+    Each polynomial holds its end state past its duration (see the module docstring).
+    """
+
+    cs: np.ndarray   # (K, 6) coefficients of s(t) [m, m/s, m/s², ...]
+    cd: np.ndarray   # (K, 6) coefficients of d(t), d to the right of the reference line
+    T_s: np.ndarray  # (K,) s, duration of s(t)
+    T_d: np.ndarray  # (K,) s, duration of d(t)
+
+    def take(self, index) -> "CandidateSet":
+        """The candidates at ``index`` (an index array or a slice), as a new set."""
+        return CandidateSet(self.cs[index], self.cd[index], self.T_s[index], self.T_d[index])
+
+
+class RoadPieces(NamedTuple):
+    """The road as the compiled kernels read it: the reference line's quintic pieces and lanes."""
+
+    cx: np.ndarray     # (n, 6) coefficients of x(s) on each piece [m]
+    cy: np.ndarray     # (n, 6) coefficients of y(s)
+    step: float        # m, length of every piece
+    lane_width: float  # m
+    lanes: int
+
+
+class Limits(NamedTuple):
+    """The per-tick hard limits, measured on the map points (see :func:`check_candidates`)."""
+
+    v_max: float                   # m/s, speed
+    a_max: float                   # m/s², total acceleration
+    j_max: float                   # m/s³, jerk
+    d_min: float                   # m, the car's centre stays inside (d_min, d_max)
+    d_max: float
+    half_width: float = 0.0        # m, half the car's width; 0 switches the lane-line rule off
+    max_straddle_ticks: int = 1 << 30  # ticks in a row the car may be across a lane line
+
+
+class Verdicts(NamedTuple):
+    """What :func:`check_candidates` found, per candidate (K,)."""
+
+    feasible: np.ndarray          # bool
+    first_violation: np.ndarray   # int64, the 1-based failing tick, −1 if feasible
+    max_speed: np.ndarray         # m/s over the ticks checked
+    max_accel: np.ndarray         # m/s²
+    max_jerk: np.ndarray          # m/s³
+
+
+def road_pieces(road) -> RoadPieces:
+    """The kernels' view of a :class:`envs.sim.road.Road`.
+
+    The one place that knows where a road keeps its per-interval quintics, so that renaming them
+    is a one-line change.
+    """
+    return RoadPieces(road._cx, road._cy, float(road.step), float(road.lane_width), int(road.lanes))
+
+
 # --- sampling and the Cartesian limit check (numba) -------------------------------------------
 
 @njit(cache=True, error_model="numpy")
@@ -263,6 +316,26 @@ def _lane_point(cx: np.ndarray, cy: np.ndarray, i: int, u: float, d: float) -> t
     return rx + d * (dry * inv), ry - d * (drx * inv)
 
 
+@njit(cache=True, inline="always")
+def _held(c: np.ndarray, T: float) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """A coefficient row (6,) unpacked, with its duration and end position and velocity: what
+    :func:`held_position` and :func:`held_rates` take, computed once per candidate."""
+    p_end, v_end = end_state(c[0], c[1], c[2], c[3], c[4], c[5], T)
+    return c[0], c[1], c[2], c[3], c[4], c[5], T, p_end, v_end
+
+
+@njit(cache=True, inline="always")
+def _position(h, t: float) -> float:
+    """Position at t of a row unpacked by :func:`_held` (the end state held past T)."""
+    return held_position(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8], t)
+
+
+@njit(cache=True, inline="always")
+def _rates(h, t: float) -> tuple[float, float]:
+    """Velocity and acceleration at t of a row unpacked by :func:`_held`."""
+    return held_rates(h[0], h[1], h[2], h[3], h[4], h[5], h[6], t)
+
+
 @njit(cache=True, error_model="numpy")
 def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -270,16 +343,13 @@ def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float,
 
     The very sampling :func:`check_candidates` checks. s is not wrapped onto the loop.
     """
-    a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
-    b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
-    s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, T_s)
-    d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, T_d)
+    hs, hd = _held(cs_k, T_s), _held(cd_k, T_d)
     s = np.empty(n_ticks)
     d = np.empty(n_ticks)
     for tick in range(1, n_ticks + 1):
         t = tick * dt
-        s[tick - 1] = held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
-        d[tick - 1] = held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+        s[tick - 1] = _position(hs, t)
+        d[tick - 1] = _position(hd, t)
     return s, d
 
 
@@ -287,31 +357,107 @@ def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float,
 def sample_states(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
                   dt: float) -> np.ndarray:
     """(n_ticks, 6) rows of s, ṡ, s̈, d, ḋ, d̈ at the ticks :func:`sample_candidate` samples
-    (positions by the very same code), for stitching the next plan onto this one."""
+    (positions by the very same code), for committing a plan and stitching the next onto it."""
+    hs, hd = _held(cs_k, T_s), _held(cd_k, T_d)
+    out = np.empty((n_ticks, 6))
+    for tick in range(1, n_ticks + 1):
+        t = tick * dt
+        out[tick - 1, 0] = _position(hs, t)
+        out[tick - 1, 1], out[tick - 1, 2] = _rates(hs, t)
+        out[tick - 1, 3] = _position(hd, t)
+        out[tick - 1, 4], out[tick - 1, 5] = _rates(hd, t)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _squared_bounds(limits, dt: float) -> tuple[float, float, float]:
+    """The speed, acceleration and jerk limits as bounds on the squared norms of the raw first,
+    second and third differences of the points, so that the tick loop needs no square root."""
+    v_max, a_max, j_max = limits[0], limits[1], limits[2]
+    dt2 = dt * dt
+    return (v_max * dt) ** 2, (a_max * dt2) ** 2, (j_max * dt2 * dt) ** 2
+
+
+@njit(cache=True, inline="always")
+def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """The last of the three points before t = 0, its displacement and its second difference."""
+    hx, hy = history_xy[2, 0], history_xy[2, 1]
+    hvx, hvy = hx - history_xy[1, 0], hy - history_xy[1, 1]
+    hax = hvx - (history_xy[1, 0] - history_xy[0, 0])
+    hay = hvy - (history_xy[1, 1] - history_xy[0, 1])
+    return hx, hy, hvx, hvy, hax, hay
+
+
+@njit(cache=True, inline="always")
+def _on_lane_line(d: float, half_width: float, lane_width: float, lanes: int) -> bool:
+    """Whether a car of half width ``half_width`` at offset d is across a line between lanes."""
+    for line in range(1, lanes):
+        if abs(d - line * lane_width) < half_width:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_violation(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
+                     dt: float, motion, road, limits, bounds,
+                     straddle_ticks0: int) -> tuple[int, float, float, float]:
+    """One candidate's tick loop: (first failing tick or −1, and the largest squared first,
+    second and third differences of its points over the ticks checked). ``road`` and
+    ``limits`` are :class:`RoadPieces` and :class:`Limits` as plain tuples."""
+    cx, cy, step, lane_width, lanes = road
+    _, _, _, d_min, d_max, half_width, max_straddle_ticks = limits
     a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
     b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
     s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, T_s)
     d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, T_d)
-    out = np.empty((n_ticks, 6))
+    px, py, vx, vy, ax, ay = motion
+    lim_v, lim_a, lim_j = bounds
+    n_pieces = cx.shape[0]
+    mv = 0.0
+    ma = 0.0
+    mj = 0.0
+    i, base, m = 0, math.nan, 0  # no interval yet: the first tick locates it
+    across = straddle_ticks0
+    first = -1
     for tick in range(1, n_ticks + 1):
         t = tick * dt
-        out[tick - 1, 0] = held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
-        out[tick - 1, 1], out[tick - 1, 2] = held_rates(a0, a1, a2, a3, a4, a5, T_s, t)
-        out[tick - 1, 3] = held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
-        out[tick - 1, 4], out[tick - 1, 5] = held_rates(b0, b1, b2, b3, b4, b5, T_d, t)
-    return out
+        s = held_position(a0, a1, a2, a3, a4, a5, T_s, s_end, vs_end, t)
+        d = held_position(b0, b1, b2, b3, b4, b5, T_d, d_end, vd_end, t)
+        if not (math.isfinite(s) and math.isfinite(d)):
+            first = tick
+            break
+        i, base, m, u = _follow_interval(s, i, base, m, step, n_pieces)
+        x, y = _lane_point(cx, cy, i, u, d)
+        # differences with the previous points (displacement, its change, the change of that)
+        nvx, nvy = x - px, y - py
+        nax, nay = nvx - vx, nvy - vy
+        njx, njy = nax - ax, nay - ay
+        v2 = nvx * nvx + nvy * nvy
+        acc2 = nax * nax + nay * nay
+        jerk2 = njx * njx + njy * njy
+        mv = max(mv, v2)
+        ma = max(ma, acc2)
+        mj = max(mj, jerk2)
+        # written as "not within" so that NaN fails
+        if not (v2 <= lim_v and acc2 <= lim_a and jerk2 <= lim_j and d_min < d < d_max):
+            first = tick
+            break
+        if half_width > 0.0:
+            across = across + 1 if _on_lane_line(d, half_width, lane_width, lanes) else 0
+            if across > max_straddle_ticks:
+                first = tick
+                break
+        px, py = x, y
+        vx, vy = nvx, nvy
+        ax, ay = nax, nay
+    return first, mv, ma, mj
 
 
-@njit(cache=True, error_model="numpy")
-def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndarray,
-                     n_ticks: int, dt: float, history_xy: np.ndarray, road_cx: np.ndarray,
-                     road_cy: np.ndarray, road_step: float, v_max: float, a_max: float,
-                     j_max: float, d_min: float, d_max: float, half_width: float = 0.0,
-                     lane_width: float = 4.0, lanes: int = 3, straddle_ticks0: int = 0,
-                     max_straddle_ticks: int = 1 << 30):
+def check_candidates(candidates: CandidateSet, n_ticks: int, dt: float, history_xy: np.ndarray,
+                     road: RoadPieces, limits: Limits, straddle_ticks0: int = 0) -> Verdicts:
     """Check K candidates against the per-tick limits on the map points they drive through.
 
-    Candidate k is sampled at t = dt … n_ticks·dt exactly as :func:`sample_candidate` does,
+    Candidate k is sampled at t = dt … n_ticks·dt exactly as :func:`sample_states` does,
     mapped to the map with the road's quintic pieces (point = r(s) + d·(t_y, −t_x), d to the
     right, as ``frame_kernel``), and appended to ``history_xy`` (3, 2), the last three committed
     points, oldest first; t = 0 is history_xy[2]. At each tick the finite differences of the
@@ -319,87 +465,40 @@ def check_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.nd
     fails at the first tick where one of them exceeds its limit, d leaves the open interval
     (d_min, d_max), or anything is not finite, and is not looked at further.
 
-    With a ``half_width`` > 0 (half the car's width) a candidate also fails once the car has been
-    across a lane line (|d − k·lane_width| < half_width) for more than ``max_straddle_ticks``
-    ticks in a row, counting the ``straddle_ticks0`` ticks it has been across before t = 0.
+    With ``limits.half_width`` > 0 (half the car's width) a candidate also fails once the car
+    has been across a lane line (|d − k·lane_width| < half_width) for more than
+    ``limits.max_straddle_ticks`` ticks in a row, counting the ``straddle_ticks0`` ticks it has
+    been across before t = 0.
 
-    Returns ``feasible`` (K,) bool, ``first_violation_tick`` (K,) int64 (1-based; −1 if
-    feasible), and the largest speed, acceleration and jerk (K,) over the ticks checked: all of
-    them for a feasible candidate, up to and including the failing one otherwise (a tick that
-    fails for a non-finite s or d adds nothing to them).
+    Returns :class:`Verdicts`; the maxima are over the ticks checked: all of them for a feasible
+    candidate, up to and including the failing one otherwise (a tick that fails for a
+    non-finite s or d adds nothing to them).
     """
+    # numba types a plain tuple on its fast dispatch path and a named one on the slow path
+    # (about 1.5 µs a group per call), so the groups cross into the kernel as plain tuples
+    return Verdicts(*_check_kernel(tuple(candidates), n_ticks, dt, history_xy, tuple(road), tuple(limits),
+                                   straddle_ticks0))
+
+
+@njit(cache=True, error_model="numpy")
+def _check_kernel(candidates, n_ticks, dt, history_xy, road, limits, straddle_ticks0):
+    """:func:`check_candidates` with the groups as plain tuples (in the fields' order)."""
+    cs, cd, T_s, T_d = candidates
     k_count = cs.shape[0]
-    n_pieces = road_cx.shape[0]
     feasible = np.ones(k_count, dtype=np.bool_)
     first_violation = np.full(k_count, -1, dtype=np.int64)
     max_speed = np.zeros(k_count)
     max_accel = np.zeros(k_count)
     max_jerk = np.zeros(k_count)
-
-    # limits on the squared norms of the raw differences, so the loop needs no sqrt for them
+    bounds = _squared_bounds(limits, dt)
+    motion = _history_motion(history_xy)
     dt2 = dt * dt
-    lim_v = (v_max * dt) ** 2
-    lim_a = (a_max * dt2) ** 2
-    lim_j = (j_max * dt2 * dt) ** 2
-
-    # the history's last point, last displacement and last second difference
-    hx, hy = history_xy[2, 0], history_xy[2, 1]
-    hvx, hvy = hx - history_xy[1, 0], hy - history_xy[1, 1]
-    hax = hvx - (history_xy[1, 0] - history_xy[0, 0])
-    hay = hvy - (history_xy[1, 1] - history_xy[0, 1])
-
     for k in range(k_count):
-        a0, a1, a2, a3, a4, a5 = cs[k, 0], cs[k, 1], cs[k, 2], cs[k, 3], cs[k, 4], cs[k, 5]
-        b0, b1, b2, b3, b4, b5 = cd[k, 0], cd[k, 1], cd[k, 2], cd[k, 3], cd[k, 4], cd[k, 5]
-        ts, td = T_s[k], T_d[k]
-        s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, ts)
-        d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, td)
-        px, py = hx, hy
-        vx, vy = hvx, hvy
-        ax, ay = hax, hay
-        mv = 0.0
-        ma = 0.0
-        mj = 0.0
-        i, base, m = 0, math.nan, 0  # no interval yet: the first tick locates it
-        across = straddle_ticks0
-        for tick in range(1, n_ticks + 1):
-            t = tick * dt
-            s = held_position(a0, a1, a2, a3, a4, a5, ts, s_end, vs_end, t)
-            d = held_position(b0, b1, b2, b3, b4, b5, td, d_end, vd_end, t)
-            if not (math.isfinite(s) and math.isfinite(d)):
-                feasible[k] = False
-                first_violation[k] = tick
-                break
-            i, base, m, u = _follow_interval(s, i, base, m, road_step, n_pieces)
-            x, y = _lane_point(road_cx, road_cy, i, u, d)
-            # differences with the previous points (displacement, its change, the change of that)
-            nvx, nvy = x - px, y - py
-            nax, nay = nvx - vx, nvy - vy
-            njx, njy = nax - ax, nay - ay
-            v2 = nvx * nvx + nvy * nvy
-            acc2 = nax * nax + nay * nay
-            jerk2 = njx * njx + njy * njy
-            mv = max(mv, v2)
-            ma = max(ma, acc2)
-            mj = max(mj, jerk2)
-            # written as "not within" so that NaN fails
-            if not (v2 <= lim_v and acc2 <= lim_a and jerk2 <= lim_j and d_min < d < d_max):
-                feasible[k] = False
-                first_violation[k] = tick
-                break
-            if half_width > 0.0:
-                on_line = False
-                for line in range(1, lanes):
-                    if abs(d - line * lane_width) < half_width:
-                        on_line = True
-                across = across + 1 if on_line else 0
-                if across > max_straddle_ticks:
-                    feasible[k] = False
-                    first_violation[k] = tick
-                    break
-            px, py = x, y
-            vx, vy = nvx, nvy
-            ax, ay = nax, nay
+        first, mv, ma, mj = _first_violation(cs[k], cd[k], T_s[k], T_d[k], n_ticks, dt, motion, road,
+                                             limits, bounds, straddle_ticks0)
+        if first >= 0:
+            feasible[k] = False
+            first_violation[k] = first
         max_speed[k] = math.sqrt(mv) / dt
         max_accel[k] = math.sqrt(ma) / dt2
         max_jerk[k] = math.sqrt(mj) / (dt2 * dt)
@@ -471,4 +570,5 @@ def _smoothed_kernel(p: np.ndarray, first: int, w: int, big_w: int, dt: float) -
 
 
 __all__: Sequence[str] = ("quintic", "quartic", "evaluate", "jerk_cost", "check_candidates",
-                          "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_arrays")
+                          "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_pieces",
+                          "CandidateSet", "RoadPieces", "Limits", "Verdicts")
