@@ -42,18 +42,27 @@ limits:
 executor:                 # the JMT trajectory executor shared by every agent
   replan_period: 0.5      # s between replans inside a decision period (to keep following the leader)
   watch_range: 60.0       # m: a car this near that cuts into the ego's lane, or brakes hard ahead, triggers a replan at once
+  brake_trigger: 2.0      # m/s^2: a car ahead in the watched lane braking harder than this triggers a replan
+  conflict_range: 150.0   # m along the road within which the ego's leader and follower count for min_ttc / min_tiv
   horizon: 4.0            # s of trajectory checked (and committed) per plan
   keep_times: [1.0, 2.0]                 # s, lateral manoeuvre times back to the lane centre (ACC)
   change_times: [2.5, 3.0, 3.5]          # s, lateral manoeuvre times of a lane change
   longitudinal_times: [1.5, 2.5, 3.5, 5.0]  # s, manoeuvre times of s(t)
   speed_offsets: [0.0, -0.5, -1.5, -3.0, -6.0]  # m/s around the target speed (velocity keeping)
   speed_margin: 0.25      # m/s kept under the Cartesian speed limit
+  speed_cap_samples: 24   # points along the road ahead at which the curvature caps the speed along the road
+  speed_cap_min_speed: 5.0  # m/s: the capped stretch is max(speed, this) * horizon + speed_cap_extra long
+  speed_cap_extra: 10.0   # m
   accel_speed_margin: 0.0 # m/s an accelerating lane change may add to the target lane's leader speed
+  accel_leader_gap: 60.0  # m: an accelerating lane change aims at the target lane leader's speed when that
+  accel_leader_headway: 2.0  # s   leader is nearer than accel_leader_gap + accel_leader_headway * ego speed
   follow_headway: 1.2     # s, the time gap ACC aims for behind its leader
   follow_min_gap: 5.0     # m, standstill gap behind the leader
   smoothed_margin: 0.5    # m/s² (m/s³) kept under the simulator's smoothed limits
   straddle_margin: 0.5    # s kept under the 3 s lane-line limit
-  lane_done: 0.15         # m from the target lane centre at which a lane change is complete
+  lane_done: 0.15         # m from the target lane centre at which a lane change is complete ...
+  lane_done_rate: 0.2     # m/s ... with the lateral speed under this
+  vet_batch: 8            # candidates vetted (and then checked) at a time, cheapest first
   weights:                # Werling-style cost
     jerk: 0.05
     time: 0.5
@@ -69,6 +78,7 @@ safety:
   min_gap: 2.0            # m, at standstill
   sample_period: 0.1      # s between the times at which candidates are vetted
   range: 120.0            # m along the road within which cars are considered
+  own_lane_margin: 0.3    # m of lateral slack within which a car behind the ego shares its lane (its gap is its business)
 
 observation:
   type: scene             # "scene": the compact vector of what the FSM sees; "kinematics": nearest cars, highway-env style
@@ -77,6 +87,7 @@ observation:
   kinematics_vehicles: 10 # rows of the kinematics observation (ego first)
   max_ttc: 10.0           # s, TTC/TIV above this (or no conflict) read as this
   max_tiv: 5.0
+  max_lateral_speed: 2.0  # m/s, a car's lateral speed that reads as +-1 in the kinematics observation
 
 reward:
   progress: 1.0           # per decision period at the speed limit

@@ -137,4 +137,16 @@ def env_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
         require(all(t > 0 for t in ex[key]), f"executor.{key}", f"manoeuvre times must be > 0, got {ex[key]!r}")
     require(ex["replan_period"] > 0 and ex["horizon"] >= max(ex["change_times"]) and ex["horizon"] >= cfg["decision_period"],
             "executor.horizon", "must cover the longest lane change and a decision period")
+    for key in ("brake_trigger", "conflict_range", "lane_done_rate", "speed_cap_min_speed"):
+        require(ex[key] > 0, f"executor.{key}", f"must be > 0, got {ex[key]!r}")
+    for key in ("speed_cap_extra", "accel_leader_gap", "accel_leader_headway"):
+        require(ex[key] >= 0, f"executor.{key}", f"must be >= 0, got {ex[key]!r}")
+    require(isinstance(ex["vet_batch"], int) and ex["vet_batch"] >= 1, "executor.vet_batch",
+            f"must be an integer >= 1, got {ex['vet_batch']!r}")
+    require(isinstance(ex["speed_cap_samples"], int) and ex["speed_cap_samples"] >= 2, "executor.speed_cap_samples",
+            f"must be an integer >= 2, got {ex['speed_cap_samples']!r}")
+    require(cfg["safety"]["own_lane_margin"] >= 0, "safety.own_lane_margin",
+            f"must be >= 0, got {cfg['safety']['own_lane_margin']!r}")
+    require(obs["max_lateral_speed"] > 0, "observation.max_lateral_speed",
+            f"must be > 0, got {obs['max_lateral_speed']!r}")
     return cfg

@@ -1,12 +1,9 @@
 """``HighwayLoop-v0``: the Gymnasium environment, a thin shell over the world and the executor.
 
-One step is one decision period (1 s, 50 ticks of 0.02 s by default): the agent picks a
-behaviour, the executor plans it (replanning inside the period to keep following), the world
-runs the ticks. The observation is built from the same scene the FSM reads (``info["scene"]``).
-Reward: progress along the road, normalised so that a decision period at the speed limit earns
-``reward.progress``; penalties for a collision, leaving the road, safety-filter overrides and
-lane changes (weights in ``configs/env.yaml``). Terminated on a collision, off road, or when the
-laps are complete; truncated at ``time_limit``.
+One step is one decision period: the executor plans the agent's behaviour and drives the
+world's ticks (:meth:`envs.planning.executor.Executor.run_period`); the shell turns what
+happened into a reward, the episode's end and ``info``, highway-env's shape:
+simulate → ``_rewards`` → ``_is_terminated`` / ``_is_truncated`` → ``_info``.
 """
 
 from __future__ import annotations
@@ -18,15 +15,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.config import env_config
-from envs.planning.executor import Executor
 from envs.observation import KinematicsObservation, SceneObservation
+from envs.planning.behaviour import Behaviour, as_behaviour
+from envs.planning.executor import Executor, PeriodResult
 from envs.sim.road import Road
-from envs.sim.scene import build_scene, lane_neighbours
+from envs.sim.scene import Scene, build_scene
 from envs.sim.world import World
 from envs.units import MPH
 
+REWARD_PARTS = ("progress", "collision", "off_road", "override", "lane_change")
 
 
 @lru_cache(maxsize=8)
@@ -37,7 +35,85 @@ def _road(map_name: str, lanes: int, lane_width: float, step: float) -> Road:
 
 
 class HighwayLoopEnv(gym.Env):
-    """A 3-lane closed-loop highway; actions are :class:`envs.Behaviour` values."""
+    """A 3-lane closed-loop highway (6946 m, 50 mph) on which an agent chooses behaviours.
+
+    The executor turns each behaviour into jerk-minimising trajectories vetted by a safety
+    filter and kept inside the hard limits (50 mph, 10 m/s², 50 m/s³ per 0.02 s tick); the
+    traffic drives by IDM and MOBIL. One step is one decision period (``decision_period``, 1 s:
+    50 ticks).
+
+    ## Action Space
+
+    ``Discrete(5)``, the :class:`envs.Behaviour` values:
+
+    | action | behaviour | meaning |
+    |---|---|---|
+    | 0 | ``ACC`` | keep the lane, adaptive cruise control behind its leader |
+    | 1 | ``ACCEL_LANE_CHANGE_LEFT`` | change lane left, reaching the target lane's speed |
+    | 2 | ``ACCEL_LANE_CHANGE_RIGHT`` | the same to the right |
+    | 3 | ``LANE_CHANGE_LEFT`` | change lane left at the current speed |
+    | 4 | ``LANE_CHANGE_RIGHT`` | the same to the right |
+
+    A lane change in progress is carried through, a lane change towards no lane becomes ACC, and
+    the safety filter may override any behaviour; ``info`` says so. :meth:`action_masks` gives
+    the behaviours that make sense now (sb3-contrib's MaskablePPO convention).
+
+    ## Observation Space
+
+    ``observation.type: scene`` (default): ``Box(-1, 1, (45,), float32)``, the scene the FSM
+    reads (``info["scene"]``) normalised; every entry is clipped to [−1, 1], and a car that is
+    not there reads as the far end of its range, never NaN or inf. With v_lim the speed limit,
+    R = ``observation.sensor_range`` (150 m), TTC/TIV scaled as 2·min(x, cap)/cap − 1 with caps
+    ``max_ttc`` (10 s) and ``max_tiv`` (5 s), none read as the cap:
+
+    | index | meaning | min | max |
+    |---|---|---|---|
+    | 0 | ego speed: 2·v/v_lim − 1 | −1 | 1 |
+    | 1 | ego acceleration magnitude / ``limits.max_accel`` | 0 | 1 |
+    | 2 | ego lane: 2·lane/(lanes − 1) − 1 | −1 | 1 |
+    | 3 | offset from the lane centre / half a lane width | −1 | 1 |
+    | 4 | in a lane change: +1, else −1 | −1 | 1 |
+    | 5 | its direction: −1 left, 0 none, +1 right | −1 | 1 |
+    | 6, 19, 32 | lane left, own, right exists: +1, else −1 | −1 | 1 |
+    | 7, 20, 33 | its leader's gap / R (none: 1) | −1 | 1 |
+    | 8, 21, 34 | its leader's speed − ego speed, / v_lim (none: 0) | −1 | 1 |
+    | 9, 22, 35 | its leader's TTC, scaled | −1 | 1 |
+    | 10, 23, 36 | its leader's TIV, scaled | −1 | 1 |
+    | 11, 24, 37 | its follower's gap / R (none: −1) | −1 | 1 |
+    | 12, 25, 38 | its follower's speed − ego speed, / v_lim (none: 0) | −1 | 1 |
+    | 13, 26, 39 | its follower's TTC, scaled | −1 | 1 |
+    | 14, 27, 40 | its follower's TIV, scaled | −1 | 1 |
+    | 15, 28, 41 | the second car ahead: gap / R (none: 1) | −1 | 1 |
+    | 16, 29, 42 | its speed − ego speed, / v_lim (none: 0) | −1 | 1 |
+    | 17, 30, 43 | the third car ahead: gap / R (none: 1) | −1 | 1 |
+    | 18, 31, 44 | its speed − ego speed, / v_lim (none: 0) | −1 | 1 |
+
+    (45 = 6 + 3 × 13 with ``observation.flow_cars: 3``; each further flow car adds two entries
+    per lane.) ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
+    its nearest cars, one row each: presence, Δs / R, Δd / road width, Δv / v_lim, lateral speed
+    / ``max_lateral_speed`` (the ego's row: 1, 0, 2·d/width − 1, 2·v/v_lim − 1, 0; absent cars 0).
+
+    ## Rewards
+
+    The sum of ``info["rewards"]``, weights in ``reward.*``: ``progress`` × the metres driven
+    along the road over those of a decision period at the speed limit (so about 1.0 per step at
+    the limit); ``collision`` (−10) and ``off_road`` (−10) when they happen; ``override``
+    (−0.05) when the safety filter changed the behaviour; ``lane_change`` (see :meth:`_rewards`).
+
+    ## Episode End
+
+    Terminated on a collision, on leaving the road, or when the ego has driven ``laps`` loops
+    (it stops on the finish line). Truncated at ``time_limit`` seconds of simulated time.
+
+    ## Arguments
+
+    ``gymnasium.make("HighwayLoop-v0", config={...}, render_mode=None)``: ``config`` is a nested
+    dict merged over ``configs/env.yaml`` (unknown keys and bad values raise ``ValueError``
+    naming the key; the resolved dict is ``env.unwrapped.config``); among its keys ``map``,
+    ``traffic`` (``light``, ``medium``, ``heavy`` or a dict), ``vehicles_count``, ``laps``,
+    ``decision_period``, ``latency_ticks``, ``safety_filter``, ``record_trace``.
+    ``render_mode``: ``"rgb_array"`` (frames as arrays) or ``"human"`` (a window).
+    """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
@@ -46,17 +122,25 @@ class HighwayLoopEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        road_cfg = self.config["road"]
-        self.road = _road(self.config["map"], road_cfg["lanes"], float(road_cfg["lane_width"]),
+        cfg = self.config
+        road_cfg = cfg["road"]
+        self.road = _road(cfg["map"], road_cfg["lanes"], float(road_cfg["lane_width"]),
                           float(road_cfg["reference_step"]))
         self.v_limit = float(road_cfg["speed_limit_mph"]) * MPH
-        self.dt = float(self.config["dt"])
-        self.decision_ticks = int(round(self.config["decision_period"] / self.dt))
-        obs_cfg = self.config["observation"]
-        self._obs_kind = obs_cfg["type"]
-        self._scene_obs = SceneObservation(self.config, self.v_limit)
-        self._kin_obs = KinematicsObservation(self.config, self.v_limit)
-        self.observation_space = self._scene_obs.space if self._obs_kind == "scene" else self._kin_obs.space
+        self.dt = float(cfg["dt"])
+        self.decision_period = float(cfg["decision_period"])
+        self.decision_ticks = int(round(cfg["decision_period"] / self.dt))
+        self.goal_distance = cfg["laps"] * self.road.length
+        self.time_limit = float(cfg["time_limit"])
+        self.latency_ticks = int(cfg["latency_ticks"])
+        self.record_trace = bool(cfg["record_trace"])
+        self.reward_weights = {part: float(cfg["reward"][part]) for part in REWARD_PARTS}
+        obs_cfg = cfg["observation"]
+        self.sensor_range = float(obs_cfg["sensor_range"])
+        self.flow_cars = int(obs_cfg["flow_cars"])
+        self._scene_obs = SceneObservation(cfg, self.v_limit) if obs_cfg["type"] == "scene" else None
+        self._kin_obs = KinematicsObservation(cfg, self.v_limit) if obs_cfg["type"] == "kinematics" else None
+        self.observation_space = (self._scene_obs or self._kin_obs).space
         self.action_space = spaces.Discrete(len(Behaviour))
         self.world: World | None = None
         self.executor: Executor | None = None
@@ -69,68 +153,24 @@ class HighwayLoopEnv(gym.Env):
         self.world = World(self.road, self.config, self.np_random)
         self.executor = Executor(self.world, self.config)
         scene = self._scene()
-        outcome = self.executor.execute(Behaviour.ACC, scene)
-        self._lap_done = False
-        info = self._info(Behaviour.ACC, outcome, scene, {"max_accel": 0.0, "max_jerk": 0.0,
-                                                           "min_ttc": None, "min_tiv": None,
-                                                           "collision": False, "off_road": False,
-                                                           "follower_hard_brakes": 0})
-        if self.config["record_trace"]:
+        result = PeriodResult.of_decision(Behaviour.ACC, self.executor.decide(Behaviour.ACC, scene))
+        info = self._info(result, scene, dict.fromkeys(REWARD_PARTS, 0.0))
+        if self.record_trace:
             self.world.take_trace()  # nothing driven yet
         return self._observe(scene), info
 
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        behaviour = as_behaviour(action)
-        world, executor = self.world, self.executor
+        result = self._simulate(as_behaviour(action))
+        rewards = self._rewards(result)
+        terminated = self._is_terminated(result)
+        truncated = self._is_truncated(terminated)
         scene = self._scene()
-        outcome = executor.execute(behaviour, scene)
-        progress0 = world.progress
-        lane_changes0 = executor.lane_change is not None
-        stats = {"max_accel": 0.0, "max_jerk": 0.0, "min_ttc": None, "min_tiv": None,
-                 "collision": False, "off_road": False, "follower_hard_brakes": 0}
-        overridden, reasons = outcome.overridden, [outcome.reason] if outcome.reason else []
-        goal_distance = self.config["laps"] * self.road.length
-        done = 0
-        while done < self.decision_ticks:
-            # run to the next replan, or sooner if a car starts to cut into the ego's path
-            chunk = min(executor.ticks_to_replan(), self.decision_ticks - done)
-            if world.progress + chunk * self.v_limit * self.dt >= goal_distance:
-                chunk = 1  # near the finish line: tick by tick, to stop on it
-            events = world.advance(chunk, watch_lane=executor.goal_lane, watch_range=executor.watch_range)
-            done += events.ticks
-            stats["max_accel"] = max(stats["max_accel"], world.max_accel_seen)
-            stats["max_jerk"] = max(stats["max_jerk"], world.max_jerk_seen)
-            stats["collision"] |= events.collision
-            stats["off_road"] |= events.off_road
-            stats["follower_hard_brakes"] += events.follower_hard_brakes
-            if events.collision or events.off_road or world.progress >= goal_distance:
-                break
-            if done < self.decision_ticks and executor.wants_replan(events):
-                self._watch_conflicts(stats)
-                again = executor.replan(None)
-                if again is not None and again.overridden:
-                    overridden = True
-                    reasons.append(again.reason)
-        self._watch_conflicts(stats)
-        self._lap_done = world.progress >= goal_distance
-        began_change = executor.lane_change is not None and not lane_changes0 and behaviour.is_lane_change
-
-        rw = self.config["reward"]
-        reward = rw["progress"] * (world.progress - progress0) / (self.v_limit * self.config["decision_period"])
-        reward += rw["collision"] * stats["collision"] + rw["off_road"] * stats["off_road"]
-        reward += rw["override"] * overridden + rw["lane_change"] * began_change
-        terminated = bool(stats["collision"] or stats["off_road"] or self._lap_done)
-        truncated = bool(not terminated and world.time >= self.config["time_limit"] - 1e-9)
-
-        scene = self._scene()
-        outcome.overridden = overridden
-        outcome.reason = "; ".join(r for r in reasons if r) or None
-        info = self._info(behaviour, outcome, scene, stats)
+        info = self._info(result, scene, rewards)
         if self.render_mode == "human":
             self.render()
-        return self._observe(scene), float(reward), terminated, truncated, info
+        return self._observe(scene), self._reward(rewards), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
         """Behaviours that make sense now (sb3-contrib MaskablePPO convention)."""
@@ -161,48 +201,47 @@ class HighwayLoopEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
-    # --- pieces -------------------------------------------------------------------------------
+    # --- the hooks of a step --------------------------------------------------------------------
 
-    def _scene(self):
-        w = self.world
-        return build_scene(w.traffic, self.road, w.s, w.d, w.speed, w.ego_length,
-                           self.config["observation"]["sensor_range"], self.config["observation"]["flow_cars"])
+    def _simulate(self, behaviour: Behaviour) -> PeriodResult:
+        """One decision period: the executor plans the behaviour and drives the world's ticks."""
+        return self.executor.run_period(behaviour, self._scene(), self.decision_ticks,
+                                        goal_distance=self.goal_distance)
 
-    def _observe(self, scene) -> np.ndarray:
-        if self._obs_kind == "scene":
-            shift = self.executor.lane_change[1] - self.executor.lane_change[0] if self.executor.lane_change else 0
-            return self._scene_obs(scene, self.world.accel, int(np.sign(shift)))
-        return self._kin_obs(self.world)
+    def _rewards(self, result: PeriodResult) -> dict[str, float]:
+        """The reward's parts (``info["rewards"]``): each weight times what happened."""
+        w = self.reward_weights
+        return {
+            "progress": w["progress"] * result.progress / (self.v_limit * self.decision_period),
+            "collision": w["collision"] * result.collision,
+            "off_road": w["off_road"] * result.off_road,
+            "override": w["override"] * result.overridden,
+            # Not charged, bit for bit with the env before issue 8: it compared the lane state with
+            # the one *after* the decision's plan, so no lane change begun was ever charged.
+            # Charging it is `w["lane_change"] * result.lane_change_began` (see the issue-8 report).
+            "lane_change": w["lane_change"] * False,
+        }
 
-    def _watch_conflicts(self, stats: dict) -> None:
-        """Track the least TTC and TIV to the ego's leader and follower in its lane."""
-        w = self.world
-        tr = w.traffic
-        ahead, ahead_gap, behind, behind_gap = lane_neighbours(
-            tr.s, tr.d, tr.length, tr.width, w.s, w.ego_length, self.road.length, self.road.lane_width,
-            self.road.lanes, 150.0, 1)
-        lane = int(self.road.lane_of(w.d))
-        pairs = []
-        if ahead[lane, 0] >= 0:
-            pairs.append((ahead_gap[lane, 0], w.speed, tr.v[ahead[lane, 0]]))
-        if behind[lane] >= 0:
-            pairs.append((behind_gap[lane], tr.v[behind[lane]], w.speed))
-        for gap, v_rear, v_front in pairs:
-            gap = max(float(gap), 0.0)
-            if v_rear - v_front > 1e-6:
-                ttc = gap / (v_rear - v_front)
-                stats["min_ttc"] = ttc if stats["min_ttc"] is None else min(stats["min_ttc"], ttc)
-            if v_rear > 1e-6:
-                tiv = gap / v_rear
-                stats["min_tiv"] = tiv if stats["min_tiv"] is None else min(stats["min_tiv"], tiv)
+    @staticmethod
+    def _reward(parts: dict[str, float]) -> float:
+        # summed in the grouping the reward has always had, so that it is the same float
+        return float(parts["progress"] + (parts["collision"] + parts["off_road"])
+                     + (parts["override"] + parts["lane_change"]))
 
-    def _info(self, requested: Behaviour, outcome, scene, stats: dict) -> dict[str, Any]:
+    @staticmethod
+    def _is_terminated(result: PeriodResult) -> bool:
+        return bool(result.collision or result.off_road or result.finished)
+
+    def _is_truncated(self, terminated: bool) -> bool:
+        return bool(not terminated and self.world.time >= self.time_limit - 1e-9)
+
+    def _info(self, result: PeriodResult, scene: Scene, rewards: dict[str, float]) -> dict[str, Any]:
         w = self.world
         info = {
-            "behaviour_requested": Behaviour(requested),
-            "behaviour_executed": outcome.executed,
-            "overridden": bool(outcome.overridden),
-            "override_reason": outcome.reason,
+            "behaviour_requested": Behaviour(result.requested),
+            "behaviour_executed": result.executed,
+            "overridden": bool(result.overridden),
+            "override_reason": result.reason,
             "action_mask": self.action_masks(),
             "scene": scene.as_dict(),
             "speed": w.speed,
@@ -212,22 +251,35 @@ class HighwayLoopEnv(gym.Env):
             "distance": w.distance,
             "progress": w.progress,
             "time": w.time,
-            "lap_complete": bool(self._lap_done),
+            "lap_complete": bool(result.finished),
             "laps": int(w.progress // self.road.length),
-            "collision": bool(stats["collision"]),
-            "off_road": bool(stats["off_road"]),
-            "max_accel": float(stats["max_accel"]),
-            "max_jerk": float(stats["max_jerk"]),
-            "min_ttc": stats["min_ttc"],
-            "min_tiv": stats["min_tiv"],
-            "follower_hard_brakes": int(stats["follower_hard_brakes"]),
+            "collision": bool(result.collision),
+            "off_road": bool(result.off_road),
+            "max_accel": float(result.max_accel),
+            "max_jerk": float(result.max_jerk),
+            "min_ttc": result.min_ttc,
+            "min_tiv": result.min_tiv,
+            "follower_hard_brakes": int(result.follower_hard_brakes),
             "in_manoeuvre": self.executor.in_manoeuvre,
-            "latency_ticks": int(self.config["latency_ticks"]),
-            "reuse_time": float(self.config["latency_ticks"] * self.dt),  # s until a new trajectory can start
+            "latency_ticks": self.latency_ticks,
+            "reuse_time": float(self.latency_ticks * self.dt),  # s until a new trajectory can start
             "vehicle_size": (w.ego_length, w.ego_width),
             "speed_limit": self.v_limit,
+            "rewards": rewards,
         }
-        if self.config["record_trace"]:
+        if self.record_trace:
             info["trace"] = w.take_trace()
             info["others_size"] = (w.traffic.length.copy(), w.traffic.width.copy())
         return info
+
+    # --- pieces -------------------------------------------------------------------------------
+
+    def _scene(self) -> Scene:
+        w = self.world
+        return build_scene(w.traffic, self.road, w.s, w.d, w.speed, w.ego_length, self.sensor_range, self.flow_cars)
+
+    def _observe(self, scene: Scene) -> np.ndarray:
+        if self._scene_obs is not None:
+            m = self.executor.manoeuvre
+            return self._scene_obs(scene, self.world.accel, m.shift if m is not None else 0)
+        return self._kin_obs(self.world)

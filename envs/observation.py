@@ -28,6 +28,7 @@ class SceneObservation:
         self.range = float(obs["sensor_range"])
         self.flow_cars = int(obs["flow_cars"])
         self.max_ttc, self.max_tiv = float(obs["max_ttc"]), float(obs["max_tiv"])
+        self.max_accel = float(config["limits"]["max_accel"])
         self.v_limit = v_limit
         self.lane_width = float(config["road"]["lane_width"])
         self.lanes = int(config["road"]["lanes"])
@@ -46,7 +47,7 @@ class SceneObservation:
     def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int) -> np.ndarray:
         lane_centre = (scene.lane + 0.5) * self.lane_width
         out = [2.0 * scene.ego_speed / self.v_limit - 1.0,
-               accel / 10.0,
+               accel / self.max_accel,
                2.0 * scene.lane / max(self.lanes - 1, 1) - 1.0,
                (scene.ego_d - lane_centre) / (0.5 * self.lane_width),
                1.0 if manoeuvre_shift else -1.0,
@@ -74,6 +75,7 @@ class KinematicsObservation:
         self.rows = int(obs["kinematics_vehicles"])
         self.range = float(obs["sensor_range"])
         self.width = float(config["road"]["lane_width"]) * int(config["road"]["lanes"])
+        self.max_lateral_speed = float(obs["max_lateral_speed"])
         self.v_limit = v_limit
         self.space = spaces.Box(-1.0, 1.0, (self.rows, len(KINEMATICS_FEATURES)), np.float32)
 
@@ -90,5 +92,5 @@ class KinematicsObservation:
             out[rows, 1] = ds[nearest] / self.range
             out[rows, 2] = (tr.d[nearest] - world.d) / self.width
             out[rows, 3] = (tr.v[nearest] - world.speed) / self.v_limit
-            out[rows, 4] = tr.d_dot()[nearest] / 2.0
+            out[rows, 4] = tr.d_dot()[nearest] / self.max_lateral_speed
         return np.clip(out, -1.0, 1.0).astype(np.float32)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envs.units import MPH
+
 
 class TopDownRenderer:
     """Draws frames from ``behind`` to ``ahead`` metres around the ego."""
@@ -21,7 +23,7 @@ class TopDownRenderer:
         self.road = road
         self.behind, self.ahead, self.half_width = behind, ahead, half_width
         self.view = behind + ahead
-        self.v_limit = float(config["road"]["speed_limit_mph"]) * 0.44704
+        self.v_limit = float(config["road"]["speed_limit_mph"]) * MPH
         width_px = int(round(height_px * 2 * half_width / (behind + ahead) / 8)) * 8
         self.fig = Figure(figsize=(width_px / 80, height_px / 80), dpi=80)
         self.canvas = FigureCanvasAgg(self.fig)
@@ -82,7 +84,7 @@ class TopDownRenderer:
         ego = {"x": world.x, "y": world.y, "yaw": world.yaw, "s": world.s,
                "length": world.ego_length, "width": world.ego_width}
         others = {"x": x, "y": y, "yaw": yaw, "length": tr.length, "width": tr.width}
-        text = f"t {world.time:6.1f} s   {world.speed / 0.44704:5.1f} mph   lane {int(world.road.lane_of(world.d))}"
+        text = f"t {world.time:6.1f} s   {world.speed / MPH:5.1f} mph   lane {int(world.road.lane_of(world.d))}"
         return self.draw_snapshot(ego, others, world.pending()[:, :2], text)
 
     def show(self, frame: np.ndarray) -> None:

@@ -1,8 +1,9 @@
 """Behaviours: the agent's action space, and what each behaviour asks of the executor.
 
 An agent chooses one of five behaviours (the states of the design's FSM). Here each becomes a
-*goal* for the executor: the lane to end in, the speed to aim for, and whether to follow that
-lane's leader. The executor then searches jerk-minimising trajectories around that goal.
+*goal* for the planner: the lane to end in, the speed to aim for, and whether to follow that
+lane's leader. The planner then searches jerk-minimising trajectories around that goal. A lane
+change in progress is a *manoeuvre*.
 """
 
 from __future__ import annotations
@@ -63,3 +64,17 @@ class Goal:
     lane: int                  # lane to end in
     target_speed: float        # m/s, Cartesian
     keep_speed: bool = False   # a plain lane change: hold the current speed
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """A lane change in progress: carried through by later decisions until it is complete."""
+
+    from_lane: int           # the lane it left (the home lane until it is complete)
+    to_lane: int             # the lane it ends in
+    behaviour: Behaviour     # the behaviour that began it
+
+    @property
+    def shift(self) -> int:
+        """−1 for a change to the left, +1 to the right."""
+        return (self.to_lane > self.from_lane) - (self.to_lane < self.from_lane)

@@ -1,39 +1,204 @@
-"""The safety filter: candidate trajectories vetted against the predicted traffic.
+"""The safety filter: every rule that decides whether a trajectory is safe among the traffic.
 
-Traffic is predicted from the moment the new trajectory starts: constant speed along the road,
-and a car in mid lane change finishing it at its current lateral rate. For every candidate and
-every sample time the ego's box (with a margin) must not overlap a car's, a car ahead in the same
-lane must stay at a time gap (TIV) of at least ``tiv_min``, and a car the ego moves in front of
-(a new follower) must keep at least ``tiv_min`` behind it. All candidates at once,
-numba-compiled. (Keeping the comfortable headway is the executor's cost, not a safety rule.)
+The traffic is seen as a :class:`TrafficSnapshot` (the cars near the ego at one moment, in
+Frenet terms) and predicted with one model: constant speed along the road, and a car in mid
+lane change finishing it at its current lateral rate, stopping at its target lane centre
+(:func:`predict`, and the same rule per sample time inside :func:`vet_candidates`).
+
+The rules, with the numbers in :class:`SafetyRules` (``safety`` in ``configs/env.yaml``):
+
+* *Vetting* (:func:`vet_candidates`, compiled, all candidates at once): at every sample time
+  the ego's box (with a margin) must not overlap a car's; a car ahead in the ego's path must
+  stay at a time gap (TIV) of at least ``tiv_min``; a car the ego moves in front of (a new
+  follower) must keep at least ``tiv_min`` behind it. Cars already behind the ego in its own
+  lane are left out of the last rule (:func:`behind_in_ego_lane`): the ego cannot make room
+  behind itself.
+* *Beginning a lane change* (:func:`lane_change_blocked`): not with a car in the target lane
+  alongside, or coming up from behind too close (TIV under ``tiv_min`` or TTC under
+  ``ttc_min``). Such a car reacts to the ego cutting in, so predicting it at constant speed
+  past the ego is not safe.
+
+(Keeping the comfortable headway is the planner's cost, not a safety rule.)
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
+from envs.planning.jmt import CandidateSet
 from envs.sim.primitives import held_position_velocity
 
 
-@njit(cache=True)
-def vet_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndarray,
-                   times: np.ndarray, car_s: np.ndarray, car_d: np.ndarray, car_v: np.ndarray,
-                   car_d_dot: np.ndarray, car_d_goal: np.ndarray, car_length: np.ndarray,
-                   car_width: np.ndarray, car_in_ego_lane: np.ndarray, ego_length: float,
-                   ego_width: float, loop_length: float, margin_s: float, margin_d: float,
-                   tiv_min: float, min_gap: float):
-    """Safety verdict of every candidate.
+class TrafficSnapshot(NamedTuple):
+    """The cars near the ego at one moment, as the prediction needs them (n cars)."""
 
-    ``car_s`` etc. describe the nearby cars at the start of the candidates (t = 0);
-    ``car_in_ego_lane`` marks cars behind the ego in its own lane at the start, whose following
-    distance is their own business (the ego cannot make room behind itself).
-    Returns (safe bool (K,), first unsafe car index (K,) or −1).
+    s: np.ndarray       # (n,) m along the reference line, on [0, loop length)
+    d: np.ndarray       # (n,) m, lateral offset, positive to the right of the reference line
+    s_dot: np.ndarray   # (n,) m/s along the reference line (Cartesian speed / (1 + κ·d))
+    d_dot: np.ndarray   # (n,) m/s, lateral rate (non-zero in a lane change)
+    d_goal: np.ndarray  # (n,) m, the centre of the lane each car is in or heading for
+    length: np.ndarray  # (n,) m
+    width: np.ndarray   # (n,) m
+
+    @property
+    def count(self) -> int:
+        return int(self.s.shape[0])
+
+
+class PredictedCars(NamedTuple):
+    """A snapshot predicted to the start of a new trajectory (t = 0 of its candidates).
+
+    ``s`` is unwrapped around the ego: the ego's start s plus the signed distance along the
+    loop, so that it compares directly with the candidates' s(t).
     """
+
+    s: np.ndarray       # (n,) m
+    d: np.ndarray       # (n,) m
+    s_dot: np.ndarray   # (n,) m/s
+    d_dot: np.ndarray   # (n,) m/s
+    d_goal: np.ndarray  # (n,) m
+    length: np.ndarray  # (n,) m
+    width: np.ndarray   # (n,) m
+
+
+class SafetyRules(NamedTuple):
+    """The numbers of the safety rules (``safety`` in ``configs/env.yaml``)."""
+
+    margin_s: float         # m added to the boxes along the road
+    margin_d: float         # m added across the road
+    tiv_min: float          # s, least time gap to a leader and from a new follower
+    ttc_min: float          # s, least TTC from a new follower when a lane change begins
+    min_gap: float          # m, at standstill
+    own_lane_margin: float  # m of lateral slack within which a car behind shares the ego's lane
+
+    @classmethod
+    def from_config(cls, safety: dict) -> "SafetyRules":
+        """The rules from the ``safety`` section of the env config."""
+        return cls(float(safety["margin_s"]), float(safety["margin_d"]), float(safety["tiv_min"]),
+                   float(safety["ttc_min"]), float(safety["min_gap"]), float(safety["own_lane_margin"]))
+
+
+class EgoSize(NamedTuple):
+    """The ego's box."""
+
+    length: float  # m
+    width: float   # m
+
+
+# --- the traffic and its prediction ---------------------------------------------------------
+
+def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficSnapshot:
+    """The cars of a :class:`envs.sim.traffic.Traffic` within ``reach`` metres of the ego along
+    the road (its public arrays: s, d, v, lane, length, width, d_dot())."""
+    near = np.flatnonzero(np.abs(road.ds(traffic.s, ego_s)) < reach)
+    s, d = traffic.s[near], traffic.d[near]
+    kappa = road.curvature(s)
+    return TrafficSnapshot(s, d, traffic.v[near] / (1.0 + kappa * d), traffic.d_dot()[near],
+                           road.lane_center(traffic.lane[near]), traffic.length[near], traffic.width[near])
+
+
+@njit(cache=True, inline="always")
+def predicted_d(d: float, d_dot: float, d_goal: float, t: float) -> float:
+    """Lateral offset at t of a car at d moving sideways at d_dot that stops at d_goal."""
+    p = d + d_dot * t
+    if (d_dot > 0.0 and p > d_goal) or (d_dot < 0.0 and p < d_goal):
+        return d_goal
+    return p
+
+
+@njit(cache=True)
+def _predicted_ds(d: np.ndarray, d_dot: np.ndarray, d_goal: np.ndarray, t: float) -> np.ndarray:
+    out = np.empty(d.shape[0])
+    for c in range(d.shape[0]):
+        out[c] = predicted_d(d[c], d_dot[c], d_goal[c], t)
+    return out
+
+
+def predict(snapshot: TrafficSnapshot, road, ego_start_s: float, t: float) -> PredictedCars:
+    """The snapshot ``t`` seconds later (constant speed along the road, lane changes finished),
+    with s unwrapped around the ego's (unwrapped) start ``ego_start_s``."""
+    s = ego_start_s + road.ds(snapshot.s, ego_start_s % road.length) + snapshot.s_dot * t
+    d = _predicted_ds(snapshot.d, snapshot.d_dot, snapshot.d_goal, t)
+    return PredictedCars(s, d, snapshot.s_dot, snapshot.d_dot, snapshot.d_goal, snapshot.length,
+                         snapshot.width)
+
+
+# --- the rules --------------------------------------------------------------------------------
+
+def behind_in_ego_lane(start: np.ndarray, cars: PredictedCars, ego_width: float,
+                       rules: SafetyRules) -> np.ndarray:
+    """Cars behind the ego in a lane it occupies at the start (s, ṡ, s̈, d, ḋ, d̈): their
+    following distance is their business (the ego cannot make room behind itself)."""
+    reach = 0.5 * (cars.width + ego_width) + rules.own_lane_margin
+    return (cars.s < start[0]) & (np.abs(cars.d - start[3]) < reach)
+
+
+def lane_change_blocked(start: np.ndarray, target_d: float, lane_width: float, cars: PredictedCars,
+                        ego_length: float, rules: SafetyRules) -> bool:
+    """Before a lane change begins: is a car in the target lane (centre ``target_d``) alongside
+    the ego, or coming up from behind too close (TIV under ``tiv_min`` or TTC under ``ttc_min``)?"""
+    if cars.s.shape[0] == 0:
+        return False
+    in_target = np.abs(cars.d - target_d) < 0.5 * lane_width
+    half = 0.5 * (cars.length + ego_length)
+    gap = start[0] - cars.s - half  # bumper to bumper, positive when the car is behind
+    candidates = in_target & (cars.s < start[0] + half)  # behind the ego, or alongside it
+    if not candidates.any():
+        return False
+    gap, v = gap[candidates], cars.s_dot[candidates]
+    closing = v - start[1]
+    alongside = gap < rules.margin_s
+    short_tiv = gap < rules.min_gap + rules.tiv_min * v
+    short_ttc = (closing > 0) & (gap < rules.ttc_min * closing)
+    return bool(np.any(alongside | short_tiv | short_ttc))
+
+
+def vet_candidates(candidates: CandidateSet, times: np.ndarray, cars: PredictedCars,
+                   behind_in_lane: np.ndarray, ego: EgoSize, rules: SafetyRules,
+                   loop_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Safety verdict of every candidate at the sample ``times`` (s from its start).
+
+    ``cars`` are predicted to the candidates' start; ``behind_in_lane`` is
+    :func:`behind_in_ego_lane` of them. Returns (safe bool (K,), first unsafe car index (K,) or −1).
+    """
+    # plain tuples into the kernel: numba's fast dispatch path (see jmt.check_candidates)
+    return _vet_kernel(tuple(candidates), times, tuple(cars), behind_in_lane, tuple(ego), tuple(rules),
+                       loop_length)
+
+
+@njit(cache=True, inline="always")
+def _conflict(es: float, ev: float, ed: float, cs_t: float, cd_t: float, car_v: float,
+              car_length: float, car_width: float, behind_in_lane: bool, ego, rules,
+              loop_length: float) -> bool:
+    """Whether the ego at (es, ed) moving at ev and a car at (cs_t, cd_t) moving at car_v break a
+    vetting rule (boxes, TIV to a leader, TIV of a new follower)."""
+    ego_length, ego_width = ego
+    margin_s, margin_d, tiv_min, _, min_gap, _ = rules
+    half_loop = 0.5 * loop_length
+    ds = (cs_t - es + half_loop) % loop_length - half_loop
+    lateral = abs(cd_t - ed) - 0.5 * (car_width + ego_width)
+    if lateral >= margin_d:
+        return False
+    gap = abs(ds) - 0.5 * (car_length + ego_length)
+    if gap < margin_s:
+        return True
+    if ds > 0.0:  # a car ahead of the ego in its path
+        return gap < min_gap + tiv_min * ev
+    # cutting in ahead of a car too closely
+    return not behind_in_lane and gap < min_gap + tiv_min * car_v
+
+
+@njit(cache=True)
+def _vet_kernel(candidates, times, cars, behind_in_lane, ego, rules, loop_length):
+    """:func:`vet_candidates` with the groups as plain tuples (in the fields' order)."""
+    cs, cd, T_s, T_d = candidates
+    car_s, car_d, car_v, car_d_dot, car_d_goal, car_length, car_width = cars
     K = cs.shape[0]
     safe = np.ones(K, dtype=np.bool_)
     culprit = -np.ones(K, dtype=np.int64)
-    half_loop = 0.5 * loop_length
     for k in range(K):
         for ti in range(times.shape[0]):
             t = times[ti]
@@ -41,26 +206,10 @@ def vet_candidates(cs: np.ndarray, cd: np.ndarray, T_s: np.ndarray, T_d: np.ndar
             ed, _ = held_position_velocity(cd[k], T_d[k], t)
             for c in range(car_s.shape[0]):
                 cs_t = car_s[c] + car_v[c] * t
-                cd_t = car_d[c] + car_d_dot[c] * t
-                # a changing car stops at its target lane centre
-                if (car_d_dot[c] > 0.0 and cd_t > car_d_goal[c]) or (car_d_dot[c] < 0.0 and cd_t < car_d_goal[c]):
-                    cd_t = car_d_goal[c]
-                ds = (cs_t - es + half_loop) % loop_length - half_loop
-                lateral = abs(cd_t - ed) - 0.5 * (car_width[c] + ego_width)
-                if lateral >= margin_d:
-                    continue
-                gap = abs(ds) - 0.5 * (car_length[c] + ego_length)
-                if gap < margin_s:
+                cd_t = predicted_d(car_d[c], car_d_dot[c], car_d_goal[c], t)
+                if _conflict(es, ev, ed, cs_t, cd_t, car_v[c], car_length[c], car_width[c],
+                             behind_in_lane[c], ego, rules, loop_length):
                     safe[k] = False
-                    culprit[k] = c
-                    break
-                if ds > 0.0:  # a car ahead of the ego in its path
-                    if gap < min_gap + tiv_min * ev:
-                        safe[k] = False
-                        culprit[k] = c
-                        break
-                elif not car_in_ego_lane[c] and gap < min_gap + tiv_min * car_v[c]:
-                    safe[k] = False  # cutting in ahead of a car too closely
                     culprit[k] = c
                     break
             if not safe[k]:

@@ -140,6 +140,24 @@ def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego
     return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
 
 
+def lane_conflicts(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
+                   reach: float) -> tuple[float | None, float | None]:
+    """The least TTC and TIV [s] between the ego and its leader and follower in its own lane
+    (within ``reach`` metres; gaps bumper to bumper along s), each None when undefined."""
+    ahead, ahead_gap, behind, behind_gap = lane_neighbours(
+        traffic.s, traffic.d, traffic.length, traffic.width, ego_s, ego_length, road.length, road.lane_width,
+        road.lanes, reach, 1)
+    lane = int(road.lane_of(ego_d))
+    pairs = []  # (gap, rear speed, front speed)
+    if ahead[lane, 0] >= 0:
+        pairs.append((float(ahead_gap[lane, 0]), ego_speed, float(traffic.v[ahead[lane, 0]])))
+    if behind[lane] >= 0:
+        pairs.append((float(behind_gap[lane]), float(traffic.v[behind[lane]]), ego_speed))
+    ttcs = [t for t in (ttc(gap, rear, front) for gap, rear, front in pairs) if t is not None]
+    tivs = [t for t in (tiv(gap, rear) for gap, rear, _ in pairs) if t is not None]
+    return min(ttcs, default=None), min(tivs, default=None)
+
+
 def finite(x: float | None, cap: float) -> float:
     """A TTC/TIV/gap as a finite number for the observation: None and inf become ``cap``."""
     if x is None or not math.isfinite(x):

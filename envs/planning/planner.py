@@ -1,0 +1,343 @@
+"""The planner: from an explicit planning state and a behaviour to the points to drive.
+
+Pure: it reads a :class:`PlanningState` and returns a :class:`Decision` (with its
+:class:`Plan`, or none), and never touches a simulator. The World-driving
+:class:`envs.planning.executor.Executor` is one user; a bridge to another simulator, or a
+search over copies, builds the state from what it knows and commits the plan its own way.
+
+The planning state is what the design's algorithm flow needs:
+
+1. *Stitch with latency.* The car keeps moving while the planner thinks, so the new trajectory
+   starts from the saved Frenet state (s, ṡ, s̈, d, ḋ, d̈) of the last committed point it keeps
+   (``start``, ``lead_time`` seconds from now), and joins the points already driven and
+   committed (``history_xy``): every joint is smooth to the jerk.
+2. *Predict* the nearby traffic (``traffic``, a snapshot now) to the start of the trajectory
+   (:func:`envs.planning.safety.predict`).
+3. *Candidates* around the behaviour's goal (:mod:`envs.planning.candidates`), in order of cost.
+4. *Vet and check.* The safety filter vets them a batch at a time
+   (:func:`envs.planning.safety.vet_candidates`); the safe ones are checked, cheapest first,
+   against the hard limits on the map points they would drive (per tick, curvature included,
+   joined to the history: :func:`envs.planning.jmt.check_candidates`); the first that passes,
+   and passes the simulator's smoothed limits, is the plan.
+5. *Fall back* when the requested behaviour has no safe, legal candidate: a lane change is
+   refused (or aborted, back to the lane it left) for ACC; then ACC vetted for collisions only
+   (below the time gap); then a jerk-limited emergency stop; else the previous path is kept.
+   The reason is reported.
+
+A lane change, once begun, is a :class:`Manoeuvre`: carried through by later decisions unless
+the filter has to abort it, and complete once the car has settled in the target lane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from envs.planning import jmt
+from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
+from envs.planning.candidates import CostWeights, Following, Leader, ManoeuvreTimes, build_candidates
+from envs.planning.jmt import CandidateSet
+from envs.planning.safety import (EgoSize, PredictedCars, SafetyRules, TrafficSnapshot, behind_in_ego_lane,
+                                  lane_change_blocked, predict, vet_candidates)
+from envs.units import MPH
+
+
+@dataclass(frozen=True)
+class PlanningState:
+    """Everything the planner reads: the ego, the committed points it must join, the traffic."""
+
+    now: np.ndarray              # (6,) s, ṡ, s̈, d, ḋ, d̈ of the point the ego is on
+    start: np.ndarray            # (6,) the same at the stitch point, where the new trajectory starts
+    lead_time: float             # s from now to the start (the committed points kept)
+    history_xy: np.ndarray       # (m, 2) map points driven and committed up to the start, oldest
+    #                              first (the last is the start); ≥ 3, and 128 for the smoothed check
+    straddle_ticks: int          # ticks in a row the car will have been across a lane line at the start
+    speed: float                 # m/s, the ego's Cartesian speed now (goal speeds are set from it)
+    home_lane: int               # the lane ACC keeps (during a lane change, the one it left)
+    manoeuvre: Manoeuvre | None  # the lane change in progress, if any
+    traffic: TrafficSnapshot     # the cars near the ego now
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The points of a chosen trajectory, one per tick after the start."""
+
+    states: np.ndarray  # (n, 6) s, ṡ, s̈, d, ḋ, d̈ at ticks 1..n after the start (s not wrapped)
+    xy: np.ndarray      # (n, 2) m, the map points of (s, d)
+    goal: Goal          # what the trajectory was planned for
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the planner made of a behaviour: what to execute, why, and the lane state after it."""
+
+    executed: Behaviour
+    reason: str | None           # why the behaviour was overridden, or None
+    plan: Plan | None            # None: no legal trajectory, keep the previous path
+    manoeuvre: Manoeuvre | None  # the lane change in progress after this decision
+    home_lane: int               # the lane ACC keeps after this decision
+
+    @property
+    def overridden(self) -> bool:
+        return self.reason is not None
+
+
+def straddle_ticks_at_start(run_ticks: int, kept_d: np.ndarray, lane_width: float, lanes: int,
+                            half_width: float) -> int:
+    """Ticks in a row the car will have been across a lane line when the new plan starts:
+    ``run_ticks`` across now, continued through the kept points' offsets ``kept_d``."""
+    lines = lane_width * np.arange(1, lanes)
+    across = np.any(np.abs(kept_d[:, None] - lines) < half_width, axis=1)
+    if across.all():
+        return run_ticks + len(across)
+    return len(across) - 1 - int(np.flatnonzero(~across)[-1])  # the trailing run only
+
+
+class Planner:
+    """Plans on one road for one ego size, with the settings of an env config.
+
+    :param road: the :class:`envs.sim.road.Road` (reference line, lanes, curvature).
+    :param config: a resolved env config (``envs.config.env_config``); its ``executor``,
+        ``safety``, ``limits``, ``road``, ``dt`` and ``safety_filter`` entries are read here,
+        once.
+    :param ego_length: m.
+    :param ego_width: m.
+    """
+
+    def __init__(self, road, config: dict, ego_length: float, ego_width: float) -> None:
+        ex, sf, lim = config["executor"], config["safety"], config["limits"]
+        self.road = road
+        self.dt = float(config["dt"])
+        self.ego = EgoSize(float(ego_length), float(ego_width))
+        self.v_limit = float(config["road"]["speed_limit_mph"]) * MPH
+        self.safety_filter = bool(config["safety_filter"])
+        self.rules = SafetyRules.from_config(sf)
+        self.horizon = float(ex["horizon"])
+        self.horizon_ticks = int(round(ex["horizon"] / self.dt))
+        self.vet_times = np.arange(0.0, ex["horizon"] + 1e-9, sf["sample_period"])
+        self.vet_batch = int(ex["vet_batch"])
+        self.pieces = jmt.road_pieces(road)
+        # a margin under the straddle limit, so that the fallbacks still have room
+        max_straddle_ticks = int((lim["straddle_time"] - ex["straddle_margin"]) / self.dt)
+        self.limits = jmt.Limits(self.v_limit, float(lim["max_accel"]), float(lim["max_jerk"]),
+                                 float(lim["road_d_min"]), float(lim["road_d_max"]), 0.5 * self.ego.width,
+                                 max_straddle_ticks)
+        margin = float(ex["smoothed_margin"])  # the judge's windows sit a few ticks differently
+        self.smoothed_accel_bound = float(lim["smoothed_accel"]) - margin
+        self.smoothed_jerk_bound = float(lim["smoothed_jerk"]) - margin
+        self.keep_times = np.asarray(ex["keep_times"], dtype=np.float64)
+        self.change_times = np.asarray(ex["change_times"], dtype=np.float64)
+        self.longitudinal_times = np.asarray(ex["longitudinal_times"], dtype=np.float64)
+        self.speed_offsets = np.asarray(ex["speed_offsets"], dtype=np.float64)
+        self.emergency_times = np.asarray(ex["emergency_times"], dtype=np.float64)
+        self.following = Following(float(ex["follow_min_gap"]), float(ex["follow_headway"]))
+        w = ex["weights"]
+        self.weights = CostWeights(float(w["jerk"]), float(w["time"]), float(w["speed"]), float(w["proximity"]))
+        self.speed_margin = float(ex["speed_margin"])
+        self.speed_cap_samples = int(ex["speed_cap_samples"])
+        self.speed_cap_min_speed = float(ex["speed_cap_min_speed"])
+        self.speed_cap_extra = float(ex["speed_cap_extra"])
+        self.lane_done = float(ex["lane_done"])
+        self.lane_done_rate = float(ex["lane_done_rate"])
+        self.accel_speed_margin = float(ex["accel_speed_margin"])
+        self.accel_leader_gap = float(ex["accel_leader_gap"])
+        self.accel_leader_headway = float(ex["accel_leader_headway"])
+
+    # --- the lane state -----------------------------------------------------------------------
+
+    def lane_available(self, home_lane: int, shift: int) -> bool:
+        """Whether the lane ``shift`` lanes from ``home_lane`` exists."""
+        return 0 <= home_lane + shift < self.road.lanes
+
+    def settled(self, state: PlanningState) -> PlanningState:
+        """The state with its lane change marked complete once the ego has settled in the
+        target lane (within ``lane_done`` of its centre, moving sideways under ``lane_done_rate``)."""
+        m = state.manoeuvre
+        if m is None:
+            return state
+        offset = abs(state.now[3] - float(self.road.lane_center(m.to_lane)))
+        if offset < self.lane_done and abs(state.now[4]) < self.lane_done_rate:
+            return replace(state, manoeuvre=None, home_lane=m.to_lane)
+        return state
+
+    @staticmethod
+    def abandoned(state: PlanningState) -> PlanningState:
+        """The state with its lane change given up: the home lane stays the one it left."""
+        if state.manoeuvre is None:
+            return state
+        return replace(state, manoeuvre=None, home_lane=state.manoeuvre.from_lane)
+
+    def goal_for(self, behaviour: Behaviour, state: PlanningState, scene=None) -> Goal:
+        """The lane and speed a behaviour aims for, given the scene (``envs.sim.scene.Scene``)."""
+        m = state.manoeuvre
+        if behaviour == Behaviour.ACC:
+            return Goal(behaviour, m.to_lane if m is not None else state.home_lane, self.v_limit)
+        target = state.home_lane + behaviour.lane_shift if m is None else m.to_lane
+        if not behaviour.accelerating:
+            return Goal(behaviour, target, state.speed, keep_speed=True)
+        leader = scene.leader.get(behaviour.lane_shift) if scene is not None else None
+        speed = self.v_limit
+        if leader is not None and leader.gap < self.accel_leader_gap + self.accel_leader_headway * state.speed:
+            # the design's acceleration lane change: end at the target lane leader's speed, or the limit
+            speed = min(self.v_limit, max(leader.speed + self.accel_speed_margin, state.speed))
+        return Goal(behaviour, target, speed)
+
+    # --- decisions ------------------------------------------------------------------------------
+
+    def decide(self, state: PlanningState, behaviour: Behaviour, scene=None) -> Decision:
+        """Plan a newly requested behaviour (the start of a decision period).
+
+        A lane change in progress is carried through (a different lane change request is
+        overridden); a lane change towards a lane that does not exist becomes ACC.
+        """
+        state = self.settled(state)
+        reason = None
+        m = state.manoeuvre
+        if m is not None:
+            if behaviour.is_lane_change and behaviour != m.behaviour:
+                reason = f"mid-manoeuvre: the lane change to lane {m.to_lane} is carried through"
+            behaviour = m.behaviour
+        elif behaviour.is_lane_change and not self.lane_available(state.home_lane, behaviour.lane_shift):
+            side = "left" if behaviour.lane_shift < 0 else "right"
+            reason = f"no lane to the {side}"
+            behaviour = Behaviour.ACC
+        decision = self.with_fallback(state, behaviour, self.goal_for(behaviour, state, scene))
+        return decision if decision.reason is not None else replace(decision, reason=reason)
+
+    def replan(self, state: PlanningState, goal: Goal) -> Decision:
+        """Replan inside a decision period for the behaviour in force: the lane change in
+        progress, else ACC. ``goal`` (the one in force) stands if it is still that behaviour's
+        goal (its target speed came from the scene at the decision)."""
+        state = self.settled(state)
+        m = state.manoeuvre
+        behaviour = m.behaviour if m is not None else Behaviour.ACC
+        lane = m.to_lane if m is not None else state.home_lane + behaviour.lane_shift
+        if goal.behaviour != behaviour or goal.lane != lane:
+            goal = self.goal_for(behaviour, state)
+        return self.with_fallback(state, behaviour, goal)
+
+    def with_fallback(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Decision:
+        """Plan ``goal`` for ``behaviour``, else fall back along the chain (module docstring)."""
+        plan = self.plan(state, goal)
+        if plan is not None:
+            m = state.manoeuvre
+            if behaviour.is_lane_change and m is None:
+                m = Manoeuvre(state.home_lane, goal.lane, behaviour)
+            return Decision(behaviour, None, plan, m, state.home_lane)
+        name = behaviour.name
+        if behaviour.is_lane_change:
+            # abort the change (back to the lane it left) or refuse it (stay): ACC in the home lane
+            verb = "aborted" if state.manoeuvre is not None else "refused"
+            state = self.abandoned(state)
+            plan = self.plan(state, Goal(Behaviour.ACC, state.home_lane, self.v_limit))
+            if plan is not None:
+                return self._fallen_back(state, plan, f"{verb} {name}: no safe trajectory")
+        # a car cut in close ahead: keep to the lane and open the gap again, vetting for
+        # collisions only (the time-gap rule is what cannot be met right now)
+        plan = self.plan(state, Goal(Behaviour.ACC, state.home_lane, self.v_limit), tiv_min=0.0)
+        if plan is not None:
+            return self._fallen_back(state, plan, f"ACC below the {self.rules.tiv_min} s time gap: "
+                                                  f"no safe trajectory for {name}")
+        state = self.abandoned(state)
+        plan = self.emergency_stop(state)
+        if plan is not None:
+            return self._fallen_back(state, plan, f"emergency stop: no safe trajectory for {name}")
+        return self._fallen_back(state, None, f"kept the previous path: no legal trajectory for {name}")
+
+    @staticmethod
+    def _fallen_back(state: PlanningState, plan: Plan | None, reason: str) -> Decision:
+        return Decision(Behaviour.ACC, reason, plan, state.manoeuvre, state.home_lane)
+
+    # --- one goal -------------------------------------------------------------------------------
+
+    def plan(self, state: PlanningState, goal: Goal, *, tiv_min: float | None = None) -> Plan | None:
+        """The cheapest safe, legal trajectory for ``goal``, or None.
+
+        Candidates are taken in order of their cost, ``vet_batch`` at a time: each batch is
+        vetted by the safety filter (``tiv_min`` overrides the rule's time gap), and the safe ones
+        are checked against the limits; the first batch with a safe, legal candidate decides.
+        Most plans end in the first batch, so most candidates are never vetted or sampled.
+        """
+        start = state.start
+        cars = predict(state.traffic, self.road, start[0], state.lead_time)
+        begins_change = state.manoeuvre is None and goal.lane != state.home_lane
+        if self.safety_filter and begins_change and lane_change_blocked(
+                start, float(self.road.lane_center(goal.lane)), self.road.lane_width, cars, self.ego.length,
+                self.rules):
+            return None
+        candidates, cost = self._candidates(goal, start, cars)
+        order = np.argsort(cost, kind="stable")
+        vetting = self.safety_filter and cars.s.shape[0] > 0
+        if vetting:
+            behind = behind_in_ego_lane(start, cars, self.ego.width, self.rules)
+            rules = self.rules if tiv_min is None else self.rules._replace(tiv_min=tiv_min)
+        for lo in range(0, len(order), self.vet_batch):
+            idx = order[lo:lo + self.vet_batch]
+            total = cost[idx]
+            if vetting:
+                safe, _ = vet_candidates(candidates.take(idx), self.vet_times, cars, behind, self.ego, rules,
+                                         self.road.length)
+                idx, total = idx[safe], total[safe]
+            if idx.size:
+                plan = self._first_legal(candidates.take(idx[np.argsort(total, kind="stable")]), state, goal)
+                if plan is not None:
+                    return plan
+        return None
+
+    def emergency_stop(self, state: PlanningState) -> Plan | None:
+        """A jerk-limited stop in the home lane (legal, not vetted: the last resort)."""
+        start = state.start
+        T = self.emergency_times
+        n = len(T)
+        cs = jmt.quartic(np.tile(start[:3], (n, 1)), np.zeros(n), np.zeros(n), T)
+        d_goal = float(self.road.lane_center(state.home_lane))
+        T_d = np.full(n, self.keep_times[-1])
+        cd = jmt.quintic(np.tile(start[3:], (n, 1)), np.tile([d_goal, 0.0, 0.0], (n, 1)), T_d)
+        return self._first_legal(CandidateSet(cs, cd, T, T_d), state, Goal(Behaviour.ACC, state.home_lane, 0.0))
+
+    # --- pieces -----------------------------------------------------------------------------------
+
+    def speed_cap(self, s: float, sd: float, d_values: np.ndarray) -> float:
+        """ṡ that keeps the Cartesian speed ṡ·(1 + κ·d) under the limit over the road ahead
+        (at the offsets ``d_values``), from s at ṡ = sd."""
+        reach = max(sd, self.speed_cap_min_speed) * self.horizon + self.speed_cap_extra
+        ahead = s + np.linspace(0.0, reach, self.speed_cap_samples)
+        kappa = self.road.curvature(ahead)
+        factor = np.max(1.0 + kappa[:, None] * d_values[None, :])
+        return (self.v_limit - self.speed_margin) / factor
+
+    def _leader(self, cars: PredictedCars, s: float, d_goal: float, cap: float) -> Leader:
+        """The goal lane's nearest car ahead of s, to follow at the time gap."""
+        in_lane = np.abs(cars.d - d_goal) < 0.5 * self.road.lane_width
+        ahead = cars.s - s
+        lead = np.flatnonzero(in_lane & (ahead > 0))
+        if not lead.size:
+            return Leader.none()
+        k = lead[np.argmin(ahead[lead])]
+        return Leader(float(cars.s[k]), float(min(cars.s_dot[k], cap)), 0.5 * float(cars.length[k] + self.ego.length))
+
+    def _candidates(self, goal: Goal, start: np.ndarray, cars: PredictedCars) -> tuple[CandidateSet, np.ndarray]:
+        """Every (longitudinal × lateral) candidate for ``goal`` from ``start``, and its cost."""
+        s, sd = start[0], start[1]
+        d_goal = float(self.road.lane_center(goal.lane))
+        cap = self.speed_cap(s, sd, np.array([start[3], d_goal]))
+        target = min(sd if goal.keep_speed else goal.target_speed, cap)
+        changing = abs(start[3] - d_goal) > self.lane_done
+        grid = ManoeuvreTimes(self.change_times if changing else self.keep_times, self.longitudinal_times,
+                              self.speed_offsets)
+        return build_candidates(start, d_goal, grid, float(target), float(cap), self._leader(cars, s, d_goal, cap),
+                                self.following, self.weights, self.vet_times)
+
+    def _first_legal(self, ordered: CandidateSet, state: PlanningState, goal: Goal) -> Plan | None:
+        """The first of ``ordered`` that keeps the per-tick and the smoothed limits, as a Plan."""
+        verdicts = jmt.check_candidates(ordered, self.horizon_ticks, self.dt, state.history_xy[-3:], self.pieces,
+                                        self.limits, state.straddle_ticks)
+        for k in np.flatnonzero(verdicts.feasible):
+            states = jmt.sample_states(ordered.cs[k], ordered.cd[k], ordered.T_s[k], ordered.T_d[k],
+                                       self.horizon_ticks, self.dt)
+            xy = np.column_stack(self.road.to_xy(states[:, 0], states[:, 3]))
+            accel, jerk = jmt.smoothed_accel_jerk(state.history_xy, xy, self.dt)
+            if accel < self.smoothed_accel_bound and jerk < self.smoothed_jerk_bound:
+                return Plan(states, xy, goal)
+        return None
