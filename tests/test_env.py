@@ -177,3 +177,38 @@ def test_reward_is_progress_at_the_limit():
     # up to speed in an open lane: close to 1 per decision period at 50 mph
     assert 0.9 < rewards[-1] <= 1.01
     assert rewards[0] < rewards[-1]
+
+
+def test_info_rewards_are_the_parts_of_the_reward():
+    env = make(traffic="heavy")
+    env.reset(seed=2)
+    for action in [0, 0, 3, 0, 4, 1, 0, 2]:
+        _, reward, term, trunc, info = env.step(action)
+        parts = info["rewards"]
+        assert set(parts) == {"progress", "collision", "off_road", "override", "lane_change"}
+        assert reward == pytest.approx(sum(parts.values()), abs=1e-12)
+        assert parts["override"] == (-0.05 if info["overridden"] else 0.0)
+        if term or trunc:
+            break
+
+
+def test_scene_observation_entries_are_the_documented_ones():
+    """Spot checks of the table in HighwayLoopEnv's docstring against info."""
+    env = make(ego={"initial_lane": 0}, traffic="heavy")
+    env.reset(seed=4)
+    for _ in range(6):
+        obs, _, _, _, info = env.step(Behaviour.ACC)
+    base = env.unwrapped
+    assert obs.shape == (45,)
+    assert obs[0] == pytest.approx(2.0 * info["speed"] / base.v_limit - 1.0, abs=1e-6)
+    assert obs[1] == pytest.approx(base.world.accel / 10.0, abs=1e-6)
+    assert obs[2] == -1.0 and obs[4] == -1.0 and obs[5] == 0.0  # lane 0, no lane change
+    assert (obs[6], obs[19], obs[32]) == (-1.0, 1.0, 1.0)  # no lane to the left
+    for block, rel in ((19, 0), (32, 1)):
+        leader = info["scene"][rel]["leader"]
+        if leader is None:
+            assert obs[block + 1] == 1.0 and obs[block + 2] == 0.0
+        else:
+            assert obs[block + 1] == pytest.approx(min(leader["gap"] / 150.0, 1.0), abs=1e-6)
+            assert obs[block + 2] == pytest.approx(
+                np.clip((leader["speed"] - info["speed"]) / base.v_limit, -1, 1), abs=1e-6)

@@ -299,6 +299,44 @@ def test_sampled_points_are_the_checked_points(road, mix):
                                      rel=1e-6)
 
 
+def test_committed_states_are_the_checked_points(road, mix):
+    """What the executor commits (``sample_states``) is what ``check_candidates`` checked: the
+    same positions bit for bit as ``sample_candidate``, rates that are the polynomials' own, and
+    the checker's verdict and maxima are those of finite differences of the committed map points."""
+    cs, cd, T_s, T_d, hist = mix
+    pieces = jmt.road_pieces(road)
+    n = 150
+    t = np.arange(1, n + 1) * DT
+    compared = {True: 0, False: 0}
+    for k in range(0, 600, 7):
+        states = jmt.sample_states(cs[k], cd[k], T_s[k], T_d[k], n, DT)
+        assert states.shape == (n, 6)
+        s, d = jmt.sample_candidate(cs[k], cd[k], T_s[k], T_d[k], n, DT)
+        assert np.array_equal(states[:, 0], s) and np.array_equal(states[:, 3], d)
+        for col, c, T in ((0, cs, T_s), (3, cd, T_d)):
+            _, v, a, _ = jmt.evaluate(c[k:k + 1], t, T[k:k + 1])
+            np.testing.assert_allclose(states[:, col + 1], v[0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(states[:, col + 2], a[0], rtol=0, atol=1e-9)
+        pts = np.vstack([hist[k], np.column_stack(road.to_xy(states[:, 0], states[:, 3]))])
+        speed = np.linalg.norm(np.diff(pts, axis=0), axis=1)[2:] / DT
+        accel = np.linalg.norm(np.diff(pts, 2, axis=0), axis=1)[1:] / DT ** 2
+        jerk = np.linalg.norm(np.diff(pts, 3, axis=0), axis=1) / DT ** 3
+        margins = np.array([V_MAX - speed.max(), A_MAX - accel.max(), J_MAX - jerk.max(),
+                            d.min() - D_MIN, D_MAX - d.max()])
+        if np.min(np.abs(margins)) < 1e-3 or not np.all(np.isfinite(margins)):
+            continue  # too close to a limit for a verdict on points that agree to ~1e-12 m
+        one = jmt.CandidateSet(cs, cd, T_s, T_d).take(slice(k, k + 1))
+        verdict = jmt.check_candidates(one, n, DT, hist[k], pieces, LIMITS)
+        legal = bool(np.all(margins > 0))
+        assert verdict.feasible[0] == legal, k
+        compared[legal] += 1
+        if legal:
+            assert verdict.max_speed[0] == pytest.approx(speed.max(), rel=1e-9)
+            assert verdict.max_accel[0] == pytest.approx(accel.max(), rel=1e-6)
+            assert verdict.max_jerk[0] == pytest.approx(jerk.max(), rel=1e-5)
+    assert compared[True] >= 10 and compared[False] >= 10, compared
+
+
 def test_nan_candidate_is_infeasible(road, mix):
     cs, cd, T_s, T_d, hist = mix
     cd_nan = cd[:3].copy()
