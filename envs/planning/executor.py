@@ -21,7 +21,7 @@ import numpy as np
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.planner import Decision, Planner, PlanningState, straddle_ticks_at_start
 from envs.planning.safety import snapshot_from_traffic
-from envs.sim.scene import lane_conflicts
+from envs.sim.scene import Scene, lane_conflicts
 from envs.sim.world import TickEvents, World
 from envs.units import MPH
 
@@ -133,11 +133,6 @@ class Executor:
     # --- the lane state -----------------------------------------------------------------------
 
     @property
-    def lane(self) -> int:
-        """The lane the ego keeps (its home lane; during a lane change, the one it left)."""
-        return self.home_lane
-
-    @property
     def in_manoeuvre(self) -> bool:
         return self.manoeuvre is not None
 
@@ -155,7 +150,8 @@ class Executor:
 
     # --- one decision period --------------------------------------------------------------------
 
-    def run_period(self, behaviour: Behaviour, scene, ticks: int, *, goal_distance: float = math.inf) -> PeriodResult:
+    def run_period(self, behaviour: Behaviour, scene: Scene | None, ticks: int, *,
+                   goal_distance: float = math.inf) -> PeriodResult:
         """Plan ``behaviour`` with the ``scene`` the agent saw, then run up to ``ticks`` ticks,
         replanning on schedule and on events; stop after a collision, off road, or once the ego's
         progress reaches ``goal_distance`` metres (ticked one by one near it, to stop on it)."""
@@ -181,7 +177,7 @@ class Executor:
         result.finished = world.progress >= goal_distance
         return result
 
-    def decide(self, behaviour: Behaviour, scene) -> Outcome:
+    def decide(self, behaviour: Behaviour, scene: Scene | None) -> Outcome:
         """Plan a newly requested behaviour (the start of a decision period) and commit it."""
         return self._apply(self.planner.decide(self.planning_state(), behaviour, scene))
 

@@ -40,6 +40,7 @@ from envs.planning.candidates import CostWeights, Following, Leader, ManoeuvreTi
 from envs.planning.jmt import CandidateSet
 from envs.planning.safety import (EgoSize, PredictedCars, SafetyRules, TrafficSnapshot, behind_in_ego_lane,
                                   lane_change_blocked, predict, vet_candidates)
+from envs.sim.scene import Scene
 from envs.units import MPH
 
 
@@ -168,8 +169,9 @@ class Planner:
             return state
         return replace(state, manoeuvre=None, home_lane=state.manoeuvre.from_lane)
 
-    def goal_for(self, behaviour: Behaviour, state: PlanningState, scene=None) -> Goal:
-        """The lane and speed a behaviour aims for, given the scene (``envs.sim.scene.Scene``)."""
+    def goal_for(self, behaviour: Behaviour, state: PlanningState, scene: Scene | None = None) -> Goal:
+        """The lane and speed a behaviour aims for, given the scene the agent saw (an accelerating
+        lane change aims at the target lane leader's speed when that leader is near)."""
         m = state.manoeuvre
         if behaviour == Behaviour.ACC:
             return Goal(behaviour, m.to_lane if m is not None else state.home_lane, self.v_limit)
@@ -185,7 +187,7 @@ class Planner:
 
     # --- decisions ------------------------------------------------------------------------------
 
-    def decide(self, state: PlanningState, behaviour: Behaviour, scene=None) -> Decision:
+    def decide(self, state: PlanningState, behaviour: Behaviour, scene: Scene | None = None) -> Decision:
         """Plan a newly requested behaviour (the start of a decision period).
 
         A lane change in progress is carried through (a different lane change request is
