@@ -261,7 +261,6 @@ def test_the_planner_begins_refuses_and_carries_through_lane_changes(road):
     assert refused.manoeuvre is None and refused.plan.states[-1, 3] == pytest.approx(6.0, abs=0.01)
     # settled in the target lane: the manoeuvre is complete and the new lane is home
     done = lane_state(road, lane=0)
-    done = PlanningState(**{**done.__dict__, "manoeuvre": Manoeuvre(1, 0, Behaviour.LANE_CHANGE_LEFT),
-                            "home_lane": 1})
+    done = done._replace(manoeuvre=Manoeuvre(1, 0, Behaviour.LANE_CHANGE_LEFT), home_lane=1)
     replanned = planner.replan(done, Goal(Behaviour.LANE_CHANGE_LEFT, 0, SPEED, keep_speed=True))
     assert replanned.manoeuvre is None and replanned.home_lane == 0 and replanned.executed == Behaviour.ACC

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,8 +30,7 @@ DRIVEN_POINTS = 128
 """Executed points joined to a plan for the smoothed check (which needs 119 at the defaults)."""
 
 
-@dataclass(frozen=True)
-class Outcome:
+class Outcome(NamedTuple):
     """What the executor did with a requested behaviour at one plan."""
 
     executed: Behaviour

@@ -30,7 +30,7 @@ the filter has to abort it, and complete once the car has settled in the target 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,9 +44,12 @@ from envs.sim.scene import Scene
 from envs.units import MPH
 
 
-@dataclass(frozen=True)
-class PlanningState:
-    """Everything the planner reads: the ego, the committed points it must join, the traffic."""
+class PlanningState(NamedTuple):
+    """Everything the planner reads: the ego, the committed points it must join, the traffic.
+
+    (Named tuples here and below: immutable, and about four times cheaper to build than frozen
+    dataclasses, which counts at several plans per decision period.)
+    """
 
     now: np.ndarray              # (6,) s, ṡ, s̈, d, ḋ, d̈ of the point the ego is on
     start: np.ndarray            # (6,) the same at the stitch point, where the new trajectory starts
@@ -60,8 +63,7 @@ class PlanningState:
     traffic: TrafficSnapshot     # the cars near the ego now
 
 
-@dataclass(frozen=True)
-class Plan:
+class Plan(NamedTuple):
     """The points of a chosen trajectory, one per tick after the start."""
 
     states: np.ndarray  # (n, 6) s, ṡ, s̈, d, ḋ, d̈ at ticks 1..n after the start (s not wrapped)
@@ -69,8 +71,7 @@ class Plan:
     goal: Goal          # what the trajectory was planned for
 
 
-@dataclass(frozen=True)
-class Decision:
+class Decision(NamedTuple):
     """What the planner made of a behaviour: what to execute, why, and the lane state after it."""
 
     executed: Behaviour
@@ -159,7 +160,7 @@ class Planner:
             return state
         offset = abs(state.now[3] - float(self.road.lane_center(m.to_lane)))
         if offset < self.lane_done and abs(state.now[4]) < self.lane_done_rate:
-            return replace(state, manoeuvre=None, home_lane=m.to_lane)
+            return state._replace(manoeuvre=None, home_lane=m.to_lane)
         return state
 
     @staticmethod
@@ -167,7 +168,7 @@ class Planner:
         """The state with its lane change given up: the home lane stays the one it left."""
         if state.manoeuvre is None:
             return state
-        return replace(state, manoeuvre=None, home_lane=state.manoeuvre.from_lane)
+        return state._replace(manoeuvre=None, home_lane=state.manoeuvre.from_lane)
 
     def goal_for(self, behaviour: Behaviour, state: PlanningState, scene: Scene | None = None) -> Goal:
         """The lane and speed a behaviour aims for, given the scene the agent saw (an accelerating
@@ -205,7 +206,7 @@ class Planner:
             reason = f"no lane to the {side}"
             behaviour = Behaviour.ACC
         decision = self.with_fallback(state, behaviour, self.goal_for(behaviour, state, scene))
-        return decision if decision.reason is not None else replace(decision, reason=reason)
+        return decision if decision.reason is not None else decision._replace(reason=reason)
 
     def replan(self, state: PlanningState, goal: Goal) -> Decision:
         """Replan inside a decision period for the behaviour in force: the lane change in

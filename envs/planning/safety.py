@@ -177,11 +177,11 @@ def _conflict(es: float, ev: float, ed: float, cs_t: float, cd_t: float, car_v: 
     vetting rule (boxes, TIV to a leader, TIV of a new follower)."""
     ego_length, ego_width = ego
     margin_s, margin_d, tiv_min, _, min_gap, _ = rules
-    half_loop = 0.5 * loop_length
-    ds = (cs_t - es + half_loop) % loop_length - half_loop
     lateral = abs(cd_t - ed) - 0.5 * (car_width + ego_width)
     if lateral >= margin_d:
-        return False
+        return False  # clear across the road (most cars: asked first, it spares the modulo)
+    half_loop = 0.5 * loop_length
+    ds = (cs_t - es + half_loop) % loop_length - half_loop
     gap = abs(ds) - 0.5 * (car_length + ego_length)
     if gap < margin_s:
         return True
@@ -200,10 +200,11 @@ def _vet_kernel(candidates, times, cars, behind_in_lane, ego, rules, loop_length
     safe = np.ones(K, dtype=np.bool_)
     culprit = -np.ones(K, dtype=np.int64)
     for k in range(K):
+        cs_k, cd_k, ts_k, td_k = cs[k], cd[k], T_s[k], T_d[k]
         for ti in range(times.shape[0]):
             t = times[ti]
-            es, ev = held_position_velocity(cs[k], T_s[k], t)
-            ed, _ = held_position_velocity(cd[k], T_d[k], t)
+            es, ev = held_position_velocity(cs_k, ts_k, t)
+            ed, _ = held_position_velocity(cd_k, td_k, t)
             for c in range(car_s.shape[0]):
                 cs_t = car_s[c] + car_v[c] * t
                 cd_t = predicted_d(car_d[c], car_d_dot[c], car_d_goal[c], t)
