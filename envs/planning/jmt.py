@@ -398,16 +398,17 @@ def _on_lane_line(d: float, half_width: float, lane_width: float, lanes: int) ->
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _first_violation(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
+def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: float, n_ticks: int,
                      dt: float, motion, road, limits, bounds,
                      straddle_ticks0: int) -> tuple[int, float, float, float]:
-    """One candidate's tick loop: (first failing tick or −1, and the largest squared first,
+    """Candidate k's tick loop: (first failing tick or −1, and the largest squared first,
     second and third differences of its points over the ticks checked). ``road`` and
-    ``limits`` are :class:`RoadPieces` and :class:`Limits` as plain tuples."""
+    ``limits`` are :class:`RoadPieces` and :class:`Limits` as plain tuples. (Rows are read as
+    ``cs[k, i]``: a row view would cost a reference count per candidate.)"""
     cx, cy, step, lane_width, lanes = road
     _, _, _, d_min, d_max, half_width, max_straddle_ticks = limits
-    a0, a1, a2, a3, a4, a5 = cs_k[0], cs_k[1], cs_k[2], cs_k[3], cs_k[4], cs_k[5]
-    b0, b1, b2, b3, b4, b5 = cd_k[0], cd_k[1], cd_k[2], cd_k[3], cd_k[4], cd_k[5]
+    a0, a1, a2, a3, a4, a5 = cs[k, 0], cs[k, 1], cs[k, 2], cs[k, 3], cs[k, 4], cs[k, 5]
+    b0, b1, b2, b3, b4, b5 = cd[k, 0], cd[k, 1], cd[k, 2], cd[k, 3], cd[k, 4], cd[k, 5]
     s_end, vs_end = end_state(a0, a1, a2, a3, a4, a5, T_s)
     d_end, vd_end = end_state(b0, b1, b2, b3, b4, b5, T_d)
     px, py, vx, vy, ax, ay = motion
@@ -494,7 +495,7 @@ def _check_kernel(candidates, n_ticks, dt, history_xy, road, limits, straddle_ti
     motion = _history_motion(history_xy)
     dt2 = dt * dt
     for k in range(k_count):
-        first, mv, ma, mj = _first_violation(cs[k], cd[k], T_s[k], T_d[k], n_ticks, dt, motion, road,
+        first, mv, ma, mj = _first_violation(cs, cd, k, T_s[k], T_d[k], n_ticks, dt, motion, road,
                                              limits, bounds, straddle_ticks0)
         if first >= 0:
             feasible[k] = False
