@@ -55,7 +55,7 @@ class PlanningState(NamedTuple):
     start: np.ndarray            # (6,) the same at the stitch point, where the new trajectory starts
     lead_time: float             # s from now to the start (the committed points kept)
     history_xy: np.ndarray       # (m, 2) map points driven and committed up to the start, oldest
-    #                              first (the last is the start); ≥ 3, and 128 for the smoothed check
+    #                              first (the last is the start); ≥ 3, and ≥ 119 for a full smoothed check
     straddle_ticks: int          # ticks in a row the car will have been across a lane line at the start
     speed: float                 # m/s, the ego's Cartesian speed now (goal speeds are set from it)
     home_lane: int               # the lane ACC keeps (during a lane change, the one it left)

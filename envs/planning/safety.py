@@ -43,10 +43,6 @@ class TrafficSnapshot(NamedTuple):
     length: np.ndarray  # (n,) m
     width: np.ndarray   # (n,) m
 
-    @property
-    def count(self) -> int:
-        return int(self.s.shape[0])
-
 
 class PredictedCars(NamedTuple):
     """A snapshot predicted to the start of a new trajectory (t = 0 of its candidates).
