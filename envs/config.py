@@ -684,6 +684,15 @@ ENV_SCHEMA: dict[str, Spec] = {
                                                    lambda c: c["road"]["lane_width"] / 2)),
     "executor.weights.*": number(ge=0),
     "executor.emergency_times": numbers(gt=0),
+    "executor.brake_trigger": number(gt=0),
+    "executor.conflict_range": number(gt=0),
+    "executor.lane_done_rate": number(gt=0),
+    "executor.speed_cap_min_speed": number(gt=0),
+    "executor.speed_cap_extra": number(ge=0),
+    "executor.accel_leader_gap": number(ge=0),
+    "executor.accel_leader_headway": number(ge=0),
+    "executor.vet_batch": integer(ge=1),
+    "executor.speed_cap_samples": integer(ge=2),
 
     "safety.margin_s": number(ge=0),
     "safety.margin_d": number(ge=0),
@@ -692,6 +701,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "safety.min_gap": number(ge=0),
     "safety.sample_period": number(gt=0, le="executor.horizon"),
     "safety.range": number(gt=0),
+    "safety.own_lane_margin": number(ge=0),
 
     "observation.type": choice("scene", "kinematics"),
     "observation.sensor_range": number(gt=0),
@@ -699,6 +709,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "observation.kinematics_vehicles": integer(ge=1),
     "observation.max_ttc": number(gt=0),
     "observation.max_tiv": number(gt=0),
+    "observation.max_lateral_speed": number(gt=0),
 
     "reward.*": number(),
 }
