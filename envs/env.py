@@ -210,10 +210,7 @@ class HighwayLoopEnv(gym.Env):
             "collision": w["collision"] * result.collision,
             "off_road": w["off_road"] * result.off_road,
             "override": w["override"] * result.overridden,
-            # Not charged, bit for bit with the env before issue 8: it compared the lane state with
-            # the one *after* the decision's plan, so no lane change begun was ever charged.
-            # Charging it is `w["lane_change"] * result.lane_change_began` (see the issue-8 report).
-            "lane_change": w["lane_change"] * False,
+            "lane_change": w["lane_change"] * result.lane_change_began,
         }
 
     @staticmethod

@@ -212,3 +212,15 @@ def test_scene_observation_entries_are_the_documented_ones():
             assert obs[block + 1] == pytest.approx(min(leader["gap"] / 150.0, 1.0), abs=1e-6)
             assert obs[block + 2] == pytest.approx(
                 np.clip((leader["speed"] - info["speed"]) / base.v_limit, -1, 1), abs=1e-6)
+
+
+def test_a_lane_change_begun_is_charged_once():
+    env = make(traffic="light")
+    env.reset(seed=0)
+    for _ in range(8):  # up to speed in lane 1, nobody near
+        env.step(Behaviour.ACC)
+    _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_LEFT)
+    assert info["behaviour_executed"] == Behaviour.LANE_CHANGE_LEFT and info["in_manoeuvre"]
+    assert info["rewards"]["lane_change"] == pytest.approx(-0.02)
+    _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_LEFT)  # carried through: not a new one
+    assert info["rewards"]["lane_change"] == 0.0
