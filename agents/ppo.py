@@ -50,6 +50,11 @@ def saved_algorithm(path: str) -> str:
     return "maskable_ppo" if "maskable" in module else "ppo"
 
 
+def no_schedule(progress_remaining: float) -> float:
+    """The learning-rate and clip-range schedule of a loaded model that only acts: 0."""
+    return 0.0
+
+
 def _resolve(path: str) -> str:
     path = os.fspath(path)
     if not os.path.isfile(path) and os.path.isfile(path + ".zip"):
@@ -63,6 +68,11 @@ class PpoAgent:
     ``path``: the model ``.zip``; or ``model``: an SB3 model in memory (used by the trainer's
     periodic evaluation). ``algo``: when given (``"ppo"`` or ``"maskable_ppo"``), the file must
     hold that algorithm's model.
+
+    ``copy.deepcopy`` and pickle give a driver that acts like the original: with
+    ``deterministic=True`` (the default) the same action for the same observation and mask, bit
+    for bit. With ``deterministic=False`` the policy samples from torch's global generator,
+    which no copy of the driver owns.
     """
 
     def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, algo: str | None = None,
@@ -100,8 +110,9 @@ class PpoAgent:
             from sb3_contrib import MaskablePPO as cls
         else:
             from stable_baselines3 import PPO as cls
-        # schedules are not needed to act; replacing them avoids unpickling closures
-        custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
+        # schedules are not needed to act; replacing them avoids unpickling closures, and a
+        # module-level function (not a lambda) keeps the loaded model picklable
+        custom = {"learning_rate": 0.0, "lr_schedule": no_schedule, "clip_range": no_schedule}
         try:
             return cls.load(path, device=device, custom_objects=custom)
         except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"

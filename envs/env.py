@@ -8,7 +8,8 @@ simulate → ``_rewards`` → ``_is_terminated`` / ``_is_truncated`` → ``_info
 
 from __future__ import annotations
 
-from typing import Any
+import copy
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +25,20 @@ from envs.sim.world import World
 from envs.units import MPH
 
 REWARD_PARTS = ("progress", "collision", "off_road", "override", "lane_change")
+
+
+class EnvState(NamedTuple):
+    """A snapshot of a :class:`HighwayLoopEnv`'s episode (:meth:`HighwayLoopEnv.get_state`).
+
+    Opaque to its users: pass it to :meth:`HighwayLoopEnv.set_state` of the env it came from or
+    of one made with an equal config, as often as needed. It pickles (the road as its recipe).
+    """
+
+    config: dict          # the resolved config of the env it came from (set_state checks it)
+    road_key: str         # the road's RoadRecipe.key()
+    episode: dict         # the env's episode attributes (world, executor, ...), copied
+    np_random: dict       # the env's bit-generator state
+    action_random: dict   # the action space's bit-generator state (``action_space.sample()``)
 
 
 class HighwayLoopEnv(gym.Env):
@@ -105,6 +120,40 @@ class HighwayLoopEnv(gym.Env):
     ``traffic`` (``light``, ``medium``, ``heavy`` or a dict), ``vehicles_count``, ``laps``,
     ``decision_period``, ``latency_ticks``, ``safety_filter``, ``record_trace``.
     ``render_mode``: ``"rgb_array"`` (frames as arrays) or ``"human"`` (a window).
+
+    ## Copies and snapshots
+
+    ``copy.deepcopy(env)`` (of the wrapper stack or of ``env.unwrapped``) and a pickle round trip
+    give an env that continues bit for bit like the original: the same observations, rewards and
+    ``info`` (traces included) for the same actions, the same ``np_random`` and
+    ``action_space.sample()`` draws. A deepcopy shares what never changes (the road, the
+    planner, the traffic's drivers and lane tables); pickle writes the road as its recipe, and
+    unpickling finds the live road of that recipe or rebuilds it (about a second, once per
+    process). A copy opens its own window when it renders.
+
+    For searches, :meth:`get_state` returns an :class:`EnvState`, a snapshot of everything that
+    determines the future (the world and its traffic, the executor's committed plan and
+    manoeuvre, the episode's time and counters, ``np_random`` and the action space's generator),
+    and :meth:`set_state` restores it: about 0.13 ms for the pair in heavy traffic, a tenth of a
+    step (``benchmarks/copy_cost.py``). A state does not alias the env (stepping on leaves it as
+    it was) and can be restored any number of times, into its env or into one made with an equal
+    config, even one never reset (another config: ``ValueError`` naming the keys that differ).
+    Wrappers' own counters (a ``TimeLimit``'s steps) are not in it. ``set_state`` returns
+    nothing: keep the observation and ``info`` that came with the state::
+
+        env = gymnasium.make("HighwayLoop-v0", config={"traffic": "heavy"})
+        obs, info = env.reset(seed=0)
+        root, sim = env.unwrapped.get_state(), env.unwrapped
+        returns = dict.fromkeys(range(env.action_space.n), 0.0)
+        for action in returns:                       # try each behaviour for 3 s from the root
+            sim.set_state(root)
+            for _ in range(3):
+                _, reward, terminated, truncated, _ = sim.step(action)
+                returns[action] += reward
+                if terminated or truncated:
+                    break
+        sim.set_state(root)                          # back where the episode was
+        obs, reward, terminated, truncated, info = env.step(max(returns, key=returns.get))
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -195,6 +244,59 @@ class HighwayLoopEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    # --- copies and snapshots -------------------------------------------------------------------
+
+    CONFIGURATION = ("config", "render_mode", "road", "v_limit", "dt", "decision_period", "decision_ticks",
+                     "goal_distance", "time_limit", "latency_ticks", "record_trace", "reward_weights",
+                     "sensor_range", "flow_cars", "_scene_obs", "_kin_obs", "observation_space", "action_space",
+                     "spec", "_np_random", "_renderer")
+    """Attributes fixed by the config (or, ``_np_random``, saved as its bit-generator state; the
+    renderer is a window, not state): every other attribute is the episode's, saved by
+    :meth:`get_state`."""
+
+    def get_state(self) -> EnvState:
+        """A snapshot of everything that determines the future (see "Copies and snapshots")."""
+        if self.world is None:
+            raise gym.error.ResetNeeded("call reset() before get_state()")
+        memo = _share_fixed_parts({id(self.config): self.config}, self.world)
+        episode = {key: copy.deepcopy(value, memo) for key, value in self.__dict__.items()
+                   if key not in self.CONFIGURATION}
+        return EnvState(self.config, self.road.recipe_key, episode, self.np_random.bit_generator.state,
+                        self.action_space.np_random.bit_generator.state)
+
+    def set_state(self, state: EnvState) -> None:
+        """Restore a snapshot of :meth:`get_state`, of this env or of one with an equal config;
+        the snapshot stays as it was, to be restored again. ValueError naming the config keys
+        that differ for a state of another config."""
+        if not isinstance(state, EnvState):
+            raise TypeError(f"set_state needs a state from get_state(), got {type(state).__name__}")
+        if state.config is not self.config and state.config != self.config:
+            keys = ", ".join(_differences(state.config, self.config)) or "?"
+            raise ValueError(f"set_state: the state comes from an env with another config (differing at {keys}); "
+                             "restore a state only into an env made with an equal config")
+        if state.road_key != self.road.recipe_key:
+            raise ValueError(f"set_state: the state comes from another road than {self.road.name!r} (its map "
+                             "file was rewritten in between?); restore a state only into an env on its road")
+        memo = _share_fixed_parts({id(state.config): self.config}, state.episode.get("world"))
+        for key in [k for k in self.__dict__ if k not in self.CONFIGURATION and k not in state.episode]:
+            del self.__dict__[key]  # begun after the state was taken
+        self.__dict__.update(copy.deepcopy(state.episode, memo))
+        self.np_random.bit_generator.state = state.np_random
+        self.action_space.np_random.bit_generator.state = state.action_random
+
+    def __deepcopy__(self, memo: dict) -> "HighwayLoopEnv":
+        twin = object.__new__(type(self))
+        memo[id(self)] = twin
+        _share_fixed_parts(memo, self.world)
+        twin.__dict__.update({key: None if key == "_renderer" else copy.deepcopy(value, memo)
+                              for key, value in self.__dict__.items()})
+        return twin
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # a window: a copy opens its own when it renders
+        return state
+
     # --- the hooks of a step --------------------------------------------------------------------
 
     def _simulate(self, behaviour: Behaviour) -> PeriodResult:
@@ -274,3 +376,25 @@ class HighwayLoopEnv(gym.Env):
             m = self.executor.manoeuvre
             return self._scene_obs(scene, self.world.accel, m.shift if m is not None else 0)
         return self._kin_obs(self.world)
+
+
+def _share_fixed_parts(memo: dict, world: World | None) -> dict:
+    """``memo`` for ``copy.deepcopy``, seeded with what an episode never writes, so that copies
+    share it: the world's rules and resolved traffic config, the traffic's drivers, lane geometry
+    and model constants, all fixed at reset (the road and the planner share themselves)."""
+    if world is not None:
+        tr = world.traffic
+        for part in (world.rules, world.traffic_config, tr.config, tr.geometry, tr.model, tr.drivers, tr.assertive):
+            memo[id(part)] = part
+    return memo
+
+
+def _differences(a: Any, b: Any, where: str = "") -> list[str]:
+    """The dotted keys at which two configs differ."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return [] if a == b else [where or "(the whole config)"]
+    found = []
+    for k in sorted(set(a) | set(b), key=str):
+        key = f"{where}.{k}" if where else str(k)
+        found += _differences(a[k], b[k], key) if k in a and k in b else [key]
+    return found

@@ -13,6 +13,7 @@ from them and from the world's public read-outs, and commits the plans the plann
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -108,6 +109,7 @@ class Executor:
         self.world = world
         self.road = world.road
         self.dt = world.dt
+        self.config = config
         self.planner = Planner(world.road, config, world.ego_length, world.ego_width)
         self.v_limit = float(config["road"]["speed_limit_mph"]) * MPH
         self.latency = int(config["latency_ticks"])
@@ -129,6 +131,28 @@ class Executor:
         self.goal: Goal | None = None  # the goal of the plan in force
         self.plans = 0
         self._last_plan_tick = world.ticks
+
+    # --- copies -------------------------------------------------------------------------------
+    #
+    # The planner is a pure function of the road, the config and the ego's size, and its road
+    # pieces are the road's own arrays: copies share it, and pickle rebuilds it (~10 µs) rather
+    # than writing the road's tables out.
+
+    def __deepcopy__(self, memo: dict) -> "Executor":
+        twin = object.__new__(type(self))
+        memo[id(self)] = twin
+        memo.setdefault(id(self.planner), self.planner)
+        twin.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        return twin
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["planner"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.planner = Planner(self.road, self.config, self.world.ego_length, self.world.ego_width)
 
     # --- the lane state -----------------------------------------------------------------------
 

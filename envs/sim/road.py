@@ -22,6 +22,11 @@ parts of the loop never closer than a lane width, lanes included (:func:`check_b
 the env tells cars apart by s and would miss two cars side by side at a crossing. Maps are
 UTF-8 text (a byte-order mark allowed); :func:`load_road` shares built roads, keyed on the
 file's resolved path and content.
+
+A road is never modified once built, so copies share it: ``copy.deepcopy`` returns the road
+itself, and pickle writes its :class:`RoadRecipe` (the checked waypoints and sizes, ~20 kB), not
+its tables (~1.5 MB); unpickling finds the live road of that recipe, or rebuilds it
+(:func:`road_from_recipe`).
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import warnings
+import weakref
 from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, NamedTuple, Sequence
@@ -284,8 +291,28 @@ def check_band(road: "Road", waypoint_s: np.ndarray, *, lines: Sequence[int] | N
                           "stay that far apart, lanes included")
 
 
+class RoadRecipe(NamedTuple):
+    """What a :class:`Road` is built from; building it again gives the same road, bit for bit."""
+
+    waypoints: np.ndarray  # (N, 2) m, the checked waypoints of the reference line
+    lanes: int
+    lane_width: float      # m
+    step: float            # m, the requested piece length
+    name: str
+
+    def key(self) -> str:
+        """SHA-256 of the recipe: roads of one key are the same road."""
+        digest = hashlib.sha256(np.ascontiguousarray(self.waypoints, dtype=np.float64).tobytes())
+        digest.update(repr((self.waypoints.shape, self.lanes, self.lane_width, self.step, self.name)).encode())
+        return digest.hexdigest()
+
+
 class Road:
-    """A closed-loop highway in the Frenet frame (see the module docstring for conventions)."""
+    """A closed-loop highway in the Frenet frame (see the module docstring for conventions).
+
+    Immutable once built: ``copy.deepcopy`` gives the road itself and pickle writes its
+    :attr:`recipe` (see :func:`road_from_recipe`).
+    """
 
     def __init__(self, waypoints_xy: np.ndarray, *, lanes: int = 3, lane_width: float = 4.0,
                  step: float = 1.0, name: str = "custom", lines: Sequence[int] | None = None) -> None:
@@ -343,6 +370,21 @@ class Road:
         # 1/m, the largest |κ| of the reference line, sampled every 0.5 m and at the grid nodes
         self.max_curvature = float(max(np.max(np.abs(self.kappa_grid)), np.max(np.abs(tree_kappa))))
         check_band(self, np.interp(u, u_tab, s_tab), lines=None if lines is None else list(lines)[:len(pts)])
+        self.recipe = RoadRecipe(pts, self.lanes, self.lane_width, float(step), name)
+        self.recipe_key = self.recipe.key()
+        self.pieces_digest = _pieces_digest(self.pieces)
+        _LIVE_ROADS.setdefault(self.recipe_key, self)
+
+    # --- copies share the road ------------------------------------------------------------------
+
+    def __deepcopy__(self, memo: dict) -> "Road":
+        return self
+
+    def __copy__(self) -> "Road":
+        return self
+
+    def __reduce__(self):
+        return road_from_recipe, (self.recipe, self.pieces_digest)
 
     @property
     def _cx(self) -> np.ndarray:
@@ -650,6 +692,42 @@ def read_udacity_map(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, n
 ROAD_CACHE_SIZE = 8
 """Roads :func:`load_road` keeps (a few MB each for a 7 km loop)."""
 _ROADS: dict[tuple, "Road"] = {}
+_LIVE_ROADS: "weakref.WeakValueDictionary[str, Road]" = weakref.WeakValueDictionary()
+"""Every road still in use, by :meth:`RoadRecipe.key`: what unpickling looks up first."""
+
+
+def _remember(key: tuple, road: Road) -> None:
+    """Keep ``road`` in the cache as the most recently used, dropping the oldest beyond its size."""
+    _ROADS.pop(key, None)
+    _ROADS[key] = road
+    while len(_ROADS) > ROAD_CACHE_SIZE:
+        _ROADS.pop(next(iter(_ROADS)))
+
+
+def _pieces_digest(pieces: RoadPieces) -> str:
+    return hashlib.sha256(pieces.cx.tobytes() + pieces.cy.tobytes()).hexdigest()
+
+
+def road_from_recipe(recipe: RoadRecipe, pieces_digest: str | None = None) -> Road:
+    """The road of ``recipe``: the live one if there is one (so unpickled envs share their road
+    with each other and with the envs of this process), else built (about a second) and cached.
+
+    ``pieces_digest`` (what pickle writes next to the recipe) is the SHA-256 of the original's
+    quintic pieces; a road built here that differs (another numpy or scipy gives other
+    roundings) draws a ``RuntimeWarning``, because a copy on it no longer runs bit for bit like
+    the original.
+    """
+    key = recipe.key()
+    road = _LIVE_ROADS.get(key)
+    if road is None:
+        road = Road(recipe.waypoints, lanes=recipe.lanes, lane_width=recipe.lane_width, step=recipe.step,
+                    name=recipe.name)
+        _remember(("recipe", key), road)
+    if pieces_digest is not None and road.pieces_digest != pieces_digest:
+        warnings.warn(f"{recipe.name}: the road rebuilt from its recipe differs in its last bits from the one "
+                      "that was pickled (other numpy/scipy versions?); the copy will not run bit for bit like "
+                      "the original", RuntimeWarning, stacklevel=2)
+    return road
 
 
 def load_road(map_name: str | os.PathLike, lanes: int = 3, lane_width: float = 4.0, step: float = 1.0) -> Road:
@@ -666,12 +744,10 @@ def load_road(map_name: str | os.PathLike, lanes: int = 3, lane_width: float = 4
         path, data = _map_bytes(map_name)
         key = (str(path.resolve()), hashlib.sha256(data).hexdigest())
     key += (int(lanes), float(lane_width), float(step))
-    road = _ROADS.pop(key, None)
+    road = _ROADS.get(key)
     if road is None:
         road = Road.default(**size) if path is None else Road._from_map_bytes(path, data, **size)
-    _ROADS[key] = road  # the most recently used last
-    while len(_ROADS) > ROAD_CACHE_SIZE:
-        _ROADS.pop(next(iter(_ROADS)))
+    _remember(key, road)
     return road
 
 
@@ -685,6 +761,6 @@ def write_udacity_map(road: Road, path: str | Path, spacing: float = 38.4) -> No
     Path(path).write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
 
 
-__all__: Sequence[str] = ("Road", "RoadPieces", "default_waypoints", "read_udacity_map", "write_udacity_map",
+__all__: Sequence[str] = ("Road", "RoadPieces", "RoadRecipe", "road_from_recipe", "default_waypoints", "read_udacity_map", "write_udacity_map",
                           "load_road", "check_waypoints", "check_band", "DEFAULT_LENGTH", "MAX_MAP_BYTES",
                           "MAX_WAYPOINTS", "MAX_COORDINATE", "MAX_LENGTH", "MAX_PIECES", "MAX_TURN")
