@@ -1,20 +1,23 @@
-"""highway-loop environments: the road, the traffic, the world, the executor and HighwayLoop-v0.
+"""highway-loop environments: the Gymnasium shell over the simulator and the planner.
 
-``import envs`` registers ``HighwayLoop-v0`` with Gymnasium.
+``import envs`` registers ``HighwayLoop-v0`` with Gymnasium. The layers are folders:
+``envs/sim`` (road, traffic, world, scene, shared numeric primitives), ``envs/planning``
+(behaviours, JMT, candidates, safety, the pure planner, the executor), and the shell here
+(``env.py``, ``observation.py``, ``render.py``, ``config.py``, ``units.py``).
 """
 
 from gymnasium.envs.registration import register, registry
 
 from envs.planning.behaviour import Behaviour
 
-__all__ = ["Behaviour", "HighwayLoopEnv"]
+__all__ = ["Behaviour", "EnvState", "HighwayLoopEnv"]
 
 if "HighwayLoop-v0" not in registry:
     register(id="HighwayLoop-v0", entry_point="envs.env:HighwayLoopEnv", disable_env_checker=False)
 
 
 def __getattr__(name):  # the env class, without importing the whole stack at package import
-    if name == "HighwayLoopEnv":
-        from envs.env import HighwayLoopEnv
-        return HighwayLoopEnv
+    if name in ("HighwayLoopEnv", "EnvState"):
+        from envs import env
+        return getattr(env, name)
     raise AttributeError(name)
