@@ -70,6 +70,8 @@ executor:                 # the JMT trajectory executor shared by every agent
     speed: 1.0            # per (m/s)^2 of end-speed deviation
     proximity: 0.2        # per m^2 of shortfall under the wanted gap, summed over the vetting samples
   emergency_times: [3.0, 3.5, 4.0, 5.0, 6.0]  # s over which an emergency stop brings the car to rest
+  last_resort_times: [30.0, 20.0, 12.0, 8.0, 6.0, 4.0, 3.0]  # s: after the committed points the last resort stops
+                          # over the longest of these (the gentlest) that passes the limit checks
 
 safety:
   margin_s: 1.0           # m added to the boxes along the road

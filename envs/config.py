@@ -684,6 +684,7 @@ ENV_SCHEMA: dict[str, Spec] = {
                                                    lambda c: c["road"]["lane_width"] / 2)),
     "executor.weights.*": number(ge=0),
     "executor.emergency_times": numbers(gt=0),
+    "executor.last_resort_times": numbers(gt=0),
     "executor.brake_trigger": number(gt=0),
     "executor.conflict_range": number(gt=0),
     "executor.lane_done_rate": number(gt=0),

@@ -94,8 +94,14 @@ class HighwayLoopEnv(gym.Env):
 
     ## Episode End
 
-    Terminated on a collision, on leaving the road, or when the ego has driven ``laps`` loops
-    (it stops on the finish line). Truncated at ``time_limit`` seconds of simulated time.
+    Terminated on a collision, on leaving the road, when the ego has driven ``laps`` loops (it
+    stops on the finish line), or when no trajectory passes the limit checks and the points
+    already committed have run out (the planner's last resort drives on along them and stops as
+    gently as the limits allow; only if even that is illegal is the car left with nothing legal
+    to drive). Truncated at ``time_limit`` seconds of simulated time. On the final step of every
+    episode ``info["termination_reason"]`` says why it ended: ``"collision"``, ``"off_road"``,
+    ``"laps complete"``, ``"time limit"`` (the truncation) or ``"no legal trajectory: ..."``
+    (where, and the planner's last reason); on every other step it is None.
 
     ## Arguments
 
@@ -159,7 +165,7 @@ class HighwayLoopEnv(gym.Env):
         terminated = self._is_terminated(result)
         truncated = self._is_truncated(terminated)
         scene = self._scene()
-        info = self._info(result, scene, rewards)
+        info = self._info(result, scene, rewards, self._termination_reason(result, truncated))
         if self.render_mode == "human":
             self.render()
         return self._observe(scene), self._reward(rewards), terminated, truncated, info
@@ -221,12 +227,26 @@ class HighwayLoopEnv(gym.Env):
 
     @staticmethod
     def _is_terminated(result: PeriodResult) -> bool:
-        return bool(result.collision or result.off_road or result.finished)
+        return bool(result.collision or result.off_road or result.finished or result.no_legal_trajectory)
+
+    @staticmethod
+    def _termination_reason(result: PeriodResult, truncated: bool) -> str | None:
+        """Why the episode ended on this step (``info["termination_reason"]``), or None."""
+        if result.collision:
+            return "collision"
+        if result.off_road:
+            return "off_road"
+        if result.no_legal_trajectory:
+            return f"no legal trajectory: {result.no_legal_trajectory}"
+        if result.finished:
+            return "laps complete"
+        return "time limit" if truncated else None
 
     def _is_truncated(self, terminated: bool) -> bool:
         return bool(not terminated and self.world.time >= self.time_limit - 1e-9)
 
-    def _info(self, result: PeriodResult, scene: Scene, rewards: dict[str, float]) -> dict[str, Any]:
+    def _info(self, result: PeriodResult, scene: Scene, rewards: dict[str, float],
+              termination_reason: str | None = None) -> dict[str, Any]:
         w = self.world
         info = {
             "behaviour_requested": Behaviour(result.requested),
@@ -257,6 +277,7 @@ class HighwayLoopEnv(gym.Env):
             "vehicle_size": (w.ego_length, w.ego_width),
             "speed_limit": self.v_limit,
             "rewards": rewards,
+            "termination_reason": termination_reason,
         }
         if self.record_trace:
             info["trace"] = w.take_trace()

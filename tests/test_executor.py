@@ -129,7 +129,8 @@ def test_a_car_touching_distance_ahead_leaves_only_the_emergency_stop(road):
 
 
 def test_with_no_legal_stop_either_the_previous_path_is_kept(road):
-    world, ex = scene(road, cars=[(-300.0, 6.0, SPEED)], executor={"emergency_times": [0.5]})
+    no_stop = {"emergency_times": [0.5], "last_resort_times": [0.5]}  # too short for a legal stop from 20 m/s
+    world, ex = scene(road, cars=[(-300.0, 6.0, SPEED)], executor=no_stop)
     assert ex.decide(Behaviour.ACC, None).reason is None
     committed = world.pending().copy()
     place(world, 0, bumper(world, 0, 1.5), 6.0, SPEED)

@@ -45,7 +45,7 @@ class PeriodResult:
     requested: Behaviour
     executed: Behaviour                 # what the decision executed (the behaviour in force)
     overridden: bool                    # the safety filter changed the behaviour at some plan
-    reasons: list[str] = field(default_factory=list)  # why, one per overriding plan
+    reasons: list[str] = field(default_factory=list)  # why: each distinct reason once, in order
     ticks: int = 0                      # ticks run (fewer than asked after a collision, off road, the finish)
     progress: float = 0.0               # m along the reference line
     collision: bool = False
@@ -57,16 +57,26 @@ class PeriodResult:
     min_tiv: float | None = None        # s, least TIV likewise
     follower_hard_brakes: int = 0       # ticks at which the ego made its follower brake hard
     lane_change_began: bool = False     # the decision began a lane change
+    no_legal_trajectory: str | None = None  # why the ego was left with no committed point to drive:
+    #                                         nothing passed the limit checks (the episode must end)
 
     @classmethod
     def of_decision(cls, requested: Behaviour, outcome: Outcome) -> "PeriodResult":
         """A period of no ticks yet: the decision alone."""
-        return cls(requested, outcome.executed, outcome.overridden, [outcome.reason] if outcome.reason else [])
+        result = cls(requested, outcome.executed, outcome.overridden)
+        result.add_reason(outcome.reason)
+        return result
+
+    def add_reason(self, reason: str | None) -> None:
+        """Note why a plan was overridden, unless it is already noted (replans that keep
+        failing give the same reason every tick)."""
+        if reason and reason not in self.reasons:
+            self.reasons.append(reason)
 
     @property
     def reason(self) -> str | None:
         """The override reasons joined, or None."""
-        return "; ".join(r for r in self.reasons if r) or None
+        return "; ".join(self.reasons) or None
 
     def add_ticks(self, events: TickEvents, max_accel: float, max_jerk: float) -> None:
         """Count one :meth:`World.advance` call (and its executed maxima) in."""
@@ -86,7 +96,7 @@ class PeriodResult:
         """Count a replan inside the period in (an override is reported with its reason)."""
         if outcome is not None and outcome.overridden:
             self.overridden = True
-            self.reasons.append(outcome.reason)
+            self.add_reason(outcome.reason)
 
 
 def _least(a: float | None, b: float | None) -> float | None:
@@ -161,6 +171,9 @@ class Executor:
         result.lane_change_began = not was_changing and self.manoeuvre is not None
         progress0 = world.progress
         while result.ticks < ticks:
+            if world.remaining == 0:
+                result.no_legal_trajectory = self._stranded(result)
+                break
             chunk = min(self._ticks_to_replan(), ticks - result.ticks)
             if world.progress + chunk * self.v_limit * self.dt >= goal_distance:
                 chunk = 1  # near the finish line: tick by tick, to stop on it
@@ -186,6 +199,13 @@ class Executor:
         if self.goal is None:
             return None
         return self._apply(self.planner.replan(self.planning_state(), self.goal))
+
+    def _stranded(self, result: PeriodResult) -> str:
+        """Why the world has no committed point left to drive."""
+        w = self.world
+        last = f" (the last plan: {result.reasons[-1]})" if result.reasons else ""
+        return (f"no committed point left to drive at t = {w.time:.2f} s (s = {w.s:.1f} m, d = {w.d:.2f} m, "
+                f"{w.speed:.2f} m/s), and no trajectory from there passes the limit checks{last}")
 
     def _ticks_to_replan(self) -> int:
         return max(self.replan_ticks - (self.world.ticks - self._last_plan_tick), 1)
@@ -221,7 +241,8 @@ class Executor:
             speed=world.speed,
             home_lane=self.home_lane,
             manoeuvre=self.manoeuvre,
-            traffic=snapshot_from_traffic(world.traffic, self.road, world.s, self.traffic_range))
+            traffic=snapshot_from_traffic(world.traffic, self.road, world.s, self.traffic_range),
+            committed=self._plan[world.ticks + keep - self._tick0 + 1:])
 
     def _apply(self, decision: Decision) -> Outcome:
         """Take the decision's lane state, and commit its plan after the kept points."""

@@ -21,8 +21,11 @@ The planning state is what the design's algorithm flow needs:
    and passes the simulator's smoothed limits, is the plan.
 5. *Fall back* when the requested behaviour has no safe, legal candidate: a lane change is
    refused (or aborted, back to the lane it left) for ACC; then ACC vetted for collisions only
-   (below the time gap); then a jerk-limited emergency stop; else the previous path is kept.
-   The reason is reported.
+   (below the time gap); then a jerk-limited emergency stop; then the last resort, which drives
+   on along the points already committed (``committed``, checked legal when they were planned)
+   and after them slows to rest as gently as the limits allow, in the lane they end in; else
+   (not even that passes the limit checks) the previous path is kept, and once its points run
+   out there is nothing legal left to drive (the env ends the episode). The reason is reported.
 
 A lane change, once begun, is a :class:`Manoeuvre`: carried through by later decisions unless
 the filter has to abort it, and complete once the car has settled in the target lane.
@@ -44,6 +47,11 @@ from envs.sim.scene import Scene
 from envs.units import MPH
 
 
+NO_STATES = np.empty((0, 6))
+"""No committed points after the start (a state built without them; read-only)."""
+NO_STATES.flags.writeable = False
+
+
 class PlanningState(NamedTuple):
     """Everything the planner reads: the ego, the committed points it must join, the traffic.
 
@@ -61,6 +69,8 @@ class PlanningState(NamedTuple):
     home_lane: int               # the lane ACC keeps (during a lane change, the one it left)
     manoeuvre: Manoeuvre | None  # the lane change in progress, if any
     traffic: TrafficSnapshot     # the cars near the ego now
+    committed: np.ndarray = NO_STATES  # (k, 6) the committed points after the start, one per tick,
+    #                              as ``now``: what the last resort drives on (none: it stops from the start)
 
 
 class Plan(NamedTuple):
@@ -133,6 +143,9 @@ class Planner:
         self.longitudinal_times = np.asarray(ex["longitudinal_times"], dtype=np.float64)
         self.speed_offsets = np.asarray(ex["speed_offsets"], dtype=np.float64)
         self.emergency_times = np.asarray(ex["emergency_times"], dtype=np.float64)
+        # the gentlest first: the last resort takes the first stop that passes the checks
+        self.last_resort_times = np.sort(np.asarray(ex["last_resort_times"], dtype=np.float64))[::-1]
+        self.last_resort_lateral_times = np.sort(np.concatenate([self.keep_times, self.change_times]))[::-1]
         self.following = Following(float(ex["follow_min_gap"]), float(ex["follow_headway"]))
         w = ex["weights"]
         self.weights = CostWeights(float(w["jerk"]), float(w["time"]), float(w["speed"]), float(w["proximity"]))
@@ -246,6 +259,11 @@ class Planner:
         plan = self.emergency_stop(state)
         if plan is not None:
             return self._fallen_back(state, plan, f"emergency stop: no safe trajectory for {name}")
+        plan = self.last_resort(state)
+        if plan is not None:
+            return self._fallen_back(state._replace(home_lane=plan.goal.lane), plan,
+                                     f"last resort: on along the committed points, then the gentlest legal "
+                                     f"stop: no legal trajectory for {name}")
         return self._fallen_back(state, None, f"kept the previous path: no legal trajectory for {name}")
 
     @staticmethod
@@ -298,6 +316,42 @@ class Planner:
         T_d = np.full(n, self.keep_times[-1])
         cd = jmt.quintic(np.tile(start[3:], (n, 1)), np.tile([d_goal, 0.0, 0.0], (n, 1)), T_d)
         return self._first_legal(CandidateSet(cs, cd, T, T_d), state, Goal(Behaviour.ACC, state.home_lane, 0.0))
+
+    def last_resort(self, state: PlanningState) -> Plan | None:
+        """The committed points after the start (``state.committed``), then the gentlest stop the
+        limits allow after them, in the lane they end in; or None if no stop passes the checks.
+
+        The committed points were checked against the limits when they were planned, joined to
+        the points before them, which are the ones the car drives; the stop is checked here,
+        per tick and smoothed, joined to them. Its s(t) is a jerk-limited quartic to rest over
+        each of ``executor.last_resort_times`` (longest, so gentlest, first); its d(t) a quintic
+        to the lane centre over each lateral manoeuvre time (longest first); unvetted, like the
+        emergency stop. With no committed points after the start it stops from the start, and a
+        car at rest in a lane stays at rest; with a horizon of them or more (a last resort before)
+        they are the plan as they are, so that the committed points never grow without bound.
+        """
+        tail = state.committed
+        end, history, straddle = state.start, state.history_xy, state.straddle_ticks
+        tail_xy = np.empty((0, 2))
+        if len(tail):
+            tail_xy = np.column_stack(self.road.to_xy(tail[:, 0], tail[:, 3]))
+            end = tail[-1]
+            if len(tail) >= self.horizon_ticks:
+                return Plan(tail, tail_xy, Goal(Behaviour.ACC, int(self.road.lane_of(end[3])), 0.0))
+            history = np.vstack([history, tail_xy])[-len(state.history_xy):]
+            straddle = straddle_ticks_at_start(straddle, tail[:, 3], self.road.lane_width, self.road.lanes,
+                                               0.5 * self.ego.width)
+        lane = int(self.road.lane_of(end[3]))
+        T_s, T_d = (grid.ravel() for grid in np.meshgrid(self.last_resort_times, self.last_resort_lateral_times,
+                                                         indexing="ij"))
+        n = len(T_s)
+        cs = jmt.quartic(np.tile(end[:3], (n, 1)), np.zeros(n), np.zeros(n), T_s)
+        cd = jmt.quintic(np.tile(end[3:], (n, 1)), np.tile([float(self.road.lane_center(lane)), 0.0, 0.0], (n, 1)), T_d)
+        after = state._replace(start=end, history_xy=history, straddle_ticks=straddle)
+        stop = self._first_legal(CandidateSet(cs, cd, T_s, T_d), after, Goal(Behaviour.ACC, lane, 0.0))
+        if stop is None:
+            return None
+        return Plan(np.vstack([tail, stop.states]), np.vstack([tail_xy, stop.xy]), stop.goal)
 
     # --- pieces -----------------------------------------------------------------------------------
 

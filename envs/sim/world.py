@@ -325,8 +325,10 @@ class World:
         self._ego = np.zeros(14)
         self._ego[[X, Y, YAW, S, D, SPEED]] = float(x), float(y), float(heading), s0, d0, float(ego["initial_speed"])
         self.ticks = 0
-        # as if it had been moving at its initial speed, so the first ticks measure no false jolt
-        hx, hy = road.to_xy(s0 - self.speed * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
+        # as if it had been moving at its initial speed, so the first ticks measure no false jolt:
+        # at offset d0 a speed v is ṡ = v / (1 + κ·d0) along the reference line (as the executor starts)
+        s_dot = self.speed / (1.0 + float(road.curvature(s0)) * d0)
+        hx, hy = road.to_xy(s0 - s_dot * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
         # no committed points yet (columns: x, y, s, d)
         self._committed = CommittedPath(path=np.empty((0, 4)), next_index=np.zeros(1, dtype=np.int64),
                                         history=np.column_stack([hx, hy]))
@@ -386,8 +388,8 @@ class World:
         ``watch_lane``) when a car within ``watch_range`` begins a lane change into it or, ahead
         in it, brakes harder than ``brake_trigger`` m/s²."""
         if self.remaining == 0:
-            raise RuntimeError("the ego has no committed points left: the planner must commit "
-                               "points ahead of the world before each tick")
+            raise RuntimeError(f"World.advance: the ego has no committed points left at t = {self.time:.2f} s: "
+                               "commit points ahead of it (World.commit) before each tick")
         n_ticks = min(int(n_ticks), self.remaining)
         tr = self.traffic
         events = np.zeros(6, dtype=np.int64)
