@@ -208,7 +208,7 @@ class HighwayLoopEnv(gym.Env):
 
     def step(self, action):
         if self.world is None:
-            raise RuntimeError("call reset() before step()")
+            raise gym.error.ResetNeeded("call reset() before step()")
         result = self._simulate(as_behaviour(action))
         rewards = self._rewards(result)
         terminated = self._is_terminated(result)

@@ -224,3 +224,11 @@ def test_a_lane_change_begun_is_charged_once():
     assert info["rewards"]["lane_change"] == pytest.approx(-0.02)
     _, _, _, _, info = env.step(Behaviour.LANE_CHANGE_LEFT)  # carried through: not a new one
     assert info["rewards"]["lane_change"] == 0.0
+
+
+def test_step_and_render_before_reset_say_to_reset():
+    env = envs.HighwayLoopEnv(render_mode="rgb_array")
+    with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before step"):
+        env.step(0)
+    with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before render"):
+        env.render()
