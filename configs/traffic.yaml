@@ -41,6 +41,7 @@ mobil:
   decision_interval: 1.0            # s between a car's lane-change considerations
   cooldown: 6.0                     # s after a lane change before the next one
   duration: [2.5, 3.5]              # s, lateral motion of a lane change (quintic in d)
+  max_yaw_deg: 10.0                 # deg, in (0, 45]: a change's lateral rate stays under speed x tan(this)
   min_speed: 3.0                    # m/s, slower cars do not start a change (no sideways creep in a jam)
   max_straddle_time: 3.0            # s, longest a footprint may cross a lane line (env limits.straddle_time)
 

@@ -8,7 +8,9 @@ lane change finishing it at its current lateral rate, stopping at its target lan
 The rules, with the numbers in :class:`SafetyRules` (``safety`` in ``configs/env.yaml``):
 
 * *Vetting* (:func:`vet_candidates`, compiled, all candidates at once): at every sample time
-  the ego's box (with a margin) must not overlap a car's; a car ahead in the ego's path must
+  the ego's box (with a margin) must not overlap a car's, each box yawed to its direction of
+  motion (the ego's from its candidate's ḋ/ṡ, a car's from its predicted lateral rate: a car
+  moving sideways reaches into a lane with a corner first); a car ahead in the ego's path must
   stay at a time gap (TIV) of at least ``tiv_min``; a car the ego moves in front of (a new
   follower) must keep at least ``tiv_min`` behind it. Cars already behind the ego in its own
   lane are left out of the last rule (:func:`behind_in_ego_lane`): the ego cannot make room
@@ -29,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from envs.planning.jmt import CandidateSet
-from envs.sim.primitives import held_position_velocity
+from envs.sim.primitives import footprint_extents, held_position_velocity
 
 
 class TrafficSnapshot(NamedTuple):
@@ -166,19 +168,19 @@ def vet_candidates(candidates: CandidateSet, times: np.ndarray, cars: PredictedC
 
 
 @njit(cache=True, inline="always")
-def _conflict(es: float, ev: float, ed: float, cs_t: float, cd_t: float, car_v: float,
-              car_length: float, car_width: float, behind_in_lane: bool, ego, rules,
+def _conflict(es: float, ev: float, ed: float, ego_along: float, ego_across: float, cs_t: float, cd_t: float,
+              car_v: float, car_along: float, car_across: float, behind_in_lane: bool, rules,
               loop_length: float) -> bool:
     """Whether the ego at (es, ed) moving at ev and a car at (cs_t, cd_t) moving at car_v break a
-    vetting rule (boxes, TIV to a leader, TIV of a new follower)."""
-    ego_length, ego_width = ego
+    vetting rule (boxes, TIV to a leader, TIV of a new follower); ``*_along`` / ``*_across`` are
+    their yawed boxes' half extents (:func:`envs.sim.primitives.footprint_extents`)."""
     margin_s, margin_d, tiv_min, _, min_gap, _ = rules
-    lateral = abs(cd_t - ed) - 0.5 * (car_width + ego_width)
+    lateral = abs(cd_t - ed) - (car_across + ego_across)
     if lateral >= margin_d:
         return False  # clear across the road (most cars: asked first, it spares the modulo)
     half_loop = 0.5 * loop_length
     ds = (cs_t - es + half_loop) % loop_length - half_loop
-    gap = abs(ds) - 0.5 * (car_length + ego_length)
+    gap = abs(ds) - (car_along + ego_along)
     if gap < margin_s:
         return True
     if ds > 0.0:  # a car ahead of the ego in its path
@@ -188,10 +190,30 @@ def _conflict(es: float, ev: float, ed: float, cs_t: float, cd_t: float, car_v: 
 
 
 @njit(cache=True)
+def _predicted_footprints(times, cars):
+    """Every car at every sample time: s, d and its yawed box's half extents, each (T, n)."""
+    car_s, car_d, car_v, car_d_dot, car_d_goal, car_length, car_width = cars
+    n_t, n = times.shape[0], car_s.shape[0]
+    s_t, d_t = np.empty((n_t, n)), np.empty((n_t, n))
+    along, across = np.empty((n_t, n)), np.empty((n_t, n))
+    for ti in range(n_t):
+        t = times[ti]
+        for c in range(n):
+            s_t[ti, c] = car_s[c] + car_v[c] * t
+            d = predicted_d(car_d[c], car_d_dot[c], car_d_goal[c], t)
+            d_t[ti, c] = d
+            rate = 0.0 if d == car_d_goal[c] else car_d_dot[c]  # the change is over once at its lane centre
+            along[ti, c], across[ti, c] = footprint_extents(car_length[c], car_width[c], car_v[c], rate)
+    return s_t, d_t, along, across
+
+
+@njit(cache=True)
 def _vet_kernel(candidates, times, cars, behind_in_lane, ego, rules, loop_length):
     """:func:`vet_candidates` with the groups as plain tuples (in the fields' order)."""
     cs, cd, T_s, T_d = candidates
-    car_s, car_d, car_v, car_d_dot, car_d_goal, car_length, car_width = cars
+    car_v = cars[2]
+    ego_length, ego_width = ego
+    s_t, d_t, car_along, car_across = _predicted_footprints(times, cars)
     K = cs.shape[0]
     safe = np.ones(K, dtype=np.bool_)
     culprit = -np.ones(K, dtype=np.int64)
@@ -200,12 +222,11 @@ def _vet_kernel(candidates, times, cars, behind_in_lane, ego, rules, loop_length
         for ti in range(times.shape[0]):
             t = times[ti]
             es, ev = held_position_velocity(cs_k, ts_k, t)
-            ed, _ = held_position_velocity(cd_k, td_k, t)
-            for c in range(car_s.shape[0]):
-                cs_t = car_s[c] + car_v[c] * t
-                cd_t = predicted_d(car_d[c], car_d_dot[c], car_d_goal[c], t)
-                if _conflict(es, ev, ed, cs_t, cd_t, car_v[c], car_length[c], car_width[c],
-                             behind_in_lane[c], ego, rules, loop_length):
+            ed, ed_dot = held_position_velocity(cd_k, td_k, t)
+            ego_along, ego_across = footprint_extents(ego_length, ego_width, ev, ed_dot)
+            for c in range(s_t.shape[1]):
+                if _conflict(es, ev, ed, ego_along, ego_across, s_t[ti, c], d_t[ti, c], car_v[c],
+                             car_along[ti, c], car_across[ti, c], behind_in_lane[c], rules, loop_length):
                     safe[k] = False
                     culprit[k] = c
                     break

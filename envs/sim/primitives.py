@@ -93,6 +93,19 @@ def held_position_velocity(c: np.ndarray, T: float, t: float) -> tuple[float, fl
 
 
 @njit(cache=True, inline="always")
+def footprint_extents(length: float, width: float, along_speed: float, lateral_rate: float) -> tuple[float, float]:
+    """Half extents along and across the road of a car's box, yawed to its direction of motion
+    (``atan2(lateral_rate, along_speed)`` from the road tangent): the box of the road-aligned
+    bounding rectangle. A car moving sideways reaches a lane with its front corner before its
+    centre does."""
+    speed = math.sqrt(along_speed * along_speed + lateral_rate * lateral_rate)
+    if speed == 0.0:
+        return 0.5 * length, 0.5 * width
+    cos, sin = abs(along_speed) / speed, abs(lateral_rate) / speed
+    return 0.5 * (length * cos + width * sin), 0.5 * (length * sin + width * cos)
+
+
+@njit(cache=True, inline="always")
 def boxes_overlap(x1: float, y1: float, yaw1: float, l1: float, w1: float,
                   x2: float, y2: float, yaw2: float, l2: float, w2: float, margin: float) -> bool:
     """Whether two oriented rectangles (centre, yaw, length, width), each grown by ``margin`` on

@@ -15,7 +15,9 @@ microseconds. The model:
   ``mobil.safe_decel``, and - when the new follower is the ego - the ego, modelled as a careful
   standard IDM driver (``ego_model``), need not brake harder than ``mobil.ego_safe_decel``.
   The change is a quintic in d(t) from lane centre to lane centre (zero lateral speed and
-  acceleration at both ends) over a per-car duration.
+  acceleration at both ends) over a per-car duration, stretched in time below the speed at which
+  its peak lateral rate reaches ``v · tan(mobil.max_yaw_deg)``: a car that slows in mid-change
+  slows its sideways motion as a steered car must, and its yaw stays bounded.
 * Occupancy: a car occupies its lane, and while it changes lanes also the lane it came from; it
   is a leader / follower for cars in every lane it occupies, and it brakes for the nearer-acting
   of its leaders (the smaller IDM acceleration). The ego occupies every lane its footprint
@@ -81,7 +83,8 @@ class CarState(NamedTuple):
     lane_from: np.ndarray         # (N,) int64, the lane it is leaving (= lane unless changing)
     changing: np.ndarray          # (N,) bool, in a lane change
     began_change: np.ndarray      # (N,) bool, began a change in the last tick
-    lane_change_time: np.ndarray  # (N,) s, elapsed in the current change
+    lane_change_time: np.ndarray  # (N,) s of the nominal quintic done in the current change (its pace
+    #                               falls with the speed, see _lane_change_rate)
     cooldown_left: np.ndarray     # (N,) s, until the car may change again
     next_decision: np.ndarray     # (N,) s, until the car next considers a change
     width: np.ndarray             # (N,) m
@@ -111,6 +114,7 @@ class ModelConstants(NamedTuple):
     decision_interval: float  # s between a car's lane-change considerations
     cooldown: float           # s after a change before the next
     min_speed: float          # m/s, slower cars start no change
+    max_lateral_slope: float  # tan of the largest yaw of a change: lateral rate <= speed x this
 
 
 class Scratch(NamedTuple):
@@ -198,6 +202,10 @@ def _find(row: np.ndarray, count: int, s: np.ndarray, who: int) -> int:
 def _quintic(tau: float) -> float:
     """Share of the lateral move done at normalised time tau (zero speed/accel at both ends)."""
     return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+QUINTIC_PEAK_RATE = 1.875
+"""The largest d/dtau of :func:`_quintic` (at tau = 1/2)."""
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -418,13 +426,35 @@ def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scrat
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _lane_change_rate(c: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                      model: ModelConstants) -> tuple[float, float]:
+    """Lateral rate [m/s] of car ``c`` in its change, and the pace (nominal seconds per second)
+    at which it runs through its quintic.
+
+    Full pace while the quintic's peak rate stays under ``v · max_lateral_slope``; slower cars
+    stretch the whole quintic in time in proportion to their speed. A steered car's yaw
+    ``atan(ḋ / v)`` so stays bounded: a car that brakes in mid-change slows its sideways motion
+    too (a stopped one stops moving sideways) instead of swinging broadside. The pace follows the
+    speed, not the phase of the change, so d(t) stays as smooth as the speed.
+    """
+    duration = drivers.lane_change_duration[c]
+    tau = cars.lane_change_time[c] / duration
+    shift = geometry.centre[cars.lane[c]] - geometry.centre[cars.lane_from[c]]
+    peak = QUINTIC_PEAK_RATE * abs(shift) / duration
+    pace = min(1.0, model.max_lateral_slope * cars.v[c] / peak)
+    return shift * _quintic_rate(tau) / duration * pace, pace
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                     model: ModelConstants) -> None:
-    """The lane changes' quintic in d(t), ending in the new lane's centre and a cooldown."""
+    """The lane changes' quintic in d(t) at their speed-bounded pace, ending in the new lane's
+    centre and a cooldown."""
     d, lane, lane_from, lane_d = cars.d, cars.lane, cars.lane_from, geometry.centre
     for c in range(d.shape[0]):
         if cars.changing[c]:
-            cars.lane_change_time[c] += dt
+            _, pace = _lane_change_rate(c, cars, drivers, geometry, model)
+            cars.lane_change_time[c] += dt * pace
             tau = cars.lane_change_time[c] / drivers.lane_change_duration[c]
             if tau >= 1.0:
                 d[c] = lane_d[lane[c]]
@@ -473,14 +503,13 @@ tick_specialised = Specialised(tick)
 
 
 @njit(cache=True, error_model="numpy")
-def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, out: np.ndarray) -> None:
-    """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes."""
-    lane_d = geometry.centre
+def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
+                  out: np.ndarray) -> None:
+    """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes (the rate at
+    which the next tick moves it)."""
     for c in range(out.shape[0]):
         if cars.changing[c]:
-            duration = drivers.lane_change_duration[c]
-            tau = cars.lane_change_time[c] / duration
-            out[c] = (lane_d[cars.lane[c]] - lane_d[cars.lane_from[c]]) * _quintic_rate(tau) / duration
+            out[c], _ = _lane_change_rate(c, cars, drivers, geometry, model)
         else:
             out[c] = 0.0
 
@@ -602,7 +631,7 @@ class Traffic:
     ``changing`` (bool), ``began_change`` (bool: began a change during the last step),
     ``length``, ``width`` [m], the driver ``desired_speed`` [m/s], ``time_headway`` [s],
     ``min_gap`` [m], ``max_accel``, ``comfort_decel`` [m/s²], ``politeness``, ``assertive``
-    (bool), and the lane-change state ``lane_change_time`` (elapsed) / ``lane_change_duration``
+    (bool), and the lane-change state ``lane_change_time`` (nominal seconds done) / ``lane_change_duration``
     [s], ``cooldown_left`` [s] and ``next_decision`` [s until the car next considers a change];
     ``lane_centres`` [m] of the lanes.
     """
@@ -616,7 +645,7 @@ class Traffic:
     lane_from = _state_view("cars", "lane_from", "int64, the lane it is leaving (= lane unless changing)")
     changing = _state_view("cars", "changing", "bool, in a lane change")
     began_change = _state_view("cars", "began_change", "bool, began a change during the last step")
-    lane_change_time = _state_view("cars", "lane_change_time", "s, elapsed in the current change")
+    lane_change_time = _state_view("cars", "lane_change_time", "s of the nominal quintic done in the current change")
     cooldown_left = _state_view("cars", "cooldown_left", "s until the car may change again")
     next_decision = _state_view("cars", "next_decision", "s until the car next considers a change")
     width = _state_view("cars", "width", "m")
@@ -653,7 +682,7 @@ class Traffic:
             delta=float(idm["delta"]), max_decel=float(idm["max_decel"]), threshold=float(mob["threshold"]),
             safe_decel=float(mob["safe_decel"]), ego_safe_decel=float(mob["ego_safe_decel"]),
             decision_interval=float(mob["decision_interval"]), cooldown=float(mob["cooldown"]),
-            min_speed=float(mob["min_speed"]))
+            min_speed=float(mob["min_speed"]), max_lateral_slope=float(np.tan(np.radians(mob["max_yaw_deg"]))))
         self.assertive, self.drivers, length, width = _draw_drivers(config, rng, n)
         self.cars = CarState(
             s=np.zeros(n + 1), v=np.zeros(n + 1), length=length, d=np.empty(n), a=np.zeros(n),
@@ -764,7 +793,7 @@ class Traffic:
     def d_dot(self) -> np.ndarray:
         """Lateral velocity dd/dt [m/s] of every car (positive towards larger d, i.e. rightwards)."""
         out = np.empty(self.count)
-        lateral_rates_specialised(self.cars, self.drivers, self.geometry, out)
+        lateral_rates_specialised(self.cars, self.drivers, self.geometry, self.model, out)
         return out
 
     def heading_offset(self) -> np.ndarray:

@@ -45,6 +45,7 @@ TRAFFIC_SCHEMA: dict[str, Spec] = {
     "mobil.decision_interval": number(gt=0),
     "mobil.cooldown": number(ge=0),
     "mobil.duration": pair(gt=0),
+    "mobil.max_yaw_deg": number(gt=0, le=45),
     "mobil.min_speed": number(ge=0),
     "mobil.max_straddle_time": number(gt=0),
 

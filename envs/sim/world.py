@@ -241,7 +241,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         # the traffic sees the ego as car index N
         tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
              scratch)
-        lateral_rates(cars, drivers, geometry, scratch.d_dot)
+        lateral_rates(cars, drivers, geometry, model, scratch.d_dot)
         hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch.d_dot)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:
