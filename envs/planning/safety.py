@@ -20,6 +20,12 @@ The rules, with the numbers in :class:`SafetyRules` (``safety`` in ``configs/env
   ``ttc_min``). Such a car reacts to the ego cutting in, so predicting it at constant speed
   past the ego is not safe.
 
+A lane change is so admitted only if the whole manoeuvre stays clear of a follower that does not
+yield: the vetting runs over the full horizon, which covers the longest lane change (the config
+refuses a horizon shorter than ``executor.change_times``), from the stitch point on (the
+committed points of the latency were vetted when they were planned), with every car at its
+constant speed; no abort is counted on.
+
 (Keeping the comfortable headway is the planner's cost, not a safety rule.)
 """
 
