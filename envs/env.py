@@ -23,6 +23,7 @@ from envs.sim.road import load_road
 from envs.sim.scene import Scene, build_scene
 from envs.sim.world import World
 from envs.units import MPH
+from envs.vector import PerEnvDict
 
 REWARD_PARTS = ("progress", "collision", "off_road", "override", "lane_change")
 
@@ -356,7 +357,7 @@ class HighwayLoopEnv(gym.Env):
             "overridden": bool(result.overridden),
             "override_reason": result.reason,
             "action_mask": self.action_masks(),
-            "scene": scene.as_dict(),
+            "scene": PerEnvDict(scene.as_dict()),  # kept whole per env by vector envs
             "speed": w.speed,
             "lane": int(self.road.lane_of(w.d)),
             "s": w.s,
@@ -382,7 +383,7 @@ class HighwayLoopEnv(gym.Env):
             "termination_reason": termination_reason,
         }
         if self.record_trace:
-            info["trace"] = w.take_trace()
+            info["trace"] = PerEnvDict(w.take_trace())  # 50 ticks, fewer at the end, 0 at reset
             info["others_size"] = (w.traffic.length.copy(), w.traffic.width.copy())
         return info
 

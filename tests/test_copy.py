@@ -16,6 +16,7 @@ import pickle
 import subprocess
 import sys
 import textwrap
+from collections.abc import Mapping
 from pathlib import Path
 
 import gymnasium as gym
@@ -41,9 +42,9 @@ def make(**config) -> gym.Env:
 
 
 def assert_same(a, b, where: str = "step") -> None:
-    """Equal bit for bit, recursively through dicts, tuples and arrays (NaN equals NaN)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), f"{where}: keys {sorted(a)} vs {sorted(b)}"
+    """Equal bit for bit, recursively through mappings, tuples and arrays (NaN equals NaN)."""
+    if isinstance(a, Mapping):  # info dicts, and the scene and trace (envs.vector.PerEnvDict)
+        assert type(b) is type(a) and a.keys() == b.keys(), f"{where}: keys {sorted(a)} vs {sorted(b)}"
         for key in a:
             assert_same(a[key], b[key], f"{where}[{key!r}]")
     elif isinstance(a, (tuple, list)):
