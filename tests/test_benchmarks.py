@@ -40,6 +40,15 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
     "copy_cost.py": (["--repeat", "5", "--traffic", "light"],
                      [r"\| traffic \| cars \| round trip \| get_state \| set_state \|",
                       rf"\| light \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|"]),
+    "memory.py": (["--num-envs", "2", "--steps", "2", "--traffic", "light"],
+                  [r"\| traffic \| setup \| processes \| RSS \| over imports \| RSS summed \| PSS summed \|",
+                   rf"\| light \| 1 env \| 1 \| {NUMBER} \| -?{NUMBER} \| {NUMBER} \|",
+                   rf"\| light \| 2 envs, sync \| 1 \| {NUMBER} \|", rf"\| light \| 2 envs, async \| 3 \| {NUMBER} \|"]),
+    "vector_steps.py": (["--seconds", "0.05", "--sync", "2", "--async", "2", "--traffic", "light"],
+                        [r"\| setup \| env steps/s \| env steps timed \| µs per env step \| ÷ 1 env \|",
+                         rf"\| 1 env, plain loop \| {NUMBER} \| {NUMBER} \| {NUMBER} \| 1\.00× \| — \| — \|",
+                         rf"\| sync, 2 envs \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER}× \| -?{NUMBER} \| -?{NUMBER}% \|",
+                         rf"\| async, 2 envs \| {NUMBER} \|"]),
 }
 
 
