@@ -45,42 +45,52 @@ class TimedEnv(gym.Wrapper):
         return out
 
 
+def timed_calls(call, seconds: float, on_start=None) -> tuple[int, float]:
+    """``call()`` WARMUP times, then ``on_start()`` and ``call()`` again for about ``seconds``:
+    (calls timed, their wall time [s])."""
+    for _ in range(WARMUP):
+        call()
+    if on_start is not None:
+        on_start()
+    calls, start = 0, time.perf_counter()
+    while calls == 0 or time.perf_counter() - start < seconds:
+        call()
+        calls += 1
+    return calls, time.perf_counter() - start
+
+
 def single_env_rate(config: dict, seconds: float) -> tuple[float, int]:
     """(env steps/s, steps timed) of one env in a plain loop."""
     env = gym.make("HighwayLoop-v0", config=config)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    steps, start = -WARMUP, 0.0
-    while steps <= 0 or time.perf_counter() - start < seconds:
-        if steps == 0:
-            start = time.perf_counter()
+
+    def step() -> None:
         _, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
-        steps += 1
         if terminated or truncated:
             env.reset()
-    rate = steps / (time.perf_counter() - start)
+
+    steps, wall = timed_calls(step, seconds)
     env.close()
-    return rate, steps
+    return steps / wall, steps
 
 
 def vector_rate(mode: str, num_envs: int, config: dict, seconds: float) -> tuple[float, int, float | None]:
     """(env steps/s, env steps timed, share of the wall time spent inside the envs) of a vector
     env; the share only for ``sync`` (the async envs run in other processes)."""
-    wrappers = [TimedEnv] if mode == "sync" else []
-    envs_ = gym.make_vec("HighwayLoop-v0", num_envs=num_envs, vectorization_mode=mode, wrappers=wrappers,
-                         config=config)
+    timed = mode == "sync"
+    envs_ = gym.make_vec("HighwayLoop-v0", num_envs=num_envs, vectorization_mode=mode,
+                         wrappers=[TimedEnv] if timed else [], config=config)
     rng = np.random.default_rng(0)
     envs_.reset(seed=0)
-    steps, start = -WARMUP, 0.0
-    while steps <= 0 or time.perf_counter() - start < seconds:
-        if steps == 0:
-            start = time.perf_counter()
-            for e in getattr(envs_, "envs", []):
-                e.inside = 0.0
-        envs_.step(rng.integers(5, size=num_envs))
-        steps += 1
-    wall = time.perf_counter() - start
-    inside = sum(e.inside for e in envs_.envs) / wall if mode == "sync" else None
+
+    def restart_clocks() -> None:
+        for e in envs_.envs:
+            e.inside = 0.0
+
+    steps, wall = timed_calls(lambda: envs_.step(rng.integers(5, size=num_envs)), seconds,
+                              restart_clocks if timed else None)
+    inside = sum(e.inside for e in envs_.envs) / wall if timed else None
     envs_.close()
     return steps * num_envs / wall, steps * num_envs, inside
 
