@@ -122,6 +122,8 @@ def test_make_vec_runs_through_episode_ends_with_merged_infos(mode, record_trace
         assert np.all(infos["termination_reason"][truncated] == "time limit")
         ended = terminated | truncated
         ends += int(ended.sum())
+    envs_.close()
+    single.close()
     assert ends == 2 * n  # every env: 3 steps, the reset, 3 steps, the reset
 
 
