@@ -144,9 +144,11 @@ def _train(args: argparse.Namespace) -> int:
 
 def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
+    from envs.scenarios import WHOLE_SUITE, load_suite
     from training.evaluation.evaluate import load_benchmark, traffic_presets
 
     bench = load_benchmark()
+    suite = load_suite()
     ev = sub.add_parser(
         "evaluate", help="benchmark drivers on the same seeds and write tables and plots",
         description="Drive every agent on episodes seeded seed+0, seed+1, ... (the same seeds for every agent), "
@@ -154,7 +156,9 @@ def _add_evaluate(sub) -> None:
                     "plots to --out. Defaults from configs/benchmark.yaml. With --env highway-v0 or "
                     "highway-fast-v0 the drivers act on highway-env through the bridge (behaviours as "
                     "meta-actions) and ppo=PATH.zip models trained there act on it directly; --env-config "
-                    "then takes highway-env config keys.")
+                    "then takes highway-env config keys. With --suite [NAME] or --scenario NAME every scenario "
+                    "of configs/scenarios.yaml is run on the same seeds and one summary is written, with a "
+                    "scenario column in episodes.csv and normalised scores against idm and lookahead.")
     ev.add_argument("--env", dest="env_id", choices=list(ENV_IDS), default=ENV_IDS[0],
                     help=f"the simulator (default {ENV_IDS[0]})")
     ev.add_argument("--agents", nargs="+", default=list(bench.get("agents", ["idm"])), metavar="AGENT",
@@ -176,6 +180,12 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override an env config key, e.g. --env-config time_limit=60, or on highway-env "
                          "--env-config vehicles_density=1.5 (repeatable)")
+    ev.add_argument("--suite", nargs="?", const=WHOLE_SUITE, default=None, metavar="NAME",
+                    help="run the scenarios of configs/scenarios.yaml instead of one traffic preset: every one "
+                         f"(--suite alone), or a named suite ({', '.join(suite.suites)}); each scenario sets its "
+                         "own map, traffic and timing, --laps and --env-config apply to all (HighwayLoop-v0 only)")
+    ev.add_argument("--scenario", dest="scenarios", action="append", default=[], metavar="NAME",
+                    help=f"run one scenario of the suite (repeatable): {', '.join(suite.scenarios)}")
     ev.add_argument("--bootstrap-reps", type=_positive_int, default=int(bench.get("bootstrap_reps", 2000)),
                     help="stratified-bootstrap replicates for the IQM intervals")
     ev.add_argument("--no-plots", action="store_true", help="tables only")
@@ -190,12 +200,40 @@ def _evaluate(args: argparse.Namespace) -> int:
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
     out = check_folder(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}", "--out")
+    if args.suite is not None or args.scenarios:
+        return _evaluate_suite(args, bench, specs, out)
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                     plots=not args.no_plots, env_id=args.env_id)
+    return 130 if data["interrupted"] else 0
+
+
+def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
+    """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
+    from envs.scenarios import load_suite
+    from training.bridges import ENV_IDS
+    from training.evaluation.evaluate import evaluate_suite, suite_env_configs
+
+    if args.suite is not None and args.scenarios:
+        raise ConfigError("--suite and --scenario: give one (a suite, or the scenarios to run)")
+    option = "--suite" if args.suite is not None else "--scenario"
+    if args.env_id != ENV_IDS[0]:
+        raise ConfigError(f"{option}: the scenarios are {ENV_IDS[0]}'s; drop --env {args.env_id}")
+    if args.traffic is not None:
+        raise ConfigError(f"--traffic: every scenario sets its own traffic with {option}; to change it in all of "
+                          "them use --env-config traffic.KEY=VALUE")
+    suite = load_suite()
+    scenarios = suite.select(args.suite, args.scenarios)
+    env_cfgs = suite_env_configs(bench, scenarios, laps=args.laps, safety_filter=not args.no_safety_filter,
+                                 env_sets=args.env_sets)
+    data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
+                          confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
+                          bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
+                          plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
+                          suite_version=suite.version)
     return 130 if data["interrupted"] else 0
 
 

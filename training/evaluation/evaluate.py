@@ -179,16 +179,17 @@ def _init_worker() -> None:
 def run_task(task: tuple) -> tuple[int, int, dict, dict | None, float]:
     """Drive one (agent, episode) task on its simulator; returns its CSV row (who drove, which
     episode, then what the simulator's adapter measured), the lap trace when asked and one was
-    recorded, and the wall time."""
+    recorded, and the wall time. A suite's task ends with its scenario's name, which leads the row."""
     from training.bridges import adapter_for
 
-    index, spec, episode, seed, env_cfg, want_trace, env_id = task
+    index, spec, episode, seed, env_cfg, want_trace, env_id, *scenario = task
     started = time.perf_counter()
     agent = _agent_for(spec)
     measured, trace = adapter_for(env_id).run_episode(agent, seed, env_cfg, native_actions=spec.kind in MODEL_KINDS,
                                                       want_trace=want_trace)
     wall = time.perf_counter() - started
-    row: dict[str, Any] = {"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode}
+    row: dict[str, Any] = {"scenario": scenario[0]} if scenario else {}  # a suite's task names its scenario
+    row.update({"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode})
     row.update(measured)
     return index, episode, row, trace, wall
 
@@ -396,4 +397,128 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
         print(markdown)
         print(f"{len(rows)} episodes in {wall:.1f} s over {header['jobs']} process{'es' if header['jobs'] > 1 else ''}; "
               f"written to {out_path}/")
+    return _clean(data)
+
+
+# --- the scenario suite ---------------------------------------------------------------------------
+
+SUITE_METRICS: dict[str, tuple[str, str]] = {
+    "max_follower_brake": ("max follower braking [m/s²]", ".2f"),
+}
+"""Metrics a suite run reports besides the adapter's (key -> table label, format)."""
+
+SUITE_TABLES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Safety", ("incidents", "collisions", "overrides", "min_ttc", "min_tiv")),
+    ("Comfort", ("rms_jerk", "max_smoothed_accel", "max_smoothed_jerk", "max_accel", "max_jerk")),
+    ("Courtesy", ("follower_hard_brakes", "max_follower_brake")),
+)
+"""The raw tables of a suite's summary, one row per scenario and agent: (heading, metric keys)."""
+
+
+def suite_env_configs(bench: Mapping[str, Any], scenarios: Sequence, *, laps: int | None = None,
+                      safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict[str, dict]:
+    """The checked env config of every scenario (``envs.scenarios.Scenario``): the benchmark's env
+    section, the scenario's config over it, then the options and ``--env-config`` (over every
+    scenario alike); one env per scenario is built and reset to check it. A scenario without a
+    traffic key gets ``configs/env.yaml``'s, not the benchmark's ``traffic``."""
+    from envs.scenarios import overlay
+    from training.bridges import ENV_IDS, adapter_for
+
+    adapter = adapter_for(ENV_IDS[0])
+    base = resolve_benchmark(bench)
+    out = {}
+    for scenario in scenarios:
+        given = dict(base, env=overlay(base["env"], scenario.config), traffic=None)
+        try:
+            out[scenario.name] = adapter.benchmark_config(given, laps=laps, safety_filter=safety_filter,
+                                                          env_sets=env_sets)
+        except ConfigError as err:
+            raise ConfigError(f"scenario {scenario.name!r}: {err}") from None
+    return out
+
+
+def _group_of_kind(specs: Sequence[AgentSpec], kind: str) -> str | None:
+    """The group that stands for a driver kind: the one named so, else the first of that kind."""
+    groups = [s.group for s in specs]
+    if kind in groups:
+        return kind
+    return next((s.group for s in specs if s.kind == kind), None)
+
+
+def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Mapping[str, dict], *, episodes: int,
+                   seed: int, out: str | os.PathLike, jobs: int | None = None, confidence: float = 0.95,
+                   reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
+                   echo: bool = True, suite: str = "all", suite_version: int = 0) -> dict:
+    """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
+    for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
+    with one progress bar, and write one summary into ``out``; returns the JSON summary.
+
+    ``episodes.csv`` holds every episode with its ``scenario`` first; ``summary.md`` / ``.json``
+    the per-scenario means, the normalised scores (``training.evaluation.scores``) and the raw
+    safety, comfort and courtesy tables; ``suite_speed.png`` and ``normalised_scores.png`` the plots.
+    """
+    from training.bridges import ENV_IDS, adapter_for
+
+    episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
+    jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
+    out_path = check_folder(out, "--out")
+    adapter = adapter_for(ENV_IDS[0])
+    for scenario in scenarios:
+        _check_agents(specs, env_cfgs[scenario.name], adapter)
+    out_path.mkdir(parents=True, exist_ok=True)
+    # episode-major order: an interrupted run keeps every scenario about equally far
+    tasks = [(i, s, e, seed + e, env_cfgs[sc.name], False, adapter.env_id, sc.name)
+             for e in range(episodes) for sc in scenarios for i, s in enumerate(specs)]
+    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
+    started = time.perf_counter()
+    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress)
+    wall = time.perf_counter() - started
+    order = {sc.name: k for k, sc in enumerate(scenarios)}
+    results.sort(key=lambda r: (order[r[2]["scenario"]], r[0], r[1]))
+    header = {"env_id": adapter.env_id, "suite": suite, "suite_version": suite_version,
+              "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
+                            for sc in scenarios},
+              "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "confidence": confidence,
+              "bootstrap_reps": reps, "agents": [s.text for s in specs], "jobs": jobs}
+    return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, wall=wall,
+                               interrupted=interrupted, bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
+
+
+def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], scenarios: Sequence,
+                        env_cfgs: Mapping[str, dict], header: dict, adapter, out_path: Path, *, wall: float,
+                        interrupted: bool, bootstrap_seed: int, plots: bool, echo: bool) -> dict:
+    """Per-scenario statistics, the normalised scores and every file of a suite run."""
+    from training.evaluation import report
+    from training.evaluation.scores import HIGH, LOW, suite_scores
+
+    rows = [r[2] for r in results]
+    metrics = {**adapter.metrics, **SUITE_METRICS}
+    confidence, reps = header["confidence"], header["bootstrap_reps"]
+    per_scenario = {}
+    for sc in scenarios:
+        mine = [r for r in results if r[2]["scenario"] == sc.name]
+        per_scenario[sc.name] = summarise([r[2] for r in mine], specs, sorted({r[1] for r in mine}),
+                                          metrics_spec=metrics, iqm_keys=("mean_speed_mph",), confidence=confidence,
+                                          reps=reps, seed=bootstrap_seed)
+    groups = list(dict.fromkeys(s.group for s in specs))
+    scores = suite_scores(rows, [sc.name for sc in scenarios], groups, low=_group_of_kind(specs, LOW) or LOW,
+                          high=_group_of_kind(specs, HIGH) or HIGH, reps=reps, confidence=confidence,
+                          seed=bootstrap_seed)
+    if rows:
+        report.write_csv(rows, out_path / "episodes.csv")
+    markdown = report.suite_markdown(per_scenario, scores, header, metrics, SUITE_TABLES,
+                                     safety_filter=all(c["safety_filter"] for c in env_cfgs.values()),
+                                     laps=sorted({c["laps"] for c in env_cfgs.values()}))
+    (out_path / "summary.md").write_text(markdown, encoding="utf-8")
+    data = {"config": header, "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
+            "interrupted": interrupted, "scenarios": per_scenario, "scores": scores, "episodes": rows}
+    (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
+    if plots and rows:
+        report.plot_suite_bars(per_scenario, "mean_speed_mph", "mean speed [mph]", out_path / "suite_speed.png",
+                               confidence=confidence)
+        report.plot_score_profile(scores, groups, out_path / "normalised_scores.png", confidence=confidence)
+    if echo:
+        print(markdown)
+        print(f"{len(rows)} episodes over {len(scenarios)} scenarios in {wall:.1f} s over {header['jobs']} "
+              f"process{'es' if header['jobs'] > 1 else ''}; written to {out_path}/")
     return _clean(data)

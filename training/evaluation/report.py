@@ -218,3 +218,167 @@ def plot_learning_curve(history: Sequence[Mapping[str, Any]], path: str | Path, 
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+# --- a scenario suite -------------------------------------------------------------------------------
+
+def format_score(stat: Mapping[str, Any] | None, fmt: str = ".2f") -> str:
+    """``score [low, high]`` (an unbounded end as ∞); ``-`` for none."""
+    if stat is None:
+        return "-"
+    point = stat.get("score", stat.get("iqm"))
+    if not _finite(point):
+        return "-"
+
+    def end(x: Any, sign: str) -> str:
+        return f"{x:{fmt}}" if _finite(x) else f"{sign}∞"
+
+    return f"{point:{fmt}} [{end(stat['ci_low'], '−')}, {end(stat['ci_high'], '+')}]"
+
+
+def _signed_ci(stat: Mapping[str, Any] | None, fmt: str = ".2f") -> str:
+    """``+mean ± half-width`` of a paired difference."""
+    if stat is None or not _finite(stat.get("mean")):
+        return "-"
+    text = f"{stat['mean']:+{fmt}}"
+    if _finite(stat.get("ci_low")) and _finite(stat.get("ci_high")):
+        text += f" ± {max(stat['ci_high'] - stat['mean'], stat['mean'] - stat['ci_low']):{fmt}}"
+    return text
+
+
+def _score_lines(scores: Mapping[str, Any], names: Sequence[str], groups: Sequence[str], conf: int) -> list[str]:
+    """The normalised-score section: its table, the references, and what was left out."""
+    low, high = scores["low"], scores["high"]
+    per = scores["scenarios"]
+    lines = [f"## Normalised score: (agent − {low}) / (reference − {low}), mean speed", ""]
+    if scores["reference_present"]:
+        lines.append(f"Reference: `{high}`, the privileged search driver (it plans on copies of the env and "
+                     "knows how the traffic will move), so a score is the share of the gain over "
+                     f"{low} that the search shows to be achievable.")
+    else:
+        lines.append(f"**`{high}` did not run, so the reference is missing**: each scenario is normalised by the "
+                     f"best driver present instead (named in the reference row), so 1.00 means \"as fast as the "
+                     f"best of these\", not \"as fast as achievable\".")
+    lines += ["", f"Intervals: {conf} % paired percentile bootstrap over the seeds (driver, {low} and reference "
+              "resampled together, the ratio of the replicate's mean differences; ∞ where the reference gap is "
+              f"not resolved from 0). IQM: over the per-episode scores of the scenarios whose gap is resolved "
+              f"(its {conf} % t-interval above 0), stratified bootstrap over episodes within scenarios.", ""]
+    rows = [[g] + [format_score(per[n]["scores"].get(g)) for n in names]
+            + [format_score(scores["aggregate"].get(g))] for g in groups]
+    rows.append(["reference"] + [f"{per[n]['reference'] or '-'}" + ("" if per[n]["reference_kind"] == high else "*")
+                                 for n in names] + [""])
+    rows.append([f"gap: reference − {low} [mph]"]
+                + [_signed_ci({"mean": per[n]["gap"], "ci_low": per[n]["gap_ci"][0], "ci_high": per[n]["gap_ci"][1]})
+                   + ("" if per[n]["resolved"] else " (unresolved)") for n in names] + [""])
+    lines += [markdown_table(["agent", *names, "IQM (suite)"], rows), ""]
+    if not scores["reference_present"]:
+        lines += ["\\* best driver present, not the reference.", ""]
+    if scores["left_out"]:
+        why = "; ".join(f"{n}: {per[n]['reason'] or 'gap not resolved'}" for n in scores["left_out"])
+        lines += [f"Left out of the IQM: {why}.", ""]
+    return lines
+
+
+def suite_markdown(per_scenario: Mapping[str, Mapping[str, Mapping]], scores: Mapping[str, Any],
+                   header: Mapping[str, Any], metrics: Mapping[str, tuple], tables: Sequence[tuple[str, Sequence[str]]],
+                   *, safety_filter: bool, laps: Sequence[int]) -> str:
+    """The summary of a suite run: the scenarios, mean speed per scenario with the spread over
+    IDM, the normalised scores with their aggregate, and the raw ``tables`` (scenario × agent rows)."""
+    conf = round(100 * float(header["confidence"]))
+    seeds = header["seeds"]
+    names = list(per_scenario)
+    groups = list(dict.fromkeys(g for n in names for g in per_scenario[n]))
+    meta = header["scenarios"]
+    lines = [f"# highway-loop suite `{header['suite']}` v{header['suite_version']}: {len(names)} scenarios, "
+             f"{'/'.join(map(str, laps))} lap(s), safety filter {'on' if safety_filter else 'off'}", "",
+             f"{header['episodes']} episodes per agent and scenario, seeds "
+             f"{seeds[0]}..{seeds[-1] if len(seeds) > 1 else seeds[0]} in every scenario, the same for every agent. "
+             f"Cells: mean ± half-width of the {conf} % Student-t interval over the episodes (for a group of several "
+             "models, over the models' means).", "",
+             markdown_table(["scenario", "version", "env id", "description"],
+                            [[n, str(meta[n]["version"]), meta[n]["env_id"], meta[n]["description"]] for n in names]),
+             "", "## Mean speed [mph]", ""]
+    speed = [[g] + [format_ci(per_scenario[n][g]["metrics"]["mean_speed_mph"], ".2f") if g in per_scenario[n]
+                    else "-" for n in names] for g in groups]
+    low = scores["low"]
+    speed.append([f"spread: best − {low}"] + [
+        f"{_signed_ci(scores['scenarios'][n]['spread'])} ({scores['scenarios'][n]['spread']['best']})"
+        if scores["scenarios"][n]["spread"] else "-" for n in names])
+    lines += [markdown_table(["agent", *names], speed), "",
+              f"Spread: the paired difference of the fastest driver other than {low} and {low}, over the seeds.", ""]
+    lines += _score_lines(scores, names, groups, conf)
+    for heading, keys in tables:
+        rows = [[n, g] + [format_ci(per_scenario[n][g]["metrics"][k], metrics[k][1]) for k in keys]
+                for n in names for g in per_scenario[n]]
+        lines += [f"## {heading}", "", markdown_table(["scenario", "agent", *[metrics[k][0] for k in keys]], rows), ""]
+    lines += ["min TTC / TIV: the episode's least value, averaged. Follower braking: the car right behind the ego, "
+              "from the executed trace (hard brakes: ticks over `limits.follower_hard_brake`).", ""]
+    return "\n".join(lines)
+
+
+def plot_suite_bars(per_scenario: Mapping[str, Mapping[str, Mapping]], key: str, ylabel: str, path: str | Path, *,
+                    confidence: float = 0.95) -> None:
+    """Grouped bars: per scenario one bar per agent, the mean of ``key`` with its interval."""
+    plt = _plt()
+    names = list(per_scenario)
+    groups = list(dict.fromkeys(g for n in names for g in per_scenario[n]))
+    width = 0.8 / max(len(groups), 1)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(names) * max(len(groups), 2) / 2 + 2), 4.0), dpi=110)
+    x = np.arange(len(names))
+    tops, bottoms = [], []
+    for j, g in enumerate(groups):
+        stats = [per_scenario[n].get(g, {}).get("metrics", {}).get(key) for n in names]
+        mean = np.array([np.nan if s is None or s["mean"] is None else s["mean"] for s in stats], dtype=float)
+        low = np.array([np.nan if s is None or s["ci_low"] is None else s["ci_low"] for s in stats], dtype=float)
+        high = np.array([np.nan if s is None or s["ci_high"] is None else s["ci_high"] for s in stats], dtype=float)
+        err = np.vstack([np.nan_to_num(mean - low), np.nan_to_num(high - mean)])
+        ax.bar(x + (j - (len(groups) - 1) / 2) * width, np.nan_to_num(mean), width, yerr=err, capsize=3, label=g)
+        tops.append(np.nanmax(np.where(np.isfinite(high), high, mean)) if np.isfinite(mean).any() else np.nan)
+        bottoms.append(np.nanmin(np.where(np.isfinite(low), low, mean)) if np.isfinite(mean).any() else np.nan)
+    if np.isfinite(tops).any():  # zoom on the bars' tops: scenarios differ by a few mph
+        top, bottom = np.nanmax(tops), np.nanmin(bottoms)
+        pad = 0.1 * (top - bottom) + 0.5
+        ax.set_ylim(max(0.0, bottom - pad), top + pad)
+    ax.set_xticks(x, names, rotation=20 if len(names) > 4 else 0)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{ylabel} per scenario: mean and {round(100 * confidence)} % interval (axis zoomed)", fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, ncol=min(len(groups), 4), loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_score_profile(scores: Mapping[str, Any], groups: Sequence[str], path: str | Path, *,
+                       confidence: float = 0.95) -> None:
+    """The normalised-score profile: each agent's score per scenario with its interval, and the
+    suite's IQM at the right (0 = IDM, 1 = the reference; unbounded ends clipped to the axes)."""
+    plt = _plt()
+    per = scores["scenarios"]
+    names = list(per)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names) + 3), 4.0), dpi=110)
+    x = np.arange(len(names) + 1)
+    offset = 0.6 / max(len(groups), 1)
+    for j, g in enumerate(groups):
+        stats = [per[n]["scores"].get(g) for n in names] + [scores["aggregate"].get(g)]
+        point = np.array([np.nan if s is None else s.get("score", s.get("iqm")) for s in stats], dtype=float)
+        low = np.array([np.nan if s is None else s["ci_low"] for s in stats], dtype=float)
+        high = np.array([np.nan if s is None else s["ci_high"] for s in stats], dtype=float)
+        low, high = np.clip(low, -1.0, 2.0), np.clip(high, -1.0, 2.0)
+        xs = x + (j - (len(groups) - 1) / 2) * offset
+        err = np.vstack([np.nan_to_num(point - low), np.nan_to_num(high - point)])
+        ax.errorbar(xs, point, yerr=np.clip(err, 0.0, None), fmt="o-", capsize=3, lw=1, ms=4, label=g)
+    for level in (0.0, 1.0):
+        ax.axhline(level, color="grey", lw=0.8, ls="--")
+    ax.axvline(len(names) - 0.5, color="grey", lw=0.8)
+    ax.set_xticks(x, [*names, "IQM (suite)"], rotation=20 if len(names) > 4 else 0)
+    ax.set_ylim(-1.05, 2.05)
+    reference = scores["high"] if scores["reference_present"] else "best driver present"
+    ax.set_ylabel(f"({scores['low']} = 0, {reference} = 1)")
+    ax.set_title(f"normalised mean speed per scenario, {round(100 * confidence)} % paired-bootstrap intervals",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=min(len(groups), 4), loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

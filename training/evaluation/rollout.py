@@ -51,6 +51,7 @@ class EpisodeResult:
     steps: int
     terminated: bool
     truncated: bool
+    max_follower_brake: float = 0.0  # m/s², the hardest braking of the car right behind the ego (from the trace)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -78,6 +79,52 @@ def _passes(trace: dict, loop_length: float, near: float = 50.0) -> int:
     return int(np.sum(close & (before > 0) & (after <= 0)) - np.sum(close & (before <= 0) & (after > 0)))
 
 
+class FollowerBraking:
+    """The hardest braking of the car right behind the ego, measured on the executed trace.
+
+    At every tick the follower is the nearest car behind the ego (within ``reach`` metres along
+    the road, the env's ``executor.conflict_range``) whose footprint shares the ego's path
+    (|Δd| under half the two widths, as the world finds it); its acceleration along its path is
+    the second finite difference of its map points, ``(|p[k+1] − p[k]| − |p[k] − p[k−1]|) / dt²``.
+    Steps are fed in order; the last tick of each waits for the next step's first point.
+    """
+
+    def __init__(self, dt: float, loop_length: float, reach: float) -> None:
+        self.dt, self.loop, self.reach = float(dt), float(loop_length), float(reach)
+        self.max_brake = 0.0           # m/s², >= 0
+        self._points: np.ndarray | None = None   # (2, 2, N): the previous step's last two ticks' x, y
+        self._follower = -1            # the follower at the last of them
+
+    def followers(self, trace: dict, ego_width: float, widths: np.ndarray) -> np.ndarray:
+        """(n,) index of the car right behind the ego at each tick of one step's trace, −1 for none."""
+        others = trace["others"]
+        half = 0.5 * self.loop
+        behind = np.mod(np.asarray(others["s"]) - np.asarray(trace["s"])[:, None] + half, self.loop) - half
+        in_path = np.abs(np.asarray(others["d"]) - np.asarray(trace["d"])[:, None]) < 0.5 * (widths + ego_width)
+        candidate = in_path & (behind < 0.0) & (behind > -self.reach)
+        nearest = np.argmax(np.where(candidate, behind, -np.inf), axis=1)
+        return np.where(candidate.any(axis=1), nearest, -1)
+
+    def feed(self, trace: dict, ego_width: float, widths: np.ndarray) -> None:
+        others = trace["others"]
+        points = np.stack([np.asarray(others["x"]), np.asarray(others["y"])])   # (2, n, N)
+        if points.shape[1] == 0:
+            return
+        follower = self.followers(trace, ego_width, np.asarray(widths))
+        if self._points is not None and self._points.shape[2] == points.shape[2]:
+            points = np.concatenate([self._points, points], axis=1)
+            follower = np.concatenate([[self._follower], follower])
+        else:  # the first step: its first tick has no point before it
+            follower = follower[1:]
+        self._points, self._follower = points[:, -2:], int(follower[-1])
+        speed = np.hypot(*np.diff(points, axis=1)) / self.dt        # (m-1, N), between ticks
+        accel = np.diff(speed, axis=0) / self.dt                     # (m-2, N), at the ticks between
+        who = follower[:accel.shape[0]]
+        ticks = np.flatnonzero(who >= 0)
+        if ticks.size:
+            self.max_brake = max(self.max_brake, float(-np.min(accel[ticks, who[ticks]])))
+
+
 def run_episode(agent, seed: int, config: dict | None = None, *,
                 on_step: Callable[[gym.Env, dict], None] | None = None, env: gym.Env | None = None) -> EpisodeResult:
     """Drive one episode of HighwayLoop-v0 with ``agent`` and judge it from its trace."""
@@ -90,6 +137,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     judge = StreamJudge(**limits_from_config(base.config))
+    braking = FollowerBraking(base.dt, base.road.length, base.config["executor"]["conflict_range"])
     lane_changes = overrides = steps = overtakes = hard_brakes = 0
     loop = base.road.length
     was_changing = False
@@ -101,6 +149,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         judge.feed(info)
+        braking.feed(info["trace"], info["vehicle_size"][1], info["others_size"][1])
         overrides += info["overridden"]
         hard_brakes += info["follower_hard_brakes"]
         overtakes += _passes(info["trace"], loop)
@@ -130,7 +179,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         max_accel=float(verdict.max_accel), max_jerk=float(verdict.max_jerk),
         max_smoothed_accel=float(verdict.max_smoothed_accel), max_smoothed_jerk=float(verdict.max_smoothed_jerk),
         rms_jerk=float(math.sqrt(np.mean(jerk**2))), min_ttc=min_ttc, min_tiv=min_tiv, steps=steps,
-        terminated=bool(terminated), truncated=bool(truncated))
+        terminated=bool(terminated), truncated=bool(truncated), max_follower_brake=max(braking.max_brake, 0.0))
     if own_env:
         env.close()
     return result

@@ -1,0 +1,85 @@
+# The scenario suite of `highway-loop evaluate --suite [NAME]` / `--scenario NAME`, and the
+# Gymnasium ids HighwayLoop-<name>-v<version> that `import envs` registers (envs/scenarios.py).
+#
+# Each scenario is a full description of one task as overrides of configs/env.yaml (`config`:
+# map, traffic — a preset of configs/traffic.yaml or a dict of its keys, driver spreads included —
+# vehicles_count, latency_ticks, decision_period, laps, time_limit, ...), checked like the env
+# config: an unknown key or a bad value stops with the scenario and the key named. A scenario's
+# `version` is bumped whenever its meaning changes (its numbers are then not comparable with the
+# old ones; the id changes with it); the file's `version` is the suite's, bumped with any of them.
+# A relative `map` is relative to this folder. SI units except where a key says mph.
+version: 0
+
+suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
+  presets: [light, medium, heavy]
+  decisions: [slow, long-vehicles, cut-ins, latency, bends]
+
+scenarios:
+  light:
+    version: 0
+    description: today's light preset, 4 vehicles per km per lane, desired speeds 40-60 mph
+    config:
+      traffic: light
+  medium:
+    version: 0
+    description: today's medium preset, 8 vehicles per km per lane (HighwayLoop-v0's default)
+    config:
+      traffic: medium
+  heavy:
+    version: 0
+    description: today's heavy preset, 14 vehicles per km per lane
+    config:
+      traffic: heavy
+  slow:
+    version: 0
+    description: slow traffic, desired speeds 30-50 mph, medium density
+    config:
+      traffic:
+        preset: medium
+        drivers:
+          desired_speed_mph: [30.0, 50.0]
+  long-vehicles:
+    version: 0
+    description: a wide speed spread with long vehicles (up to 14 m) that seldom change lanes
+    config:
+      traffic:
+        density: 6.0
+        drivers:
+          desired_speed_mph: [30.0, 60.0]
+          length: [4.3, 14.0]
+        mobil:
+          threshold: 0.6              # m/s^2: slow cars stay in their lane, fast ones overtake seldom
+  cut-ins:
+    version: 0
+    description: an aggressive mix, most drivers assertive, many cut-ins
+    config:
+      traffic:
+        preset: medium
+        drivers:
+          desired_speed_mph: [30.0, 55.0]
+          politeness: [0.0, 0.2]
+          assertive_share: 0.6
+          assertive:
+            politeness: [0.0, 0.02]
+            time_headway: [0.6, 0.9]
+        mobil:
+          threshold: 0.05
+          cooldown: 3.0
+  latency:
+    version: 0
+    description: slow traffic with a slow planner, 25 ticks (0.5 s) of latency
+    config:
+      latency_ticks: 25
+      traffic:
+        preset: medium
+        drivers:
+          desired_speed_mph: [30.0, 50.0]
+  bends:
+    version: 0
+    description: slow traffic on a Udacity-format map, a 6.98 km loop with tighter left and right bends
+    config:
+      map: maps/bends.txt
+      traffic:
+        preset: medium
+        drivers:
+          desired_speed_mph: [30.0, 50.0]

@@ -1,0 +1,262 @@
+"""The scenario suite: named, versioned env configs in ``configs/scenarios.yaml``, checked like the env's.
+
+A *scenario* is a full description of one benchmark task — the map, the traffic (a preset or a
+dict of ``configs/traffic.yaml`` overrides, driver spreads included), the car count, the
+planner's latency, the decision period, the laps and the time limit — written as overrides of
+``configs/env.yaml``. The file gives each a ``version`` (bumped whenever its meaning changes, so
+that numbers measured on ``slow`` v0 are never compared with ``slow`` v1), a one-line
+``description``, and names *suites*, selections of scenarios; the file's own ``version`` is the
+suite's. Every scenario's config is resolved against ``ENV_SCHEMA`` (and its traffic against
+``TRAFFIC_SCHEMA``) when the file is read: an unknown key or a bad value is a
+:class:`~envs.config.ConfigError` naming the file, the scenario and the key.
+
+Two ways to drive one, Gymnasium's and the project's one-config-dict style:
+
+* the registered ids ``HighwayLoop-<name>-v<version>`` (``import envs`` registers them,
+  highway-env's ``highway-fast-v0`` convention: a variant is an id, its version the id's)::
+
+      env = gymnasium.make("HighwayLoop-slow-v0", config={"laps": 2})   # your keys over the scenario's
+
+* the resolved dict, for ``HighwayLoop-v0`` (or anything that takes an env config)::
+
+      env = gymnasium.make("HighwayLoop-v0", config=scenario_config("slow", {"laps": 2}))
+
+Both give the same ``env.unwrapped.config``. Overrides are merged key by key into the scenario's
+nested dicts (``{"traffic": {"density": 10}}`` keeps the scenario's drivers); a value that is not
+a dict (``traffic: heavy``) replaces the scenario's whole. A relative ``map`` path in the file is
+relative to the ``configs`` folder (the shipped maps live in ``configs/maps/``).
+
+``highway-loop evaluate --suite [NAME]`` / ``--scenario NAME`` runs them
+(``training.evaluation.evaluate.evaluate_suite``).
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+import re
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from envs.config import ConfigError, env_config, integer, load_yaml, mapping, resolve, text
+
+SUITE_FILE = "scenarios.yaml"
+"""The suite's file in ``configs/``."""
+
+WHOLE_SUITE = "all"
+"""The selection of every scenario (``--suite`` alone); not a name a suite may take."""
+
+ENV_ID = "HighwayLoop-{name}-v{version}"
+"""The registered id of a scenario."""
+
+_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")  # fits a Gymnasium id and a file name
+
+_FILE_DEFAULTS = {"version": 0, "suites": {}, "scenarios": {}}
+_FILE_SCHEMA = {"version": integer(ge=0), "suites": mapping(), "scenarios": mapping()}
+_ENTRY_DEFAULTS = {"version": 0, "description": "", "config": {}}
+_ENTRY_SCHEMA = {"version": integer(ge=0), "description": text(), "config": mapping()}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One benchmark task: ``config`` holds its overrides of ``configs/env.yaml`` (checked; a
+    relative map path already made absolute)."""
+
+    name: str
+    version: int
+    description: str
+    config: dict
+
+    @property
+    def env_id(self) -> str:
+        """Its registered Gymnasium id, ``HighwayLoop-<name>-v<version>``."""
+        return ENV_ID.format(name=self.name, version=self.version)
+
+    def overrides(self, config: Mapping[str, Any] | None = None) -> dict:
+        """Its env overrides with ``config`` merged in key by key (a fresh dict)."""
+        return overlay(self.config, config)
+
+    def env_config(self, config: Mapping[str, Any] | None = None) -> dict:
+        """The resolved env config: ``configs/env.yaml`` ← the scenario ← ``config``."""
+        return env_config(self.overrides(config))
+
+
+@dataclass(frozen=True)
+class Suite:
+    """The scenarios of one suite file, in file order, and its named selections."""
+
+    version: int
+    scenarios: dict[str, Scenario]
+    suites: dict[str, tuple[str, ...]]
+    source: str                     # the file, for messages
+
+    def select(self, suite: str | None = None, scenarios: Sequence[str] = ()) -> list[Scenario]:
+        """The scenarios of ``suite`` (a name of ``suites``, or :data:`WHOLE_SUITE` / None for
+        all) or, when given, those named in ``scenarios``; ConfigError naming the unknown one."""
+        if scenarios:
+            for name in scenarios:
+                if name not in self.scenarios:
+                    raise ConfigError(f"--scenario: unknown scenario {name!r}; {self.source} has "
+                                      f"{', '.join(self.scenarios)}")
+            return [self.scenarios[name] for name in dict.fromkeys(scenarios)]
+        if suite is None or suite == WHOLE_SUITE:
+            return list(self.scenarios.values())
+        if suite not in self.suites:
+            raise ConfigError(f"--suite: unknown suite {suite!r}; {self.source} has "
+                              f"{', '.join([WHOLE_SUITE, *self.suites])}")
+        return [self.scenarios[name] for name in self.suites[suite]]
+
+
+def overlay(base: Mapping[str, Any] | None, over: Mapping[str, Any] | None) -> dict:
+    """``base`` with ``over`` merged in: dicts key by key, anything else replaced (deep copies)."""
+    out = copy.deepcopy(dict(base or {}))
+    for key, value in (over or {}).items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = overlay(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def configs_folder() -> Path:
+    """The ``configs`` package's folder (where relative map paths of the suite point)."""
+    return Path(str(resources.files("configs")))
+
+
+def _checked_entry(name: Any, entry: Any, where: str) -> Scenario:
+    here = f"{where}: scenarios.{name}"
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ConfigError(f"{where}: scenario name {name!r} must be lower-case words joined by '-' "
+                          "(it becomes the Gymnasium id HighwayLoop-<name>-v<version>)")
+    if name == WHOLE_SUITE:
+        raise ConfigError(f"{here}: {WHOLE_SUITE!r} means the whole suite; choose another name")
+    if not isinstance(entry, Mapping) or "version" not in entry:
+        raise ConfigError(f"{here}: needs a version (an integer >= 0) and a config, got {entry!r}")
+    try:
+        fields = resolve(_ENTRY_DEFAULTS, entry, _ENTRY_SCHEMA, where=f"scenarios.{name}")
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+    config = copy.deepcopy(fields["config"])
+    map_name = config.get("map")
+    if isinstance(map_name, str) and map_name != "default" and not Path(map_name).is_absolute():
+        config["map"] = str(configs_folder() / map_name)
+    try:
+        env_config(config)
+    except ConfigError as err:
+        raise ConfigError(f"{here}.config: {err}") from None
+    return Scenario(name=name, version=fields["version"], description=fields["description"], config=config)
+
+
+def _checked_suites(suites: Mapping[str, Any], known: Mapping[str, Scenario], where: str) -> dict:
+    out: dict[str, tuple[str, ...]] = {}
+    for name, members in suites.items():
+        here = f"{where}: suites.{name}"
+        if not isinstance(name, str) or not _NAME.match(name) or name == WHOLE_SUITE:
+            raise ConfigError(f"{where}: suite name {name!r} must be lower-case words joined by '-', "
+                              f"not {WHOLE_SUITE!r} (that is the whole suite)")
+        if not isinstance(members, list) or not members:
+            raise ConfigError(f"{here}: must be a non-empty list of scenario names, got {members!r}")
+        for member in members:
+            if member not in known:
+                raise ConfigError(f"{here}: unknown scenario {member!r}; known: {', '.join(known)}")
+        out[name] = tuple(dict.fromkeys(members))
+    return out
+
+
+def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}") -> Suite:
+    """The suite a parsed file holds, every scenario checked; ConfigError naming ``where``, the
+    scenario (or suite) and the key."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: must hold a mapping with version, suites and scenarios")
+    if "version" not in data:
+        raise ConfigError(f"{where}: version: the suite needs a version (an integer >= 0)")
+    try:
+        top = resolve(_FILE_DEFAULTS, data, _FILE_SCHEMA)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+    if not top["scenarios"]:
+        raise ConfigError(f"{where}: scenarios: name at least one scenario")
+    scenarios = {name: _checked_entry(name, entry, where) for name, entry in top["scenarios"].items()}
+    return Suite(version=top["version"], scenarios=scenarios,
+                 suites=_checked_suites(top["suites"], scenarios, where), source=where)
+
+
+def load_suite(path: str | Path | None = None) -> Suite:
+    """The suite of ``configs/scenarios.yaml`` (read and checked once), or of the file ``path``."""
+    if path is None:
+        return _shipped_suite()
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except OSError as err:
+        raise ConfigError(f"suite file {str(path)!r} cannot be read ({err.strerror or err})") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    return read_suite(data, str(path))
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_suite() -> Suite:
+    return read_suite(load_yaml(SUITE_FILE))
+
+
+def get_scenario(name: str) -> Scenario:
+    """The shipped scenario ``name``; ConfigError naming the ones there are."""
+    return load_suite().select(scenarios=[name])[0]
+
+
+def scenario_config(name: str, config: Mapping[str, Any] | None = None) -> dict:
+    """The resolved env config of the shipped scenario ``name`` with ``config`` merged in (the
+    dict to pass to ``gymnasium.make("HighwayLoop-v0", config=...)``)."""
+    return get_scenario(name).env_config(config)
+
+
+# --- Gymnasium ids -------------------------------------------------------------------------------
+
+def make_env(scenario: str, config: Mapping[str, Any] | None = None, render_mode: str | None = None):
+    """The entry point of the registered ids: a ``HighwayLoopEnv`` of the shipped scenario
+    ``scenario`` with ``config`` merged over it."""
+    from envs.env import HighwayLoopEnv
+
+    return HighwayLoopEnv(config=get_scenario(scenario).overrides(config), render_mode=render_mode)
+
+
+def register_scenarios() -> list[str]:
+    """Register ``HighwayLoop-<name>-v<version>`` for every shipped scenario (once); the ids."""
+    from gymnasium.envs.registration import register, registry
+
+    ids = []
+    for entry in load_suite().scenarios.values():
+        if entry.env_id not in registry:
+            register(id=entry.env_id, entry_point="envs.scenarios:make_env", kwargs={"scenario": entry.name},
+                     disable_env_checker=False)
+        ids.append(entry.env_id)
+    return ids
+
+
+# --- the shipped Udacity-format map --------------------------------------------------------------
+
+BENDS_MAP = "maps/bends.txt"
+"""A Udacity-format map shipped for the suite (relative to ``configs/``), written by
+:func:`write_bends_map`: a counter-clockwise loop of about 6.98 km with long left-hand bends and
+three right-hand ones of 160-200 m radius, 181 rows like the simulator's ``highway_map.csv``."""
+
+
+def bends_waypoints(points: int = 600) -> np.ndarray:
+    """The bends loop: the polar curve r(θ) = 1000 m · (1 + 0.3 cos 2θ + 0.1 sin 3θ + 0.03 cos(5θ + 0.7)),
+    ``points`` waypoints (N, 2) [m], counter-clockwise like the Udacity track."""
+    theta = np.arange(points) * 2.0 * math.pi / points
+    r = 1000.0 * (1.0 + 0.3 * np.cos(2 * theta) + 0.1 * np.sin(3 * theta) + 0.03 * np.cos(5 * theta + 0.7))
+    return np.column_stack([r * np.cos(theta), r * np.sin(theta)])
+
+
+def write_bends_map(path: str | Path) -> None:
+    """Write the bends loop as a Udacity-format file (rows ``x y s dx dy``, 38.4 m apart)."""
+    from envs.sim.road import Road, write_udacity_map
+
+    write_udacity_map(Road(bends_waypoints(), name="bends"), path)
