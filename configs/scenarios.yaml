@@ -32,12 +32,14 @@ scenarios:
       traffic: heavy
   slow:
     version: 0
-    description: slow traffic, desired speeds 30-50 mph, medium density
+    description: slow traffic, desired speeds 30-50 mph, medium density, traffic that changes lanes only for a clear gain
     config:
-      traffic:
+      traffic: &slow
         preset: medium
         drivers:
           desired_speed_mph: [30.0, 50.0]
+        mobil:
+          threshold: 0.4              # m/s^2 (preset 0.2): slow cars hold their lanes longer (tuned: see the end)
   long-vehicles:
     version: 0
     description: a wide speed spread with long vehicles (up to 14 m) that seldom change lanes
@@ -67,19 +69,19 @@ scenarios:
           cooldown: 3.0
   latency:
     version: 0
-    description: slow traffic with a slow planner, 25 ticks (0.5 s) of latency
+    description: the slow scenario with a slow planner, 25 ticks (0.5 s) of latency
     config:
-      latency_ticks: 25
-      traffic:
-        preset: medium
-        drivers:
-          desired_speed_mph: [30.0, 50.0]
+      latency_ticks: 25               # ticks (preset 10) of the old path driven while the planner thinks
+      traffic: *slow
   bends:
     version: 0
-    description: slow traffic on a Udacity-format map, a 6.98 km loop with tighter left and right bends
+    description: the slow scenario on a Udacity-format map, a 6.98 km loop with three right-hand bends down to 160 m radius
     config:
-      map: maps/bends.txt
-      traffic:
-        preset: medium
-        drivers:
-          desired_speed_mph: [30.0, 50.0]
+      map: maps/bends.txt             # 182 rows 'x y s dx dy', written by envs.scenarios.write_bends_map
+      traffic: *slow
+
+# How the decision scenarios were tuned (IDM vs the best of FSM and MOBIL, paired mean lap speed,
+# 6 laps on seeds 30000-30005; the reported figures use other seeds): slow with the preset's
+# threshold 0.2 spread +1.7 mph (too little), at density 6 +3.4, with desired speeds 30-45 mph
+# +3.7, 25-50 mph +4.4, with mobil.threshold 0.4 +4.7 (kept: the issue's 30-50 mph at medium
+# density). long-vehicles +8.3, cut-ins +4.1 as written here.

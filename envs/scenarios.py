@@ -24,7 +24,8 @@ Two ways to drive one, Gymnasium's and the project's one-config-dict style:
 Both give the same ``env.unwrapped.config``. Overrides are merged key by key into the scenario's
 nested dicts (``{"traffic": {"density": 10}}`` keeps the scenario's drivers); a value that is not
 a dict (``traffic: heavy``) replaces the scenario's whole. A relative ``map`` path in the file is
-relative to the ``configs`` folder (the shipped maps live in ``configs/maps/``).
+relative to the ``configs`` folder (the shipped maps live in ``configs/maps/``); in a suite file of
+your own, to that file's folder.
 
 ``highway-loop evaluate --suite [NAME]`` / ``--scenario NAME`` runs them
 (``training.evaluation.evaluate.evaluate_suite``).
@@ -129,7 +130,7 @@ def configs_folder() -> Path:
     return Path(str(resources.files("configs")))
 
 
-def _checked_entry(name: Any, entry: Any, where: str) -> Scenario:
+def _checked_entry(name: Any, entry: Any, where: str, folder: Path) -> Scenario:
     here = f"{where}: scenarios.{name}"
     if not isinstance(name, str) or not _NAME.match(name):
         raise ConfigError(f"{where}: scenario name {name!r} must be lower-case words joined by '-' "
@@ -145,7 +146,7 @@ def _checked_entry(name: Any, entry: Any, where: str) -> Scenario:
     config = copy.deepcopy(fields["config"])
     map_name = config.get("map")
     if isinstance(map_name, str) and map_name != "default" and not Path(map_name).is_absolute():
-        config["map"] = str(configs_folder() / map_name)
+        config["map"] = str(folder / map_name)
     try:
         env_config(config)
     except ConfigError as err:
@@ -169,9 +170,10 @@ def _checked_suites(suites: Mapping[str, Any], known: Mapping[str, Scenario], wh
     return out
 
 
-def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}") -> Suite:
+def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}", folder: Path | None = None) -> Suite:
     """The suite a parsed file holds, every scenario checked; ConfigError naming ``where``, the
-    scenario (or suite) and the key."""
+    scenario (or suite) and the key. Relative map paths are taken from ``folder`` (default: the
+    ``configs`` folder)."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: must hold a mapping with version, suites and scenarios")
     if "version" not in data:
@@ -182,13 +184,15 @@ def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}") ->
         raise ConfigError(f"{where}: {err}") from None
     if not top["scenarios"]:
         raise ConfigError(f"{where}: scenarios: name at least one scenario")
-    scenarios = {name: _checked_entry(name, entry, where) for name, entry in top["scenarios"].items()}
+    folder = configs_folder() if folder is None else folder
+    scenarios = {name: _checked_entry(name, entry, where, folder) for name, entry in top["scenarios"].items()}
     return Suite(version=top["version"], scenarios=scenarios,
                  suites=_checked_suites(top["suites"], scenarios, where), source=where)
 
 
 def load_suite(path: str | Path | None = None) -> Suite:
-    """The suite of ``configs/scenarios.yaml`` (read and checked once), or of the file ``path``."""
+    """The suite of ``configs/scenarios.yaml`` (read and checked once), or of the file ``path``
+    (its relative map paths taken from its folder)."""
     if path is None:
         return _shipped_suite()
     try:
@@ -197,7 +201,7 @@ def load_suite(path: str | Path | None = None) -> Suite:
         raise ConfigError(f"suite file {str(path)!r} cannot be read ({err.strerror or err})") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML ({err})") from None
-    return read_suite(data, str(path))
+    return read_suite(data, str(path), Path(path).resolve().parent)
 
 
 @functools.lru_cache(maxsize=1)
@@ -244,7 +248,7 @@ def register_scenarios() -> list[str]:
 BENDS_MAP = "maps/bends.txt"
 """A Udacity-format map shipped for the suite (relative to ``configs/``), written by
 :func:`write_bends_map`: a counter-clockwise loop of about 6.98 km with long left-hand bends and
-three right-hand ones of 160-200 m radius, 181 rows like the simulator's ``highway_map.csv``."""
+three right-hand ones down to 160 m radius, 182 rows (the simulator's ``highway_map.csv`` has 181)."""
 
 
 def bends_waypoints(points: int = 600) -> np.ndarray:

@@ -208,3 +208,15 @@ def test_bad_suite_arguments_give_a_message_and_exit_2(tmp_path, capsys, args, n
         cli.main(["evaluate", "--agents", "idm", "--episodes", "1", "--no-progress", "--out", str(tmp_path / "x"), *args])
     assert err.value.code == 2
     assert named in capsys.readouterr().err
+
+
+def test_the_preset_scenarios_are_evaluate_traffic_presets():
+    from training.evaluation.evaluate import load_benchmark, resolve_env, suite_env_configs
+
+    bench = load_benchmark()
+    presets = SUITE.select("presets")
+    assert [s.name for s in presets] == ["light", "medium", "heavy"]
+    configs = suite_env_configs(bench, presets)
+    for entry in presets:
+        assert configs[entry.name] == resolve_env(bench, traffic=entry.name)
+    assert gym.spec("HighwayLoop-medium-v0").kwargs == {"scenario": "medium"}

@@ -32,6 +32,15 @@ highway-env's return, lane changes; the files are ``episodes.csv``, ``summary.md
 ``summary.json``, ``speed.png`` and ``reward.png``. A model trained on the other simulator is
 refused (its observation and action spaces are checked before any episode).
 
+``--suite [NAME]`` / ``--scenario NAME`` (:func:`evaluate_suite`) runs the scenarios of
+``configs/scenarios.yaml`` (``envs.scenarios``: each its own map, traffic and timing) instead of
+one preset, every agent on the same seeds in every scenario, all in one pool with one progress
+bar, and writes one summary: ``episodes.csv`` with a leading ``scenario`` column, ``summary.md``
+and ``summary.json`` (per scenario the means and intervals, the spread of the best driver over
+IDM, the normalised scores of ``training.evaluation.scores`` with their IQM over the suite, and
+the raw safety, comfort and courtesy tables), ``suite_speed.png`` (per-scenario bars with
+intervals) and ``normalised_scores.png`` (the score profile). Runs without them are unchanged.
+
 What differs between the simulators (the env config, one episode's row, the tables and plots)
 is asked of the simulator's adapter, ``training.bridges.adapter_for(env_id)``; this module runs
 the tasks, the statistics and the files the same way for both.

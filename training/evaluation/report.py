@@ -366,8 +366,9 @@ def plot_score_profile(scores: Mapping[str, Any], groups: Sequence[str], path: s
         high = np.array([np.nan if s is None else s["ci_high"] for s in stats], dtype=float)
         low, high = np.clip(low, -1.0, 2.0), np.clip(high, -1.0, 2.0)
         xs = x + (j - (len(groups) - 1) / 2) * offset
-        err = np.vstack([np.nan_to_num(point - low), np.nan_to_num(high - point)])
-        ax.errorbar(xs, point, yerr=np.clip(err, 0.0, None), fmt="o-", capsize=3, lw=1, ms=4, label=g)
+        err = np.clip(np.vstack([np.nan_to_num(point - low), np.nan_to_num(high - point)]), 0.0, None)
+        line = ax.errorbar(xs[:-1], point[:-1], yerr=err[:, :-1], fmt="o-", capsize=3, lw=1, ms=4, label=g)
+        ax.errorbar(xs[-1:], point[-1:], yerr=err[:, -1:], fmt="D", capsize=4, ms=6, color=line[0].get_color())
     for level in (0.0, 1.0):
         ax.axhline(level, color="grey", lw=0.8, ls="--")
     ax.axvline(len(names) - 0.5, color="grey", lw=0.8)
