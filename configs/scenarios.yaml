@@ -14,6 +14,10 @@ suites:                   # named selections; `--suite` alone (or `--suite all`)
   presets: [light, medium, heavy]
   decisions: [slow, long-vehicles, cut-ins, latency, bends]
 
+scoring:                  # the normalised scores of `evaluate --suite` (training/evaluation/scores.py)
+  min_gap_mph: 1.0        # mph: a scenario enters the suite's IQM only when the reference's gain over idm is
+                          # resolved (its 95 % interval above 0) and at least this: a smaller gap makes the ratio noise
+
 scenarios:
   light:
     version: 0

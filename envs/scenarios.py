@@ -45,7 +45,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from envs.config import ConfigError, env_config, integer, load_yaml, mapping, resolve, text
+from envs.config import ConfigError, env_config, integer, load_yaml, mapping, number, resolve, text
 
 SUITE_FILE = "scenarios.yaml"
 """The suite's file in ``configs/``."""
@@ -58,8 +58,9 @@ ENV_ID = "HighwayLoop-{name}-v{version}"
 
 _NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")  # fits a Gymnasium id and a file name
 
-_FILE_DEFAULTS = {"version": 0, "suites": {}, "scenarios": {}}
-_FILE_SCHEMA = {"version": integer(ge=0), "suites": mapping(), "scenarios": mapping()}
+_FILE_DEFAULTS = {"version": 0, "suites": {}, "scoring": {"min_gap_mph": 1.0}, "scenarios": {}}
+_FILE_SCHEMA = {"version": integer(ge=0), "suites": mapping(), "scoring.min_gap_mph": number(ge=0),
+                "scenarios": mapping()}
 _ENTRY_DEFAULTS = {"version": 0, "description": "", "config": {}}
 _ENTRY_SCHEMA = {"version": integer(ge=0), "description": text(), "config": mapping()}
 
@@ -96,6 +97,7 @@ class Suite:
     scenarios: dict[str, Scenario]
     suites: dict[str, tuple[str, ...]]
     source: str                     # the file, for messages
+    min_gap_mph: float = 1.0        # mph: the least reference gain over IDM for a scenario to enter the IQM
 
     def select(self, suite: str | None = None, scenarios: Sequence[str] = ()) -> list[Scenario]:
         """The scenarios of ``suite`` (a name of ``suites``, or :data:`WHOLE_SUITE` / None for
@@ -186,8 +188,8 @@ def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}", fo
         raise ConfigError(f"{where}: scenarios: name at least one scenario")
     folder = configs_folder() if folder is None else folder
     scenarios = {name: _checked_entry(name, entry, where, folder) for name, entry in top["scenarios"].items()}
-    return Suite(version=top["version"], scenarios=scenarios,
-                 suites=_checked_suites(top["suites"], scenarios, where), source=where)
+    return Suite(version=top["version"], scenarios=scenarios, suites=_checked_suites(top["suites"], scenarios, where),
+                 source=where, min_gap_mph=top["scoring"]["min_gap_mph"])
 
 
 def load_suite(path: str | Path | None = None) -> Suite:

@@ -117,6 +117,8 @@ def test_the_shipped_map_is_the_bends_loop_regenerated(tmp_path):
     ("suites.quick", [], r"suites\.quick: must be a non-empty list"),
     ("suites.all", ["fast"], r"suite name 'all'"),
     ("versoin", 0, r"unknown key 'versoin'"),
+    ("scoring.min_gap_mph", -1.0, r"scoring\.min_gap_mph: must be a finite number >= 0"),
+    ("scoring.least_gap", 1.0, r"unknown key 'scoring\.least_gap'"),
 ])
 def test_a_bad_suite_names_the_scenario_and_the_key(path, value, named):
     with pytest.raises(ConfigError, match=r"^suite\.yaml: " + named):
@@ -124,7 +126,8 @@ def test_a_bad_suite_names_the_scenario_and_the_key(path, value, named):
 
 
 def test_a_suite_file_without_versions_or_scenarios_is_refused(tmp_path):
-    assert read_suite(GOOD).scenarios["fast"].version == 2
+    assert read_suite(GOOD).scenarios["fast"].version == 2 and read_suite(GOOD).min_gap_mph == 1.0
+    assert read_suite(with_change("scoring.min_gap_mph", 2.5)).min_gap_mph == 2.5
     with pytest.raises(ConfigError, match=r"version: the suite needs a version"):
         read_suite({"scenarios": GOOD["scenarios"]})
     with pytest.raises(ConfigError, match=r"name at least one scenario"):

@@ -119,6 +119,18 @@ def test_a_scenario_whose_gap_is_not_resolved_is_left_out_of_the_aggregate():
     assert out["scenarios"]["c"]["scores"]["fsm"]["score"] == pytest.approx(4.0)   # reported, flagged
 
 
+def test_a_gap_under_the_suites_least_is_reported_but_left_out_of_the_aggregate():
+    # b's gap is 4 mph, a's 2.5: with a least gap of 3 only b counts
+    rows = rows_of("a", A) + rows_of("b", B)
+    out = suite_scores(rows, ["a", "b"], ["idm", "fsm", "lookahead"], min_gap=3.0, reps=200)
+    assert out["aggregate_scenarios"] == ["b"] and out["left_out"] == ["a"]
+    assert out["scenarios"]["a"]["resolved"] and not out["scenarios"]["a"]["counted"]
+    assert "under the suite's least 3" in out["scenarios"]["a"]["reason"]
+    assert out["scenarios"]["a"]["scores"]["fsm"]["score"] == pytest.approx(0.6)
+    # b alone: per-episode [.25, .5, .75, 1]; the middle half [.5, .75] has mean 0.625
+    assert out["aggregate"]["fsm"]["iqm"] == pytest.approx(0.625)
+
+
 def test_aggregate_iqm_resamples_within_each_scenario():
     # one scenario with a single seed value repeated: every replicate is the same matrix
     per = {"s": {"idm": np.zeros(3), "fsm": np.ones(3), "ref": np.full(3, 2.0)}}
@@ -157,3 +169,18 @@ def test_follower_braking_is_the_hardest_deceleration_of_the_car_right_behind():
     far = FollowerBraking(dt, loop_length=10_000.0, reach=10.0)
     far.feed(straight_trace(t, ego, cars_s, cars_d), 1.9, widths)
     assert far.max_brake == 0.0
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_follower_braking_agrees_with_the_worlds_hard_brake_count(seed):
+    """The world counts the ticks its follower's IDM braked harder than 4 m/s²; measured on the
+    trace, the hardest braking is over 4 m/s² exactly when it counted some."""
+    import agents
+    from training.evaluation.rollout import run_episode
+
+    result = run_episode(agents.make("random"), seed, {"traffic": "heavy", "time_limit": 40.0})
+    if result.follower_hard_brakes > 0:
+        assert result.max_follower_brake > 4.0 - 1e-6
+    else:
+        assert result.max_follower_brake <= 4.0 + 1e-6
+    assert 0.0 < result.max_follower_brake < 8.0 + 1e-6     # IDM's braking is capped at 8 m/s²

@@ -233,7 +233,7 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
-                          suite_version=suite.version)
+                          suite_version=suite.version, min_gap=suite.min_gap_mph)
     return 130 if data["interrupted"] else 0
 
 

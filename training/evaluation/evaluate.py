@@ -457,7 +457,7 @@ def _group_of_kind(specs: Sequence[AgentSpec], kind: str) -> str | None:
 def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Mapping[str, dict], *, episodes: int,
                    seed: int, out: str | os.PathLike, jobs: int | None = None, confidence: float = 0.95,
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
-                   echo: bool = True, suite: str = "all", suite_version: int = 0) -> dict:
+                   echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -465,6 +465,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     ``episodes.csv`` holds every episode with its ``scenario`` first; ``summary.md`` / ``.json``
     the per-scenario means, the normalised scores (``training.evaluation.scores``) and the raw
     safety, comfort and courtesy tables; ``suite_speed.png`` and ``normalised_scores.png`` the plots.
+    ``min_gap`` [mph]: the least reference gain over IDM for a scenario to enter the suite's IQM.
     """
     from training.bridges import ENV_IDS, adapter_for
 
@@ -488,7 +489,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
               "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "confidence": confidence,
-              "bootstrap_reps": reps, "agents": [s.text for s in specs], "jobs": jobs}
+              "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs], "jobs": jobs}
     return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, wall=wall,
                                interrupted=interrupted, bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
 
@@ -511,7 +512,8 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
                                           reps=reps, seed=bootstrap_seed)
     groups = list(dict.fromkeys(s.group for s in specs))
     scores = suite_scores(rows, [sc.name for sc in scenarios], groups, low=_group_of_kind(specs, LOW) or LOW,
-                          high=_group_of_kind(specs, HIGH) or HIGH, reps=reps, confidence=confidence,
+                          high=_group_of_kind(specs, HIGH) or HIGH, min_gap=header["min_gap_mph"], reps=reps,
+                          confidence=confidence,
                           seed=bootstrap_seed)
     if rows:
         report.write_csv(rows, out_path / "episodes.csv")

@@ -262,19 +262,20 @@ def _score_lines(scores: Mapping[str, Any], names: Sequence[str], groups: Sequen
     lines += ["", f"Intervals: {conf} % paired percentile bootstrap over the seeds (driver, {low} and reference "
               "resampled together, the ratio of the replicate's mean differences; ∞ where the reference gap is "
               f"not resolved from 0). IQM: over the per-episode scores of the scenarios whose gap is resolved "
-              f"(its {conf} % t-interval above 0), stratified bootstrap over episodes within scenarios.", ""]
+              f"(its {conf} % t-interval above 0) and at least {scores['min_gap']:g} mph, stratified bootstrap over "
+              "episodes within scenarios.", ""]
     rows = [[g] + [format_score(per[n]["scores"].get(g)) for n in names]
             + [format_score(scores["aggregate"].get(g))] for g in groups]
     rows.append(["reference"] + [f"{per[n]['reference'] or '-'}" + ("" if per[n]["reference_kind"] == high else "*")
                                  for n in names] + [""])
     rows.append([f"gap: reference − {low} [mph]"]
                 + [_signed_ci({"mean": per[n]["gap"], "ci_low": per[n]["gap_ci"][0], "ci_high": per[n]["gap_ci"][1]})
-                   + ("" if per[n]["resolved"] else " (unresolved)") for n in names] + [""])
+                   + ("" if per[n]["counted"] else " (not in IQM)") for n in names] + [""])
     lines += [markdown_table(["agent", *names, "IQM (suite)"], rows), ""]
     if not scores["reference_present"]:
         lines += ["\\* best driver present, not the reference.", ""]
     if scores["left_out"]:
-        why = "; ".join(f"{n}: {per[n]['reason'] or 'gap not resolved'}" for n in scores["left_out"])
+        why = "; ".join(f"{n}: {per[n]['reason']}" for n in scores["left_out"])
         lines += [f"Left out of the IQM: {why}.", ""]
     return lines
 

@@ -20,9 +20,11 @@ A scenario's gap is *resolved* when the Student-t interval of the paired ``x_ref
 above 0.
 
 The suite's aggregate is rliable's (Agarwal et al., 2021): the interquartile mean of the per-
-episode normalised scores ``(x_driver,e − x_idm,e) / gap`` over the resolved scenarios (their
-mean over a scenario's episodes is that scenario's score), with a *stratified* bootstrap that
-resamples episodes within each scenario and recomputes each scenario's gap from the same draw.
+episode normalised scores ``(x_driver,e − x_idm,e) / gap`` (their mean over a scenario's episodes
+is that scenario's score) over the scenarios whose gap is resolved and at least the suite's
+``scoring.min_gap_mph`` — a ratio over a gap of a few tenths of a mph is noise: in light traffic
+a random driver scores about −20 — with a *stratified* bootstrap that resamples episodes within
+each scenario and recomputes each scenario's gap from the same draw.
 With one training run per driver, the episodes play rliable's runs. A driver with several
 models (a group) enters with the mean of its models at each seed.
 
@@ -157,10 +159,11 @@ def spread(values: Mapping[str, np.ndarray], *, low: str = LOW, confidence: floa
 
 
 def suite_scores(rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str], groups: Sequence[str], *,
-                 metric: str = "mean_speed_mph", low: str = LOW, high: str = HIGH, reps: int = 2000,
-                 confidence: float = 0.95, seed: int = 0) -> dict[str, Any]:
-    """Every scenario's normalised scores and spread, and the IQM aggregate over the resolved
-    scenarios, from the rows of a suite run (each with ``scenario``, ``agent``, ``seed``, ``metric``)."""
+                 metric: str = "mean_speed_mph", low: str = LOW, high: str = HIGH, min_gap: float = 0.0,
+                 reps: int = 2000, confidence: float = 0.95, seed: int = 0) -> dict[str, Any]:
+    """Every scenario's normalised scores and spread, and the IQM aggregate over the scenarios
+    whose reference gap is resolved and at least ``min_gap`` (the suite's ``scoring.min_gap_mph``),
+    from the rows of a suite run (each with ``scenario``, ``agent``, ``seed``, ``metric``)."""
     per_scenario: dict[str, Any] = {}
     paired: dict[str, dict[str, np.ndarray]] = {}
     for k, name in enumerate(scenarios):
@@ -170,12 +173,16 @@ def suite_scores(rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str], gr
         result = scenario_scores(values, low=low, high=high, reps=reps, confidence=confidence, seed=seed + k)
         result["seeds"] = seeds
         result["spread"] = spread(values, low=low, confidence=confidence)
+        result["counted"] = bool(result["resolved"] and result["gap"] >= min_gap)
+        if result["reason"] is None and not result["counted"]:
+            result["reason"] = ("gap not resolved" if not result["resolved"]
+                                else f"gap {result['gap']:+.2f} under the suite's least {min_gap:g}")
         per_scenario[name] = result
-        if result["resolved"]:
+        if result["counted"]:
             paired[name] = values
     reference = {s: per_scenario[s]["reference"] for s in paired}
     aggregate = aggregate_iqm(paired, low=low, reference=reference, groups=groups, reps=reps,
                               confidence=confidence, seed=seed) if paired else {}
-    return {"metric": metric, "low": low, "high": high, "reference_present": any(r["reference_kind"] == high for r in per_scenario.values()),
+    return {"metric": metric, "low": low, "high": high, "min_gap": min_gap, "reference_present": any(r["reference_kind"] == high for r in per_scenario.values()),
             "scenarios": per_scenario, "aggregate": aggregate, "aggregate_scenarios": list(paired),
             "left_out": [s for s in scenarios if s not in paired]}
