@@ -324,7 +324,7 @@ def plot_suite_bars(per_scenario: Mapping[str, Mapping[str, Mapping]], key: str,
     names = list(per_scenario)
     groups = list(dict.fromkeys(g for n in names for g in per_scenario[n]))
     width = 0.8 / max(len(groups), 1)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(names) * max(len(groups), 2) / 2 + 2), 4.0), dpi=110)
+    fig, ax = plt.subplots(figsize=(min(16.0, 2.0 + len(names) * (0.35 * len(groups) + 0.4)), 4.2), dpi=110)
     x = np.arange(len(names))
     tops, bottoms = [], []
     for j, g in enumerate(groups):
@@ -344,7 +344,7 @@ def plot_suite_bars(per_scenario: Mapping[str, Mapping[str, Mapping]], key: str,
     ax.set_ylabel(ylabel)
     ax.set_title(f"{ylabel} per scenario: mean and {round(100 * confidence)} % interval (axis zoomed)", fontsize=10)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, ncol=min(len(groups), 4), loc="lower right")
+    ax.legend(fontsize=8, ncol=min(len(groups), 6), loc="upper center", bbox_to_anchor=(0.5, -0.18))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
