@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     drive.set_defaults(func=_drive)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_serve(sub)
     return parser
 
 
@@ -197,6 +198,34 @@ def _evaluate(args: argparse.Namespace) -> int:
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                     plots=not args.no_plots, env_id=args.env_id)
     return 130 if data["interrupted"] else 0
+
+
+def _add_serve(sub) -> None:
+    serve = sub.add_parser(
+        "serve", help="drive the Udacity term-3 simulator (a websocket server on port 4567)",
+        description="Listen for the Udacity term-3 Path Planning simulator (a plain websocket, any path) and drive its "
+                    "car with a driver through the env's executor and safety filter: every telemetry is answered "
+                    "with the previous path plus new points. Start it, then the simulator's Project 1 scene. "
+                    "Ctrl-C stops it and prints what it did. See training/bridges/udacity_server.py.")
+    serve.add_argument("--agent", default="fsm", metavar="DRIVER",
+                       help="fsm, mobil, idm, random, ppo=PATH.zip or maskable_ppo=PATH.zip (default fsm)")
+    serve.add_argument("--map", required=True, metavar="FILE",
+                       help="the simulator's map, Udacity format (CarND-Path-Planning-Project's data/highway_map.csv)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (the simulator dials 127.0.0.1)")
+    serve.add_argument("--port", type=_whole_number(0), default=4567, help="port (the simulator's is 4567)")
+    serve.add_argument("--decision-period", type=float, default=None, metavar="S",
+                       help="s between the driver's decisions, a multiple of 0.02 (default configs/env.yaml's, 1.0)")
+    serve.add_argument("--watchdog", type=float, default=0.5, metavar="S",
+                       help="s without a telemetry after which manual is sent again (default 0.5)")
+    serve.add_argument("--log", default=None, metavar="FILE", help="write one JSON line per telemetry answered")
+    serve.set_defaults(func=_serve)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from training.bridges.udacity_server import run_server
+
+    return run_server(args.map, args.agent, host=args.host, port=args.port, decision_period=args.decision_period,
+                      watchdog=args.watchdog, log=args.log)
 
 
 class _Video:

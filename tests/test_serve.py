@@ -1,0 +1,619 @@
+"""`highway-loop serve` against doubles of the Udacity simulator (no simulator binary exists here).
+
+The double below is written from ``../shared/udacity-sim-protocol.md``: websocket-sharp's
+handshake checks, the ``null`` gating, the nearest-point resync with the last point never driven,
+1-3 points driven per full telemetry, float32 numbers with 7 significant digits, parked cars,
+respawns (with their inflated velocity) and its own car-following traffic. It drives the server
+in lock-step for minutes and judges the points the car actually drove with the simulator's own
+rules: 0.2 s-smoothed acceleration and 1 s-smoothed jerk, the lane bands of its piecewise-linear
+Frenet frame, 50 mph, and box collisions with its traffic. A second double is the project's own
+World (``training.bridges.udacity_sim.WorldSimulator``), so that a drive through the socket can be
+compared with the env's own. The rest asserts each bad input of the issue's point 3.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import logging
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from websockets.sync.client import connect
+
+import agents
+from envs.config import env_config
+from envs.sim.primitives import boxes_overlap
+from envs.sim.road import load_road, read_udacity_map
+from envs.units import MPH
+from training.bridges.udacity import sense_traffic
+from training.bridges.udacity_server import EMPTY_CONTROL, MANUAL, ServerThread, build_server, read_frame
+from training.bridges.udacity_sim import (NULL_TELEMETRY, URI_PATH, Gating, Path as SimPath, WorldSimulator,
+                                          drive_lockstep, fragments, plugin_problem, resync, simulator_floats,
+                                          telemetry_frame)
+from training.cli import main
+from training.evaluation.judge import judge, limits_from_config
+
+DT = 0.02
+OFFSET = (1000.0, 500.0)  # m: the map sits where the simulator's does, so float32 keeps ~1e-4 m
+
+
+# --- the map and the servers --------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def udacity_map(tmp_path_factory) -> str:
+    """The project's default loop as a Udacity-format file: 15 m between waypoints (the simulator's
+    are 16-93 m apart; finer, so its linear lane frame and the quintic road agree within 0.25 m),
+    moved to the simulator's coordinates, s the cumulative chord length as in highway_map.csv."""
+    road = load_road("default")
+    n = int(round(road.length / 15.0))
+    x, y, heading, _ = road.frame(np.arange(n) * road.length / n, np.zeros(n))
+    x, y = x + OFFSET[0], y + OFFSET[1]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    rows = np.column_stack([x, y, s, np.sin(heading), -np.cos(heading)])
+    path = tmp_path_factory.mktemp("map") / "highway_map.csv"
+    path.write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
+    load_road(str(path))  # built once; the servers' load_road finds it
+    return str(path)
+
+
+def uri(port: int) -> str:
+    return f"ws://127.0.0.1:{port}{URI_PATH}"
+
+
+def sim_connect(port: int):
+    """A client that opens the connection the way websocket-sharp does (no compression, no
+    subprotocol, its User-Agent), keeping the library's own frame checks."""
+    return connect(uri(port), compression=None, user_agent_header="websocket-sharp/1.0", open_timeout=60,
+                   max_size=None)
+
+
+# --- the simulator's judge ----------------------------------------------------------------------
+
+class SimulatorJudge:
+    """The simulator's incident rules (protocol 3.3), fed one tick at a time.
+
+    Acceleration every 10 ticks from the mean speed of the last 10 and the mean Menger curvature
+    of the last 10 positions; jerk every 5 acceleration samples from their means; speed per tick;
+    the lane from the simulator's piecewise-linear d: outside (0.8, 11.2) at once, inside a lane
+    line's band for over 150 ticks in a row; a collision whenever the boxes overlap.
+    """
+
+    def __init__(self) -> None:
+        self.positions: list[np.ndarray] = []
+        self.speeds: list[float] = []
+        self.acc: list[float] = []
+        self.v_prev: float | None = None
+        self.acc_mean_prev: float | None = None
+        self.band_ticks = 0
+        self.incidents = {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}
+        self.max_acc = self.max_jerk = 0.0
+
+    @staticmethod
+    def curvature(p: np.ndarray) -> float:
+        """Mean over the 8 consecutive triples of 2 sin(turn angle) / |p3 - p1|."""
+        values = []
+        for a, b, c in zip(p[:-2], p[1:-1], p[2:]):
+            u, v, chord = b - a, c - b, np.hypot(*(c - a))
+            if chord == 0.0 or not (np.any(u) and np.any(v)):
+                values.append(0.0)
+                continue
+            cos_turn = float(np.dot(u, v) / (np.hypot(*u) * np.hypot(*v)))
+            values.append(1e6 if cos_turn < -0.99 else 2.0 * math.sin(math.acos(min(1.0, cos_turn))) / chord)
+        return float(np.mean(values))
+
+    def tick(self, position: np.ndarray, speed: float, d: float, collided: bool) -> None:
+        self.positions.append(position.copy())
+        self.speeds.append(speed)
+        self.incidents["speed"] += speed > 50.0 * MPH
+        self.incidents["collision"] += collided
+        self.incidents["lane"] += not 0.8 < d < 11.2
+        in_band = 3.2 < d < 4.8 or 7.2 < d < 8.8
+        self.band_ticks = self.band_ticks + 1 if in_band else 0
+        self.incidents["lane"] += self.band_ticks == 151
+        if len(self.speeds) % 10 == 0 and len(self.speeds) >= 10:
+            v = float(np.mean(self.speeds[-10:]))
+            if self.v_prev is not None:
+                acc_t, acc_n = (v - self.v_prev) / 0.2, v * v * self.curvature(np.array(self.positions[-10:]))
+                self.acc.append(math.hypot(acc_t, acc_n))
+                self.max_acc = max(self.max_acc, self.acc[-1])
+                self.incidents["accel"] += self.acc[-1] >= 10.0
+                if len(self.acc) % 5 == 0:
+                    mean = float(np.mean(self.acc[-5:]))
+                    if self.acc_mean_prev is not None:
+                        jerk = abs(mean - self.acc_mean_prev) / 1.0
+                        self.max_jerk = max(self.max_jerk, jerk)
+                        self.incidents["jerk"] += jerk >= 10.0
+                    self.acc_mean_prev = mean
+            self.v_prev = v
+
+
+# --- the simulator double -------------------------------------------------------------------------
+
+class LinearFrame:
+    """The simulator's Frenet frame: straight segments between the map's waypoints (helpers.h's
+    getXY / getFrenet): a point's segment ends at the waypoint nearest to it, or the one after
+    when that one lies behind."""
+
+    def __init__(self, map_file: str) -> None:
+        xy, s, _ = read_udacity_map(map_file)
+        self.x, self.y, self.s = xy[:, 0], xy[:, 1], s
+        closing = math.hypot(self.x[0] - self.x[-1], self.y[0] - self.y[-1])
+        self.length = float(s[-1] + closing)
+        seg = np.roll(xy, -1, axis=0) - xy
+        self.heading = np.arctan2(seg[:, 1], seg[:, 0])
+
+    def xy(self, s: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Map points and heading at (s, d)."""
+        s = np.mod(s, self.length)
+        i = np.searchsorted(self.s, s, side="right") - 1
+        h = self.heading[i]
+        along = s - self.s[i]
+        return (self.x[i] + along * np.cos(h) + d * np.sin(h), self.y[i] + along * np.sin(h) - d * np.cos(h), h)
+
+    def frenet(self, x: float, y: float) -> tuple[float, float]:
+        n = len(self.x)
+        closest = int(np.argmin(np.hypot(self.x - x, self.y - y)))
+        angle = math.atan2(self.y[closest] - y, self.x[closest] - x)
+        if abs((self.heading[closest - 1] - angle + math.pi) % (2 * math.pi) - math.pi) > math.pi / 2:
+            closest = (closest + 1) % n
+        prev = (closest - 1) % n
+        h = self.heading[prev]
+        px, py = x - self.x[prev], y - self.y[prev]
+        along = px * math.cos(h) + py * math.sin(h)
+        return float((self.s[prev] + along) % self.length), px * math.sin(h) - py * math.cos(h)
+
+
+class DoubleSimulator:
+    """The simulator's side: its car on the points sent, its gating, its traffic, its judge.
+
+    Its traffic: ``cars`` cars within 200 m of the ego at 40-60 mph, each following the car ahead
+    of it in its lane (the ego included) with IDM and changing lanes now and then when the target
+    lane is clear (the ego included); every 20-60 ticks one to three cars more than 200 m away
+    respawn 75-115 m behind the ego at 50-60 mph or 150-190 m ahead at 40-50 mph, and for one
+    telemetry after a respawn their velocity reads 2.237 times too large. Three parked cars sit
+    280 m off the road. Ids are list indices, as the simulator's.
+    """
+
+    CAR_LENGTH, CAR_WIDTH = 4.5, 1.9
+    EGO_LENGTH, EGO_WIDTH = 4.8, 1.9
+
+    def __init__(self, map_file: str, seed: int, *, cars: int = 9, locked: bool = False) -> None:
+        self.frame = LinearFrame(map_file)
+        self.rng = np.random.default_rng(seed)
+        self.gating = Gating(locked)
+        self.path = SimPath()
+        self.ticks = 0
+        x, y, h = self.frame.xy(np.array([124.8]), np.array([6.0]))
+        self.car = np.array([x[0], y[0]]).astype(np.float32).astype(np.float64)  # at rest in lane 1
+        self.yaw, self.speed = float(h[0]), 0.0
+        self.judge = SimulatorJudge()
+        r = self.rng
+        self.s = (124.8 + r.choice([-1.0, 1.0], cars) * r.uniform(40.0, 190.0, cars)) % self.frame.length
+        self.d = r.choice([2.0, 6.0, 10.0], cars)
+        self.v0 = r.uniform(40.0, 60.0, cars) * MPH
+        self.v = self.v0.copy()
+        self.change: list[tuple[float, float, int] | None] = [None] * cars  # (from d, to d, start tick)
+        self.inflated = np.zeros(cars, dtype=bool)
+        self.next_respawn = 30
+        self.respawns = 0
+        self.parked = np.array([[cars + k, *self._parked_xy(1000.0 * (k + 1)), 0.0, 0.0, 6719.219, -280.1494]
+                                for k in range(3)])
+
+    def _parked_xy(self, s: float) -> tuple[float, float]:
+        x, y, _ = self.frame.xy(np.array([s]), np.array([-280.0]))
+        return float(x[0]), float(y[0])
+
+    # --- the protocol ---------------------------------------------------------------------------
+
+    def on_control(self, xs, ys) -> None:
+        self.path.replace(xs, ys, self.car)
+        self.gating.on_control()
+
+    def telemetry(self) -> str:
+        if not self.gating.emit():
+            return NULL_TELEMETRY
+        s, d = self.frame.frenet(*self.car)
+        prev = self.path.points
+        end_s, end_d = self.frame.frenet(*prev[-1]) if len(prev) else (0.0, 0.0)
+        return telemetry_frame(self.car[0], self.car[1], math.degrees(self.yaw) % 360.0, self.speed / MPH, s, d,
+                               prev, end_s, end_d, self.sensor_fusion())
+
+    def sensor_fusion(self) -> np.ndarray:
+        x, y, h = self.frame.xy(self.s, self.d)
+        d_dot = np.array([self._lateral_rate(k) for k in range(len(self.s))])
+        vx = self.v * np.cos(h) + d_dot * np.sin(h)
+        vy = self.v * np.sin(h) - d_dot * np.cos(h)
+        factor = np.where(self.inflated, 1.0 / MPH, 1.0)  # a respawn's first report: mph read as m/s
+        self.inflated[:] = False
+        rows = np.column_stack([np.arange(len(x)), x, y, vx * factor, vy * factor, self.s, self.d])
+        return np.vstack([rows, self.parked])
+
+    # --- the physics tick -----------------------------------------------------------------------
+
+    def tick(self, n: int = 1) -> None:
+        for _ in range(n):
+            before = self.car
+            point = self.path.tick()
+            if point is not None:
+                ahead = self.path.points[0] if len(self.path.points) else point
+                if np.any(ahead != before):
+                    self.yaw = math.atan2(ahead[1] - before[1], ahead[0] - before[0])
+                self.car = point
+            self.speed = float(np.hypot(*(self.car - before))) / DT
+            self._traffic_tick()
+            self.ticks += 1
+            self.gating.on_tick()
+            self.judge.tick(self.car, self.speed, self.frame.frenet(*self.car)[1], self._collided())
+
+    def _ego_frenet(self) -> tuple[float, float]:
+        return self.frame.frenet(*self.car)
+
+    def _lateral_rate(self, k: int) -> float:
+        c = self.change[k]
+        if c is None:
+            return 0.0
+        u = (self.ticks - c[2]) * DT / 3.0
+        return (c[1] - c[0]) * (30 * u**2 - 60 * u**3 + 30 * u**4) / 3.0
+
+    def _traffic_tick(self) -> None:
+        ego_s, ego_d = self._ego_frenet()
+        ss = np.append(self.s, ego_s)
+        dd = np.append(self.d, ego_d)
+        vv = np.append(self.v, self.speed)
+        length = self.frame.length
+        for k in range(len(self.s)):
+            ahead = (ss - ss[k]) % length
+            same = (np.abs(dd - dd[k]) < 2.6) & (ahead > 0) & (ahead < 0.5 * length)
+            same[k] = False
+            gap = float(np.min(ahead[same]) - self.CAR_LENGTH) if same.any() else math.inf
+            lead_v = float(vv[same][np.argmin(ahead[same])]) if same.any() else self.v[k]
+            wanted = 4.0 + self.v[k] * 1.2 + self.v[k] * (self.v[k] - lead_v) / (2 * math.sqrt(3.0))
+            acc = 1.5 * (1 - (self.v[k] / self.v0[k]) ** 4 - (max(wanted, 4.0) / max(gap, 0.1)) ** 2)
+            self.v[k] = max(self.v[k] + max(acc, -8.0) * DT, 0.0)
+            self.s[k] = (self.s[k] + self.v[k] * DT) % length
+            self._lane_tick(k, gap, ss, dd)
+        self._respawn(ego_s)
+
+    def _clear(self, s: float, d: float, behind: float, ahead: float, skip: int = -1) -> bool:
+        ego_s, ego_d = self._ego_frenet()
+        ss, dd = np.append(self.s, ego_s), np.append(self.d, ego_d)
+        gap = (ss - s + 0.5 * self.frame.length) % self.frame.length - 0.5 * self.frame.length
+        near = (np.abs(dd - d) < 3.0) & (gap > -behind) & (gap < ahead)
+        if skip >= 0:
+            near[skip] = False
+        return not near.any()
+
+    def _lane_tick(self, k: int, gap: float, ss: np.ndarray, dd: np.ndarray) -> None:
+        c = self.change[k]
+        if c is not None:
+            u = min((self.ticks - c[2]) * DT / 3.0, 1.0)
+            self.d[k] = c[0] + (c[1] - c[0]) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+            if u >= 1.0:
+                self.change[k] = None
+        elif gap < 40.0 and self.v[k] < self.v0[k] - 2.0 and self.rng.random() < 0.01:
+            target = self.d[k] + self.rng.choice([-4.0, 4.0])
+            if 0.0 < target < 12.0 and self._clear(self.s[k], target, 25.0, 35.0, skip=k):
+                self.change[k] = (self.d[k], target, self.ticks)
+
+    def _respawn(self, ego_s: float) -> None:
+        if self.ticks < self.next_respawn:
+            return
+        self.next_respawn = self.ticks + int(self.rng.integers(20, 61))
+        length = self.frame.length
+        far = np.flatnonzero(np.abs((self.s - ego_s + 0.5 * length) % length - 0.5 * length) > 200.0)
+        for k in far[:int(self.rng.integers(1, 4))]:
+            behind = self.rng.random() < 0.5
+            s = ego_s + (-self.rng.uniform(75.0, 115.0) if behind else self.rng.uniform(150.0, 190.0))
+            d = float(self.rng.choice([2.0, 6.0, 10.0]))
+            if self._clear(s % length, d, 30.0, 30.0, skip=k):
+                self.s[k], self.d[k], self.change[k] = s % length, d, None
+                self.v0[k] = self.rng.uniform(50.0, 60.0) * MPH if behind else self.rng.uniform(40.0, 50.0) * MPH
+                self.v[k] = self.v0[k]
+                self.inflated[k] = True
+                self.respawns += 1
+
+    def _collided(self) -> bool:
+        x, y, h = self.frame.xy(self.s, self.d)
+        return any(boxes_overlap(self.car[0], self.car[1], self.yaw, self.EGO_LENGTH, self.EGO_WIDTH, x[k], y[k], h[k],
+                                 self.CAR_LENGTH, self.CAR_WIDTH, 0.0) for k in range(len(x)))
+
+
+# --- the protocol pieces ------------------------------------------------------------------------
+
+def test_the_simulator_side_pieces_follow_the_protocol():
+    # float32 with 7 significant digits: under 1 mm at 2 km, 0.1 mm under 1 km; a printed number parses back to itself
+    kept = simulator_floats([2045.123456, 909.4823456, 1e-5])
+    assert np.all(np.abs(kept - [2045.123456, 909.4823456, 1e-5]) < [1e-3, 2e-4, 1e-11])
+    assert np.array_equal(simulator_floats(kept), kept)
+    # resync: from the nearest point on, that point dropped; a first point not exactly under the car is kept
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    assert np.array_equal(resync(pts, np.array([1.0, 0.0])), pts[2:])
+    assert np.array_equal(resync(pts, np.array([-0.5, 0.0])), pts)
+    assert np.array_equal(resync(pts, np.array([0.0, 0.0])), pts[1:])
+    # the last point of a path is never driven
+    path = SimPath()
+    path.points = pts.copy()
+    driven = [path.tick() for _ in range(5)]
+    assert [p is None for p in driven] == [False, False, False, True, True]
+    # gating: the first telemetry is full, then null until a control and a tick
+    gate = Gating()
+    assert gate.emit() and not gate.emit()
+    gate.on_tick()
+    assert not gate.emit()
+    gate.on_control()
+    gate.on_tick()
+    assert gate.emit() and not gate.emit()
+    # websocket-sharp's 1016-byte fragments
+    assert [len(f) for f in fragments("x" * 2500)] == [1016, 1016, 468]
+
+
+# --- the handshake, the frames ------------------------------------------------------------------
+
+def test_the_handshake_passes_websocket_sharps_checks_and_nothing_is_sent_first(udacity_map):
+    server = build_server(udacity_map, "idm", port=0)
+    with ServerThread(server) as running:
+        key = base64.b64encode(os.urandom(16)).decode()
+        request = (f"GET {URI_PATH} HTTP/1.1\r\nUser-Agent: websocket-sharp/1.0\r\nUpgrade: websocket\r\n"
+                   f"Connection: Upgrade\r\nHost: 127.0.0.1:{running.port}\r\nSec-WebSocket-Key: {key}\r\n"
+                   "Sec-WebSocket-Version: 13\r\n\r\n")
+        with socket.create_connection(("127.0.0.1", running.port), timeout=10) as sock:
+            sock.sendall(request.encode())
+            response = b""
+            while b"\r\n\r\n" not in response:
+                response += sock.recv(4096)
+            head, _, rest = response.partition(b"\r\n\r\n")
+            lines = head.decode().split("\r\n")
+            version, status = lines[0].split()[:2]
+            headers = {k.strip().lower(): v.strip() for k, v in (line.split(":", 1) for line in lines[1:])}
+            assert version == "HTTP/1.1" and status == "101"
+            assert "websocket" in headers["upgrade"].lower() and "upgrade" in headers["connection"].lower()
+            accept = base64.b64encode(hashlib.sha1((key + "258EAFA5-E914-47DA-95CA-C5AB0DC85B11").encode()).digest())
+            assert headers["sec-websocket-accept"] == accept.decode()
+            assert "sec-websocket-protocol" not in headers and "sec-websocket-extensions" not in headers
+            assert headers.get("sec-websocket-version", "13") == "13"
+            sock.settimeout(0.5)  # the server speaks only when spoken to: no Engine.IO open packet, no 40
+            try:
+                first = rest or sock.recv(64)
+            except socket.timeout:
+                first = b""
+            assert first == b""
+
+
+def test_read_frame_classifies_what_the_plugin_can_send():
+    assert read_frame('42["telemetry",{"x":1}]') == ("telemetry", {"x": 1})
+    assert read_frame('42["telemetry",null]').kind == "null"
+    assert read_frame("2").kind == "ping"
+    assert read_frame("3").kind == "engine"
+    assert read_frame('42["manual",{}]') == ("event", "manual")
+    assert read_frame('42["telemetry",[1,2]]').kind == "bad-telemetry"
+    for bad in ["", "hello", "42", "42[", "42[]", '42["a",1,2]', "42[1,{}]", b"\x00\x01"]:
+        assert read_frame(bad).kind == "malformed", bad
+
+
+# --- the double drives the server for minutes ----------------------------------------------------
+
+def test_the_fsm_drives_the_double_for_minutes_without_an_incident(udacity_map):
+    server = build_server(udacity_map, "fsm", port=0)
+    sim = DoubleSimulator(udacity_map, seed=3)
+    with ServerThread(server) as running, sim_connect(running.port) as ws:
+        headers = ws.response.headers
+        assert ws.response.status_code == 101
+        assert "Sec-WebSocket-Protocol" not in headers and "Sec-WebSocket-Extensions" not in headers
+        stats = drive_lockstep(sim, uri(running.port), int(150 / DT), np.random.default_rng(3), connection=ws,
+                               timeout=60)
+    assert stats.problems == []  # every reply decodable, control to full and manual to null telemetries
+    assert stats.nulls > 0.1 * stats.full  # the gating's null telemetries were there and answered
+    consumed = np.bincount(stats.consumed)
+    assert consumed[0] == 0 and consumed[1] > 0 and consumed[2] > 0 and consumed[3:].sum() < 0.05 * consumed.sum()
+    assert server.controls == stats.full and not server.problems.counts.keys() - {"restart: the first telemetry"}
+    assert sim.judge.incidents == {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}, (
+        sim.judge.max_acc, sim.judge.max_jerk)
+    speeds = np.array(sim.judge.speeds)
+    assert 44.0 < speeds.mean() / MPH < 50.0  # from rest, among traffic at 40-60 mph
+    assert server.session.decisions >= 140 and server.session.restarts == 1
+    assert sim.respawns > 3  # with their inflated first velocity (its correction: the next test)
+
+
+def test_sensor_fusion_parked_cars_respawn_speed_and_wrapping(udacity_map):
+    road = load_road(udacity_map)
+    s = np.array([5.0, road.length - 20.0, 300.0, 400.0])
+    x, y = road.to_xy(s, np.array([6.0, 6.0, -280.0, 10.0]))
+    h = road.heading(s)
+    v = np.array([20.0, 22.0, 0.0, 45.0 * 1.0])  # the last: a 45 mph respawn read as 45 m/s
+    rows = np.column_stack([np.arange(4), x, y, v * np.cos(h), v * np.sin(h), np.zeros(4), np.zeros(4)])
+    sensed = sense_traffic(rows, road, 50 * MPH, (5.0, 2.0))
+    assert list(sensed.ids) == [0, 1, 3]  # the parked car 280 m off the road is dropped
+    assert sensed.v[2] == pytest.approx(45.0 * MPH)
+    assert np.allclose(sensed.d_dot, 0.0, atol=1e-6) and np.allclose(sensed.d_goal, [6.0, 6.0, 10.0])
+    near = sensed.snapshot(road, 2.0, 120.0)  # the ego just past s = 0: the car 22 m behind it is near
+    assert len(near.s) == 2 and road.ds(near.s[1], 2.0) == pytest.approx(-22.0, abs=1e-6)
+    # a car moving sideways into another lane is predicted to end there; a slow drift is noise
+    lateral = rows[[0, 0]].copy()
+    n = np.array([np.sin(h[0]), -np.cos(h[0])])
+    lateral[0, 3:5] += 2.5 * n
+    lateral[1, 3:5] += 0.3 * n
+    sensed = sense_traffic(lateral, road, 50 * MPH, (5.0, 2.0))
+    assert sensed.d_goal[0] == 10.0 and sensed.d_dot[0] == pytest.approx(2.5, abs=1e-3)
+    assert sensed.d_goal[1] == 6.0 and sensed.d_dot[1] == 0.0
+
+
+# --- the World plays the simulator through the socket ---------------------------------------------
+
+def test_the_world_as_simulator_drives_like_the_env_on_the_same_seed(udacity_map):
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    seconds, seed = 60.0, 1
+    config = env_config({"map": udacity_map, "traffic": "medium", "record_trace": True})
+    server = build_server(udacity_map, "fsm", port=0)
+    sim = WorldSimulator(load_road(udacity_map), config, seed)
+    with ServerThread(server) as running:
+        stats = drive_lockstep(sim, uri(running.port), int(seconds / DT), np.random.default_rng(seed), timeout=60)
+    assert stats.problems == []
+    bridge = judge(sim.world.take_trace(), (sim.world.ego_length, sim.world.ego_width),
+                   **limits_from_config(config))
+    env = gym.make("HighwayLoop-v0", config={**config, "time_limit": seconds})
+    agent = agents.make("fsm")
+    obs, info = env.reset(seed=seed)
+    chunks, done = [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        chunks.append(info["trace"])
+        done = terminated or truncated
+    trace = {k: np.concatenate([c[k] for c in chunks]) for k in ("t", "x", "y", "yaw", "s", "d", "speed")}
+    own = judge(trace, (sim.world.ego_length, sim.world.ego_width), **limits_from_config(config))
+    for verdict in (bridge, own):  # per-tick figures aside: float32 points make 100 m/s³ of false jerk
+        assert verdict.collisions == verdict.off_road == 0 and verdict.longest_straddle < 3.0
+        assert verdict.smoothed_accel_violations == verdict.smoothed_jerk_violations == verdict.speed_violations == 0
+    assert sim.collisions == sim.off_road == 0
+    bridge_mph = sim.world.distance / sim.world.time / MPH
+    own_mph = env.unwrapped.world.distance / env.unwrapped.world.time / MPH
+    assert abs(bridge_mph - own_mph) < 1.5, (bridge_mph, own_mph)
+    env.close()
+
+
+# --- bad inputs (the issue's point 3) --------------------------------------------------------------
+
+def test_bad_frames_are_ignored_or_answered_manual_and_logged_once(udacity_map, caplog):
+    caplog.set_level(logging.INFO, logger="highway_loop.serve")
+    server = build_server(udacity_map, "idm", port=0, watchdog=600.0)  # no manual of its own in between
+    sim = DoubleSimulator(udacity_map, seed=0)
+    with ServerThread(server) as running, sim_connect(running.port) as ws:
+        first = sim.telemetry()
+        ws.send(first)
+        reply = ws.recv(timeout=30)
+        assert reply.startswith('42["control"') and plugin_problem(reply) is None
+        sim.on_control(*json.loads(reply[2:])[1].values())
+        for bad in ["", "hello", "42[", '42["a",1,2]', b"\x00\x01", "40", "2", '42["foo",{"a":1}]', '42["foo",{}]']:
+            ws.send(bad)
+        tel = json.loads(first[2:])[1]
+        for missing in ({k: v for k, v in tel.items() if k != "previous_path_x"},
+                        {k: v for k, v in tel.items() if k != "previous_path_x"},
+                        {**tel, "speed": "fast"}, {**tel, "previous_path_y": [1.0]},
+                        {**tel, "previous_path_x": [True], "previous_path_y": [1.0]}):
+            ws.send('42["telemetry",' + json.dumps(missing) + "]")
+            assert ws.recv(timeout=30) == MANUAL
+        ws.send('42["telemetry",[1,2]]')
+        assert ws.recv(timeout=30) == MANUAL
+        ws.send(NULL_TELEMETRY)
+        assert ws.recv(timeout=30) == MANUAL  # the garbage got no reply at all: this is the null's
+        sim.tick(2)
+        ws.send(sim.telemetry())
+        assert ws.recv(timeout=30).startswith('42["control"')  # the connection is fine and the drive goes on
+    counts = server.problems.counts
+    assert sum(n for k, n in counts.items() if k.startswith("malformed")) == 5 and counts["event 'foo'"] == 2
+    assert counts["telemetry: telemetry has no field 'previous_path_x'"] == 2
+    assert any(k.startswith("telemetry: telemetry field 'speed'") for k in counts)
+    assert any("differ in length" in k for k in counts) and any("previous_path_x'" in k and "finite" in k
+                                                                for k in counts)
+    logged = [r.getMessage() for r in caplog.records]
+    assert sum("no field 'previous_path_x'" in m for m in logged) == 1  # logged once, counted twice
+    assert sum("an unknown event 'foo'" in m for m in logged) == 1
+    for what in ("a binary frame", "not JSON", "no leading packet-type digit", "not a JSON array"):
+        assert sum(what in m for m in logged) == 1, what
+
+
+def test_a_stalled_simulator_gets_manual_from_the_watchdog(udacity_map):
+    server = build_server(udacity_map, "idm", port=0, watchdog=0.3)
+    sim = DoubleSimulator(udacity_map, seed=0)
+    with ServerThread(server) as running, sim_connect(running.port) as ws:
+        ws.send(sim.telemetry())
+        assert ws.recv(timeout=30).startswith('42["control"')
+        start = time.monotonic()
+        assert ws.recv(timeout=5) == MANUAL  # silence: the watchdog restarts the loop
+        first = time.monotonic() - start
+        assert ws.recv(timeout=5) == MANUAL  # and again while the silence lasts
+        assert 0.2 < first < 2.0
+    assert server.problems.counts["stall"] >= 2
+
+
+def test_a_locked_out_simulator_is_unlocked_by_an_empty_control(udacity_map):
+    server = build_server(udacity_map, "idm", port=0)
+    sim = DoubleSimulator(udacity_map, seed=0, locked=True)  # its first telemetry went to another server
+    with ServerThread(server) as running, sim_connect(running.port) as ws:
+        replies = []
+        deadline = time.monotonic() + 10
+        while EMPTY_CONTROL not in replies and time.monotonic() < deadline:
+            ws.send(sim.telemetry())
+            replies.append(ws.recv(timeout=30))
+            time.sleep(0.01)
+        assert replies[0] == MANUAL and replies[-1] == EMPTY_CONTROL
+        sim.on_control([], [])
+        sim.tick(1)
+        text = sim.telemetry()
+        assert text != NULL_TELEMETRY  # unlocked: a full telemetry after the next tick
+        ws.send(text)
+        assert ws.recv(timeout=30).startswith('42["control"')
+    assert server.problems.counts["locked out"] == 1
+
+
+def test_a_reconnecting_simulator_carries_on_where_it_was(udacity_map):
+    server = build_server(udacity_map, "fsm", port=0)
+    sim = DoubleSimulator(udacity_map, seed=5)
+    rng = np.random.default_rng(5)
+    with ServerThread(server) as running:
+        for k in range(4):  # the simulator drops and reopens its connection (abruptly, no close frame)
+            ws = sim_connect(running.port)
+            drive_lockstep(sim, uri(running.port), int((k + 1) * 10 / DT), rng, connection=ws, timeout=60)
+            ws.socket.close()
+            time.sleep(0.05)
+        for _ in range(5):  # a tight reconnect loop: connections opened and dropped at once
+            sim_connect(running.port).socket.close()
+        with sim_connect(running.port) as ws:
+            drive_lockstep(sim, uri(running.port), int(50 / DT), rng, connection=ws, timeout=60)
+    assert server.connections == 10 and server.problems.counts["reconnect"] == 9
+    assert server.session.restarts == 1  # the previous path matched every time: no fresh start
+    assert sim.judge.incidents == {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}
+
+
+def test_the_planner_failing_answers_manual(udacity_map, monkeypatch):
+    server = build_server(udacity_map, "idm", port=0)
+    sim = DoubleSimulator(udacity_map, seed=0)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(server.session.planner, "decide", broken)
+    assert server.answer(sim.telemetry()) == MANUAL
+    assert server.problems.counts["planner failure"] == 1
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, message", [
+    (["--map", "/no/such/map.csv"], "does not exist"),
+    (["--port", "70000"], "--port must be in 0..65535"),
+    (["--port", "x"], "expected a whole number"),
+    (["--agent", "teleport"], "unknown driver 'teleport'"),
+    (["--agent", "ppo"], "needs its model file: --agent ppo=PATH.zip"),
+    (["--agent", "ppo=/no/such/model.zip"], "does not exist"),
+    (["--agent", "fsm=x.zip"], "takes no model file"),
+    (["--decision-period", "0.03"], "decision_period"),
+    (["--watchdog", "0"], "--watchdog"),
+    (["--log", "/"], "--log"),
+])
+def test_bad_serve_arguments_exit_2_with_a_message(udacity_map, args, message, capsys):
+    argv = ["serve", "--map", udacity_map, "--port", "0", *args]
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_a_port_in_use_is_a_clear_error(udacity_map, capsys):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        with pytest.raises(SystemExit) as exit_:
+            main(["serve", "--map", udacity_map, "--port", str(taken.getsockname()[1])])
+    assert exit_.value.code == 2
+    assert "cannot listen on 127.0.0.1:" in capsys.readouterr().err
