@@ -49,6 +49,9 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                          rf"\| 1 env, plain loop \| {NUMBER} \| {NUMBER} \| {NUMBER} \| 1\.00× \| — \| — \|",
                          rf"\| sync, 2 envs \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER}× \| -?{NUMBER} \| -?{NUMBER}% \|",
                          rf"\| async, 2 envs \| {NUMBER} \|"]),
+    "serve_latency.py": (["--seconds", "1", "--agents", "idm", "--traffic", "light"],
+                         [r"\| driver \| traffic \| telemetries \| planned \| reply p50 \| p99 \| max \|",
+                          rf"\| idm \| light \| \d+ \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|.* \| 0 \| 0 \|"]),
 }
 
 

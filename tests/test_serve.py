@@ -36,31 +36,21 @@ from training.bridges.udacity import sense_traffic
 from training.bridges.udacity_server import EMPTY_CONTROL, MANUAL, ServerThread, build_server, read_frame
 from training.bridges.udacity_sim import (NULL_TELEMETRY, URI_PATH, Gating, Path as SimPath, WorldSimulator,
                                           drive_lockstep, fragments, plugin_problem, resync, simulator_floats,
-                                          telemetry_frame)
+                                          telemetry_frame, write_loop_map)
 from training.cli import main
 from training.evaluation.judge import judge, limits_from_config
 
 DT = 0.02
-OFFSET = (1000.0, 500.0)  # m: the map sits where the simulator's does, so float32 keeps ~1e-4 m
 
 
 # --- the map and the servers --------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
 def udacity_map(tmp_path_factory) -> str:
-    """The project's default loop as a Udacity-format file: 15 m between waypoints (the simulator's
-    are 16-93 m apart; finer, so its linear lane frame and the quintic road agree within 0.25 m),
-    moved to the simulator's coordinates, s the cumulative chord length as in highway_map.csv."""
-    road = load_road("default")
-    n = int(round(road.length / 15.0))
-    x, y, heading, _ = road.frame(np.arange(n) * road.length / n, np.zeros(n))
-    x, y = x + OFFSET[0], y + OFFSET[1]
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
-    rows = np.column_stack([x, y, s, np.sin(heading), -np.cos(heading)])
-    path = tmp_path_factory.mktemp("map") / "highway_map.csv"
-    path.write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
-    load_road(str(path))  # built once; the servers' load_road finds it
-    return str(path)
+    """The project's default loop as a Udacity-format file where the simulator's map lies."""
+    path = write_loop_map(tmp_path_factory.mktemp("map") / "highway_map.csv")
+    load_road(path)  # built once; the servers' load_road finds it
+    return path
 
 
 def uri(port: int) -> str:
@@ -412,7 +402,8 @@ def test_the_fsm_drives_the_double_for_minutes_without_an_incident(udacity_map):
     assert stats.nulls > 0.1 * stats.full  # the gating's null telemetries were there and answered
     consumed = np.bincount(stats.consumed)
     assert consumed[0] == 0 and consumed[1] > 0 and consumed[2] > 0 and consumed[3:].sum() < 0.05 * consumed.sum()
-    assert server.controls == stats.full and not server.problems.counts.keys() - {"restart: the first telemetry"}
+    assert server.controls == stats.full
+    assert not server.notes.counts.keys() - {"restart: the first telemetry", "disconnect"}  # no problem at all
     assert sim.judge.incidents == {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}, (
         sim.judge.max_acc, sim.judge.max_jerk)
     speeds = np.array(sim.judge.speeds)
@@ -469,6 +460,7 @@ def test_the_world_as_simulator_drives_like_the_env_on_the_same_seed(udacity_map
         chunks.append(info["trace"])
         done = terminated or truncated
     trace = {k: np.concatenate([c[k] for c in chunks]) for k in ("t", "x", "y", "yaw", "s", "d", "speed")}
+    trace["others"] = {k: np.concatenate([c["others"][k] for c in chunks]) for k in ("x", "y", "yaw")}
     own = judge(trace, (sim.world.ego_length, sim.world.ego_width), **limits_from_config(config))
     for verdict in (bridge, own):  # per-tick figures aside: float32 points make 100 m/s³ of false jerk
         assert verdict.collisions == verdict.off_road == 0 and verdict.longest_straddle < 3.0
@@ -508,14 +500,14 @@ def test_bad_frames_are_ignored_or_answered_manual_and_logged_once(udacity_map, 
         sim.tick(2)
         ws.send(sim.telemetry())
         assert ws.recv(timeout=30).startswith('42["control"')  # the connection is fine and the drive goes on
-    counts = server.problems.counts
+    counts = server.notes.counts
     assert sum(n for k, n in counts.items() if k.startswith("malformed")) == 5 and counts["event 'foo'"] == 2
-    assert counts["telemetry: telemetry has no field 'previous_path_x'"] == 2
-    assert any(k.startswith("telemetry: telemetry field 'speed'") for k in counts)
-    assert any("differ in length" in k for k in counts) and any("previous_path_x'" in k and "finite" in k
-                                                                for k in counts)
+    assert counts["telemetry field previous_path_x"] == 3  # missing twice, then [True]
+    assert counts["telemetry field speed"] == 1 and counts["telemetry field previous_path_y"] == 1
     logged = [r.getMessage() for r in caplog.records]
-    assert sum("no field 'previous_path_x'" in m for m in logged) == 1  # logged once, counted twice
+    assert sum("no field 'previous_path_x'" in m for m in logged) == 1  # logged once, counted again
+    assert sum("'speed' must be a finite number, got 'fast'" in m for m in logged) == 1
+    assert sum("differ in length (0 and 1)" in m for m in logged) == 1
     assert sum("an unknown event 'foo'" in m for m in logged) == 1
     for what in ("a binary frame", "not JSON", "no leading packet-type digit", "not a JSON array"):
         assert sum(what in m for m in logged) == 1, what
@@ -532,7 +524,7 @@ def test_a_stalled_simulator_gets_manual_from_the_watchdog(udacity_map):
         first = time.monotonic() - start
         assert ws.recv(timeout=5) == MANUAL  # and again while the silence lasts
         assert 0.2 < first < 2.0
-    assert server.problems.counts["stall"] >= 2
+    assert server.notes.counts["stall"] >= 2
 
 
 def test_a_locked_out_simulator_is_unlocked_by_an_empty_control(udacity_map):
@@ -552,7 +544,7 @@ def test_a_locked_out_simulator_is_unlocked_by_an_empty_control(udacity_map):
         assert text != NULL_TELEMETRY  # unlocked: a full telemetry after the next tick
         ws.send(text)
         assert ws.recv(timeout=30).startswith('42["control"')
-    assert server.problems.counts["locked out"] == 1
+    assert server.notes.counts["locked out"] == 1
 
 
 def test_a_reconnecting_simulator_carries_on_where_it_was(udacity_map):
@@ -561,15 +553,16 @@ def test_a_reconnecting_simulator_carries_on_where_it_was(udacity_map):
     rng = np.random.default_rng(5)
     with ServerThread(server) as running:
         for k in range(4):  # the simulator drops and reopens its connection (abruptly, no close frame)
-            ws = sim_connect(running.port)
-            drive_lockstep(sim, uri(running.port), int((k + 1) * 10 / DT), rng, connection=ws, timeout=60)
-            ws.socket.close()
+            with sim_connect(running.port) as ws:
+                drive_lockstep(sim, uri(running.port), int((k + 1) * 10 / DT), rng, connection=ws, timeout=60)
+                ws.socket.shutdown(socket.SHUT_RDWR)
             time.sleep(0.05)
         for _ in range(5):  # a tight reconnect loop: connections opened and dropped at once
-            sim_connect(running.port).socket.close()
+            with sim_connect(running.port) as ws:
+                ws.socket.shutdown(socket.SHUT_RDWR)
         with sim_connect(running.port) as ws:
             drive_lockstep(sim, uri(running.port), int(50 / DT), rng, connection=ws, timeout=60)
-    assert server.connections == 10 and server.problems.counts["reconnect"] == 9
+    assert server.connections == 10 and server.notes.counts["reconnect"] == 9
     assert server.session.restarts == 1  # the previous path matched every time: no fresh start
     assert sim.judge.incidents == {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}
 
@@ -583,7 +576,7 @@ def test_the_planner_failing_answers_manual(udacity_map, monkeypatch):
 
     monkeypatch.setattr(server.session.planner, "decide", broken)
     assert server.answer(sim.telemetry()) == MANUAL
-    assert server.problems.counts["planner failure"] == 1
+    assert server.notes.counts["planner failure"] == 1
 
 
 # --- the command line ---------------------------------------------------------------------------

@@ -77,7 +77,12 @@ linear-frame values, not needed)."""
 
 
 class TelemetryError(ValueError):
-    """A full telemetry the bridge cannot plan from; the message names the field and the problem."""
+    """A full telemetry the bridge cannot plan from; the message names the field and the problem,
+    ``field`` is the field's name."""
+
+    def __init__(self, message: str, field: str) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class Telemetry(NamedTuple):
@@ -96,7 +101,7 @@ class Telemetry(NamedTuple):
 def _number(data: Mapping[str, Any], key: str) -> float:
     value = data[key]
     if value.__class__ not in (int, float) or not math.isfinite(value):
-        raise TelemetryError(f"telemetry field {key!r} must be a finite number, got {value!r:.60}")
+        raise TelemetryError(f"telemetry field {key!r} must be a finite number, got {value!r:.60}", key)
     return float(value)
 
 
@@ -110,14 +115,15 @@ def _finite_array(values: Any, key: str, shape: str) -> np.ndarray:
     if array is None or array.ndim != len(shape) or not np.isfinite(array).all() or \
             any(v.__class__ is bool for v in (values if array.ndim == 1 else ())):
         raise TelemetryError(f"telemetry field {key!r} must be {'a list' if len(shape) == 1 else 'rows'} of "
-                             f"finite numbers, got {str(values)[:60]}")
+                             f"finite numbers, got {str(values)[:60]}", key)
     return array
 
 
 def _sensor_rows(rows: Any) -> tuple[np.ndarray, int]:
     """The rows of seven finite numbers, and how many rows were not."""
     if not isinstance(rows, list):
-        raise TelemetryError(f"telemetry field 'sensor_fusion' must be a list of rows, got {rows!r:.60}")
+        raise TelemetryError(f"telemetry field 'sensor_fusion' must be a list of rows, got {rows!r:.60}",
+                             "sensor_fusion")
     good = [r for r in rows if r.__class__ is list and len(r) == 7
             and all(v.__class__ in (int, float) and math.isfinite(v) for v in r)]
     table = np.array(good, dtype=np.float64).reshape(len(good), 7)
@@ -130,12 +136,12 @@ def parse_telemetry(data: Mapping[str, Any]) -> Telemetry:
     are dropped and counted, not refused)."""
     missing = [key for key in REQUIRED_FIELDS if key not in data]
     if missing:
-        raise TelemetryError(f"telemetry has no field {', '.join(repr(k) for k in missing)}")
+        raise TelemetryError(f"telemetry has no field {', '.join(repr(k) for k in missing)}", missing[0])
     px = _finite_array(data["previous_path_x"], "previous_path_x", "n")
     py = _finite_array(data["previous_path_y"], "previous_path_y", "n")
     if len(px) != len(py):
         raise TelemetryError(f"telemetry fields 'previous_path_x' and 'previous_path_y' differ in length "
-                             f"({len(px)} and {len(py)})")
+                             f"({len(px)} and {len(py)})", "previous_path_y")
     rows, bad = _sensor_rows(data["sensor_fusion"])
     return Telemetry(_number(data, "x"), _number(data, "y"), _number(data, "yaw") * DEG,
                      _number(data, "speed") * MPH, px.tolist(), py.tolist(), rows, bad)

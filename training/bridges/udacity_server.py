@@ -30,9 +30,11 @@ import asyncio
 import json
 import logging
 import math
+import signal
 import threading
 import time
 import traceback
+from collections import deque
 from http import HTTPStatus
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, TextIO
@@ -54,6 +56,9 @@ UNLOCK_AFTER = 0.25
 
 STATUS_EVERY = 10.0
 """s of simulated time between status lines in the log."""
+
+REPLY_TIMES_KEPT = 100_000
+"""Reply times the summary's percentiles are taken over (the last half hour at 50 Hz)."""
 
 LOGGER = logging.getLogger("highway_loop.serve")
 
@@ -101,8 +106,9 @@ def control_frame(next_x: list[float], next_y: list[float]) -> str:
     return f'42["control",{body}]'
 
 
-class ProblemLog:
-    """Each kind of problem logged once (with the first instance's detail), then only counted."""
+class OnceLog:
+    """Each kind of note (a problem, a reconnect, a restart) logged once, with the first one's detail,
+    then only counted."""
 
     def __init__(self, logger: logging.Logger = LOGGER) -> None:
         self.logger = logger
@@ -116,6 +122,14 @@ class ProblemLog:
 
     def summary(self) -> str:
         return "; ".join(f"{kind} ×{n}" for kind, n in self.counts.items()) or "none"
+
+
+def _percentiles(values) -> tuple[float, float]:
+    """p50 and p99 of ``values`` (nan, nan for none)."""
+    if not len(values):
+        return math.nan, math.nan
+    p50, p99 = np.percentile(np.asarray(values), [50, 99])
+    return float(p50), float(p99)
 
 
 class _Peer:
@@ -139,8 +153,9 @@ class BridgeServer:
                  watchdog: float = 0.5, record: TextIO | None = None, logger: logging.Logger = LOGGER) -> None:
         self.session, self.host, self.port = session, host, int(port)
         self.watchdog, self.record, self.logger = float(watchdog), record, logger
-        self.problems = ProblemLog(logger)
-        self.reply_ms: list[float] = []   # per full telemetry: receipt to reply sent
+        self.notes = OnceLog(logger)
+        self.reply_ms: deque[float] = deque(maxlen=REPLY_TIMES_KEPT)  # per full telemetry: receipt to reply sent
+        self._window: list[float] = []    # the reply times since the last status line
         self.controls = self.nulls = self.connections = 0
         self._nulls_since: float | None = None  # when the unbroken run of null telemetries began
         self._next_status = STATUS_EVERY
@@ -158,15 +173,15 @@ class BridgeServer:
             self.nulls += 1
             return self._null()
         if frame.kind == "bad-telemetry":
-            self.problems.note("telemetry data", f"a telemetry the bridge cannot use: {frame.data}; answered manual")
+            self.notes.note("telemetry data", f"a telemetry the bridge cannot use: {frame.data}; answered manual")
             return MANUAL
         if frame.kind == "event":
-            self.problems.note(f"event {frame.data!r}", f"an unknown event {frame.data!r} ignored "
+            self.notes.note(f"event {frame.data!r}", f"an unknown event {frame.data!r} ignored "
                                                        "(the simulator sends only telemetry)")
         elif frame.kind == "malformed":
-            self.problems.note(f"malformed: {frame.data}", f"a frame ignored: {frame.data}: {str(message)[:80]!r}")
+            self.notes.note(f"malformed: {frame.data}", f"a frame ignored: {frame.data}: {str(message)[:80]!r}")
         elif frame.kind == "engine":
-            self.problems.note(f"engine {frame.data}", f"an Engine.IO packet {frame.data!r} ignored", logging.INFO)
+            self.notes.note(f"engine {frame.data}", f"an Engine.IO packet {frame.data!r} ignored", logging.INFO)
         return None  # the plugin's ping '2' needs no answer (protocol 1.6)
 
     def _null(self) -> str:
@@ -179,7 +194,7 @@ class BridgeServer:
         if now - self._nulls_since < UNLOCK_AFTER:
             return MANUAL
         self._nulls_since = now
-        self.problems.note("locked out", "the simulator sends only null telemetry: its gating is locked (its first "
+        self.notes.note("locked out", "the simulator sends only null telemetry: its gating is locked (its first "
                                          "telemetry of the scene got no control); sent an empty control to unlock it")
         return EMPTY_CONTROL
 
@@ -188,25 +203,26 @@ class BridgeServer:
         try:
             tel = parse_telemetry(data)
         except TelemetryError as err:
-            self.problems.note(f"telemetry: {err}", f"{err}; answered manual (the car drives on along its path)")
+            self.notes.note(f"telemetry field {err.field}",
+                            f"{err}; answered manual (the car drives on along its path)")
             return MANUAL
         if tel.bad_rows:
-            self.problems.note("sensor_fusion rows", f"{tel.bad_rows} sensor_fusion row(s) not seven finite numbers "
+            self.notes.note("sensor_fusion rows", f"{tel.bad_rows} sensor_fusion row(s) not seven finite numbers "
                                                      "were dropped")
         try:
             reply = self.session.answer(tel)
             text = control_frame(reply.next_x, reply.next_y)
         except Exception:  # a bug must not stop the car's loop: manual keeps it going
-            self.problems.note("planner failure", f"the planner failed; answered manual:\n{traceback.format_exc()}",
+            self.notes.note("planner failure", f"the planner failed; answered manual:\n{traceback.format_exc()}",
                                logging.ERROR)
             return MANUAL
         self.controls += 1
         self._planned = (tel, reply)
         if reply.restart:
-            self.problems.note(f"restart: {reply.restart}", f"planning afresh from the car's telemetry: {reply.restart}",
+            self.notes.note(f"restart: {reply.restart}", f"planning afresh from the car's telemetry: {reply.restart}",
                                logging.INFO)
         if reply.reason and reply.executed is not None:
-            self.problems.note(f"override: {reply.reason}", f"the safety filter overrode the driver: {reply.reason}",
+            self.notes.note(f"override: {reply.reason}", f"the safety filter overrode the driver: {reply.reason}",
                                logging.INFO)
         self._report(tel, reply)
         return text
@@ -217,39 +233,44 @@ class BridgeServer:
         t = s.ticks * s.dt
         if t >= self._next_status:
             self._next_status += STATUS_EVERY * math.ceil((t - self._next_status + 1e-9) / STATUS_EVERY)
-            p50, p99 = self.latency()
+            p50, p99 = _percentiles(self._window)
+            self._window = []
             lane = s.home_lane if s.manoeuvre is None else f"{s.manoeuvre.from_lane}->{s.manoeuvre.to_lane}"
             self.logger.info("t %7.1f s  %5.1f mph  lane %s  plans %d  decisions %d  reply p50 %.2f ms p99 %.2f ms",
                              t, tel.speed / MPH, lane, s.plans, s.decisions, p50, p99)
 
-    def _write_record(self, tel, reply, ms: float) -> None:
+    def _write_record(self, tel, reply, ms: float, cpu_ms: float) -> None:
+        """One JSON line: the car, what was sent, the reply time and the CPU time it took [ms]."""
         s = self.session
         row = {"t": round(s.ticks * s.dt, 2), "x": tel.x, "y": tel.y, "speed_mph": round(tel.speed / MPH, 3),
                "lane": s.home_lane, "consumed": reply.consumed, "kept": reply.kept, "new": reply.new,
                "requested": None if reply.requested is None else reply.requested.name,
                "executed": None if reply.executed is None else reply.executed.name, "reason": reply.reason,
-               "restart": reply.restart, "cars": int(len(tel.sensor_fusion)), "reply_ms": round(ms, 3)}
+               "restart": reply.restart, "cars": int(len(tel.sensor_fusion)), "reply_ms": round(ms, 3),
+               "cpu_ms": round(cpu_ms, 3)}
         self.record.write(json.dumps(row) + "\n")
 
     def latency(self) -> tuple[float, float]:
         """p50 and p99 of the reply time per full telemetry [ms] (nan before any)."""
-        if not self.reply_ms:
-            return math.nan, math.nan
-        p50, p99 = np.percentile(self.reply_ms, [50, 99])
-        return float(p50), float(p99)
+        return _percentiles(self.reply_ms)
 
     # --- connections ------------------------------------------------------------------------
 
     async def _watch(self, connection, peer: _Peer) -> None:
         """Send ``manual`` after ``watchdog`` seconds without a telemetry (and again after each more)."""
+        import websockets
+
         loop = asyncio.get_running_loop()
         while True:
             await asyncio.sleep(self.watchdog / 4)
             if loop.time() - peer.last_telemetry >= self.watchdog:
-                self.problems.note("stall", f"no telemetry for {self.watchdog:g} s: sent manual to restart the "
+                self.notes.note("stall", f"no telemetry for {self.watchdog:g} s: sent manual to restart the "
                                             "simulator's loop")
                 peer.last_telemetry = loop.time()
-                await connection.send(MANUAL)
+                try:
+                    await connection.send(MANUAL)
+                except websockets.ConnectionClosed:
+                    return
 
     async def _handle(self, connection) -> None:
         import websockets
@@ -260,12 +281,12 @@ class BridgeServer:
         if self.connections == 1:
             self.logger.info("simulator connected: %s", where)
         else:
-            self.problems.note("reconnect", f"the simulator connected again ({where}); the drive goes on", logging.INFO)
+            self.notes.note("reconnect", f"the simulator connected again ({where}); the drive goes on", logging.INFO)
         peer = _Peer(loop.time())
         watchdog = asyncio.create_task(self._watch(connection, peer))
         try:
             async for message in connection:
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.thread_time()
                 if isinstance(message, str) and message.startswith('42["telemetry"'):
                     peer.last_telemetry = loop.time()
                 self._planned = None
@@ -275,13 +296,15 @@ class BridgeServer:
                 if self._planned is not None:  # a control for a full telemetry: timed, recorded
                     ms = (time.perf_counter() - start) * 1e3
                     self.reply_ms.append(ms)
+                    self._window.append(ms)
                     if self.record is not None:
-                        self._write_record(*self._planned, ms)
+                        self._write_record(*self._planned, ms, (time.thread_time() - cpu) * 1e3)
         except websockets.ConnectionClosed as err:
-            self.problems.note("abnormal close", f"the connection closed abnormally ({err}); the simulator "
+            self.notes.note("abnormal close", f"the connection closed abnormally ({err}); the simulator "
                                                  "reconnects by itself", logging.INFO)
         finally:
             watchdog.cancel()
+            self.notes.note("disconnect", f"the simulator disconnected ({where})", logging.INFO)
 
     @staticmethod
     def _process_request(connection, request):
@@ -309,7 +332,7 @@ class BridgeServer:
         p50, p99 = self.latency()
         return (f"{s.ticks * s.dt:.1f} s driven over {self.connections} connection(s); {self.controls} controls "
                 f"({s.plans} plans, {s.decisions} decisions), {self.nulls} null telemetries; reply time per "
-                f"telemetry p50 {p50:.2f} ms, p99 {p99:.2f} ms; problems: {self.problems.summary()}")
+                f"telemetry p50 {p50:.2f} ms, p99 {p99:.2f} ms; logged once each, then counted: {self.notes.summary()}")
 
 
 class ServerThread:
@@ -419,6 +442,9 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
                decision_period: float | None = None, watchdog: float = 0.5, log: str | None = None) -> int:
     """``highway-loop serve``: listen until Ctrl-C, then print the summary. ConfigError for a bad
     argument (including a port that cannot be listened on)."""
+    from training.train import limit_threads
+
+    limit_threads()  # one session, latency first: no thread pools handing work back and forth
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
     LOGGER.addHandler(handler)
@@ -429,10 +455,10 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
                               watchdog=watchdog, record=record)
         LOGGER.info("highway-loop serve: driver %s on %s", agent_text, map_file)
         try:
-            asyncio.run(server.serve())
+            asyncio.run(_serve_until_signalled(server))
         except OSError as err:
             raise ConfigError(f"--host/--port: cannot listen on {host}:{port} ({err.strerror or err})") from None
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # where signal handlers cannot be set (Windows), Ctrl-C lands here
             pass
         LOGGER.info("stopped: %s", server.summary())
         return 0
@@ -440,6 +466,18 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
         LOGGER.removeHandler(handler)
         if record is not None:
             record.close()
+
+
+async def _serve_until_signalled(server: BridgeServer) -> None:
+    """Serve until SIGINT (Ctrl-C) or SIGTERM, which stop the server cleanly."""
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError):  # not on this platform's event loop
+            pass
+    await server.serve(stop=stop)
 
 
 def _open_record(log: str | None) -> TextIO | None:
@@ -455,5 +493,5 @@ def _open_record(log: str | None) -> TextIO | None:
         raise ConfigError(f"--log: cannot write {log!r} ({err.strerror or err})") from None
 
 
-__all__ = ["BridgeServer", "EMPTY_CONTROL", "MANUAL", "ProblemLog", "ServerThread", "build_server", "control_frame",
+__all__ = ["BridgeServer", "EMPTY_CONTROL", "MANUAL", "OnceLog", "ServerThread", "build_server", "control_frame",
            "make_driver", "read_frame", "run_server"]

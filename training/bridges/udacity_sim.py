@@ -15,7 +15,8 @@ Written from ``../shared/udacity-sim-protocol.md`` (section numbers below are it
   fragmented at 1016 bytes, 1.7); :func:`plugin_problem` whether the plugin could decode a frame
   the server sent (1.4, 3.1).
 * :class:`WorldSimulator` this project's :class:`~envs.sim.world.World` playing the simulator:
-  its ego driven by the points it is sent, its traffic reported as ``sensor_fusion``.
+  its ego driven by the points it is sent, its traffic reported as ``sensor_fusion``;
+  :func:`write_loop_map` the project's default loop as a Udacity-format map for it.
 * :func:`drive_lockstep` the request/response loop in lock-step: each telemetry is answered, and
   0-2 ticks pass while the answer is "in flight" (so 1-3 points are driven per full telemetry).
 
@@ -169,6 +170,26 @@ def plugin_problem(text: Any) -> str | None:
     return None
 
 
+def write_loop_map(path, spacing: float = 15.0, offset: tuple[float, float] = (1000.0, 500.0)) -> str:
+    """The project's default loop as a Udacity-format map file (``x y s dx dy``), moved by
+    ``offset`` to where the simulator's map lies (so float32 keeps ~1e-4 m, as there), with
+    ``s`` the cumulative chord length as in ``highway_map.csv``. ``spacing`` m between waypoints
+    (the simulator's are 16-93 m apart; at 15 m its linear lane frame and the quintic road agree
+    within 0.25 m on this loop's tightest curves). Returns the path as a string."""
+    from pathlib import Path as FilePath
+
+    from envs.sim.road import load_road
+
+    road = load_road("default")
+    n = int(round(road.length / spacing))
+    x, y, heading, _ = road.frame(np.arange(n) * road.length / n, np.zeros(n))
+    x, y = x + offset[0], y + offset[1]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    rows = np.column_stack([x, y, s, np.sin(heading), -np.cos(heading)])
+    FilePath(path).write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
+    return str(path)
+
+
 # --- the World as the simulator -------------------------------------------------------------
 
 class WorldSimulator:
@@ -268,50 +289,50 @@ IN_FLIGHT_TICKS = (0, 1, 1, 2)
 
 def drive_lockstep(sim: Simulator, uri: str, ticks: int, rng: np.random.Generator, *,
                    in_flight: Sequence[int] = IN_FLIGHT_TICKS, timeout: float = 10.0, connection=None) -> LockstepStats:
-    """Drive the server at ``uri`` with ``sim`` for ``ticks`` simulated ticks, in lock-step: send
+    """Drive the server at ``uri`` with ``sim`` until ``ticks`` simulated ticks, in lock-step: send
     the telemetry, wait for the answer, let 0-2 ticks pass (drawn from ``in_flight``), apply it.
     ``connection``: an open websockets sync client to use (else one is opened and closed here)."""
+    if connection is not None:
+        return _lockstep(sim, connection, ticks, rng, in_flight, timeout)
     from websockets.sync.client import connect
 
-    own = connection is None
-    ws = connection or connect(uri, compression=None, user_agent_header="websocket-sharp/1.0", open_timeout=timeout,
-                               max_size=None)
+    with connect(uri, compression=None, user_agent_header="websocket-sharp/1.0", open_timeout=timeout,
+                 max_size=None) as ws:
+        return _lockstep(sim, ws, ticks, rng, in_flight, timeout)
+
+
+def _lockstep(sim: Simulator, ws, ticks: int, rng: np.random.Generator, in_flight: Sequence[int],
+              timeout: float) -> LockstepStats:
+    stats = LockstepStats(0, 0, [], [], [])
     full = nulls = 0
-    consumed: list[int] = []
-    reply_ms: list[float] = []
-    problems: list[str] = []
     last_full_tick = sim.ticks
-    try:
-        while sim.ticks < ticks:
-            text = sim.telemetry()
-            is_full = text != NULL_TELEMETRY
+    while sim.ticks < ticks:
+        text = sim.telemetry()
+        is_full = text != NULL_TELEMETRY
+        if is_full:
+            full += 1
+            if full > 1:
+                stats.consumed.append(sim.ticks - last_full_tick)
+            last_full_tick = sim.ticks
+        else:
+            nulls += 1
+        start = time.perf_counter()
+        ws.send(fragments(text) if len(text) > FRAGMENT else text)
+        reply = ws.recv(timeout=timeout)
+        elapsed = (time.perf_counter() - start) * 1e3
+        problem = plugin_problem(reply)
+        expected = '42["control"' if is_full else '42["manual"'
+        if problem is None and not reply.startswith(expected):
+            problem = f"answered {reply[:20]!r} to a {'full' if is_full else 'null'} telemetry"
+        if problem is not None:
+            stats.problems.append(problem)
+        sim.tick(int(rng.choice(in_flight)))
+        if problem is None and reply.startswith('42["control"'):
             if is_full:
-                full += 1
-                if full > 1:
-                    consumed.append(sim.ticks - last_full_tick)
-                last_full_tick = sim.ticks
-            else:
-                nulls += 1
-            start = time.perf_counter()
-            ws.send(fragments(text) if len(text) > FRAGMENT else text)
-            reply = ws.recv(timeout=timeout)
-            elapsed = (time.perf_counter() - start) * 1e3
-            problem = plugin_problem(reply)
-            expected = '42["control"' if is_full else '42["manual"'
-            if problem is None and not reply.startswith(expected):
-                problem = f"answered {reply[:20]!r} to a {'full' if is_full else 'null'} telemetry"
-            if problem is not None:
-                problems.append(problem)
-            sim.tick(int(rng.choice(in_flight)))
-            if reply.startswith('42["control"'):
-                if is_full:
-                    reply_ms.append(elapsed)
-                packet = json.loads(reply[2:])[1]
-                sim.on_control(packet["next_x"], packet["next_y"])
-    finally:
-        if own:
-            ws.close()
-    return LockstepStats(full, nulls, consumed, reply_ms, problems)
+                stats.reply_ms.append(elapsed)
+            packet = json.loads(reply[2:])[1]
+            sim.on_control(packet["next_x"], packet["next_y"])
+    return stats._replace(full=full, nulls=nulls)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -345,4 +366,4 @@ if __name__ == "__main__":
 
 __all__ = ["FRAGMENT", "Gating", "LockstepStats", "NULL_TELEMETRY", "Path", "TICK", "URI_PATH", "WorldSimulator",
            "drive_lockstep", "format_number", "fragments", "plugin_problem", "resync", "simulator_floats",
-           "telemetry_frame"]
+           "telemetry_frame", "write_loop_map"]
