@@ -21,7 +21,6 @@ import math
 import os
 import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,6 +77,7 @@ class SimulatorJudge:
     def __init__(self) -> None:
         self.positions: list[np.ndarray] = []
         self.speeds: list[float] = []
+        self.lanes: set[int] = set()
         self.acc: list[float] = []
         self.v_prev: float | None = None
         self.acc_mean_prev: float | None = None
@@ -104,6 +104,7 @@ class SimulatorJudge:
         self.incidents["speed"] += speed > 50.0 * MPH
         self.incidents["collision"] += collided
         self.incidents["lane"] += not 0.8 < d < 11.2
+        self.lanes.add(int(d // 4.0))
         in_band = 3.2 < d < 4.8 or 7.2 < d < 8.8
         self.band_ticks = self.band_ticks + 1 if in_band else 0
         self.incidents["lane"] += self.band_ticks == 151
@@ -409,6 +410,7 @@ def test_the_fsm_drives_the_double_for_minutes_without_an_incident(udacity_map):
     speeds = np.array(sim.judge.speeds)
     assert 44.0 < speeds.mean() / MPH < 50.0  # from rest, among traffic at 40-60 mph
     assert server.session.decisions >= 140 and server.session.restarts == 1
+    assert len(sim.judge.lanes) >= 2  # it changed lanes (judged in the simulator's linear frame)
     assert sim.respawns > 3  # with their inflated first velocity (its correction: the next test)
 
 
@@ -468,7 +470,7 @@ def test_the_world_as_simulator_drives_like_the_env_on_the_same_seed(udacity_map
     assert sim.collisions == sim.off_road == 0
     bridge_mph = sim.world.distance / sim.world.time / MPH
     own_mph = env.unwrapped.world.distance / env.unwrapped.world.time / MPH
-    assert abs(bridge_mph - own_mph) < 1.5, (bridge_mph, own_mph)
+    assert abs(bridge_mph - own_mph) < 0.5, (bridge_mph, own_mph)  # measured: 47.06 and 47.05 mph
     env.close()
 
 
@@ -565,6 +567,15 @@ def test_a_reconnecting_simulator_carries_on_where_it_was(udacity_map):
     assert server.connections == 10 and server.notes.counts["reconnect"] == 9
     assert server.session.restarts == 1  # the previous path matched every time: no fresh start
     assert sim.judge.incidents == {"speed": 0, "accel": 0, "jerk": 0, "lane": 0, "collision": 0}
+
+
+def test_a_car_off_the_maps_road_is_answered_and_named(udacity_map):
+    server = build_server(udacity_map, "idm", port=0)
+    sim = DoubleSimulator(udacity_map, seed=0)
+    sim.car = sim.car + 80.0  # a telemetry from another map's coordinates
+    reply = server.answer(sim.telemetry())
+    assert plugin_problem(reply) is None
+    assert server.notes.counts["off the map"] == 1
 
 
 def test_the_planner_failing_answers_manual(udacity_map, monkeypatch):

@@ -264,6 +264,7 @@ class UdacitySession:
         self.home_lane = 1
         self.goal: Goal | None = None
         self._restart_reason: str | None = None
+        self.off_map: float | None = None  # d [m] of a car that started off this map's road (a wrong --map?)
 
     # --- where the car is ---------------------------------------------------------------------
 
@@ -313,6 +314,8 @@ class UdacitySession:
         self.restarts += 1
         self.agent.reset(self.seed)
         self._restart_reason = why
+        half_lane = 0.5 * road.lane_width
+        self.off_map = None if -half_lane < d < road.width + half_lane else d
 
     # --- one telemetry ------------------------------------------------------------------------
 
@@ -362,7 +365,7 @@ class UdacitySession:
         self._since_plan, self._retry = 0, False
         self.goal = plan.goal
         self.plans += 1
-        new = np.round(plan.xy, 4)  # 0.1 mm: finer than the simulator's float32 keeps at 100 m and beyond
+        new = np.round(plan.xy, 4)  # 0.1 mm: as fine as the 7 digits the simulator keeps from 100 m on
         return Reply(tel.previous_x[:keep] + new[:, 0].tolist(), tel.previous_y[:keep] + new[:, 1].tolist(),
                      consumed, keep, len(new), requested, decision.executed, decision.reason, self._restart_reason)
 

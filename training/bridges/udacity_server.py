@@ -177,7 +177,7 @@ class BridgeServer:
             return MANUAL
         if frame.kind == "event":
             self.notes.note(f"event {frame.data!r}", f"an unknown event {frame.data!r} ignored "
-                                                       "(the simulator sends only telemetry)")
+                                                    "(the simulator sends only telemetry)")
         elif frame.kind == "malformed":
             self.notes.note(f"malformed: {frame.data}", f"a frame ignored: {frame.data}: {str(message)[:80]!r}")
         elif frame.kind == "engine":
@@ -195,7 +195,7 @@ class BridgeServer:
             return MANUAL
         self._nulls_since = now
         self.notes.note("locked out", "the simulator sends only null telemetry: its gating is locked (its first "
-                                         "telemetry of the scene got no control); sent an empty control to unlock it")
+                                      "telemetry of the scene got no control); sent an empty control to unlock it")
         return EMPTY_CONTROL
 
     def _control(self, data: dict) -> str:
@@ -208,22 +208,26 @@ class BridgeServer:
             return MANUAL
         if tel.bad_rows:
             self.notes.note("sensor_fusion rows", f"{tel.bad_rows} sensor_fusion row(s) not seven finite numbers "
-                                                     "were dropped")
+                                                  "were dropped")
         try:
             reply = self.session.answer(tel)
             text = control_frame(reply.next_x, reply.next_y)
         except Exception:  # a bug must not stop the car's loop: manual keeps it going
             self.notes.note("planner failure", f"the planner failed; answered manual:\n{traceback.format_exc()}",
-                               logging.ERROR)
+                            logging.ERROR)
             return MANUAL
         self.controls += 1
         self._planned = (tel, reply)
         if reply.restart:
             self.notes.note(f"restart: {reply.restart}", f"planning afresh from the car's telemetry: {reply.restart}",
-                               logging.INFO)
+                            logging.INFO)
+            if self.session.off_map is not None:
+                self.notes.note("off the map", f"the car is at d = {self.session.off_map:.1f} m from this map's "
+                                               "reference line, off its road: is --map the simulator's map "
+                                               "(CarND-Path-Planning-Project's data/highway_map.csv)?")
         if reply.reason and reply.executed is not None:
             self.notes.note(f"override: {reply.reason}", f"the safety filter overrode the driver: {reply.reason}",
-                               logging.INFO)
+                            logging.INFO)
         self._report(tel, reply)
         return text
 
@@ -265,7 +269,7 @@ class BridgeServer:
             await asyncio.sleep(self.watchdog / 4)
             if loop.time() - peer.last_telemetry >= self.watchdog:
                 self.notes.note("stall", f"no telemetry for {self.watchdog:g} s: sent manual to restart the "
-                                            "simulator's loop")
+                                         "simulator's loop")
                 peer.last_telemetry = loop.time()
                 try:
                     await connection.send(MANUAL)
@@ -301,7 +305,7 @@ class BridgeServer:
                         self._write_record(*self._planned, ms, (time.thread_time() - cpu) * 1e3)
         except websockets.ConnectionClosed as err:
             self.notes.note("abnormal close", f"the connection closed abnormally ({err}); the simulator "
-                                                 "reconnects by itself", logging.INFO)
+                                              "reconnects by itself", logging.INFO)
         finally:
             watchdog.cancel()
             self.notes.note("disconnect", f"the simulator disconnected ({where})", logging.INFO)
