@@ -84,7 +84,7 @@ class CarState(NamedTuple):
     changing: np.ndarray          # (N,) bool, in a lane change
     began_change: np.ndarray      # (N,) bool, began a change in the last tick
     lane_change_time: np.ndarray  # (N,) s of the nominal quintic done in the current change (its pace
-    #                               falls with the speed, see _lane_change_rate)
+    #                               falls with the speed, see _lane_change_pace)
     cooldown_left: np.ndarray     # (N,) s, until the car may change again
     next_decision: np.ndarray     # (N,) s, until the car next considers a change
     width: np.ndarray             # (N,) m
@@ -127,7 +127,7 @@ class Scratch(NamedTuple):
     counts: np.ndarray  # (lanes,) int64, occupants of each lane
     theta: np.ndarray   # (N+1,) rad, θ(s) of every vehicle this tick
     kappa: np.ndarray   # (N,) 1/m, κ(s) of every car this tick
-    d_dot: np.ndarray   # (N,) m/s, lateral rates (see lateral_rates)
+    d_dot: np.ndarray   # (N,) m/s, lateral rates after the tick (the lateral phase writes them; see lateral_rates)
 
 
 # --- numba helpers: geometry along a lane ---------------------------------------------------------
@@ -196,6 +196,15 @@ def _find(row: np.ndarray, count: int, s: np.ndarray, who: int) -> int:
         if row[q] == who:
             return q
     return -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_in_row(row: np.ndarray, count: int, p: int) -> int:
+    """The vehicle after position p (< count) of a lane list round the loop, -1 if p is alone.
+    (Comparisons, not ``%``: an integer division per car costs more than the rest of its lookup.)"""
+    if count <= 1:
+        return -1
+    return row[p + 1] if p + 1 < count else row[0]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -288,12 +297,13 @@ def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, car
     s, theta, lists = cars.s, scratch.theta, scratch.lists
     dk, tk = geometry.centre[k], geometry.total[k]
     cntk = scratch.counts[k]
-    m = _bisect(lists[k], cntk, s, s[i])
+    row = lists[k]
+    m = _bisect(row, cntk, s, s[i])
     new_leader = -1
     new_follower = -1
-    if cntk > 0:
-        new_leader = lists[k, m % cntk]
-        new_follower = lists[k, (m - 1 + cntk) % cntk]
+    if cntk > 0:  # the first vehicle at or after s[i] and the last one before it, round the loop
+        new_leader = row[m] if m < cntk else row[0]
+        new_follower = row[m - 1] if m > 0 else row[cntk - 1]
     # safety: positive gaps, and nobody brakes harder than allowed
     if new_leader >= 0:
         if _gap(i, new_leader, dk, tk, cars, theta) <= 0.0:
@@ -332,53 +342,74 @@ def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: S
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                    model: ModelConstants, scratch: Scratch) -> bool:
+    """MOBIL for car i (due, free to change): begin a change to the better adjacent lane if its
+    incentive passes the threshold; whether it did."""
+    s, theta, lists = cars.s, scratch.theta, scratch.lists
+    cur = cars.lane[i]
+    cnt = scratch.counts[cur]
+    row = lists[cur]
+    p = _find(row, cnt, s, i)
+    old_leader = _next_in_row(row, cnt, p)
+    old_follower = -1
+    if cnt > 1:
+        old_follower = row[p - 1] if p > 0 else row[p - 1 + cnt]
+    dc, tc = geometry.centre[cur], geometry.total[cur]
+    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, theta)
+    # what the old follower gains when i leaves (the same for both target lanes)
+    gain_old_follower = 0.0
+    if old_follower >= 0:
+        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, theta)
+        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, theta)
+        gain_old_follower = after - before
+
+    best_gain = model.threshold
+    best_lane = -1
+    best_pos = -1
+    for side in range(2):
+        k = cur - 1 if side == 0 else cur + 1
+        if k < 0 or k >= lists.shape[0]:
+            continue
+        gain, m = _mobil_gain(i, k, a_self_old, gain_old_follower, cars, drivers, geometry, model, scratch)
+        if gain > best_gain:
+            best_gain = gain
+            best_lane = k
+            best_pos = m
+    if best_lane < 0:
+        return False
+    _begin_change(i, cur, best_lane, best_pos, cars, scratch)
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_due(next_decision: np.ndarray, i: int) -> int:
+    """The first car from index i on whose decision clock has run out (len if none)."""
+    n = next_decision.shape[0]
+    while i < n and next_decision[i] > 0.0:
+        i += 1
+    return i
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                      model: ModelConstants, scratch: Scratch) -> int:
-    """MOBIL for the cars due this tick, one after another; the number of changes begun."""
+    """MOBIL for the cars due this tick, one after another in index order; the number of changes
+    begun. About N / 50 cars are due a tick: the clocks run in one tight pass, and the due cars
+    are found by a tight scan, so the decision code stays out of the per-car loops (inside them
+    it slows every car's iteration several times over)."""
     n_cars = cars.d.shape[0]
-    s, theta, lists, counts = cars.s, scratch.theta, scratch.lists, scratch.counts
-    lanes = lists.shape[0]
-    began_count = 0
+    next_decision = cars.next_decision
     for i in range(n_cars):
         cars.began_change[i] = False
-        cars.next_decision[i] -= dt
-        if cars.next_decision[i] > 0.0:
-            continue
-        cars.next_decision[i] += model.decision_interval
-        if cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed:
-            continue
-        cur = cars.lane[i]
-        cnt = counts[cur]
-        p = _find(lists[cur], cnt, s, i)
-        old_leader = -1
-        old_follower = -1
-        if cnt > 1:
-            old_leader = lists[cur, (p + 1) % cnt]
-            old_follower = lists[cur, (p - 1 + cnt) % cnt]
-        dc, tc = geometry.centre[cur], geometry.total[cur]
-        a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, theta)
-        # what the old follower gains when i leaves (the same for both target lanes)
-        gain_old_follower = 0.0
-        if old_follower >= 0:
-            before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, theta)
-            after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, theta)
-            gain_old_follower = after - before
-
-        best_gain = model.threshold
-        best_lane = -1
-        best_pos = -1
-        for side in range(2):
-            k = cur - 1 if side == 0 else cur + 1
-            if k < 0 or k >= lanes:
-                continue
-            gain, m = _mobil_gain(i, k, a_self_old, gain_old_follower, cars, drivers, geometry, model, scratch)
-            if gain > best_gain:
-                best_gain = gain
-                best_lane = k
-                best_pos = m
-        if best_lane >= 0:
-            _begin_change(i, cur, best_lane, best_pos, cars, scratch)
-            began_count += 1
+        next_decision[i] -= dt
+    began_count = 0
+    i = _next_due(next_decision, 0)
+    while i < n_cars:
+        next_decision[i] += model.decision_interval
+        if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):
+            began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
+        i = _next_due(next_decision, i + 1)
     return began_count
 
 
@@ -394,11 +425,12 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
     for k in range(lists.shape[0]):
         cnt = counts[k]
         dk, tk = geometry.centre[k], geometry.total[k]
+        row = lists[k]
         for p in range(cnt):
-            c = lists[k, p]
+            c = row[p]
             if c == ego:
                 continue
-            leader = lists[k, (p + 1) % cnt] if cnt > 1 else -1
+            leader = _next_in_row(row, cnt, p)
             acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch.theta)
             if acc < accel[c]:
                 accel[c] = acc
@@ -426,10 +458,10 @@ def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scrat
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lane_change_rate(c: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
-                      model: ModelConstants) -> tuple[float, float]:
-    """Lateral rate [m/s] of car ``c`` in its change, and the pace (nominal seconds per second)
-    at which it runs through its quintic.
+def _lane_change_pace(c: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                      model: ModelConstants) -> tuple[float, float, float]:
+    """Lateral shift [m] and duration [s] of car ``c``'s change, and the pace (nominal seconds
+    per second) at which it runs through its quintic.
 
     Full pace while the quintic's peak rate stays under ``v · max_lateral_slope``; slower cars
     stretch the whole quintic in time in proportion to their speed. A steered car's yaw
@@ -438,24 +470,29 @@ def _lane_change_rate(c: int, cars: CarState, drivers: DriverParams, geometry: L
     speed, not the phase of the change, so d(t) stays as smooth as the speed.
     """
     duration = drivers.lane_change_duration[c]
-    tau = cars.lane_change_time[c] / duration
     shift = geometry.centre[cars.lane[c]] - geometry.centre[cars.lane_from[c]]
     peak = QUINTIC_PEAK_RATE * abs(shift) / duration
-    pace = min(1.0, model.max_lateral_slope * cars.v[c] / peak)
-    return shift * _quintic_rate(tau) / duration * pace, pace
+    return shift, duration, min(1.0, model.max_lateral_slope * cars.v[c] / peak)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _lane_change_rate(shift: float, duration: float, pace: float, tau: float) -> float:
+    """Lateral rate [m/s] at normalised time tau of a change (see :func:`_lane_change_pace`)."""
+    return shift * _quintic_rate(tau) / duration * pace
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
-                    model: ModelConstants) -> None:
+                    model: ModelConstants, d_dot: np.ndarray) -> None:
     """The lane changes' quintic in d(t) at their speed-bounded pace, ending in the new lane's
-    centre and a cooldown."""
+    centre and a cooldown; ``d_dot`` gets the lateral rates after the move (:func:`lateral_rates`)."""
     d, lane, lane_from, lane_d = cars.d, cars.lane, cars.lane_from, geometry.centre
     for c in range(d.shape[0]):
+        rate = 0.0
         if cars.changing[c]:
-            _, pace = _lane_change_rate(c, cars, drivers, geometry, model)
+            shift, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
             cars.lane_change_time[c] += dt * pace
-            tau = cars.lane_change_time[c] / drivers.lane_change_duration[c]
+            tau = cars.lane_change_time[c] / duration
             if tau >= 1.0:
                 d[c] = lane_d[lane[c]]
                 cars.changing[c] = False
@@ -465,13 +502,15 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
             else:
                 d0 = lane_d[lane_from[c]]
                 d[c] = d0 + (lane_d[lane[c]] - d0) * _quintic(tau)
+                rate = _lane_change_rate(shift, duration, pace, tau)  # the pace is the speed's: unchanged
         elif cars.cooldown_left[c] > 0.0:
             cars.cooldown_left[c] -= dt
+        d_dot[c] = rate
 
 
 # --- the tick kernel ------------------------------------------------------------------------------
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
          cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
          scratch: Scratch) -> int:
@@ -493,7 +532,7 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
     _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
-    _move_laterally(dt, cars, drivers, geometry, model)
+    _move_laterally(dt, cars, drivers, geometry, model, scratch.d_dot)
     cars.lane_changes[0] += began
     return began
 
@@ -502,14 +541,15 @@ tick_specialised = Specialised(tick)
 """:func:`tick` without numba's per-call type resolution of the groups (see ``Specialised``)."""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
                   out: np.ndarray) -> None:
     """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes (the rate at
     which the next tick moves it)."""
     for c in range(out.shape[0]):
         if cars.changing[c]:
-            out[c], _ = _lane_change_rate(c, cars, drivers, geometry, model)
+            shift, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
+            out[c] = _lane_change_rate(shift, duration, pace, cars.lane_change_time[c] / duration)
         else:
             out[c] = 0.0
 

@@ -24,8 +24,7 @@ from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces
-from envs.sim.traffic import (CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates,
-                              tick)
+from envs.sim.traffic import CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, tick
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
@@ -219,7 +218,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
         others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
              geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
@@ -241,7 +240,6 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         # the traffic sees the ego as car index N
         tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
              scratch)
-        lateral_rates(cars, drivers, geometry, model, scratch.d_dot)
         hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch.d_dot)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:
