@@ -4,7 +4,7 @@
   (constant velocity, zero acceleration): the road's pieces, the JMT candidates, the safety
   filter's prediction of the ego.
 * The oriented-rectangle overlap test that defines a collision (separating axes).
-* The Intelligent Driver Model's acceleration.
+* The Intelligent Driver Model's acceleration (also given the driver's 2 √(a b), for kernels that keep it).
 * Time to collision and inter-vehicular time of a rear car behind a front car.
 * :class:`Specialised`: calling a kernel that takes named groups of arrays without paying numba's
   per-call type resolution for them.
@@ -141,9 +141,18 @@ def idm_accel(v: float, desired_speed: float, headway: float, min_gap: float, ma
     ``dv`` is the approach rate v − v_leader; ``gap = inf`` means a free road. A gap <= 0
     (overlap) asks for the full braking cap. The result is never below ``−max_decel``.
     """
+    return idm_accel_scaled(v, desired_speed, headway, min_gap, max_accel, 2.0 * math.sqrt(max_accel * comfort_decel),
+                            gap, dv, delta, max_decel)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def idm_accel_scaled(v: float, desired_speed: float, headway: float, min_gap: float, max_accel: float,
+                     two_root_ab: float, gap: float, dv: float, delta: float, max_decel: float) -> float:
+    """:func:`idm_accel` given ``two_root_ab`` = 2 √(a_max b) of the driver instead of b (the same
+    bits): a kernel that evaluates a driver many times a tick keeps the square root."""
     if gap <= 0.0:
         return -max_decel
-    interaction = v * headway + v * dv / (2.0 * math.sqrt(max_accel * comfort_decel))
+    interaction = v * headway + v * dv / two_root_ab
     s_star = min_gap + (interaction if interaction > 0.0 else 0.0)
     ratio = s_star / gap
     x = v / desired_speed

@@ -42,13 +42,14 @@ bit. Every number of the model lives in ``configs/traffic.yaml``.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from envs.config import require
-from envs.sim.primitives import Specialised, idm_accel
+from envs.sim.primitives import Specialised, idm_accel, idm_accel_scaled
 from envs.units import MPH
 
 
@@ -119,8 +120,9 @@ class ModelConstants(NamedTuple):
 
 class Scratch(NamedTuple):
     """Work space of the kernel. ``order`` is kept sorted by s between ticks (a warm start for the
-    insertion sort); the rest is rewritten every tick before it is read (zeros until the first, so
-    that two copies compare equal)."""
+    insertion sort) and ``two_root_ab`` between changes of the drivers' a_max, b; the rest is
+    rewritten every tick before it is read (zeros until the first, so that two copies compare
+    equal)."""
 
     order: np.ndarray   # (N,) int64, car indices by increasing s
     lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
@@ -128,6 +130,8 @@ class Scratch(NamedTuple):
     theta: np.ndarray   # (N+1,) rad, θ(s) of every vehicle this tick
     kappa: np.ndarray   # (N,) 1/m, κ(s) of every car this tick
     d_dot: np.ndarray   # (N,) m/s, lateral rates after the tick (the lateral phase writes them; see lateral_rates)
+    two_root_ab: np.ndarray  # (N+1,) m/s², 2 √(a_max b) of each driver, for the IDM's interaction term ...
+    root_of: np.ndarray      # (2, N+1) m/s², ... kept from the (a_max, b) here (renewed where they differ)
 
 
 # --- numba helpers: geometry along a lane ---------------------------------------------------------
@@ -135,11 +139,7 @@ class Scratch(NamedTuple):
 @njit(cache=True, error_model="numpy", inline="always")
 def _segment(s: float, grid_step: float, n: int) -> tuple[int, float]:
     """Grid interval [i*step, (i+1)*step) holding s in [0, L), and the fraction into it."""
-    i = int(s / grid_step)
-    if i >= n:
-        i = n - 1
-    elif i < 0:
-        i = 0
+    i = min(max(int(s / grid_step), 0), n - 1)
     return i, (s - i * grid_step) / grid_step
 
 
@@ -159,16 +159,16 @@ def _gap(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, thet
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _pair_accel(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
-                model: ModelConstants, theta: np.ndarray) -> float:
+                model: ModelConstants, scratch: Scratch) -> float:
     """IDM acceleration of vehicle f behind vehicle ld in one lane (ld < 0 or ld == f: free road)."""
     if ld < 0 or ld == f:
         gap = np.inf
         dv = 0.0
     else:
-        gap = _gap(f, ld, lane_d, lane_total, cars, theta)
+        gap = _gap(f, ld, lane_d, lane_total, cars, scratch.theta)
         dv = cars.v[f] - cars.v[ld]
-    return idm_accel(cars.v[f], drivers.desired_speed[f], drivers.time_headway[f], drivers.min_gap[f],
-                     drivers.max_accel[f], drivers.comfort_decel[f], gap, dv, model.delta, model.max_decel)
+    return idm_accel_scaled(cars.v[f], drivers.desired_speed[f], drivers.time_headway[f], drivers.min_gap[f],
+                            drivers.max_accel[f], scratch.two_root_ab[f], gap, dv, model.delta, model.max_decel)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -227,6 +227,18 @@ def _quintic_rate(tau: float) -> float:
 # --- the phases of one tick -----------------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _keep_idm_roots(drivers: DriverParams, scratch: Scratch) -> None:
+    """2 √(a_max b) of every driver, renewed only where a_max or b differ from when it was taken
+    (they are fixed at reset, but writable): one square root per driver instead of per evaluation."""
+    a_max, b, root, root_of = drivers.max_accel, drivers.comfort_decel, scratch.two_root_ab, scratch.root_of
+    for c in range(root.shape[0]):
+        if a_max[c] != root_of[0, c] or b[c] != root_of[1, c]:
+            root[c] = 2.0 * math.sqrt(a_max[c] * b[c])
+            root_of[0, c] = a_max[c]
+            root_of[1, c] = b[c]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> None:
     """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N)."""
     for j in range(1, order.shape[0]):
@@ -240,48 +252,63 @@ def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _interpolate(nodes: np.ndarray, i: int, f: float) -> float:
+    """The node table linearly interpolated at fraction f into grid interval i."""
+    return nodes[i] + f * (nodes[i + 1] - nodes[i])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _look_up_curvature(cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
     """θ(s) of every vehicle and κ(s) of every car, interpolated once per tick."""
     n_cars = cars.d.shape[0]
-    theta_nodes, kappa_nodes = geometry.theta_nodes, geometry.kappa_nodes
+    s, theta, kappa = cars.s, scratch.theta, scratch.kappa
+    theta_nodes, kappa_nodes, grid_step = geometry.theta_nodes, geometry.kappa_nodes, geometry.grid_step
     n_nodes = theta_nodes.shape[0] - 1
-    for c in range(n_cars + 1):
-        i, f = _segment(cars.s[c], geometry.grid_step, n_nodes)
-        scratch.theta[c] = theta_nodes[i] + f * (theta_nodes[i + 1] - theta_nodes[i])
-        if c < n_cars:
-            scratch.kappa[c] = kappa_nodes[i] + f * (kappa_nodes[i + 1] - kappa_nodes[i])
+    for c in range(n_cars):
+        i, f = _segment(s[c], grid_step, n_nodes)
+        theta[c] = _interpolate(theta_nodes, i, f)
+        kappa[c] = _interpolate(kappa_nodes, i, f)
+    i, f = _segment(s[n_cars], grid_step, n_nodes)  # the ego: θ only
+    theta[n_cars] = _interpolate(theta_nodes, i, f)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_to_lane(c: int, k: int, lists: np.ndarray, counts: np.ndarray) -> None:
+    """Vehicle c at the end of lane k's list."""
+    lists[k, counts[k]] = c
+    counts[k] += 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray, lists: np.ndarray,
+                       counts: np.ndarray) -> None:
+    """The cars ``order[first:stop]`` at the ends of the lists of the lanes they occupy."""
+    lane, lane_from, changing = cars.lane, cars.lane_from, cars.changing
+    for j in range(first, stop):
+        c = order[j]
+        k = lane[c]
+        _add_to_lane(c, k, lists, counts)
+        if changing[c] and lane_from[c] != k:
+            _add_to_lane(c, lane_from[c], lists, counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
                      ego_width: float) -> None:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
-    every lane its footprint overlaps."""
+    every lane its footprint overlaps (before the cars at its station or beyond)."""
     n_cars = cars.d.shape[0]
     ego = n_cars
-    s, order, lists, counts = cars.s, scratch.order, scratch.lists, scratch.counts
+    order, lists, counts = scratch.order, scratch.lists, scratch.counts
     for k in range(lists.shape[0]):
         counts[k] = 0
-    ego_s = s[ego]
+    ego_at = _bisect(order, n_cars, cars.s, cars.s[ego])  # the order is sorted: no per-car test
+    _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
     half_reach = 0.5 * (geometry.lane_width + ego_width)
-    ego_placed = False
-    for j in range(n_cars + 1):
-        c = order[j] if j < n_cars else ego
-        if not ego_placed and (c == ego or s[c] >= ego_s):
-            ego_placed = True
-            for k in range(lists.shape[0]):
-                if abs(ego_d - geometry.centre[k]) < half_reach:
-                    lists[k, counts[k]] = ego
-                    counts[k] += 1
-        if c == ego:
-            break
-        k = cars.lane[c]
-        lists[k, counts[k]] = c
-        counts[k] += 1
-        if cars.changing[c] and cars.lane_from[c] != k:
-            k = cars.lane_from[c]
-            lists[k, counts[k]] = c
-            counts[k] += 1
+    for k in range(lists.shape[0]):
+        if abs(ego_d - geometry.centre[k]) < half_reach:
+            _add_to_lane(ego, k, lists, counts)
+    _add_cars_to_lanes(ego_at, n_cars, cars, order, lists, counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -308,18 +335,18 @@ def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, car
     if new_leader >= 0:
         if _gap(i, new_leader, dk, tk, cars, theta) <= 0.0:
             return -np.inf, m
-    a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, theta)
+    a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, scratch)
     if a_self_new < -model.safe_decel:
         return -np.inf, m
     gain_new_follower = 0.0
     if new_follower >= 0:
         if _gap(new_follower, i, dk, tk, cars, theta) <= 0.0:
             return -np.inf, m
-        after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, theta)
+        after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, scratch)
         limit = model.ego_safe_decel if new_follower == ego else model.safe_decel
         if after < -limit:
             return -np.inf, m
-        before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, theta)
+        before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, scratch)
         gain_new_follower = after - before
     # incentive
     return a_self_new - a_self_old + drivers.politeness[i] * (gain_new_follower + gain_old_follower), m
@@ -356,12 +383,12 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     if cnt > 1:
         old_follower = row[p - 1] if p > 0 else row[p - 1 + cnt]
     dc, tc = geometry.centre[cur], geometry.total[cur]
-    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, theta)
+    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, scratch)
     # what the old follower gains when i leaves (the same for both target lanes)
     gain_old_follower = 0.0
     if old_follower >= 0:
-        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, theta)
-        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, theta)
+        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, scratch)
+        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, scratch)
         gain_old_follower = after - before
 
     best_gain = model.threshold
@@ -431,7 +458,7 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
             if c == ego:
                 continue
             leader = _next_in_row(row, cnt, p)
-            acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch.theta)
+            acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch)
             if acc < accel[c]:
                 accel[c] = acc
 
@@ -526,6 +553,7 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     cars.s[ego] = ego_s % geometry.loop_length
     cars.v[ego] = ego_v
     cars.length[ego] = ego_length
+    _keep_idm_roots(drivers, scratch)
     _keep_order_sorted(scratch.order, cars.s)
     _look_up_curvature(cars, geometry, scratch)
     _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width)
@@ -736,7 +764,8 @@ class Traffic:
         self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
                                lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
                                counts=np.zeros(self.lanes, dtype=np.int64),
-                               theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n))
+                               theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n),
+                               two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)))
 
     # -- set-up ------------------------------------------------------------------------------------
 

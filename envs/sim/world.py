@@ -150,34 +150,56 @@ def _measure_accel_jerk(ego: np.ndarray, history: np.ndarray, x: float, y: float
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
+    """Shortest signed distance along the loop from the ego's station to s (both in [0, L))."""
+    ds = s - ego_s  # one fold gives the shortest signed distance
+    if ds > 0.5 * loop_length:
+        ds -= loop_length
+    elif ds < -0.5 * loop_length:
+        ds += loop_length
+    return ds
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _touches_ego(ego: np.ndarray, rules: WorldRules, pieces: RoadPieces, cars: CarState,
+                 d_dot: np.ndarray) -> bool:
+    """Whether a car's box overlaps the ego's (the exact test only for cars within reach)."""
+    for c in range(cars.d.shape[0]):
+        if abs(_signed_ds(cars.s[c], ego[S], pieces.length)) <= rules.collision_reach:
+            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
+            yaw = heading - math.atan2(d_dot[c], cars.v[c])
+            if boxes_overlap(ego[X], ego[Y], ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
+                             cars.length[c], cars.width[c], 0.0):
+                return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces, cars: CarState,
                 d_dot: np.ndarray) -> tuple[bool, bool, int]:
     """Whether a car's box overlaps the ego's, whether the watched lane triggered, and the car
-    right behind the ego in its path (-1: none)."""
+    right behind the ego in its path (-1: none).
+
+    One tight pass over the cars finds the follower and the trigger and whether any car is
+    within collision reach; only then does a second pass run the exact box tests (with them in
+    the first loop, every car's iteration would pay for their registers).
+    """
     n_cars = cars.d.shape[0]
-    loop_length = pieces.length
-    half_loop = 0.5 * loop_length
-    x, y, d = ego[X], ego[Y], ego[D]
-    hit = False
+    s, car_d, width = cars.s, cars.d, cars.width
+    ego_s, d = ego[S], ego[D]
     triggered = False
+    near = False
     follower, follower_ds = -1, -1e9  # none yet: any car behind is nearer than 1e9 m
     for c in range(n_cars):
-        ds = cars.s[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
-        if ds > half_loop:
-            ds -= loop_length
-        elif ds < -half_loop:
-            ds += loop_length
-        if ds < 0.0 and ds > follower_ds and abs(cars.d[c] - d) < 0.5 * (cars.width[c] + rules.ego_width):
+        ds = _signed_ds(s[c], ego_s, pieces.length)
+        if ds < 0.0 and ds > follower_ds and abs(car_d[c] - d) < 0.5 * (width[c] + rules.ego_width):
             follower, follower_ds = c, ds  # the car right behind the ego, in its path
-        if abs(ds) <= rules.collision_reach and not hit:
-            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
-            yaw = heading - math.atan2(d_dot[c], cars.v[c])
-            hit = boxes_overlap(x, y, ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
-                                cars.length[c], cars.width[c], 0.0)
+        near |= abs(ds) <= rules.collision_reach
         if cars.lane[c] == watch.lane and abs(ds) < watch.within:
             # a car cutting into the ego's lane, or its leader braking harder than foreseen
             if cars.began_change[c] or (ds > 0.0 and cars.a[c] < -watch.brake_trigger):
                 triggered = True
+    hit = near and _touches_ego(ego, rules, pieces, cars, d_dot)
     return hit, triggered, follower
 
 
