@@ -119,10 +119,12 @@ class ModelConstants(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Work space of the kernel. ``order`` is kept sorted by s between ticks (a warm start for the
-    insertion sort) and ``two_root_ab`` between changes of the drivers' a_max, b; the rest is
-    rewritten every tick before it is read (zeros until the first, so that two copies compare
-    equal)."""
+    """Work space of the kernel, all of it derived from the state (zeros until the first tick, so
+    that two copies compare equal). Some of it is kept between ticks while what it derives from
+    is unchanged: ``order`` stays sorted by s (a warm start for the insertion sort), ``lists`` /
+    ``counts`` stay while the order and every lane set stay (``lane_sets``, ``lists_key``), and
+    ``two_root_ab`` stays while the drivers' a_max, b do (``root_of``). The rest is rewritten
+    every tick before it is read."""
 
     order: np.ndarray   # (N,) int64, car indices by increasing s
     lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
@@ -130,6 +132,8 @@ class Scratch(NamedTuple):
     theta: np.ndarray   # (N+1,) rad, θ(s) of every vehicle this tick
     kappa: np.ndarray   # (N,) 1/m, κ(s) of every car this tick
     d_dot: np.ndarray   # (N,) m/s, lateral rates after the tick (the lateral phase writes them; see lateral_rates)
+    lane_sets: np.ndarray    # (N,) int64, bit k set for each lane k a car occupied at the last fill of the lists ...
+    lists_key: np.ndarray    # (3,) int64, ... and [filled yet (1), the ego's place in order, its lane set]
     two_root_ab: np.ndarray  # (N+1,) m/s², 2 √(a_max b) of each driver, for the IDM's interaction term ...
     root_of: np.ndarray      # (2, N+1) m/s², ... kept from the (a_max, b) here (renewed where they differ)
 
@@ -173,15 +177,19 @@ def _pair_accel(f: int, ld: int, lane_d: float, lane_total: float, cars: CarStat
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _bisect(row: np.ndarray, count: int, s: np.ndarray, x: float) -> int:
-    """Number of vehicles in the s-sorted lane list ``row[:count]`` with s < x."""
-    lo, hi = 0, count
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if s[row[mid]] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+    """Number of vehicles in the s-sorted lane list ``row[:count]`` with s < x.
+
+    Branch-free halving (the step is a select): the probes depend on the data, so a branch on
+    them would mispredict about every other step.
+    """
+    if count == 0:
+        return 0
+    base, n = 0, count
+    while n > 1:  # invariant: the answer lies in [base, base + n]
+        half = n >> 1
+        base = base + half if s[row[base + half]] < x else base
+        n -= half
+    return base + (s[row[base]] < x)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -230,25 +238,37 @@ def _quintic_rate(tau: float) -> float:
 def _keep_idm_roots(drivers: DriverParams, scratch: Scratch) -> None:
     """2 √(a_max b) of every driver, renewed only where a_max or b differ from when it was taken
     (they are fixed at reset, but writable): one square root per driver instead of per evaluation."""
-    a_max, b, root, root_of = drivers.max_accel, drivers.comfort_decel, scratch.two_root_ab, scratch.root_of
+    a_max, b, root = drivers.max_accel, drivers.comfort_decel, scratch.two_root_ab
+    root_a_max, root_b = scratch.root_of[0], scratch.root_of[1]
+    stale = False
+    for c in range(root.shape[0]):  # a branch-free test first: nothing differs on almost every tick
+        stale |= (a_max[c] != root_a_max[c]) | (b[c] != root_b[c])
+    if not stale:
+        return
     for c in range(root.shape[0]):
-        if a_max[c] != root_of[0, c] or b[c] != root_of[1, c]:
+        if a_max[c] != root_a_max[c] or b[c] != root_b[c]:
             root[c] = 2.0 * math.sqrt(a_max[c] * b[c])
-            root_of[0, c] = a_max[c]
-            root_of[1, c] = b[c]
+            root_a_max[c] = a_max[c]
+            root_b[c] = b[c]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> None:
-    """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N)."""
+def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> bool:
+    """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N).
+    Whether any car moved in it."""
+    moved = False
     for j in range(1, order.shape[0]):
         key = order[j]
         sk = s[key]
+        if s[order[j - 1]] <= sk:
+            continue  # in place already: almost every car, almost every tick
         m = j - 1
         while m >= 0 and s[order[m]] > sk:
             order[m + 1] = order[m]
             m -= 1
         order[m + 1] = key
+        moved |= m != j - 1
+    return moved
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -293,20 +313,45 @@ def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _lanes_kept(cars: CarState, geometry: LaneGeometry, scratch: Scratch, order_moved: bool, ego_at: int,
+                ego_lanes: int) -> bool:
+    """Whether the lane lists of the last tick are this tick's: nothing moved in the order, no car
+    began or ended a change or was moved across lanes (its lane set is unchanged), and the ego
+    keeps its place in the order and its lanes. On about nine ticks in ten this holds, and a
+    rebuild would write the same lists. Records this tick's lane sets and key."""
+    lane_sets, key = scratch.lane_sets, scratch.lists_key
+    kept = (not order_moved) & (key[0] == 1) & (key[1] == ego_at) & (key[2] == ego_lanes)
+    one = np.int64(1)
+    for c in range(lane_sets.shape[0]):  # a branch-free pass
+        lanes = (one << cars.lane[c]) | ((one << cars.lane_from[c]) if cars.changing[c] else 0)
+        kept &= lanes == lane_sets[c]
+        lane_sets[c] = lanes
+    key[0], key[1], key[2] = 1, ego_at, ego_lanes
+    return kept
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
-                     ego_width: float) -> None:
+                     ego_width: float, order_moved: bool) -> None:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
-    every lane its footprint overlaps (before the cars at its station or beyond)."""
+    every lane its footprint overlaps (before the cars at its station or beyond). Rebuilt only
+    when they changed (``order_moved``: the sort moved a car)."""
     n_cars = cars.d.shape[0]
     ego = n_cars
     order, lists, counts = scratch.order, scratch.lists, scratch.counts
-    for k in range(lists.shape[0]):
-        counts[k] = 0
     ego_at = _bisect(order, n_cars, cars.s, cars.s[ego])  # the order is sorted: no per-car test
-    _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
     half_reach = 0.5 * (geometry.lane_width + ego_width)
+    ego_lanes = 0
     for k in range(lists.shape[0]):
         if abs(ego_d - geometry.centre[k]) < half_reach:
+            ego_lanes |= 1 << k
+    if _lanes_kept(cars, geometry, scratch, order_moved, ego_at, ego_lanes):
+        return
+    for k in range(lists.shape[0]):
+        counts[k] = 0
+    _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
+    for k in range(lists.shape[0]):
+        if ego_lanes >> k & 1:
             _add_to_lane(ego, k, lists, counts)
     _add_cars_to_lanes(ego_at, n_cars, cars, order, lists, counts)
 
@@ -554,9 +599,9 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     cars.v[ego] = ego_v
     cars.length[ego] = ego_length
     _keep_idm_roots(drivers, scratch)
-    _keep_order_sorted(scratch.order, cars.s)
+    order_moved = _keep_order_sorted(scratch.order, cars.s)
     _look_up_curvature(cars, geometry, scratch)
-    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width)
+    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width, order_moved)
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
     _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
@@ -736,6 +781,8 @@ class Traffic:
         n = int(config["vehicles_count"])
         drv, mob, idm = config["drivers"], config["mobil"], config["idm"]
         require(0 <= ego_lane < self.lanes, "ego_lane", f"must be in [0, {self.lanes}), got {ego_lane!r}")
+        require(self.lanes <= 62, "road.lanes", f"the traffic keeps lane sets as bits of an int64: at most 62 lanes, "
+                f"got {self.lanes}")
         require(clear_behind >= 0 and clear_ahead >= 0, "clear_zone",
                 f"must be >= 0, got behind={clear_behind!r}, ahead={clear_ahead!r}")
         require(drv["width"][1] < self.lane_width, "traffic.drivers.width",
@@ -765,6 +812,7 @@ class Traffic:
                                lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
                                counts=np.zeros(self.lanes, dtype=np.int64),
                                theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n),
+                               lane_sets=np.zeros(n, dtype=np.int64), lists_key=np.zeros(3, dtype=np.int64),
                                two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)))
 
     # -- set-up ------------------------------------------------------------------------------------

@@ -152,12 +152,9 @@ def _measure_accel_jerk(ego: np.ndarray, history: np.ndarray, x: float, y: float
 @njit(cache=True, error_model="numpy", inline="always")
 def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
     """Shortest signed distance along the loop from the ego's station to s (both in [0, L))."""
-    ds = s - ego_s  # one fold gives the shortest signed distance
-    if ds > 0.5 * loop_length:
-        ds -= loop_length
-    elif ds < -0.5 * loop_length:
-        ds += loop_length
-    return ds
+    ds = s - ego_s  # one fold gives the shortest signed distance (selects: the cars come in no order of s)
+    ds = ds - loop_length if ds > 0.5 * loop_length else ds
+    return ds + loop_length if ds < -0.5 * loop_length else ds
 
 
 @njit(cache=True, error_model="numpy", inline="always")
