@@ -2,7 +2,8 @@
 
 Runs the density presets and fixed car counts on the default loop around an ego driven by the
 traffic's own ego model (IDM) in lane 1. JIT compilation is excluded: each case warms up first,
-and only the ``step`` calls are timed.
+and only the ``step`` calls are timed. ``µs/tick`` is the median over the calls (other jobs on
+the machine move it little); the mean and the 99th percentile follow.
 
     python benchmarks/traffic_tick.py [--ticks 5000] [--warmup 250] [--presets light medium heavy]
                                       [--cars 20 100 300 1000]   (see tick_cases.py)
@@ -43,8 +44,9 @@ def ego_leader(tr: Traffic, ego_s: float, lane: int) -> int:
     return int(np.argmin(ahead))
 
 
-def run_case(road: Road, traffic: str, count: int | None, ticks: int, warmup: int = 250) -> tuple[int, float, float, int]:
-    """Mean and 99th-percentile µs per tick, car count and lane changes over the timed ticks."""
+def run_case(road: Road, traffic: str, count: int | None, ticks: int,
+             warmup: int = 250) -> tuple[int, float, float, float, int]:
+    """Car count, median, mean and 99th-percentile µs per tick, and lane changes over the timed ticks."""
     cfg = resolve_traffic_config(traffic, count, road.length, road.lanes)
     tr = Traffic(road, cfg, np.random.default_rng(0), 124.8, EGO_LANE)
     em, idm = cfg["ego_model"], cfg["idm"]
@@ -70,7 +72,8 @@ def run_case(road: Road, traffic: str, count: int | None, ticks: int, warmup: in
         tr.step(DT, ego_s, ego_d, ego_v, EGO_LENGTH, EGO_WIDTH)
         if k >= warmup:
             times[k - warmup] = (time.perf_counter_ns() - t0) * 1e-3
-    return tr.count, float(times.mean()), float(np.percentile(times, 99)), tr.lane_change_count - changes_before
+    return (tr.count, float(np.median(times)), float(times.mean()), float(np.percentile(times, 99)),
+            tr.lane_change_count - changes_before)
 
 
 def main() -> None:
@@ -78,11 +81,11 @@ def main() -> None:
     args, cases = parse_cases(parser, ticks=5000, warmup=250)
     road = Road.default()
     print(f"road: the default loop, {road.length:.0f} m, {road.lanes} lanes; {args.ticks} timed ticks per case")
-    print(f"{'case':>10} {'cars':>6} {'µs/tick':>9} {'p99 µs':>8} {'ms/50 ticks':>12} {'changes':>8}")
+    print(f"{'case':>10} {'cars':>6} {'µs/tick':>9} {'mean µs':>8} {'p99 µs':>8} {'ms/50 ticks':>12} {'changes':>8}")
     for traffic, count in cases:
-        cars, mean, p99, changes = run_case(road, traffic, count, args.ticks, args.warmup)
+        cars, median, mean, p99, changes = run_case(road, traffic, count, args.ticks, args.warmup)
         label = traffic if count is None else f"{count} cars"
-        print(f"{label:>10} {cars:>6} {mean:>9.1f} {p99:>8.1f} {mean * 50e-3:>12.2f} {changes:>8}")
+        print(f"{label:>10} {cars:>6} {median:>9.1f} {mean:>8.1f} {p99:>8.1f} {median * 50e-3:>12.2f} {changes:>8}")
 
 
 if __name__ == "__main__":

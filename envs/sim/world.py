@@ -247,6 +247,9 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
     ``watch.stop_on_trigger``, when a car within ``watch.within`` begins a lane change into
     ``watch.lane`` (the executor then replans).
     """
+    for j in range(events.shape[0]):
+        events[j] = 0
+    ego[MAX_ACCEL] = ego[MAX_JERK] = 0.0  # the most of this call
     path = committed.path
     for _ in range(n_ticks):
         i = committed.next_index[0]
@@ -351,6 +354,9 @@ class World:
                                         history=np.column_stack([hx, hy]))
         self.recording = bool(config["record_trace"])
         self._trace_chunks: list[tuple[np.ndarray, np.ndarray]] = []
+        # built once, not per advance call: the kernel's event counters and the empty trace rows
+        self._events = np.zeros(6, dtype=np.int64)
+        self._no_trace = TraceRows(False, np.empty((0, 7)), np.empty((5, 0, self.traffic.count)))
 
     @property
     def dt(self) -> float:
@@ -404,25 +410,26 @@ class World:
         """Run up to ``n_ticks`` ticks; stop early on a collision, off road, or (with a
         ``watch_lane``) when a car within ``watch_range`` begins a lane change into it or, ahead
         in it, brakes harder than ``brake_trigger`` m/s²."""
-        if self.remaining == 0:
+        remaining = self.remaining
+        if remaining == 0:
             raise RuntimeError(f"World.advance: the ego has no committed points left at t = {self.time:.2f} s: "
                                "commit points ahead of it (World.commit) before each tick")
-        n_ticks = min(int(n_ticks), self.remaining)
+        n_ticks = min(int(n_ticks), remaining)
         tr = self.traffic
-        events = np.zeros(6, dtype=np.int64)
-        self._ego[MAX_ACCEL] = self._ego[MAX_JERK] = 0.0
-        rows = TraceRows(self.recording, np.empty((n_ticks if self.recording else 0, 7)),
-                         np.empty((5, n_ticks if self.recording else 0, tr.count)))
+        events = self._events  # zeroed by the kernel
+        if self.recording:
+            rows = TraceRows(True, np.empty((n_ticks, 7)), np.empty((5, n_ticks, tr.count)))
+        else:
+            rows = self._no_trace
         watch = Watch(watch_lane >= 0, int(watch_lane), float(watch_range), float(brake_trigger))
         _advance_specialised(n_ticks, self._ego, self._committed, self.rules, watch, events, rows, self.road.pieces,
-                 tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
-        done = int(events[EV_TICKS])
+                             tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
+        done, collision, off_road, straddle, triggered, hard_brakes = events.tolist()
         self.ticks += done
         if self.recording:
             self._trace_chunks.append((rows.ego[:done], rows.others[:, :done]))
-        return TickEvents(ticks=done, collision=bool(events[EV_COLLISION]), off_road=bool(events[EV_OFF_ROAD]),
-                          straddle_exceeded=bool(events[EV_STRADDLE]), triggered=bool(events[EV_TRIGGER]),
-                          follower_hard_brakes=int(events[EV_HARD_BRAKE]))
+        return TickEvents(ticks=done, collision=collision > 0, off_road=off_road > 0, straddle_exceeded=straddle > 0,
+                          triggered=triggered > 0, follower_hard_brakes=hard_brakes)
 
     def tick(self) -> TickEvents:
         """Move the ego to its next committed point and the traffic by one tick."""
