@@ -310,6 +310,73 @@ def test_ego_is_leader_in_every_lane_its_footprint_overlaps():
     assert tr.a[0] >= 0.0 and tr.a[1] < -2.0                  # lane 0 is free again
 
 
+# --- what the tick keeps between ticks ------------------------------------------------------------
+
+def test_a_car_moved_across_lanes_between_ticks_changes_its_neighbours():
+    """The lane lists are kept while nothing changes: a car put into another lane by hand (its
+    station, so the order, untouched) leaves its follower a free road the very next tick."""
+    road = FakeRoad(length=20000.0, curved=False)
+    tr = make(road, {}, count=2, ego_s=10000.0, ego_lane=2)
+    set_cars(tr, s=[1030.0, 1000.0], lane=1, v=[5.0, 20.0], desired_speed=[5.0, 20.0])
+    for _ in range(2):
+        tr.step(DT, 10000.0, 10.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+    assert tr.a[1] < -2.0  # closing on its slow leader
+    tr.lane[0] = tr.lane_from[0] = 0
+    tr.d[0] = tr.lane_centres[0]
+    tr.step(DT, 10000.0, 10.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+    assert tr.a[1] > 0.0  # a free road: back up towards its desired speed
+
+
+def test_kept_lane_lists_drive_like_lists_rebuilt_every_tick():
+    """Keeping the lists on the ticks where nothing changed gives the traffic a rebuild gives."""
+    road = FakeRoad()
+    kept, rebuilt = make(road, "heavy", seed=4), make(road, "heavy", seed=4)
+    ego_s = 124.8
+    for k in range(int(60.0 / DT)):
+        ego_s = (ego_s + 15.0 * DT) % road.length
+        ego_d = 6.0 + 2.5 * math.sin(0.004 * k)  # across the lines: the ego's lanes change too
+        rebuilt.scratch.lists_key[0] = 0  # forget the last fill: rebuild
+        for tr in (kept, rebuilt):
+            tr.step(DT, ego_s, ego_d, 15.0, EGO_LENGTH, EGO_WIDTH)
+    assert kept.lane_change_count == rebuilt.lane_change_count > 20
+    for name in ("s", "d", "v", "a", "lane", "lane_from", "changing", "next_decision"):
+        assert np.array_equal(getattr(kept, name), getattr(rebuilt, name)), name
+
+
+def test_driver_parameters_written_between_ticks_take_effect():
+    """The tick keeps 2 sqrt(a b) per driver, renewed when a_max or b is written."""
+    road = FakeRoad(length=20000.0, curved=False)
+    tr = make(road, {}, count=2, ego_s=10000.0, ego_lane=2)
+    set_cars(tr, s=[1030.0, 1000.0], lane=1, v=[15.0, 15.0], desired_speed=[15.0, 25.0])
+    idm = tr.config["idm"]
+
+    def expected_follower_accel() -> float:
+        gap = 30.0 - 0.5 * (tr.length[0] + tr.length[1])
+        return idm_accel(tr.v[1], tr.desired_speed[1], tr.time_headway[1], tr.min_gap[1], tr.max_accel[1],
+                         tr.comfort_decel[1], gap, tr.v[1] - tr.v[0], idm["delta"], idm["max_decel"])
+
+    tr.step(DT, 10000.0, 10.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+    for max_accel, comfort_decel in ((1.2, 1.6), (1.2, 2.4), (1.9, 2.4)):
+        tr.s[:] = [1030.0, 1000.0]
+        tr.v[:] = 15.0
+        tr.max_accel[1], tr.comfort_decel[1] = max_accel, comfort_decel
+        expected = expected_follower_accel()
+        tr.step(DT, 10000.0, 10.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+        assert tr.a[1] == expected
+
+
+def test_the_lateral_rates_a_tick_leaves_are_d_dot():
+    """The world reads the rates the lateral phase leaves in the scratch; they are ``d_dot()``."""
+    road = FakeRoad()
+    tr = make(road, "heavy", seed=6)
+    changing_ticks = 0
+    for _ in range(int(30.0 / DT)):
+        tr.step(DT, 124.8, 6.0, 0.0, EGO_LENGTH, EGO_WIDTH)
+        assert np.array_equal(tr.scratch.d_dot, tr.d_dot())
+        changing_ticks += bool(tr.changing.any())
+    assert changing_ticks > 100
+
+
 # --- long runs ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
