@@ -357,13 +357,13 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, cars: CarState,
-                drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
-                scratch: Scratch) -> tuple[float, int]:
-    """MOBIL's incentive for car i to move into lane k, and where it would go in k's list.
+def _lane_offer(i: int, k: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                model: ModelConstants, scratch: Scratch) -> tuple[bool, float, float, int]:
+    """What lane k offers car i: whether the move is safe, car i's acceleration there, its new
+    follower's gain (negative: a loss), and where i would go in k's list.
 
-    The gain is −inf when the move is unsafe: a gap to the new leader or follower that is not
-    positive, or car i or its new follower braking harder than allowed.
+    Unsafe is a gap to the new leader or follower that is not positive, or car i or its new
+    follower braking harder than allowed.
     """
     ego = cars.d.shape[0]
     s, theta, lists = cars.s, scratch.theta, scratch.lists
@@ -379,22 +379,44 @@ def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, car
     # safety: positive gaps, and nobody brakes harder than allowed
     if new_leader >= 0:
         if _gap(i, new_leader, dk, tk, cars, theta) <= 0.0:
-            return -np.inf, m
+            return False, 0.0, 0.0, m
     a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, scratch)
     if a_self_new < -model.safe_decel:
-        return -np.inf, m
+        return False, 0.0, 0.0, m
     gain_new_follower = 0.0
     if new_follower >= 0:
         if _gap(new_follower, i, dk, tk, cars, theta) <= 0.0:
-            return -np.inf, m
+            return False, 0.0, 0.0, m
         after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, scratch)
         limit = model.ego_safe_decel if new_follower == ego else model.safe_decel
         if after < -limit:
-            return -np.inf, m
+            return False, 0.0, 0.0, m
         before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, scratch)
         gain_new_follower = after - before
-    # incentive
-    return a_self_new - a_self_old + drivers.politeness[i] * (gain_new_follower + gain_old_follower), m
+    return True, a_self_new, gain_new_follower, m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _what_leaving_costs(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                        model: ModelConstants, scratch: Scratch) -> tuple[float, float]:
+    """Car i's acceleration in its own lane, and what its old follower gains when it leaves (the
+    same for both target lanes)."""
+    cur = cars.lane[i]
+    cnt = scratch.counts[cur]
+    row = scratch.lists[cur]
+    p = _find(row, cnt, cars.s, i)
+    old_leader = _next_in_row(row, cnt, p)
+    old_follower = -1
+    if cnt > 1:
+        old_follower = row[p - 1] if p > 0 else row[p - 1 + cnt]
+    dc, tc = geometry.centre[cur], geometry.total[cur]
+    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, scratch)
+    gain_old_follower = 0.0
+    if old_follower >= 0:
+        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, scratch)
+        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, scratch)
+        gain_old_follower = after - before
+    return a_self_old, gain_old_follower
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -417,37 +439,35 @@ def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: S
 def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                     model: ModelConstants, scratch: Scratch) -> bool:
     """MOBIL for car i (due, free to change): begin a change to the better adjacent lane if its
-    incentive passes the threshold; whether it did."""
-    s, theta, lists = cars.s, scratch.theta, scratch.lists
+    incentive ``Δa_self + p (Δa_new_follower + Δa_old_follower)`` passes the threshold; whether it
+    did. The own lane's terms are worked out only when a target lane is safe (in dense traffic
+    mostly neither is)."""
     cur = cars.lane[i]
-    cnt = scratch.counts[cur]
-    row = lists[cur]
-    p = _find(row, cnt, s, i)
-    old_leader = _next_in_row(row, cnt, p)
-    old_follower = -1
-    if cnt > 1:
-        old_follower = row[p - 1] if p > 0 else row[p - 1 + cnt]
-    dc, tc = geometry.centre[cur], geometry.total[cur]
-    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, scratch)
-    # what the old follower gains when i leaves (the same for both target lanes)
-    gain_old_follower = 0.0
-    if old_follower >= 0:
-        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, scratch)
-        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, scratch)
-        gain_old_follower = after - before
-
+    lanes = scratch.lists.shape[0]
+    left, right = cur - 1, cur + 1
+    left_safe, right_safe = False, False
+    left_self, left_follower, left_pos, right_self, right_follower, right_pos = 0.0, 0.0, -1, 0.0, 0.0, -1
+    if 0 <= left < lanes:
+        left_safe, left_self, left_follower, left_pos = _lane_offer(i, left, cars, drivers, geometry, model,
+                                                                    scratch)
+    if 0 <= right < lanes:
+        right_safe, right_self, right_follower, right_pos = _lane_offer(i, right, cars, drivers, geometry,
+                                                                        model, scratch)
+    if not (left_safe or right_safe):
+        return False
+    a_self_old, gain_old_follower = _what_leaving_costs(i, cars, drivers, geometry, model, scratch)
+    politeness = drivers.politeness[i]
     best_gain = model.threshold
     best_lane = -1
     best_pos = -1
-    for side in range(2):
-        k = cur - 1 if side == 0 else cur + 1
-        if k < 0 or k >= lists.shape[0]:
-            continue
-        gain, m = _mobil_gain(i, k, a_self_old, gain_old_follower, cars, drivers, geometry, model, scratch)
+    if left_safe:
+        gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower)
         if gain > best_gain:
-            best_gain = gain
-            best_lane = k
-            best_pos = m
+            best_gain, best_lane, best_pos = gain, left, left_pos
+    if right_safe:
+        gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower)
+        if gain > best_gain:
+            best_gain, best_lane, best_pos = gain, right, right_pos
     if best_lane < 0:
         return False
     _begin_change(i, cur, best_lane, best_pos, cars, scratch)
