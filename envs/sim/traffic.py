@@ -33,8 +33,11 @@ State: the kernel :func:`tick` reads five named groups, built once in ``Traffic.
 public on the traffic - ``cars`` (:class:`CarState`: what changes as they drive, and their
 bodies), ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry`), ``model``
 (:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). A tick runs in phases, each a small
-inlined function: keep the order sorted, look up θ and κ, fill the lane lists, MOBIL decisions,
-IDM accelerations, integrate, lateral motion. The world runs :func:`tick` inside its own compiled loop.
+inlined function: keep the drivers' 2 √(a b) and the order sorted, look up θ and κ, fill the lane
+lists (or keep the last tick's, when nothing they derive from changed - most ticks), MOBIL for
+the cars due, IDM accelerations, integrate, lateral motion (which leaves the lateral rates in the
+scratch). The world runs :func:`tick` inside its own compiled loop. A tick costs ~20 ns a car:
+what is left is the divisions of the model (about six a car) and one pass per phase.
 
 All randomness comes from the ``np.random.Generator`` passed in: same seed, same traffic, bit for
 bit. Every number of the model lives in ``configs/traffic.yaml``.
@@ -601,8 +604,17 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
 
 
 # --- the tick kernel ------------------------------------------------------------------------------
+#
+# The kernels that run ticks are compiled without numba's runtime (``_nrt=False``): they allocate
+# nothing, and with the runtime every array taken out of a named group at a use site costs a
+# reference-count increment and decrement (calls, with atomic updates) - measured, about a quarter
+# of a tick. Without it an allocation in such a kernel fails to compile, loudly.
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+NO_RUNTIME = {"_nrt": False}
+"""numba options of a kernel that allocates nothing (no reference counting, see above)."""
+
+
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
          cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
          scratch: Scratch) -> int:
@@ -634,7 +646,7 @@ tick_specialised = Specialised(tick)
 """:func:`tick` without numba's per-call type resolution of the groups (see ``Specialised``)."""
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
                   out: np.ndarray) -> None:
     """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes (the rate at

@@ -24,7 +24,8 @@ from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces
-from envs.sim.traffic import CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, tick
+from envs.sim.traffic import (NO_RUNTIME, CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic,
+                              tick)
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
@@ -57,7 +58,8 @@ class CommittedPath(NamedTuple):
 
     path: np.ndarray        # (n, 4) x, y, s, d of the committed points
     next_index: np.ndarray  # (1,) int64, the next point the ego moves onto
-    history: np.ndarray     # (128, 2) the last executed map points, newest last
+    history: np.ndarray     # (128, 2) the last executed map points, a ring: ...
+    newest: np.ndarray      # (1,) int64, ... the row of the newest (the oldest follows it)
 
 
 class Watch(NamedTuple):
@@ -132,18 +134,26 @@ def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _measure_accel_jerk(ego: np.ndarray, history: np.ndarray, x: float, y: float, dt: float) -> None:
-    """Acceleration and jerk of what was executed, from the last map points themselves."""
+def _back(row: int, k: int, m: int) -> int:
+    """The row k places before ``row`` in a ring of m rows (k < m)."""
+    return row - k if row >= k else row - k + m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: float, dt: float) -> None:
+    """Acceleration and jerk of what was executed, from the last map points themselves (kept in
+    a ring, so a tick writes one point instead of shifting them all)."""
+    history = committed.history
     m = history.shape[0]
-    for j in range(m - 1):
-        history[j, 0] = history[j + 1, 0]
-        history[j, 1] = history[j + 1, 1]
-    history[m - 1, 0], history[m - 1, 1] = x, y
-    ax = history[m - 1, 0] - 2.0 * history[m - 2, 0] + history[m - 3, 0]
-    ay = history[m - 1, 1] - 2.0 * history[m - 2, 1] + history[m - 3, 1]
+    p1 = _back(committed.newest[0], m - 1, m)  # one row on
+    committed.newest[0] = p1
+    history[p1, 0], history[p1, 1] = x, y
+    p2, p3, p4 = _back(p1, 1, m), _back(p1, 2, m), _back(p1, 3, m)
+    ax = history[p1, 0] - 2.0 * history[p2, 0] + history[p3, 0]
+    ay = history[p1, 1] - 2.0 * history[p2, 1] + history[p3, 1]
     ego[ACCEL] = math.sqrt(ax * ax + ay * ay) / (dt * dt)
-    jx = history[m - 1, 0] - 3.0 * history[m - 2, 0] + 3.0 * history[m - 3, 0] - history[m - 4, 0]
-    jy = history[m - 1, 1] - 3.0 * history[m - 2, 1] + 3.0 * history[m - 3, 1] - history[m - 4, 1]
+    jx = history[p1, 0] - 3.0 * history[p2, 0] + 3.0 * history[p3, 0] - history[p4, 0]
+    jy = history[p1, 1] - 3.0 * history[p2, 1] + 3.0 * history[p3, 1] - history[p4, 1]
     ego[JERK] = math.sqrt(jx * jx + jy * jy) / (dt * dt * dt)
     ego[MAX_ACCEL] = max(ego[MAX_ACCEL], ego[ACCEL])
     ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
@@ -237,7 +247,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
         others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
              geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
@@ -258,7 +268,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         committed.next_index[0] = i + 1
         x, y, s, d = path[i, 0], path[i, 1], path[i, 2], path[i, 3]
         _move_ego(ego, x, y, s, d, rules.dt, pieces.length)
-        _measure_accel_jerk(ego, committed.history, x, y, rules.dt)
+        _measure_accel_jerk(ego, committed, x, y, rules.dt)
         # the traffic sees the ego as car index N
         tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
              scratch)
@@ -351,7 +361,8 @@ class World:
         hx, hy = road.to_xy(s0 - s_dot * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
         # no committed points yet (columns: x, y, s, d)
         self._committed = CommittedPath(path=np.empty((0, 4)), next_index=np.zeros(1, dtype=np.int64),
-                                        history=np.column_stack([hx, hy]))
+                                        history=np.column_stack([hx, hy]),
+                                        newest=np.array([self._HISTORY - 1], dtype=np.int64))
         self.recording = bool(config["record_trace"])
         self._trace_chunks: list[tuple[np.ndarray, np.ndarray]] = []
         # built once, not per advance call: the kernel's event counters and the empty trace rows
@@ -401,7 +412,9 @@ class World:
 
     def executed_xy(self, n: int) -> np.ndarray:
         """The last ``n`` executed map points (n, 2), oldest first (n <= 128)."""
-        return self._committed.history[-n:].copy()
+        history, newest = self._committed.history, int(self._committed.newest[0])
+        n = min(max(int(n), 0), len(history))
+        return history[np.arange(newest - n + 1, newest + 1) % len(history)]
 
     # --- ticks ------------------------------------------------------------------------------
 
