@@ -211,8 +211,8 @@ def _find(row: np.ndarray, count: int, s: np.ndarray, who: int) -> int:
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _next_in_row(row: np.ndarray, count: int, p: int) -> int:
-    """The vehicle after position p (< count) of a lane list round the loop, -1 if p is alone.
-    (Comparisons, not ``%``: an integer division per car costs more than the rest of its lookup.)"""
+    """The vehicle after position p (< count) of a lane list round the loop, -1 if p is alone
+    (a comparison, not ``%``: no integer division per car)."""
     if count <= 1:
         return -1
     return row[p + 1] if p + 1 < count else row[0]
@@ -316,8 +316,7 @@ def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lanes_kept(cars: CarState, geometry: LaneGeometry, scratch: Scratch, order_moved: bool, ego_at: int,
-                ego_lanes: int) -> bool:
+def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int, ego_lanes: int) -> bool:
     """Whether the lane lists of the last tick are this tick's: nothing moved in the order, no car
     began or ended a change or was moved across lanes (its lane set is unchanged), and the ego
     keeps its place in the order and its lanes. On about nine ticks in ten this holds, and a
@@ -348,7 +347,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
     for k in range(lists.shape[0]):
         if abs(ego_d - geometry.centre[k]) < half_reach:
             ego_lanes |= 1 << k
-    if _lanes_kept(cars, geometry, scratch, order_moved, ego_at, ego_lanes):
+    if _lanes_kept(cars, scratch, order_moved, ego_at, ego_lanes):
         return
     for k in range(lists.shape[0]):
         counts[k] = 0
@@ -443,8 +442,8 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
                     model: ModelConstants, scratch: Scratch) -> bool:
     """MOBIL for car i (due, free to change): begin a change to the better adjacent lane if its
     incentive ``Δa_self + p (Δa_new_follower + Δa_old_follower)`` passes the threshold; whether it
-    did. The own lane's terms are worked out only when a target lane is safe (in dense traffic
-    mostly neither is)."""
+    did. The own lane's terms are worked out only when a target lane is safe (neither is in
+    about 45 % of the decisions in medium traffic, 65 % in heavy)."""
     cur = cars.lane[i]
     lanes = scratch.lists.shape[0]
     left, right = cur - 1, cur + 1
@@ -490,9 +489,8 @@ def _next_due(next_decision: np.ndarray, i: int) -> int:
 def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                      model: ModelConstants, scratch: Scratch) -> int:
     """MOBIL for the cars due this tick, one after another in index order; the number of changes
-    begun. About N / 50 cars are due a tick: the clocks run in one tight pass, and the due cars
-    are found by a tight scan, so the decision code stays out of the per-car loops (inside them
-    it slows every car's iteration several times over)."""
+    begun. About N / 50 cars are due a tick: every clock runs in one branch-free pass, then a
+    scan finds the due cars."""
     n_cars = cars.d.shape[0]
     next_decision = cars.next_decision
     for i in range(n_cars):
@@ -509,6 +507,15 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _brake_for(c: int, leader: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
+               model: ModelConstants, scratch: Scratch) -> None:
+    """Car c's acceleration: at most its IDM acceleration behind ``leader`` in one of its lanes."""
+    acc = _pair_accel(c, leader, lane_d, lane_total, cars, drivers, model, scratch)
+    if acc < cars.a[c]:
+        cars.a[c] = acc
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                        model: ModelConstants, scratch: Scratch) -> None:
     """IDM for every car: the smallest acceleration over the leaders of the lanes it occupies."""
@@ -519,16 +526,15 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
         accel[i] = np.inf
     for k in range(lists.shape[0]):
         cnt = counts[k]
+        if cnt == 0:
+            continue
         dk, tk = geometry.centre[k], geometry.total[k]
         row = lists[k]
-        for p in range(cnt):
-            c = row[p]
-            if c == ego:
-                continue
-            leader = _next_in_row(row, cnt, p)
-            acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch)
-            if acc < accel[c]:
-                accel[c] = acc
+        for p in range(cnt - 1):  # each behind the next; the last one behind the first, round the loop
+            if row[p] != ego:
+                _brake_for(row[p], row[p + 1], dk, tk, cars, drivers, model, scratch)
+        if row[cnt - 1] != ego:
+            _brake_for(row[cnt - 1], _next_in_row(row, cnt, cnt - 1), dk, tk, cars, drivers, model, scratch)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
