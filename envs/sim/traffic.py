@@ -33,8 +33,11 @@ State: the kernel :func:`tick` reads five named groups, built once in ``Traffic.
 public on the traffic - ``cars`` (:class:`CarState`: what changes as they drive, and their
 bodies), ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry`), ``model``
 (:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). A tick runs in phases, each a small
-inlined function: keep the order sorted, look up θ and κ, fill the lane lists, MOBIL decisions,
-IDM accelerations, integrate, lateral motion. The world runs :func:`tick` inside its own compiled loop.
+inlined function: keep the drivers' 2 √(a b) and the order sorted, look up θ and κ, fill the lane
+lists (or keep the last tick's, when nothing they derive from changed - most ticks), MOBIL for
+the cars due, IDM accelerations, integrate, lateral motion (which leaves the lateral rates in the
+scratch). The world runs :func:`tick` inside its own compiled loop. A tick costs ~20 ns a car:
+what is left is the divisions of the model (about six a car) and one pass per phase.
 
 All randomness comes from the ``np.random.Generator`` passed in: same seed, same traffic, bit for
 bit. Every number of the model lives in ``configs/traffic.yaml``.
@@ -42,13 +45,14 @@ bit. Every number of the model lives in ``configs/traffic.yaml``.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from envs.config import require
-from envs.sim.primitives import Specialised, idm_accel
+from envs.sim.primitives import Specialised, idm_accel, idm_accel_scaled
 from envs.units import MPH
 
 
@@ -84,7 +88,7 @@ class CarState(NamedTuple):
     changing: np.ndarray          # (N,) bool, in a lane change
     began_change: np.ndarray      # (N,) bool, began a change in the last tick
     lane_change_time: np.ndarray  # (N,) s of the nominal quintic done in the current change (its pace
-    #                               falls with the speed, see _lane_change_rate)
+    #                               falls with the speed, see _lane_change_pace)
     cooldown_left: np.ndarray     # (N,) s, until the car may change again
     next_decision: np.ndarray     # (N,) s, until the car next considers a change
     width: np.ndarray             # (N,) m
@@ -118,16 +122,23 @@ class ModelConstants(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Work space of the kernel. ``order`` is kept sorted by s between ticks (a warm start for the
-    insertion sort); the rest is rewritten every tick before it is read (zeros until the first, so
-    that two copies compare equal)."""
+    """Work space of the kernel, all of it derived from the state (zeros until the first tick, so
+    that two copies compare equal). Some of it is kept between ticks while what it derives from
+    is unchanged: ``order`` stays sorted by s (a warm start for the insertion sort), ``lists`` /
+    ``counts`` stay while the order and every lane set stay (``lane_sets``, ``lists_key``), and
+    ``two_root_ab`` stays while the drivers' a_max, b do (``root_of``). The rest is rewritten
+    every tick before it is read."""
 
     order: np.ndarray   # (N,) int64, car indices by increasing s
     lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
     counts: np.ndarray  # (lanes,) int64, occupants of each lane
     theta: np.ndarray   # (N+1,) rad, θ(s) of every vehicle this tick
     kappa: np.ndarray   # (N,) 1/m, κ(s) of every car this tick
-    d_dot: np.ndarray   # (N,) m/s, lateral rates (see lateral_rates)
+    d_dot: np.ndarray   # (N,) m/s, lateral rates after the tick (the lateral phase writes them; see lateral_rates)
+    lane_sets: np.ndarray    # (N,) int64, bit k set for each lane k a car occupied at the last fill of the lists ...
+    lists_key: np.ndarray    # (3,) int64, ... and [filled yet (1), the ego's place in order, its lane set]
+    two_root_ab: np.ndarray  # (N+1,) m/s², 2 √(a_max b) of each driver, for the IDM's interaction term ...
+    root_of: np.ndarray      # (2, N+1) m/s², ... kept from the (a_max, b) here (renewed where they differ)
 
 
 # --- numba helpers: geometry along a lane ---------------------------------------------------------
@@ -135,11 +146,7 @@ class Scratch(NamedTuple):
 @njit(cache=True, error_model="numpy", inline="always")
 def _segment(s: float, grid_step: float, n: int) -> tuple[int, float]:
     """Grid interval [i*step, (i+1)*step) holding s in [0, L), and the fraction into it."""
-    i = int(s / grid_step)
-    if i >= n:
-        i = n - 1
-    elif i < 0:
-        i = 0
+    i = min(max(int(s / grid_step), 0), n - 1)
     return i, (s - i * grid_step) / grid_step
 
 
@@ -159,29 +166,33 @@ def _gap(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, thet
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _pair_accel(f: int, ld: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
-                model: ModelConstants, theta: np.ndarray) -> float:
+                model: ModelConstants, scratch: Scratch) -> float:
     """IDM acceleration of vehicle f behind vehicle ld in one lane (ld < 0 or ld == f: free road)."""
     if ld < 0 or ld == f:
         gap = np.inf
         dv = 0.0
     else:
-        gap = _gap(f, ld, lane_d, lane_total, cars, theta)
+        gap = _gap(f, ld, lane_d, lane_total, cars, scratch.theta)
         dv = cars.v[f] - cars.v[ld]
-    return idm_accel(cars.v[f], drivers.desired_speed[f], drivers.time_headway[f], drivers.min_gap[f],
-                     drivers.max_accel[f], drivers.comfort_decel[f], gap, dv, model.delta, model.max_decel)
+    return idm_accel_scaled(cars.v[f], drivers.desired_speed[f], drivers.time_headway[f], drivers.min_gap[f],
+                            drivers.max_accel[f], scratch.two_root_ab[f], gap, dv, model.delta, model.max_decel)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _bisect(row: np.ndarray, count: int, s: np.ndarray, x: float) -> int:
-    """Number of vehicles in the s-sorted lane list ``row[:count]`` with s < x."""
-    lo, hi = 0, count
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if s[row[mid]] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+    """Number of vehicles in the s-sorted lane list ``row[:count]`` with s < x.
+
+    Branch-free halving (the step is a select): the probes depend on the data, so a branch on
+    them would mispredict about every other step.
+    """
+    if count == 0:
+        return 0
+    base, n = 0, count
+    while n > 1:  # invariant: the answer lies in [base, base + n]
+        half = n >> 1
+        base = base + half if s[row[base + half]] < x else base
+        n -= half
+    return base + (s[row[base]] < x)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -196,6 +207,15 @@ def _find(row: np.ndarray, count: int, s: np.ndarray, who: int) -> int:
         if row[q] == who:
             return q
     return -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_in_row(row: np.ndarray, count: int, p: int) -> int:
+    """The vehicle after position p (< count) of a lane list round the loop, -1 if p is alone
+    (a comparison, not ``%``: no integer division per car)."""
+    if count <= 1:
+        return -1
+    return row[p + 1] if p + 1 < count else row[0]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -218,101 +238,187 @@ def _quintic_rate(tau: float) -> float:
 # --- the phases of one tick -----------------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> None:
-    """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N)."""
+def _keep_idm_roots(drivers: DriverParams, scratch: Scratch) -> None:
+    """2 √(a_max b) of every driver, renewed only where a_max or b differ from when it was taken
+    (they are fixed at reset, but writable): one square root per driver instead of per evaluation."""
+    a_max, b, root = drivers.max_accel, drivers.comfort_decel, scratch.two_root_ab
+    root_a_max, root_b = scratch.root_of[0], scratch.root_of[1]
+    stale = False
+    for c in range(root.shape[0]):  # a branch-free test first: nothing differs on almost every tick
+        stale |= (a_max[c] != root_a_max[c]) | (b[c] != root_b[c])
+    if not stale:
+        return
+    for c in range(root.shape[0]):
+        if a_max[c] != root_a_max[c] or b[c] != root_b[c]:
+            root[c] = 2.0 * math.sqrt(a_max[c] * b[c])
+            root_a_max[c] = a_max[c]
+            root_b[c] = b[c]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> bool:
+    """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N).
+    Whether any car moved in it."""
+    moved = False
     for j in range(1, order.shape[0]):
         key = order[j]
         sk = s[key]
+        if s[order[j - 1]] <= sk:
+            continue  # in place already: almost every car, almost every tick
         m = j - 1
         while m >= 0 and s[order[m]] > sk:
             order[m + 1] = order[m]
             m -= 1
         order[m + 1] = key
+        moved |= m != j - 1
+    return moved
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _interpolate(nodes: np.ndarray, i: int, f: float) -> float:
+    """The node table linearly interpolated at fraction f into grid interval i."""
+    return nodes[i] + f * (nodes[i + 1] - nodes[i])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _look_up_curvature(cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
     """θ(s) of every vehicle and κ(s) of every car, interpolated once per tick."""
     n_cars = cars.d.shape[0]
-    theta_nodes, kappa_nodes = geometry.theta_nodes, geometry.kappa_nodes
+    s, theta, kappa = cars.s, scratch.theta, scratch.kappa
+    theta_nodes, kappa_nodes, grid_step = geometry.theta_nodes, geometry.kappa_nodes, geometry.grid_step
     n_nodes = theta_nodes.shape[0] - 1
-    for c in range(n_cars + 1):
-        i, f = _segment(cars.s[c], geometry.grid_step, n_nodes)
-        scratch.theta[c] = theta_nodes[i] + f * (theta_nodes[i + 1] - theta_nodes[i])
-        if c < n_cars:
-            scratch.kappa[c] = kappa_nodes[i] + f * (kappa_nodes[i + 1] - kappa_nodes[i])
+    for c in range(n_cars):
+        i, f = _segment(s[c], grid_step, n_nodes)
+        theta[c] = _interpolate(theta_nodes, i, f)
+        kappa[c] = _interpolate(kappa_nodes, i, f)
+    i, f = _segment(s[n_cars], grid_step, n_nodes)  # the ego: θ only
+    theta[n_cars] = _interpolate(theta_nodes, i, f)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_to_lane(c: int, k: int, lists: np.ndarray, counts: np.ndarray) -> None:
+    """Vehicle c at the end of lane k's list."""
+    lists[k, counts[k]] = c
+    counts[k] += 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray, lists: np.ndarray,
+                       counts: np.ndarray) -> None:
+    """The cars ``order[first:stop]`` at the ends of the lists of the lanes they occupy."""
+    lane, lane_from, changing = cars.lane, cars.lane_from, cars.changing
+    for j in range(first, stop):
+        c = order[j]
+        k = lane[c]
+        _add_to_lane(c, k, lists, counts)
+        if changing[c] and lane_from[c] != k:
+            _add_to_lane(c, lane_from[c], lists, counts)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int, ego_lanes: int) -> bool:
+    """Whether the lane lists of the last tick are this tick's: nothing moved in the order, no car
+    began or ended a change or was moved across lanes (its lane set is unchanged), and the ego
+    keeps its place in the order and its lanes. On about nine ticks in ten this holds, and a
+    rebuild would write the same lists. Records this tick's lane sets and key."""
+    lane_sets, key = scratch.lane_sets, scratch.lists_key
+    kept = (not order_moved) & (key[0] == 1) & (key[1] == ego_at) & (key[2] == ego_lanes)
+    one = np.int64(1)
+    for c in range(lane_sets.shape[0]):  # a branch-free pass
+        lanes = (one << cars.lane[c]) | ((one << cars.lane_from[c]) if cars.changing[c] else 0)
+        kept &= lanes == lane_sets[c]
+        lane_sets[c] = lanes
+    key[0], key[1], key[2] = 1, ego_at, ego_lanes
+    return kept
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
-                     ego_width: float) -> None:
+                     ego_width: float, order_moved: bool) -> None:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
-    every lane its footprint overlaps."""
+    every lane its footprint overlaps (before the cars at its station or beyond). Rebuilt only
+    when they changed (``order_moved``: the sort moved a car)."""
     n_cars = cars.d.shape[0]
     ego = n_cars
-    s, order, lists, counts = cars.s, scratch.order, scratch.lists, scratch.counts
+    order, lists, counts = scratch.order, scratch.lists, scratch.counts
+    ego_at = _bisect(order, n_cars, cars.s, cars.s[ego])  # the order is sorted: no per-car test
+    half_reach = 0.5 * (geometry.lane_width + ego_width)
+    ego_lanes = 0
+    for k in range(lists.shape[0]):
+        if abs(ego_d - geometry.centre[k]) < half_reach:
+            ego_lanes |= 1 << k
+    if _lanes_kept(cars, scratch, order_moved, ego_at, ego_lanes):
+        return
     for k in range(lists.shape[0]):
         counts[k] = 0
-    ego_s = s[ego]
-    half_reach = 0.5 * (geometry.lane_width + ego_width)
-    ego_placed = False
-    for j in range(n_cars + 1):
-        c = order[j] if j < n_cars else ego
-        if not ego_placed and (c == ego or s[c] >= ego_s):
-            ego_placed = True
-            for k in range(lists.shape[0]):
-                if abs(ego_d - geometry.centre[k]) < half_reach:
-                    lists[k, counts[k]] = ego
-                    counts[k] += 1
-        if c == ego:
-            break
-        k = cars.lane[c]
-        lists[k, counts[k]] = c
-        counts[k] += 1
-        if cars.changing[c] and cars.lane_from[c] != k:
-            k = cars.lane_from[c]
-            lists[k, counts[k]] = c
-            counts[k] += 1
+    _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
+    for k in range(lists.shape[0]):
+        if ego_lanes >> k & 1:
+            _add_to_lane(ego, k, lists, counts)
+    _add_cars_to_lanes(ego_at, n_cars, cars, order, lists, counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _mobil_gain(i: int, k: int, a_self_old: float, gain_old_follower: float, cars: CarState,
-                drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
-                scratch: Scratch) -> tuple[float, int]:
-    """MOBIL's incentive for car i to move into lane k, and where it would go in k's list.
+def _lane_offer(i: int, k: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                model: ModelConstants, scratch: Scratch) -> tuple[bool, float, float, int]:
+    """What lane k offers car i: whether the move is safe, car i's acceleration there, its new
+    follower's gain (negative: a loss), and where i would go in k's list.
 
-    The gain is −inf when the move is unsafe: a gap to the new leader or follower that is not
-    positive, or car i or its new follower braking harder than allowed.
+    Unsafe is a gap to the new leader or follower that is not positive, or car i or its new
+    follower braking harder than allowed.
     """
     ego = cars.d.shape[0]
     s, theta, lists = cars.s, scratch.theta, scratch.lists
     dk, tk = geometry.centre[k], geometry.total[k]
     cntk = scratch.counts[k]
-    m = _bisect(lists[k], cntk, s, s[i])
+    row = lists[k]
+    m = _bisect(row, cntk, s, s[i])
     new_leader = -1
     new_follower = -1
-    if cntk > 0:
-        new_leader = lists[k, m % cntk]
-        new_follower = lists[k, (m - 1 + cntk) % cntk]
+    if cntk > 0:  # the first vehicle at or after s[i] and the last one before it, round the loop
+        new_leader = row[m] if m < cntk else row[0]
+        new_follower = row[m - 1] if m > 0 else row[cntk - 1]
     # safety: positive gaps, and nobody brakes harder than allowed
     if new_leader >= 0:
         if _gap(i, new_leader, dk, tk, cars, theta) <= 0.0:
-            return -np.inf, m
-    a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, theta)
+            return False, 0.0, 0.0, m
+    a_self_new = _pair_accel(i, new_leader, dk, tk, cars, drivers, model, scratch)
     if a_self_new < -model.safe_decel:
-        return -np.inf, m
+        return False, 0.0, 0.0, m
     gain_new_follower = 0.0
     if new_follower >= 0:
         if _gap(new_follower, i, dk, tk, cars, theta) <= 0.0:
-            return -np.inf, m
-        after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, theta)
+            return False, 0.0, 0.0, m
+        after = _pair_accel(new_follower, i, dk, tk, cars, drivers, model, scratch)
         limit = model.ego_safe_decel if new_follower == ego else model.safe_decel
         if after < -limit:
-            return -np.inf, m
-        before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, theta)
+            return False, 0.0, 0.0, m
+        before = _pair_accel(new_follower, new_leader, dk, tk, cars, drivers, model, scratch)
         gain_new_follower = after - before
-    # incentive
-    return a_self_new - a_self_old + drivers.politeness[i] * (gain_new_follower + gain_old_follower), m
+    return True, a_self_new, gain_new_follower, m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _what_leaving_costs(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                        model: ModelConstants, scratch: Scratch) -> tuple[float, float]:
+    """Car i's acceleration in its own lane, and what its old follower gains when it leaves (the
+    same for both target lanes)."""
+    cur = cars.lane[i]
+    cnt = scratch.counts[cur]
+    row = scratch.lists[cur]
+    p = _find(row, cnt, cars.s, i)
+    old_leader = _next_in_row(row, cnt, p)
+    old_follower = -1
+    if cnt > 1:
+        old_follower = row[p - 1] if p > 0 else row[p - 1 + cnt]
+    dc, tc = geometry.centre[cur], geometry.total[cur]
+    a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, scratch)
+    gain_old_follower = 0.0
+    if old_follower >= 0:
+        before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, scratch)
+        after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, scratch)
+        gain_old_follower = after - before
+    return a_self_old, gain_old_follower
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -332,54 +438,81 @@ def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: S
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                    model: ModelConstants, scratch: Scratch) -> bool:
+    """MOBIL for car i (due, free to change): begin a change to the better adjacent lane if its
+    incentive ``Δa_self + p (Δa_new_follower + Δa_old_follower)`` passes the threshold; whether it
+    did. The own lane's terms are worked out only when a target lane is safe (neither is in
+    about 45 % of the decisions in medium traffic, 65 % in heavy)."""
+    cur = cars.lane[i]
+    lanes = scratch.lists.shape[0]
+    left, right = cur - 1, cur + 1
+    left_safe, right_safe = False, False
+    left_self, left_follower, left_pos, right_self, right_follower, right_pos = 0.0, 0.0, -1, 0.0, 0.0, -1
+    if 0 <= left < lanes:
+        left_safe, left_self, left_follower, left_pos = _lane_offer(i, left, cars, drivers, geometry, model,
+                                                                    scratch)
+    if 0 <= right < lanes:
+        right_safe, right_self, right_follower, right_pos = _lane_offer(i, right, cars, drivers, geometry,
+                                                                        model, scratch)
+    if not (left_safe or right_safe):
+        return False
+    a_self_old, gain_old_follower = _what_leaving_costs(i, cars, drivers, geometry, model, scratch)
+    politeness = drivers.politeness[i]
+    best_gain = model.threshold
+    best_lane = -1
+    best_pos = -1
+    if left_safe:
+        gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower)
+        if gain > best_gain:
+            best_gain, best_lane, best_pos = gain, left, left_pos
+    if right_safe:
+        gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower)
+        if gain > best_gain:
+            best_gain, best_lane, best_pos = gain, right, right_pos
+    if best_lane < 0:
+        return False
+    _begin_change(i, cur, best_lane, best_pos, cars, scratch)
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_due(next_decision: np.ndarray, i: int) -> int:
+    """The first car from index i on whose decision clock has run out (len if none)."""
+    n = next_decision.shape[0]
+    while i < n and next_decision[i] > 0.0:
+        i += 1
+    return i
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                      model: ModelConstants, scratch: Scratch) -> int:
-    """MOBIL for the cars due this tick, one after another; the number of changes begun."""
+    """MOBIL for the cars due this tick, one after another in index order; the number of changes
+    begun. About N / 50 cars are due a tick: every clock runs in one branch-free pass, then a
+    scan finds the due cars."""
     n_cars = cars.d.shape[0]
-    s, theta, lists, counts = cars.s, scratch.theta, scratch.lists, scratch.counts
-    lanes = lists.shape[0]
-    began_count = 0
+    next_decision = cars.next_decision
     for i in range(n_cars):
         cars.began_change[i] = False
-        cars.next_decision[i] -= dt
-        if cars.next_decision[i] > 0.0:
-            continue
-        cars.next_decision[i] += model.decision_interval
-        if cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed:
-            continue
-        cur = cars.lane[i]
-        cnt = counts[cur]
-        p = _find(lists[cur], cnt, s, i)
-        old_leader = -1
-        old_follower = -1
-        if cnt > 1:
-            old_leader = lists[cur, (p + 1) % cnt]
-            old_follower = lists[cur, (p - 1 + cnt) % cnt]
-        dc, tc = geometry.centre[cur], geometry.total[cur]
-        a_self_old = _pair_accel(i, old_leader, dc, tc, cars, drivers, model, theta)
-        # what the old follower gains when i leaves (the same for both target lanes)
-        gain_old_follower = 0.0
-        if old_follower >= 0:
-            before = _pair_accel(old_follower, i, dc, tc, cars, drivers, model, theta)
-            after = _pair_accel(old_follower, old_leader, dc, tc, cars, drivers, model, theta)
-            gain_old_follower = after - before
-
-        best_gain = model.threshold
-        best_lane = -1
-        best_pos = -1
-        for side in range(2):
-            k = cur - 1 if side == 0 else cur + 1
-            if k < 0 or k >= lanes:
-                continue
-            gain, m = _mobil_gain(i, k, a_self_old, gain_old_follower, cars, drivers, geometry, model, scratch)
-            if gain > best_gain:
-                best_gain = gain
-                best_lane = k
-                best_pos = m
-        if best_lane >= 0:
-            _begin_change(i, cur, best_lane, best_pos, cars, scratch)
-            began_count += 1
+        next_decision[i] -= dt
+    began_count = 0
+    i = _next_due(next_decision, 0)
+    while i < n_cars:
+        next_decision[i] += model.decision_interval
+        if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):
+            began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
+        i = _next_due(next_decision, i + 1)
     return began_count
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _brake_for(c: int, leader: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
+               model: ModelConstants, scratch: Scratch) -> None:
+    """Car c's acceleration: at most its IDM acceleration behind ``leader`` in one of its lanes."""
+    acc = _pair_accel(c, leader, lane_d, lane_total, cars, drivers, model, scratch)
+    if acc < cars.a[c]:
+        cars.a[c] = acc
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -393,15 +526,15 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
         accel[i] = np.inf
     for k in range(lists.shape[0]):
         cnt = counts[k]
+        if cnt == 0:
+            continue
         dk, tk = geometry.centre[k], geometry.total[k]
-        for p in range(cnt):
-            c = lists[k, p]
-            if c == ego:
-                continue
-            leader = lists[k, (p + 1) % cnt] if cnt > 1 else -1
-            acc = _pair_accel(c, leader, dk, tk, cars, drivers, model, scratch.theta)
-            if acc < accel[c]:
-                accel[c] = acc
+        row = lists[k]
+        for p in range(cnt - 1):  # each behind the next; the last one behind the first, round the loop
+            if row[p] != ego:
+                _brake_for(row[p], row[p + 1], dk, tk, cars, drivers, model, scratch)
+        if row[cnt - 1] != ego:
+            _brake_for(row[cnt - 1], _next_in_row(row, cnt, cnt - 1), dk, tk, cars, drivers, model, scratch)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -426,10 +559,10 @@ def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scrat
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lane_change_rate(c: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
-                      model: ModelConstants) -> tuple[float, float]:
-    """Lateral rate [m/s] of car ``c`` in its change, and the pace (nominal seconds per second)
-    at which it runs through its quintic.
+def _lane_change_pace(c: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                      model: ModelConstants) -> tuple[float, float, float]:
+    """Lateral shift [m] and duration [s] of car ``c``'s change, and the pace (nominal seconds
+    per second) at which it runs through its quintic.
 
     Full pace while the quintic's peak rate stays under ``v · max_lateral_slope``; slower cars
     stretch the whole quintic in time in proportion to their speed. A steered car's yaw
@@ -438,24 +571,29 @@ def _lane_change_rate(c: int, cars: CarState, drivers: DriverParams, geometry: L
     speed, not the phase of the change, so d(t) stays as smooth as the speed.
     """
     duration = drivers.lane_change_duration[c]
-    tau = cars.lane_change_time[c] / duration
     shift = geometry.centre[cars.lane[c]] - geometry.centre[cars.lane_from[c]]
     peak = QUINTIC_PEAK_RATE * abs(shift) / duration
-    pace = min(1.0, model.max_lateral_slope * cars.v[c] / peak)
-    return shift * _quintic_rate(tau) / duration * pace, pace
+    return shift, duration, min(1.0, model.max_lateral_slope * cars.v[c] / peak)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _lane_change_rate(shift: float, duration: float, pace: float, tau: float) -> float:
+    """Lateral rate [m/s] at normalised time tau of a change (see :func:`_lane_change_pace`)."""
+    return shift * _quintic_rate(tau) / duration * pace
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
-                    model: ModelConstants) -> None:
+                    model: ModelConstants, d_dot: np.ndarray) -> None:
     """The lane changes' quintic in d(t) at their speed-bounded pace, ending in the new lane's
-    centre and a cooldown."""
+    centre and a cooldown; ``d_dot`` gets the lateral rates after the move (:func:`lateral_rates`)."""
     d, lane, lane_from, lane_d = cars.d, cars.lane, cars.lane_from, geometry.centre
     for c in range(d.shape[0]):
+        rate = 0.0
         if cars.changing[c]:
-            _, pace = _lane_change_rate(c, cars, drivers, geometry, model)
+            shift, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
             cars.lane_change_time[c] += dt * pace
-            tau = cars.lane_change_time[c] / drivers.lane_change_duration[c]
+            tau = cars.lane_change_time[c] / duration
             if tau >= 1.0:
                 d[c] = lane_d[lane[c]]
                 cars.changing[c] = False
@@ -465,13 +603,24 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
             else:
                 d0 = lane_d[lane_from[c]]
                 d[c] = d0 + (lane_d[lane[c]] - d0) * _quintic(tau)
+                rate = _lane_change_rate(shift, duration, pace, tau)  # the pace is the speed's: unchanged
         elif cars.cooldown_left[c] > 0.0:
             cars.cooldown_left[c] -= dt
+        d_dot[c] = rate
 
 
 # --- the tick kernel ------------------------------------------------------------------------------
+#
+# The kernels that run ticks are compiled without numba's runtime (``_nrt=False``): they allocate
+# nothing, and with the runtime every array taken out of a named group at a use site costs a
+# reference-count increment and decrement (calls, with atomic updates) - measured, about a quarter
+# of a tick. Without it an allocation in such a kernel fails to compile, loudly.
 
-@njit(cache=True, error_model="numpy")
+NO_RUNTIME = {"_nrt": False}
+"""numba options of a kernel that allocates nothing (no reference counting, see above)."""
+
+
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
          cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
          scratch: Scratch) -> int:
@@ -487,13 +636,14 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     cars.s[ego] = ego_s % geometry.loop_length
     cars.v[ego] = ego_v
     cars.length[ego] = ego_length
-    _keep_order_sorted(scratch.order, cars.s)
+    _keep_idm_roots(drivers, scratch)
+    order_moved = _keep_order_sorted(scratch.order, cars.s)
     _look_up_curvature(cars, geometry, scratch)
-    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width)
+    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width, order_moved)
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
     _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
-    _move_laterally(dt, cars, drivers, geometry, model)
+    _move_laterally(dt, cars, drivers, geometry, model, scratch.d_dot)
     cars.lane_changes[0] += began
     return began
 
@@ -502,14 +652,15 @@ tick_specialised = Specialised(tick)
 """:func:`tick` without numba's per-call type resolution of the groups (see ``Specialised``)."""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def lateral_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
                   out: np.ndarray) -> None:
     """dd/dt of every car into ``out`` (N,) [m/s]: zero unless it is changing lanes (the rate at
     which the next tick moves it)."""
     for c in range(out.shape[0]):
         if cars.changing[c]:
-            out[c], _ = _lane_change_rate(c, cars, drivers, geometry, model)
+            shift, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
+            out[c] = _lane_change_rate(shift, duration, pace, cars.lane_change_time[c] / duration)
         else:
             out[c] = 0.0
 
@@ -668,6 +819,8 @@ class Traffic:
         n = int(config["vehicles_count"])
         drv, mob, idm = config["drivers"], config["mobil"], config["idm"]
         require(0 <= ego_lane < self.lanes, "ego_lane", f"must be in [0, {self.lanes}), got {ego_lane!r}")
+        require(self.lanes <= 62, "road.lanes", f"the traffic keeps lane sets as bits of an int64: at most 62 lanes, "
+                f"got {self.lanes}")
         require(clear_behind >= 0 and clear_ahead >= 0, "clear_zone",
                 f"must be >= 0, got behind={clear_behind!r}, ahead={clear_ahead!r}")
         require(drv["width"][1] < self.lane_width, "traffic.drivers.width",
@@ -696,7 +849,9 @@ class Traffic:
         self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
                                lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
                                counts=np.zeros(self.lanes, dtype=np.int64),
-                               theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n))
+                               theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n),
+                               lane_sets=np.zeros(n, dtype=np.int64), lists_key=np.zeros(3, dtype=np.int64),
+                               two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)))
 
     # -- set-up ------------------------------------------------------------------------------------
 

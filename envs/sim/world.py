@@ -24,7 +24,7 @@ from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces
-from envs.sim.traffic import (CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates,
+from envs.sim.traffic import (NO_RUNTIME, CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic,
                               tick)
 from envs.sim.traffic_config import resolve_traffic_config
 
@@ -58,7 +58,8 @@ class CommittedPath(NamedTuple):
 
     path: np.ndarray        # (n, 4) x, y, s, d of the committed points
     next_index: np.ndarray  # (1,) int64, the next point the ego moves onto
-    history: np.ndarray     # (128, 2) the last executed map points, newest last
+    history: np.ndarray     # (128, 2) the last executed map points, a ring: ...
+    newest: np.ndarray      # (1,) int64, ... the row of the newest (the oldest follows it)
 
 
 class Watch(NamedTuple):
@@ -133,52 +134,79 @@ def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _measure_accel_jerk(ego: np.ndarray, history: np.ndarray, x: float, y: float, dt: float) -> None:
-    """Acceleration and jerk of what was executed, from the last map points themselves."""
+def _back(row: int, k: int, m: int) -> int:
+    """The row k places before ``row`` in a ring of m rows (k < m)."""
+    return row - k if row >= k else row - k + m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: float, dt: float) -> None:
+    """Acceleration and jerk of what was executed, from the last map points themselves (kept in
+    a ring, so a tick writes one point instead of shifting them all)."""
+    history = committed.history
     m = history.shape[0]
-    for j in range(m - 1):
-        history[j, 0] = history[j + 1, 0]
-        history[j, 1] = history[j + 1, 1]
-    history[m - 1, 0], history[m - 1, 1] = x, y
-    ax = history[m - 1, 0] - 2.0 * history[m - 2, 0] + history[m - 3, 0]
-    ay = history[m - 1, 1] - 2.0 * history[m - 2, 1] + history[m - 3, 1]
+    p1 = _back(committed.newest[0], m - 1, m)  # one row on
+    committed.newest[0] = p1
+    history[p1, 0], history[p1, 1] = x, y
+    p2, p3, p4 = _back(p1, 1, m), _back(p1, 2, m), _back(p1, 3, m)
+    ax = history[p1, 0] - 2.0 * history[p2, 0] + history[p3, 0]
+    ay = history[p1, 1] - 2.0 * history[p2, 1] + history[p3, 1]
     ego[ACCEL] = math.sqrt(ax * ax + ay * ay) / (dt * dt)
-    jx = history[m - 1, 0] - 3.0 * history[m - 2, 0] + 3.0 * history[m - 3, 0] - history[m - 4, 0]
-    jy = history[m - 1, 1] - 3.0 * history[m - 2, 1] + 3.0 * history[m - 3, 1] - history[m - 4, 1]
+    jx = history[p1, 0] - 3.0 * history[p2, 0] + 3.0 * history[p3, 0] - history[p4, 0]
+    jy = history[p1, 1] - 3.0 * history[p2, 1] + 3.0 * history[p3, 1] - history[p4, 1]
     ego[JERK] = math.sqrt(jx * jx + jy * jy) / (dt * dt * dt)
     ego[MAX_ACCEL] = max(ego[MAX_ACCEL], ego[ACCEL])
     ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
+    """Shortest signed distance along the loop from the ego's station to s (both in [0, L))."""
+    ds = s - ego_s  # one fold gives the shortest signed distance (selects: the cars come in no order of s)
+    ds = ds - loop_length if ds > 0.5 * loop_length else ds
+    return ds + loop_length if ds < -0.5 * loop_length else ds
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _touches_ego(ego: np.ndarray, rules: WorldRules, pieces: RoadPieces, cars: CarState,
+                 d_dot: np.ndarray) -> bool:
+    """Whether a car's box overlaps the ego's (the exact test only for cars within reach)."""
+    for c in range(cars.d.shape[0]):
+        if abs(_signed_ds(cars.s[c], ego[S], pieces.length)) <= rules.collision_reach:
+            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
+            yaw = heading - math.atan2(d_dot[c], cars.v[c])
+            if boxes_overlap(ego[X], ego[Y], ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
+                             cars.length[c], cars.width[c], 0.0):
+                return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces, cars: CarState,
                 d_dot: np.ndarray) -> tuple[bool, bool, int]:
     """Whether a car's box overlaps the ego's, whether the watched lane triggered, and the car
-    right behind the ego in its path (-1: none)."""
+    right behind the ego in its path (-1: none).
+
+    One tight pass over the cars finds the follower and the trigger and whether any car is
+    within collision reach; only then does a second pass run the exact box tests (inside the
+    first pass they made every car's iteration slower: measured, ~40 % for the whole pass).
+    """
     n_cars = cars.d.shape[0]
-    loop_length = pieces.length
-    half_loop = 0.5 * loop_length
-    x, y, d = ego[X], ego[Y], ego[D]
-    hit = False
+    s, car_d, width = cars.s, cars.d, cars.width
+    ego_s, d = ego[S], ego[D]
     triggered = False
+    near = False
     follower, follower_ds = -1, -1e9  # none yet: any car behind is nearer than 1e9 m
     for c in range(n_cars):
-        ds = cars.s[c] - ego[S]  # both in [0, L): one fold gives the shortest signed distance
-        if ds > half_loop:
-            ds -= loop_length
-        elif ds < -half_loop:
-            ds += loop_length
-        if ds < 0.0 and ds > follower_ds and abs(cars.d[c] - d) < 0.5 * (cars.width[c] + rules.ego_width):
+        ds = _signed_ds(s[c], ego_s, pieces.length)
+        if ds < 0.0 and ds > follower_ds and abs(car_d[c] - d) < 0.5 * (width[c] + rules.ego_width):
             follower, follower_ds = c, ds  # the car right behind the ego, in its path
-        if abs(ds) <= rules.collision_reach and not hit:
-            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
-            yaw = heading - math.atan2(d_dot[c], cars.v[c])
-            hit = boxes_overlap(x, y, ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
-                                cars.length[c], cars.width[c], 0.0)
+        near |= abs(ds) <= rules.collision_reach
         if cars.lane[c] == watch.lane and abs(ds) < watch.within:
             # a car cutting into the ego's lane, or its leader braking harder than foreseen
             if cars.began_change[c] or (ds > 0.0 and cars.a[c] < -watch.brake_trigger):
                 triggered = True
+    hit = near and _touches_ego(ego, rules, pieces, cars, d_dot)
     return hit, triggered, follower
 
 
@@ -219,7 +247,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
         others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
              geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
@@ -229,6 +257,9 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
     ``watch.stop_on_trigger``, when a car within ``watch.within`` begins a lane change into
     ``watch.lane`` (the executor then replans).
     """
+    for j in range(events.shape[0]):
+        events[j] = 0
+    ego[MAX_ACCEL] = ego[MAX_JERK] = 0.0  # the most of this call
     path = committed.path
     for _ in range(n_ticks):
         i = committed.next_index[0]
@@ -237,11 +268,10 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         committed.next_index[0] = i + 1
         x, y, s, d = path[i, 0], path[i, 1], path[i, 2], path[i, 3]
         _move_ego(ego, x, y, s, d, rules.dt, pieces.length)
-        _measure_accel_jerk(ego, committed.history, x, y, rules.dt)
+        _measure_accel_jerk(ego, committed, x, y, rules.dt)
         # the traffic sees the ego as car index N
         tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
              scratch)
-        lateral_rates(cars, drivers, geometry, model, scratch.d_dot)
         hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch.d_dot)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:
@@ -331,9 +361,13 @@ class World:
         hx, hy = road.to_xy(s0 - s_dot * self.dt * np.arange(self._HISTORY - 1, -1, -1), d0)
         # no committed points yet (columns: x, y, s, d)
         self._committed = CommittedPath(path=np.empty((0, 4)), next_index=np.zeros(1, dtype=np.int64),
-                                        history=np.column_stack([hx, hy]))
+                                        history=np.column_stack([hx, hy]),
+                                        newest=np.array([self._HISTORY - 1], dtype=np.int64))
         self.recording = bool(config["record_trace"])
         self._trace_chunks: list[tuple[np.ndarray, np.ndarray]] = []
+        # built once, not per advance call: the kernel's event counters and the empty trace rows
+        self._events = np.zeros(6, dtype=np.int64)
+        self._no_trace = TraceRows(False, np.empty((0, 7)), np.empty((5, 0, self.traffic.count)))
 
     @property
     def dt(self) -> float:
@@ -378,7 +412,9 @@ class World:
 
     def executed_xy(self, n: int) -> np.ndarray:
         """The last ``n`` executed map points (n, 2), oldest first (n <= 128)."""
-        return self._committed.history[-n:].copy()
+        history, newest = self._committed.history, int(self._committed.newest[0])
+        n = min(max(int(n), 0), len(history))
+        return history[np.arange(newest - n + 1, newest + 1) % len(history)]
 
     # --- ticks ------------------------------------------------------------------------------
 
@@ -387,25 +423,26 @@ class World:
         """Run up to ``n_ticks`` ticks; stop early on a collision, off road, or (with a
         ``watch_lane``) when a car within ``watch_range`` begins a lane change into it or, ahead
         in it, brakes harder than ``brake_trigger`` m/s²."""
-        if self.remaining == 0:
+        remaining = self.remaining
+        if remaining == 0:
             raise RuntimeError(f"World.advance: the ego has no committed points left at t = {self.time:.2f} s: "
                                "commit points ahead of it (World.commit) before each tick")
-        n_ticks = min(int(n_ticks), self.remaining)
+        n_ticks = min(int(n_ticks), remaining)
         tr = self.traffic
-        events = np.zeros(6, dtype=np.int64)
-        self._ego[MAX_ACCEL] = self._ego[MAX_JERK] = 0.0
-        rows = TraceRows(self.recording, np.empty((n_ticks if self.recording else 0, 7)),
-                         np.empty((5, n_ticks if self.recording else 0, tr.count)))
+        events = self._events  # zeroed by the kernel
+        if self.recording:
+            rows = TraceRows(True, np.empty((n_ticks, 7)), np.empty((5, n_ticks, tr.count)))
+        else:
+            rows = self._no_trace
         watch = Watch(watch_lane >= 0, int(watch_lane), float(watch_range), float(brake_trigger))
         _advance_specialised(n_ticks, self._ego, self._committed, self.rules, watch, events, rows, self.road.pieces,
-                 tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
-        done = int(events[EV_TICKS])
+                             tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
+        done, collision, off_road, straddle, triggered, hard_brakes = events.tolist()
         self.ticks += done
         if self.recording:
             self._trace_chunks.append((rows.ego[:done], rows.others[:, :done]))
-        return TickEvents(ticks=done, collision=bool(events[EV_COLLISION]), off_road=bool(events[EV_OFF_ROAD]),
-                          straddle_exceeded=bool(events[EV_STRADDLE]), triggered=bool(events[EV_TRIGGER]),
-                          follower_hard_brakes=int(events[EV_HARD_BRAKE]))
+        return TickEvents(ticks=done, collision=collision > 0, off_road=off_road > 0, straddle_exceeded=straddle > 0,
+                          triggered=triggered > 0, follower_hard_brakes=hard_brakes)
 
     def tick(self) -> TickEvents:
         """Move the ego to its next committed point and the traffic by one tick."""
