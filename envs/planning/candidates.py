@@ -14,6 +14,7 @@ Compiled with numba; the groups cross into the kernel as plain tuples (numba's f
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -21,6 +22,7 @@ from numba import njit
 
 from envs.planning.jmt import CandidateSet, jerk_integral, quartic_row, quintic_row
 from envs.sim.primitives import held_position_velocity
+from envs.sim.road import curvature_at
 
 
 class ManoeuvreTimes(NamedTuple):
@@ -59,13 +61,67 @@ class CostWeights(NamedTuple):
     proximity: float
 
 
+class SpeedCap(NamedTuple):
+    """How the curvature ahead caps the speed along the road (:func:`speed_cap`)."""
+
+    v_limit: float    # m/s, the Cartesian speed limit
+    margin: float     # m/s kept under it
+    samples: int      # points along the road ahead
+    min_speed: float  # m/s: the stretch ahead is max(ṡ, min_speed)·horizon + extra long
+    extra: float      # m
+    horizon: float    # s
+
+
+@njit(cache=True, error_model="numpy")
+def speed_cap(cx: np.ndarray, cy: np.ndarray, step: float, s: float, sd: float, offsets: np.ndarray, cap) -> float:
+    """ṡ that keeps the Cartesian speed ṡ·(1 + κ·d) under the limit over the road ahead of s
+    (road pieces ``cx``, ``cy`` of ``step`` metres) at ṡ = sd, at each of the ``offsets`` d;
+    ``cap`` a :class:`SpeedCap` as a plain tuple. The points ahead are numpy's
+    ``linspace(0, reach, samples)``, bit for bit."""
+    v_limit, margin, samples, min_speed, extra, horizon = cap
+    reach = (min_speed if min_speed > sd else sd) * horizon + extra
+    div = samples - 1
+    spacing = reach / div if div > 0 else math.nan
+    factor = -math.inf
+    for i in range(samples):
+        if div <= 0:
+            along = i * reach
+        elif spacing == 0.0:
+            along = i / div * reach
+        else:
+            along = i * spacing
+        along = reach if (i == samples - 1 and samples > 1) else along + 0.0
+        kappa = curvature_at(cx, cy, step, s + along)
+        for d in offsets:
+            f = 1.0 + kappa * d
+            if f > factor or f != f:  # the largest stretch; a NaN sticks, as in np.max
+                factor = f
+    return (v_limit - margin) / factor
+
+
+@njit(cache=True, error_model="numpy")
+def goal_leader(s: np.ndarray, d: np.ndarray, s_dot: np.ndarray, length: np.ndarray, ego_s: float, d_goal: float,
+                lane_width: float, ego_length: float, cap: float) -> tuple[float, float, float]:
+    """The :class:`Leader` (as a plain tuple) of predicted cars (s, d, ṡ, length): the nearest
+    ahead of ``ego_s`` in the goal lane (centre ``d_goal``), its speed capped to ``cap``."""
+    best = -1
+    for c in range(s.shape[0]):
+        ahead = s[c] - ego_s
+        if abs(d[c] - d_goal) < 0.5 * lane_width and ahead > 0 and (best < 0 or ahead < s[best] - ego_s):
+            best = c
+    if best < 0:
+        return 0.0, -1.0, 0.0  # Leader.none()
+    v = s_dot[best]
+    return s[best], cap if cap < v else v, 0.5 * (length[best] + ego_length)
+
+
 def build_candidates(start: np.ndarray, d_goal: float, grid: ManoeuvreTimes, target: float, cap: float,
                      leader: Leader, following: Following, weights: CostWeights,
                      sample_times: np.ndarray) -> tuple[CandidateSet, np.ndarray]:
     """Every pairing of a longitudinal and a lateral polynomial from ``start`` (s, ṡ, s̈, d, ḋ, d̈),
     and its cost (K,): target speed ``target`` and speed cap ``cap`` [m/s along the road], goal
     lane centre ``d_goal`` [m]; the leader's closeness summed over ``sample_times`` [s]."""
-    cs, cd, T_s, T_d, cost = _build_kernel(start, d_goal, tuple(grid), target, cap, tuple(leader),
+    cs, cd, T_s, T_d, cost = candidate_arrays(start, d_goal, tuple(grid), target, cap, tuple(leader),
                                            tuple(following), tuple(weights), sample_times)
     return CandidateSet(cs, cd, T_s, T_d), cost
 
@@ -118,7 +174,7 @@ def _longitudinal(start, grid, target, cap, leader, following, weights, times):
 
 
 @njit(cache=True, error_model="numpy")
-def _build_kernel(start, d_goal, grid, target, cap, leader, following, weights, times):
+def candidate_arrays(start, d_goal, grid, target, cap, leader, following, weights, times):
     """:func:`build_candidates` with the groups as plain tuples (in the fields' order)."""
     lat_T = grid[0]
     w_jerk, w_time, _, _ = weights

@@ -256,17 +256,18 @@ class Executor:
         kept = world.pending()[:keep]
         straddle = straddle_ticks_at_start(int(round(world.straddle_time / self.dt)), kept[:, 3],
                                            self.road.lane_width, self.road.lanes, 0.5 * world.ego_width)
+        now = world.ticks - self._tick0
         return PlanningState(
-            now=self._plan[world.ticks - self._tick0],
-            start=self._plan[world.ticks + keep - self._tick0],
+            now=self._plan[now],
+            start=self._plan[now + keep],
             lead_time=keep * self.dt,
-            history_xy=np.vstack([world.executed_xy(DRIVEN_POINTS), kept[:, :2]]),
+            history_xy=np.concatenate([world.executed_xy(DRIVEN_POINTS), kept[:, :2]]),
             straddle_ticks=straddle,
             speed=world.speed,
             home_lane=self.home_lane,
             manoeuvre=self.manoeuvre,
             traffic=snapshot_from_traffic(world.traffic, self.road, world.s, self.traffic_range),
-            committed=self._plan[world.ticks + keep - self._tick0 + 1:])
+            committed=self._plan[now + keep + 1:])
 
     def _apply(self, decision: Decision) -> Outcome:
         """Take the decision's lane state, and commit its plan after the kept points."""
@@ -277,7 +278,7 @@ class Executor:
             keep = self._kept()
             world.commit(plan.states[:, 0], plan.states[:, 3], keep=keep, xy=plan.xy)
             now = world.ticks - self._tick0
-            self._plan = np.vstack([self._plan[now:now + keep + 1], plan.states])
+            self._plan = np.concatenate([self._plan[now:now + keep + 1], plan.states])
             self._tick0 = world.ticks
             self._last_plan_tick = world.ticks
             self.plans += 1

@@ -68,6 +68,7 @@ import numpy as np
 from numba import njit
 
 from envs.sim.primitives import end_state, held_position, held_rates, horner, locate
+from envs.sim.road import lane_xy
 
 
 # --- the polynomials (numpy, vectorised over candidates) --------------------------------------
@@ -262,6 +263,26 @@ class Verdicts(NamedTuple):
     max_jerk: np.ndarray          # m/s³
 
 
+class PlanChecks(NamedTuple):
+    """What a candidate must pass to be committed (:func:`first_legal`): the per-tick limits over
+    the horizon (:func:`check_candidates`), then the simulator's smoothed ones
+    (:func:`smoothed_accel_jerk`, each under its bound)."""
+
+    n_ticks: int          # ticks checked and committed (the horizon)
+    dt: float             # s, one tick
+    road: RoadPieces
+    limits: Limits
+    accel_window: int     # ticks of the smoothed acceleration's speed average
+    jerk_window: int      # ticks of the smoothed jerk's acceleration average
+    accel_bound: float    # m/s², the smoothed acceleration stays under it
+    jerk_bound: float     # m/s³, the smoothed jerk likewise
+
+    def plain(self) -> tuple:
+        """The group as the compiled kernels take it: plain tuples all the way down."""
+        return (self.n_ticks, self.dt, tuple(self.road), tuple(self.limits), self.accel_window, self.jerk_window,
+                self.accel_bound, self.jerk_bound)
+
+
 def road_pieces(road) -> RoadPieces:
     """The kernels' view of a :class:`envs.sim.road.Road`.
 
@@ -389,7 +410,7 @@ def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float,
 
 
 @njit(cache=True, inline="always")
-def _on_lane_line(d: float, half_width: float, lane_width: float, lanes: int) -> bool:
+def on_lane_line(d: float, half_width: float, lane_width: float, lanes: int) -> bool:
     """Whether a car of half width ``half_width`` at offset d is across a line between lanes."""
     for line in range(1, lanes):
         if abs(d - line * lane_width) < half_width:
@@ -444,7 +465,7 @@ def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: fl
             first = tick
             break
         if half_width > 0.0:
-            across = across + 1 if _on_lane_line(d, half_width, lane_width, lanes) else 0
+            across = across + 1 if on_lane_line(d, half_width, lane_width, lanes) else 0
             if across > max_straddle_ticks:
                 first = tick
                 break
@@ -531,12 +552,16 @@ def smoothed_accel_jerk(xy_history_long, candidate_xy, dt: float, *, accel_windo
     """
     hist = np.asarray(xy_history_long, dtype=np.float64).reshape(-1, 2)
     cand = np.asarray(candidate_xy, dtype=np.float64).reshape(-1, 2)
-    w = max(int(round(accel_window / dt)), 1)
-    big_w = max(int(round(jerk_window / dt)), 1)
+    w, big_w = window_ticks(accel_window, dt), window_ticks(jerk_window, dt)
     p = np.ascontiguousarray(np.vstack([hist, cand]))
     if not np.all(np.isfinite(p)):
         return math.inf, math.inf
     return _smoothed_kernel(p, len(hist), w, big_w, dt)
+
+
+def window_ticks(window: float, dt: float) -> int:
+    """Ticks of an averaging window of ``window`` seconds (at least one)."""
+    return max(int(round(window / dt)), 1)
 
 
 @njit(cache=True, error_model="numpy")
@@ -570,6 +595,92 @@ def _smoothed_kernel(p: np.ndarray, first: int, w: int, big_w: int, dt: float) -
     return worst_accel, worst_jerk
 
 
+# --- the first legal candidate (numba): check, sample, smoothed check, one candidate at a time ---
+
+@njit(cache=True, error_model="numpy")
+def straddle_run(run_ticks: int, kept_d: np.ndarray, lane_width: float, lanes: int, half_width: float) -> int:
+    """Ticks in a row the car will have been across a lane line after driving the offsets
+    ``kept_d``, having been across for ``run_ticks`` before them."""
+    n = kept_d.shape[0]
+    last_clear = -1
+    for j in range(n):
+        if not on_lane_line(kept_d[j], half_width, lane_width, lanes):
+            last_clear = j
+    if last_clear < 0:
+        return run_ticks + n
+    return n - 1 - last_clear  # the trailing run only
+
+
+@njit(cache=True, inline="always")
+def joined_history(history_xy: np.ndarray, n_ticks: int) -> np.ndarray:
+    """(m + n_ticks, 2) points: the history, then room for a candidate's points (see :func:`legal_points`)."""
+    m = history_xy.shape[0]
+    joined = np.empty((m + n_ticks, 2))
+    joined[:m] = history_xy
+    return joined
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def legal_points(candidates, k: int, joined: np.ndarray, first: int, straddle_ticks0: int,
+                 checks) -> tuple[bool, np.ndarray, np.ndarray]:
+    """Whether candidate k of ``candidates`` (a :class:`CandidateSet` as a plain tuple) keeps
+    every limit, and its points (n, 6) and map points (n, 2).
+
+    ``joined`` is :func:`joined_history` of the ``first`` points driven and committed up to the
+    start (its candidate rows are overwritten); ``checks`` a :meth:`PlanChecks.plain` group. The
+    per-tick check is :func:`check_candidates`' own, the points are :func:`sample_states` and
+    ``Road.to_xy`` of them, the smoothed measure :func:`smoothed_accel_jerk`'s: the same bits.
+    """
+    cs, cd, T_s, T_d = candidates
+    n_ticks, dt, road, limits, w, big_w, accel_bound, jerk_bound = checks
+    history = joined[first - 3:first]
+    violation, _, _, _ = _first_violation(cs, cd, k, T_s[k], T_d[k], n_ticks, dt, _history_motion(history), road,
+                                          limits, _squared_bounds(limits, dt), straddle_ticks0)
+    if violation >= 0:
+        return False, np.empty((0, 6)), np.empty((0, 2))
+    states = sample_states(cs[k], cd[k], T_s[k], T_d[k], n_ticks, dt)
+    cx, cy, step = road[0], road[1], road[2]
+    xy = np.empty((n_ticks, 2))
+    finite = True
+    for j in range(n_ticks):
+        x, y = lane_xy(cx, cy, step, states[j, 0], states[j, 3])
+        xy[j, 0], xy[j, 1] = x, y
+        joined[first + j, 0], joined[first + j, 1] = x, y
+        finite = finite and math.isfinite(x) and math.isfinite(y)
+    for j in range(first):
+        finite = finite and math.isfinite(joined[j, 0]) and math.isfinite(joined[j, 1])
+    if not finite:
+        return False, states, xy
+    accel, jerk = _smoothed_kernel(joined, first, w, big_w, dt)
+    return accel < accel_bound and jerk < jerk_bound, states, xy
+
+
+@njit(cache=True, error_model="numpy")
+def _first_legal_kernel(candidates, order, history_xy, straddle_ticks0, checks):
+    """:func:`first_legal` with the groups as plain tuples."""
+    joined = joined_history(history_xy, checks[0])
+    for k in order:
+        ok, states, xy = legal_points(candidates, k, joined, history_xy.shape[0], straddle_ticks0, checks)
+        if ok:
+            return k, states, xy
+    return -1, np.empty((0, 6)), np.empty((0, 2))
+
+
+def first_legal(candidates: CandidateSet, order: np.ndarray, history_xy: np.ndarray, straddle_ticks0: int,
+                checks: PlanChecks) -> tuple[int, np.ndarray, np.ndarray]:
+    """The first candidate in ``order`` that keeps the per-tick limits (joined to the last three
+    of ``history_xy`` (m, 2), the points driven and committed up to the start, oldest first,
+    after ``straddle_ticks0`` ticks across a lane line) and the smoothed ones (joined to all m):
+    (its index, its points (n, 6) as :func:`sample_states`, its map points (n, 2)), or
+    (−1, empty, empty). Each candidate is looked at only as far as it takes to fail it."""
+    history = np.ascontiguousarray(history_xy, dtype=np.float64)
+    if history.ndim != 2 or history.shape[0] < 3 or history.shape[1] != 2:
+        raise ValueError(f"history_xy must be an (m >= 3, 2) array of map points, got shape {history.shape}")
+    return _first_legal_kernel(tuple(candidates), np.asarray(order, dtype=np.int64), history, int(straddle_ticks0),
+                               checks.plain())
+
+
 __all__: Sequence[str] = ("quintic", "quartic", "evaluate", "jerk_cost", "check_candidates",
-                          "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_pieces",
-                          "CandidateSet", "RoadPieces", "Limits", "Verdicts")
+                          "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_pieces", "first_legal",
+                          "straddle_run", "window_ticks", "CandidateSet", "RoadPieces", "Limits", "Verdicts",
+                          "PlanChecks")

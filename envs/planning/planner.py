@@ -39,10 +39,10 @@ import numpy as np
 
 from envs.planning import jmt
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
-from envs.planning.candidates import CostWeights, Following, Leader, ManoeuvreTimes, build_candidates
+from envs.planning.candidates import CostWeights, Following, SpeedCap, speed_cap
 from envs.planning.jmt import CandidateSet
-from envs.planning.safety import (EgoSize, PredictedCars, SafetyRules, TrafficSnapshot, behind_in_ego_lane,
-                                  lane_change_blocked, predict, vet_candidates)
+from envs.planning.pipeline import GoalSpec, PlanSetup, plan_goal
+from envs.planning.safety import EgoSize, SafetyRules, TrafficSnapshot
 from envs.sim.scene import Scene
 from envs.units import MPH
 
@@ -99,11 +99,8 @@ def straddle_ticks_at_start(run_ticks: int, kept_d: np.ndarray, lane_width: floa
                             half_width: float) -> int:
     """Ticks in a row the car will have been across a lane line when the new plan starts:
     ``run_ticks`` across now, continued through the kept points' offsets ``kept_d``."""
-    lines = lane_width * np.arange(1, lanes)
-    across = np.any(np.abs(kept_d[:, None] - lines) < half_width, axis=1)
-    if across.all():
-        return run_ticks + len(across)
-    return len(across) - 1 - int(np.flatnonzero(~across)[-1])  # the trailing run only
+    return jmt.straddle_run(int(run_ticks), np.ascontiguousarray(kept_d, dtype=np.float64), float(lane_width),
+                            int(lanes), float(half_width))
 
 
 class Planner:
@@ -158,6 +155,16 @@ class Planner:
         self.accel_speed_margin = float(ex["accel_speed_margin"])
         self.accel_leader_gap = float(ex["accel_leader_gap"])
         self.accel_leader_headway = float(ex["accel_leader_headway"])
+        self.cap = SpeedCap(self.v_limit, self.speed_margin, self.speed_cap_samples, self.speed_cap_min_speed,
+                            self.speed_cap_extra, self.horizon)
+        self.checks = jmt.PlanChecks(self.horizon_ticks, self.dt, self.pieces, self.limits,
+                                     jmt.window_ticks(0.2, self.dt), jmt.window_ticks(1.0, self.dt),
+                                     self.smoothed_accel_bound, self.smoothed_jerk_bound)
+        # plain tuples all the way down: numba's fast dispatch (see envs.planning.pipeline)
+        self.setup = tuple(PlanSetup(
+            tuple(self.pieces), float(road.length), tuple(self.ego), tuple(self.rules), self.safety_filter,
+            self.vet_times, self.keep_times, self.change_times, self.longitudinal_times, self.speed_offsets,
+            tuple(self.following), tuple(self.weights), tuple(self.cap), self.lane_done, self.checks.plain()))
 
     # --- the lane state -----------------------------------------------------------------------
 
@@ -275,36 +282,17 @@ class Planner:
     def plan(self, state: PlanningState, goal: Goal, *, tiv_min: float | None = None) -> Plan | None:
         """The cheapest safe, legal trajectory for ``goal``, or None.
 
-        Candidates are taken in order of their cost, ``vet_batch`` at a time: each batch is
-        vetted by the safety filter (``tiv_min`` overrides the rule's time gap), and the safe ones
-        are checked against the limits; the first batch with a safe, legal candidate decides.
-        Most plans end in the first batch, so most candidates are never vetted or sampled.
+        Candidates are taken in order of their cost: each is vetted by the safety filter
+        (``tiv_min`` overrides the rule's time gap) and checked against the limits, and the first
+        that passes is the plan (:func:`envs.planning.pipeline.plan_goal`, one compiled call).
         """
-        start = state.start
-        cars = predict(state.traffic, self.road, start[0], state.lead_time)
-        begins_change = state.manoeuvre is None and goal.lane != state.home_lane
-        if self.safety_filter and begins_change and lane_change_blocked(
-                start, float(self.road.lane_center(goal.lane)), self.road.lane_width, cars, self.ego.length,
-                self.rules):
-            return None
-        candidates, cost = self._candidates(goal, start, cars)
-        order = np.argsort(cost, kind="stable")
-        vetting = self.safety_filter and cars.s.shape[0] > 0
-        if vetting:
-            behind = behind_in_ego_lane(start, cars, self.ego.width, self.rules)
-            rules = self.rules if tiv_min is None else self.rules._replace(tiv_min=tiv_min)
-        for lo in range(0, len(order), self.vet_batch):
-            idx = order[lo:lo + self.vet_batch]
-            total = cost[idx]
-            if vetting:
-                safe, _ = vet_candidates(candidates.take(idx), self.vet_times, cars, behind, self.ego, rules,
-                                         self.road.length)
-                idx, total = idx[safe], total[safe]
-            if idx.size:
-                plan = self._first_legal(candidates.take(idx[np.argsort(total, kind="stable")]), state, goal)
-                if plan is not None:
-                    return plan
-        return None
+        spec = GoalSpec(float(self.road.lane_center(goal.lane)), float(goal.target_speed), bool(goal.keep_speed),
+                        state.manoeuvre is None and goal.lane != state.home_lane,
+                        self.rules.tiv_min if tiv_min is None else float(tiv_min))
+        found, states, xy = plan_goal(np.asarray(state.start, dtype=np.float64), tuple(state.traffic),
+                                      float(state.lead_time), tuple(spec), self._history(state),
+                                      int(state.straddle_ticks), self.setup)
+        return Plan(states, xy, goal) if found else None
 
     def emergency_stop(self, state: PlanningState) -> Plan | None:
         """A jerk-limited stop in the home lane (legal, not vetted: the last resort)."""
@@ -358,43 +346,18 @@ class Planner:
     def speed_cap(self, s: float, sd: float, d_values: np.ndarray) -> float:
         """ṡ that keeps the Cartesian speed ṡ·(1 + κ·d) under the limit over the road ahead
         (at the offsets ``d_values``), from s at ṡ = sd."""
-        reach = max(sd, self.speed_cap_min_speed) * self.horizon + self.speed_cap_extra
-        ahead = s + np.linspace(0.0, reach, self.speed_cap_samples)
-        kappa = self.road.curvature(ahead)
-        factor = np.max(1.0 + kappa[:, None] * d_values[None, :])
-        return (self.v_limit - self.speed_margin) / factor
+        p = self.pieces
+        return speed_cap(p.cx, p.cy, p.step, float(s), float(sd), np.asarray(d_values, dtype=np.float64), tuple(self.cap))
 
-    def _leader(self, cars: PredictedCars, s: float, d_goal: float, cap: float) -> Leader:
-        """The goal lane's nearest car ahead of s, to follow at the time gap."""
-        in_lane = np.abs(cars.d - d_goal) < 0.5 * self.road.lane_width
-        ahead = cars.s - s
-        lead = np.flatnonzero(in_lane & (ahead > 0))
-        if not lead.size:
-            return Leader.none()
-        k = lead[np.argmin(ahead[lead])]
-        return Leader(float(cars.s[k]), float(min(cars.s_dot[k], cap)), 0.5 * float(cars.length[k] + self.ego.length))
-
-    def _candidates(self, goal: Goal, start: np.ndarray, cars: PredictedCars) -> tuple[CandidateSet, np.ndarray]:
-        """Every (longitudinal × lateral) candidate for ``goal`` from ``start``, and its cost."""
-        s, sd = start[0], start[1]
-        d_goal = float(self.road.lane_center(goal.lane))
-        cap = self.speed_cap(s, sd, np.array([start[3], d_goal]))
-        target = min(sd if goal.keep_speed else goal.target_speed, cap)
-        changing = abs(start[3] - d_goal) > self.lane_done
-        grid = ManoeuvreTimes(self.change_times if changing else self.keep_times, self.longitudinal_times,
-                              self.speed_offsets)
-        return build_candidates(start, d_goal, grid, float(target), float(cap), self._leader(cars, s, d_goal, cap),
-                                self.following, self.weights, self.vet_times)
+    @staticmethod
+    def _history(state: PlanningState) -> np.ndarray:
+        history = np.ascontiguousarray(state.history_xy, dtype=np.float64)
+        if history.ndim != 2 or history.shape[0] < 3 or history.shape[1] != 2:
+            raise ValueError(f"history_xy must be an (m >= 3, 2) array of map points, got shape {history.shape}")
+        return history
 
     def _first_legal(self, ordered: CandidateSet, state: PlanningState, goal: Goal) -> Plan | None:
         """The first of ``ordered`` that keeps the per-tick and the smoothed limits, as a Plan."""
-        verdicts = jmt.check_candidates(ordered, self.horizon_ticks, self.dt, state.history_xy[-3:], self.pieces,
-                                        self.limits, state.straddle_ticks)
-        for k in np.flatnonzero(verdicts.feasible):
-            states = jmt.sample_states(ordered.cs[k], ordered.cd[k], ordered.T_s[k], ordered.T_d[k],
-                                       self.horizon_ticks, self.dt)
-            xy = np.column_stack(self.road.to_xy(states[:, 0], states[:, 3]))
-            accel, jerk = jmt.smoothed_accel_jerk(state.history_xy, xy, self.dt)
-            if accel < self.smoothed_accel_bound and jerk < self.smoothed_jerk_bound:
-                return Plan(states, xy, goal)
-        return None
+        k, states, xy = jmt.first_legal(ordered, np.arange(len(ordered.T_s)), state.history_xy,
+                                        state.straddle_ticks, self.checks)
+        return Plan(states, xy, goal) if k >= 0 else None

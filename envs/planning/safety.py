@@ -32,6 +32,7 @@ from numba import njit
 
 from envs.planning.jmt import CandidateSet
 from envs.sim.primitives import footprint_extents, held_position_velocity
+from envs.sim.road import curvature_at
 
 
 class TrafficSnapshot(NamedTuple):
@@ -91,11 +92,32 @@ class EgoSize(NamedTuple):
 def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficSnapshot:
     """The cars of a :class:`envs.sim.traffic.Traffic` within ``reach`` metres of the ego along
     the road (its public arrays: s, d, v, lane, length, width, d_dot())."""
-    near = np.flatnonzero(np.abs(road.ds(traffic.s, ego_s)) < reach)
-    s, d = traffic.s[near], traffic.d[near]
-    kappa = road.curvature(s)
-    return TrafficSnapshot(s, d, traffic.v[near] / (1.0 + kappa * d), traffic.d_dot()[near],
-                           road.lane_center(traffic.lane[near]), traffic.length[near], traffic.width[near])
+    pieces = road.pieces
+    return TrafficSnapshot(*_snapshot_kernel(traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length,
+                                             traffic.width, traffic.d_dot(), pieces.cx, pieces.cy, pieces.step,
+                                             pieces.length, road.lane_width, float(ego_s), float(reach)))
+
+
+@njit(cache=True, error_model="numpy")
+def _snapshot_kernel(s, d, v, lane, length, width, d_dot, cx, cy, step, loop_length, lane_width, ego_s, reach):
+    """:func:`snapshot_from_traffic` on the traffic's arrays: the snapshot's seven arrays."""
+    half_loop = 0.5 * loop_length
+    near = np.empty(s.shape[0], dtype=np.int64)
+    n = 0
+    for c in range(s.shape[0]):
+        if abs((s[c] - ego_s + half_loop) % loop_length - half_loop) < reach:  # Road.ds
+            near[n] = c
+            n += 1
+    near_s, near_d, s_dot, near_d_dot, d_goal = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    near_length, near_width = np.empty(n), np.empty(n)
+    for j in range(n):
+        c = near[j]
+        near_s[j], near_d[j] = s[c], d[c]
+        s_dot[j] = v[c] / (1.0 + curvature_at(cx, cy, step, s[c]) * d[c])  # along the reference line
+        near_d_dot[j] = d_dot[c]
+        d_goal[j] = (lane[c] + 0.5) * lane_width  # Road.lane_center
+        near_length[j], near_width[j] = length[c], width[c]
+    return near_s, near_d, s_dot, near_d_dot, d_goal, near_length, near_width
 
 
 @njit(cache=True, inline="always")
@@ -107,21 +129,28 @@ def predicted_d(d: float, d_dot: float, d_goal: float, t: float) -> float:
     return p
 
 
-@njit(cache=True)
-def _predicted_ds(d: np.ndarray, d_dot: np.ndarray, d_goal: np.ndarray, t: float) -> np.ndarray:
-    out = np.empty(d.shape[0])
-    for c in range(d.shape[0]):
-        out[c] = predicted_d(d[c], d_dot[c], d_goal[c], t)
-    return out
-
-
 def predict(snapshot: TrafficSnapshot, road, ego_start_s: float, t: float) -> PredictedCars:
     """The snapshot ``t`` seconds later (constant speed along the road, lane changes finished),
     with s unwrapped around the ego's (unwrapped) start ``ego_start_s``."""
-    s = ego_start_s + road.ds(snapshot.s, ego_start_s % road.length) + snapshot.s_dot * t
-    d = _predicted_ds(snapshot.d, snapshot.d_dot, snapshot.d_goal, t)
+    s, d = predict_positions(snapshot.s, snapshot.d, snapshot.s_dot, snapshot.d_dot, snapshot.d_goal,
+                             float(road.length), float(ego_start_s), float(t))
     return PredictedCars(s, d, snapshot.s_dot, snapshot.d_dot, snapshot.d_goal, snapshot.length,
                          snapshot.width)
+
+
+@njit(cache=True, error_model="numpy")
+def predict_positions(s, d, s_dot, d_dot, d_goal, loop_length: float, ego_start_s: float,
+                      t: float) -> tuple[np.ndarray, np.ndarray]:
+    """s (unwrapped around ``ego_start_s``) and d of a snapshot's cars ``t`` seconds later: the
+    arrays of :func:`predict`, for compiled callers."""
+    half_loop = 0.5 * loop_length
+    ego_s = ego_start_s % loop_length
+    n = s.shape[0]
+    s_t, d_t = np.empty(n), np.empty(n)
+    for c in range(n):
+        s_t[c] = ego_start_s + ((s[c] - ego_s + half_loop) % loop_length - half_loop) + s_dot[c] * t
+        d_t[c] = predicted_d(d[c], d_dot[c], d_goal[c], t)
+    return s_t, d_t
 
 
 # --- the rules --------------------------------------------------------------------------------
@@ -130,28 +159,44 @@ def behind_in_ego_lane(start: np.ndarray, cars: PredictedCars, ego_width: float,
                        rules: SafetyRules) -> np.ndarray:
     """Cars behind the ego in a lane it occupies at the start (s, ṡ, s̈, d, ḋ, d̈): their
     following distance is their business (the ego cannot make room behind itself)."""
-    reach = 0.5 * (cars.width + ego_width) + rules.own_lane_margin
-    return (cars.s < start[0]) & (np.abs(cars.d - start[3]) < reach)
+    return behind_in_lane(float(start[0]), float(start[3]), cars.s, cars.d, cars.width, float(ego_width),
+                          float(rules.own_lane_margin))
+
+
+@njit(cache=True)
+def behind_in_lane(start_s: float, start_d: float, s: np.ndarray, d: np.ndarray, width: np.ndarray,
+                   ego_width: float, own_lane_margin: float) -> np.ndarray:
+    """:func:`behind_in_ego_lane` on the cars' arrays, for compiled callers."""
+    out = np.empty(s.shape[0], dtype=np.bool_)
+    for c in range(s.shape[0]):
+        reach = 0.5 * (width[c] + ego_width) + own_lane_margin
+        out[c] = s[c] < start_s and abs(d[c] - start_d) < reach
+    return out
 
 
 def lane_change_blocked(start: np.ndarray, target_d: float, lane_width: float, cars: PredictedCars,
                         ego_length: float, rules: SafetyRules) -> bool:
     """Before a lane change begins: is a car in the target lane (centre ``target_d``) alongside
     the ego, or coming up from behind too close (TIV under ``tiv_min`` or TTC under ``ttc_min``)?"""
-    if cars.s.shape[0] == 0:
-        return False
-    in_target = np.abs(cars.d - target_d) < 0.5 * lane_width
-    half = 0.5 * (cars.length + ego_length)
-    gap = start[0] - cars.s - half  # bumper to bumper, positive when the car is behind
-    candidates = in_target & (cars.s < start[0] + half)  # behind the ego, or alongside it
-    if not candidates.any():
-        return False
-    gap, v = gap[candidates], cars.s_dot[candidates]
-    closing = v - start[1]
-    alongside = gap < rules.margin_s
-    short_tiv = gap < rules.min_gap + rules.tiv_min * v
-    short_ttc = (closing > 0) & (gap < rules.ttc_min * closing)
-    return bool(np.any(alongside | short_tiv | short_ttc))
+    return change_blocked(float(start[0]), float(start[1]), float(target_d), float(lane_width), cars.s, cars.d,
+                          cars.s_dot, cars.length, float(ego_length), tuple(rules))
+
+
+@njit(cache=True, error_model="numpy")
+def change_blocked(start_s: float, start_v: float, target_d: float, lane_width: float, s: np.ndarray,
+                   d: np.ndarray, s_dot: np.ndarray, length: np.ndarray, ego_length: float, rules) -> bool:
+    """:func:`lane_change_blocked` on the cars' arrays (``rules`` a plain tuple), for compiled callers."""
+    margin_s, _, tiv_min, ttc_min, min_gap, _ = rules
+    for c in range(s.shape[0]):
+        half = 0.5 * (length[c] + ego_length)
+        if not (abs(d[c] - target_d) < 0.5 * lane_width and s[c] < start_s + half):
+            continue  # neither behind the ego in the target lane nor alongside it
+        gap = start_s - s[c] - half  # bumper to bumper, positive when the car is behind
+        v = s_dot[c]
+        closing = v - start_v
+        if gap < margin_s or gap < min_gap + tiv_min * v or (closing > 0 and gap < ttc_min * closing):
+            return True
+    return False
 
 
 def vet_candidates(candidates: CandidateSet, times: np.ndarray, cars: PredictedCars,
@@ -190,46 +235,58 @@ def _conflict(es: float, ev: float, ed: float, ego_along: float, ego_across: flo
 
 
 @njit(cache=True)
-def _predicted_footprints(times, cars):
+def predicted_footprints(times, cars):
     """Every car at every sample time: s, d and its yawed box's half extents, each (T, n)."""
     car_s, car_d, car_v, car_d_dot, car_d_goal, car_length, car_width = cars
     n_t, n = times.shape[0], car_s.shape[0]
     s_t, d_t = np.empty((n_t, n)), np.empty((n_t, n))
     along, across = np.empty((n_t, n)), np.empty((n_t, n))
-    for ti in range(n_t):
-        t = times[ti]
-        for c in range(n):
+    for c in range(n):
+        steady = car_d_dot[c] == 0.0  # not changing lanes: one box at every time
+        box_along, box_across = footprint_extents(car_length[c], car_width[c], car_v[c], 0.0)
+        for ti in range(n_t):
+            t = times[ti]
             s_t[ti, c] = car_s[c] + car_v[c] * t
             d = predicted_d(car_d[c], car_d_dot[c], car_d_goal[c], t)
             d_t[ti, c] = d
-            rate = 0.0 if d == car_d_goal[c] else car_d_dot[c]  # the change is over once at its lane centre
-            along[ti, c], across[ti, c] = footprint_extents(car_length[c], car_width[c], car_v[c], rate)
+            if not steady:
+                rate = 0.0 if d == car_d_goal[c] else car_d_dot[c]  # the change is over once at its lane centre
+                box_along, box_across = footprint_extents(car_length[c], car_width[c], car_v[c], rate)
+            along[ti, c], across[ti, c] = box_along, box_across
     return s_t, d_t, along, across
+
+
+@njit(cache=True, inline="always")
+def first_conflict(cs_k, cd_k, ts_k: float, td_k: float, times, footprints, car_v, behind_in_lane, ego, rules,
+                   loop_length: float) -> int:
+    """The first car (its index) one candidate breaks a vetting rule with, or −1 if it is safe;
+    ``footprints`` are :func:`predicted_footprints` of the cars at the sample ``times``."""
+    s_t, d_t, car_along, car_across = footprints
+    ego_length, ego_width = ego
+    for ti in range(times.shape[0]):
+        t = times[ti]
+        es, ev = held_position_velocity(cs_k, ts_k, t)
+        ed, ed_dot = held_position_velocity(cd_k, td_k, t)
+        ego_along, ego_across = footprint_extents(ego_length, ego_width, ev, ed_dot)
+        for c in range(s_t.shape[1]):
+            if _conflict(es, ev, ed, ego_along, ego_across, s_t[ti, c], d_t[ti, c], car_v[c],
+                         car_along[ti, c], car_across[ti, c], behind_in_lane[c], rules, loop_length):
+                return c
+    return -1
 
 
 @njit(cache=True)
 def _vet_kernel(candidates, times, cars, behind_in_lane, ego, rules, loop_length):
     """:func:`vet_candidates` with the groups as plain tuples (in the fields' order)."""
     cs, cd, T_s, T_d = candidates
-    car_v = cars[2]
-    ego_length, ego_width = ego
-    s_t, d_t, car_along, car_across = _predicted_footprints(times, cars)
+    footprints = predicted_footprints(times, cars)
     K = cs.shape[0]
     safe = np.ones(K, dtype=np.bool_)
     culprit = -np.ones(K, dtype=np.int64)
     for k in range(K):
-        cs_k, cd_k, ts_k, td_k = cs[k], cd[k], T_s[k], T_d[k]
-        for ti in range(times.shape[0]):
-            t = times[ti]
-            es, ev = held_position_velocity(cs_k, ts_k, t)
-            ed, ed_dot = held_position_velocity(cd_k, td_k, t)
-            ego_along, ego_across = footprint_extents(ego_length, ego_width, ev, ed_dot)
-            for c in range(s_t.shape[1]):
-                if _conflict(es, ev, ed, ego_along, ego_across, s_t[ti, c], d_t[ti, c], car_v[c],
-                             car_along[ti, c], car_across[ti, c], behind_in_lane[c], rules, loop_length):
-                    safe[k] = False
-                    culprit[k] = c
-                    break
-            if not safe[k]:
-                break
+        c = first_conflict(cs[k], cd[k], T_s[k], T_d[k], times, footprints, cars[2], behind_in_lane, ego, rules,
+                           loop_length)
+        if c >= 0:
+            safe[k] = False
+            culprit[k] = c
     return safe, culprit

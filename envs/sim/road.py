@@ -66,22 +66,64 @@ class RoadPieces(NamedTuple):
 
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
 
+@njit(cache=True, inline="always")
+def reference_point(cx: np.ndarray, cy: np.ndarray, step: float,
+                    s: float) -> tuple[float, float, float, float, float, float]:
+    """The reference line at s: x, y and their first and second derivatives along s."""
+    i, t = locate(s, step, cx.shape[0])
+    x, dx, ddx, _ = horner(cx, i, t)
+    y, dy, ddy, _ = horner(cy, i, t)
+    return x, y, dx, dy, ddx, ddy
+
+
+@njit(cache=True, inline="always")
+def offset_point(x: float, y: float, dx: float, dy: float, d: float) -> tuple[float, float]:
+    """The map point d metres to the right of the reference line's point (x, y), tangent (dx, dy)."""
+    speed = math.sqrt(dx * dx + dy * dy)
+    tx, ty = dx / speed, dy / speed
+    return x + d * ty, y - d * tx
+
+
+@njit(cache=True, inline="always")
+def signed_curvature(dx: float, dy: float, ddx: float, ddy: float) -> float:
+    """κ of a curve from its first and second derivatives, positive when it turns left."""
+    speed = math.sqrt(dx * dx + dy * dy)
+    return (dx * ddy - dy * ddx) / (speed * speed * speed)
+
+
+@njit(cache=True, inline="always")
+def lane_xy(cx: np.ndarray, cy: np.ndarray, step: float, s: float, d: float) -> tuple[float, float]:
+    """Map point of (s, d): what :meth:`Road.to_xy` gives, for compiled callers."""
+    x, y, dx, dy, _, _ = reference_point(cx, cy, step, s)
+    return offset_point(x, y, dx, dy, d)
+
+
+@njit(cache=True, inline="always")
+def curvature_at(cx: np.ndarray, cy: np.ndarray, step: float, s: float) -> float:
+    """κ of the reference line at s: what :meth:`Road.curvature` gives, for compiled callers."""
+    _, _, dx, dy, ddx, ddy = reference_point(cx, cy, step, s)
+    return signed_curvature(dx, dy, ddx, ddy)
+
+
+@njit(cache=True)
+def frame_at(cx: np.ndarray, cy: np.ndarray, step: float, s: float,
+             d: float) -> tuple[float, float, float, float]:
+    """:func:`frame_kernel` of one point (the scalar query, without building arrays)."""
+    x, y, dx, dy, ddx, ddy = reference_point(cx, cy, step, s)
+    px, py = offset_point(x, y, dx, dy, d)
+    return px, py, math.atan2(dy, dx), signed_curvature(dx, dy, ddx, ddy)
+
+
 @njit(cache=True)
 def frame_kernel(cx: np.ndarray, cy: np.ndarray, step: float, s: np.ndarray, d: np.ndarray,
                  x_out: np.ndarray, y_out: np.ndarray, heading_out: np.ndarray,
                  kappa_out: np.ndarray) -> None:
     """Cartesian position of (s, d) and the reference line's heading and curvature at s."""
-    n = cx.shape[0]
     for k in range(s.shape[0]):
-        i, t = locate(s[k], step, n)
-        x, dx, ddx, _ = horner(cx, i, t)
-        y, dy, ddy, _ = horner(cy, i, t)
-        speed = math.sqrt(dx * dx + dy * dy)
-        tx, ty = dx / speed, dy / speed
-        x_out[k] = x + d[k] * ty
-        y_out[k] = y - d[k] * tx
+        x, y, dx, dy, ddx, ddy = reference_point(cx, cy, step, s[k])
+        x_out[k], y_out[k] = offset_point(x, y, dx, dy, d[k])
         heading_out[k] = math.atan2(dy, dx)
-        kappa_out[k] = (dx * ddy - dy * ddx) / (speed * speed * speed)
+        kappa_out[k] = signed_curvature(dx, dy, ddx, ddy)
 
 
 @njit(cache=True)
@@ -440,22 +482,23 @@ class Road:
 
     def frame(self, s, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, heading of the reference line, curvature of the reference line) at (s, d)."""
-        if isinstance(s, np.ndarray) and isinstance(d, np.ndarray) and s.shape == d.shape and s.ndim == 1 \
-                and s.dtype == np.float64 and d.dtype == np.float64:
-            out = [np.empty(s.size) for _ in range(4)]  # the common case on the hot path
-            frame_kernel(self.pieces.cx, self.pieces.cy, self.step, np.ascontiguousarray(s), np.ascontiguousarray(d), *out)
-            return tuple(out)
+        cx, cy, step = self.pieces.cx, self.pieces.cy, self.step
+        if isinstance(s, np.ndarray) and s.ndim == 1 and s.dtype == np.float64:
+            if isinstance(d, (float, int)):  # the hot paths: curvature along s, one offset
+                d = np.full(s.size, float(d))
+            if isinstance(d, np.ndarray) and d.shape == s.shape and d.dtype == np.float64:
+                out = [np.empty(s.size) for _ in range(4)]
+                frame_kernel(cx, cy, step, np.ascontiguousarray(s), np.ascontiguousarray(d), *out)
+                return tuple(out)
         if isinstance(s, (float, int)) and isinstance(d, (float, int)):
-            out = [np.empty(1) for _ in range(4)]
-            frame_kernel(self.pieces.cx, self.pieces.cy, self.step, np.array([float(s)]), np.array([float(d)]), *out)
-            return tuple(float(o[0]) for o in out)
+            return frame_at(cx, cy, step, float(s), float(d))
         s_arr, d_arr = np.broadcast_arrays(np.asarray(s, dtype=np.float64),
                                            np.asarray(d, dtype=np.float64))
         shape = s_arr.shape
         s_flat = np.ascontiguousarray(s_arr.ravel())
         d_flat = np.ascontiguousarray(d_arr.ravel())
         out = [np.empty(s_flat.size) for _ in range(4)]
-        frame_kernel(self.pieces.cx, self.pieces.cy, self.step, s_flat, d_flat, *out)
+        frame_kernel(cx, cy, step, s_flat, d_flat, *out)
         return tuple(o.reshape(shape) for o in out)
 
     def to_xy(self, s, d) -> tuple[np.ndarray, np.ndarray]:
