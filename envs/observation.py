@@ -36,17 +36,17 @@ class SceneObservation:
         self.size = 6 + 3 * per_lane
         self.space = spaces.Box(-1.0, 1.0, (self.size,), np.float32)
 
-    def _car(self, n, v_ego: float, ahead: bool) -> list[float]:
+    def _car(self, n, v_ego: float, ahead: bool) -> tuple[float, float, float, float]:
         if n is None:
-            return [1.0 if ahead else -1.0, 0.0, 1.0, 1.0]
-        gap = np.clip(n.gap / self.range, -1.0, 1.0)
-        return [gap, np.clip((n.speed - v_ego) / self.v_limit, -1.0, 1.0),
+            return (1.0 if ahead else -1.0), 0.0, 1.0, 1.0
+        return (n.gap / self.range, (n.speed - v_ego) / self.v_limit,
                 2.0 * finite(n.ttc, self.max_ttc) / self.max_ttc - 1.0,
-                2.0 * finite(n.tiv, self.max_tiv) / self.max_tiv - 1.0]
+                2.0 * finite(n.tiv, self.max_tiv) / self.max_tiv - 1.0)
 
     def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int) -> np.ndarray:
         lane_centre = (scene.lane + 0.5) * self.lane_width
-        out = [2.0 * scene.ego_speed / self.v_limit - 1.0,
+        v_ego = scene.ego_speed
+        out = [2.0 * v_ego / self.v_limit - 1.0,
                accel / self.max_accel,
                2.0 * scene.lane / max(self.lanes - 1, 1) - 1.0,
                (scene.ego_d - lane_centre) / (0.5 * self.lane_width),
@@ -54,17 +54,16 @@ class SceneObservation:
                float(manoeuvre_shift)]
         for rel in (-1, 0, 1):
             out.append(1.0 if scene.lane_exists[rel] else -1.0)
-            out += self._car(scene.leader[rel], scene.ego_speed, True)
-            out += self._car(scene.follower[rel], scene.ego_speed, False)
+            out += self._car(scene.leader[rel], v_ego, True)
+            out += self._car(scene.follower[rel], v_ego, False)
             flow = scene.flow[rel]
             for j in range(1, self.flow_cars):
                 if j < len(flow):
-                    out += [np.clip(flow[j].gap / self.range, -1.0, 1.0),
-                            np.clip((flow[j].speed - scene.ego_speed) / self.v_limit, -1.0, 1.0)]
+                    out += (flow[j].gap / self.range, (flow[j].speed - v_ego) / self.v_limit)
                 else:
-                    out += [1.0, 0.0]
-        vec = np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0).astype(np.float32)
-        return vec
+                    out += (1.0, 0.0)
+        # every entry clipped to [-1, 1] once, here
+        return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0).astype(np.float32)
 
 
 class KinematicsObservation:

@@ -41,7 +41,7 @@ from envs.planning import jmt
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.candidates import CostWeights, Following, SpeedCap, speed_cap
 from envs.planning.jmt import CandidateSet
-from envs.planning.pipeline import GoalSpec, PlanSetup, plan_goal
+from envs.planning.pipeline import PlanSetup, plan_goal
 from envs.planning.safety import EgoSize, SafetyRules, TrafficSnapshot
 from envs.sim.scene import Scene
 from envs.units import MPH
@@ -99,8 +99,8 @@ def straddle_ticks_at_start(run_ticks: int, kept_d: np.ndarray, lane_width: floa
                             half_width: float) -> int:
     """Ticks in a row the car will have been across a lane line when the new plan starts:
     ``run_ticks`` across now, continued through the kept points' offsets ``kept_d``."""
-    return jmt.straddle_run(int(run_ticks), np.ascontiguousarray(kept_d, dtype=np.float64), float(lane_width),
-                            int(lanes), float(half_width))
+    return jmt.straddle_run(int(run_ticks), np.asarray(kept_d, dtype=np.float64), float(lane_width), int(lanes),
+                            float(half_width))
 
 
 class Planner:
@@ -168,6 +168,10 @@ class Planner:
 
     # --- the lane state -----------------------------------------------------------------------
 
+    def centre(self, lane: int) -> float:
+        """d of the centre of ``lane``: ``Road.lane_center`` of one lane, as a float."""
+        return float((lane + 0.5) * self.road.lane_width)
+
     def lane_available(self, home_lane: int, shift: int) -> bool:
         """Whether the lane ``shift`` lanes from ``home_lane`` exists."""
         return 0 <= home_lane + shift < self.road.lanes
@@ -178,7 +182,7 @@ class Planner:
         m = state.manoeuvre
         if m is None:
             return state
-        offset = abs(state.now[3] - float(self.road.lane_center(m.to_lane)))
+        offset = abs(state.now[3] - self.centre(m.to_lane))
         if offset < self.lane_done and abs(state.now[4]) < self.lane_done_rate:
             return state._replace(manoeuvre=None, home_lane=m.to_lane)
         return state
@@ -286,12 +290,12 @@ class Planner:
         (``tiv_min`` overrides the rule's time gap) and checked against the limits, and the first
         that passes is the plan (:func:`envs.planning.pipeline.plan_goal`, one compiled call).
         """
-        spec = GoalSpec(float(self.road.lane_center(goal.lane)), float(goal.target_speed), bool(goal.keep_speed),
-                        state.manoeuvre is None and goal.lane != state.home_lane,
-                        self.rules.tiv_min if tiv_min is None else float(tiv_min))
+        spec = (self.centre(goal.lane), float(goal.target_speed), bool(goal.keep_speed),  # a GoalSpec
+                state.manoeuvre is None and goal.lane != state.home_lane,
+                self.rules.tiv_min if tiv_min is None else float(tiv_min))
         found, states, xy = plan_goal(np.asarray(state.start, dtype=np.float64), tuple(state.traffic),
-                                      float(state.lead_time), tuple(spec), self._history(state),
-                                      int(state.straddle_ticks), self.setup)
+                                      float(state.lead_time), spec, self._history(state), int(state.straddle_ticks),
+                                      self.setup)
         return Plan(states, xy, goal) if found else None
 
     def emergency_stop(self, state: PlanningState) -> Plan | None:
@@ -351,7 +355,9 @@ class Planner:
 
     @staticmethod
     def _history(state: PlanningState) -> np.ndarray:
-        history = np.ascontiguousarray(state.history_xy, dtype=np.float64)
+        history = state.history_xy
+        if not (isinstance(history, np.ndarray) and history.dtype == np.float64 and history.flags.c_contiguous):
+            history = np.ascontiguousarray(history, dtype=np.float64)
         if history.ndim != 2 or history.shape[0] < 3 or history.shape[1] != 2:
             raise ValueError(f"history_xy must be an (m >= 3, 2) array of map points, got shape {history.shape}")
         return history

@@ -32,7 +32,7 @@ from numba import njit
 
 from envs.planning.jmt import CandidateSet
 from envs.sim.primitives import footprint_extents, held_position_velocity
-from envs.sim.road import curvature_at
+from envs.sim.road import curvature_at, loop_ds
 
 
 class TrafficSnapshot(NamedTuple):
@@ -93,31 +93,30 @@ def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficS
     """The cars of a :class:`envs.sim.traffic.Traffic` within ``reach`` metres of the ego along
     the road (its public arrays: s, d, v, lane, length, width, d_dot())."""
     pieces = road.pieces
-    return TrafficSnapshot(*_snapshot_kernel(traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length,
-                                             traffic.width, traffic.d_dot(), pieces.cx, pieces.cy, pieces.step,
-                                             pieces.length, road.lane_width, float(ego_s), float(reach)))
+    rows = _snapshot_kernel(traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length, traffic.width,
+                            traffic.d_dot(), pieces.cx, pieces.cy, pieces.step, pieces.length, road.lane_width,
+                            float(ego_s), float(reach))
+    return TrafficSnapshot(*rows)  # each field a row of one array: one allocation, not seven
 
 
 @njit(cache=True, error_model="numpy")
 def _snapshot_kernel(s, d, v, lane, length, width, d_dot, cx, cy, step, loop_length, lane_width, ego_s, reach):
-    """:func:`snapshot_from_traffic` on the traffic's arrays: the snapshot's seven arrays."""
-    half_loop = 0.5 * loop_length
+    """:func:`snapshot_from_traffic` on the traffic's arrays: the snapshot's fields as rows (7, n)."""
     near = np.empty(s.shape[0], dtype=np.int64)
     n = 0
     for c in range(s.shape[0]):
-        if abs((s[c] - ego_s + half_loop) % loop_length - half_loop) < reach:  # Road.ds
+        if abs(loop_ds(s[c], ego_s, loop_length)) < reach:
             near[n] = c
             n += 1
-    near_s, near_d, s_dot, near_d_dot, d_goal = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    near_length, near_width = np.empty(n), np.empty(n)
+    rows = np.empty((7, n))
     for j in range(n):
         c = near[j]
-        near_s[j], near_d[j] = s[c], d[c]
-        s_dot[j] = v[c] / (1.0 + curvature_at(cx, cy, step, s[c]) * d[c])  # along the reference line
-        near_d_dot[j] = d_dot[c]
-        d_goal[j] = (lane[c] + 0.5) * lane_width  # Road.lane_center
-        near_length[j], near_width[j] = length[c], width[c]
-    return near_s, near_d, s_dot, near_d_dot, d_goal, near_length, near_width
+        rows[0, j], rows[1, j] = s[c], d[c]
+        rows[2, j] = v[c] / (1.0 + curvature_at(cx, cy, step, s[c]) * d[c])  # ṡ along the reference line
+        rows[3, j] = d_dot[c]
+        rows[4, j] = (lane[c] + 0.5) * lane_width  # Road.lane_center
+        rows[5, j], rows[6, j] = length[c], width[c]
+    return rows
 
 
 @njit(cache=True, inline="always")
@@ -143,12 +142,11 @@ def predict_positions(s, d, s_dot, d_dot, d_goal, loop_length: float, ego_start_
                       t: float) -> tuple[np.ndarray, np.ndarray]:
     """s (unwrapped around ``ego_start_s``) and d of a snapshot's cars ``t`` seconds later: the
     arrays of :func:`predict`, for compiled callers."""
-    half_loop = 0.5 * loop_length
     ego_s = ego_start_s % loop_length
     n = s.shape[0]
     s_t, d_t = np.empty(n), np.empty(n)
     for c in range(n):
-        s_t[c] = ego_start_s + ((s[c] - ego_s + half_loop) % loop_length - half_loop) + s_dot[c] * t
+        s_t[c] = ego_start_s + loop_ds(s[c], ego_s, loop_length) + s_dot[c] * t
         d_t[c] = predicted_d(d[c], d_dot[c], d_goal[c], t)
     return s_t, d_t
 
@@ -223,8 +221,7 @@ def _conflict(es: float, ev: float, ed: float, ego_along: float, ego_across: flo
     lateral = abs(cd_t - ed) - (car_across + ego_across)
     if lateral >= margin_d:
         return False  # clear across the road (most cars: asked first, it spares the modulo)
-    half_loop = 0.5 * loop_length
-    ds = (cs_t - es + half_loop) % loop_length - half_loop
+    ds = loop_ds(cs_t, es, loop_length)
     gap = abs(ds) - (car_along + ego_along)
     if gap < margin_s:
         return True

@@ -67,6 +67,25 @@ class RoadPieces(NamedTuple):
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
 
 @njit(cache=True, inline="always")
+def loop_ds(s_to: float, s_from: float, loop_length: float) -> float:
+    """:meth:`Road.ds` of two stations, for compiled callers: (s_to − s_from + L/2) mod L − L/2,
+    bit for bit as numpy's (Python's) modulo gives it, but without its division when the
+    difference is within a loop either way (stations on the loop): there the modulo is the
+    exact x, x − L (Sterbenz: exact) or the rounded x + L that the modulo itself returns."""
+    half_loop = 0.5 * loop_length
+    x = s_to - s_from + half_loop
+    if 0.0 <= x < loop_length:
+        m = x
+    elif loop_length <= x < 2.0 * loop_length:
+        m = x - loop_length
+    elif -loop_length < x < 0.0:
+        m = x + loop_length
+    else:
+        m = x % loop_length
+    return m - half_loop
+
+
+@njit(cache=True, inline="always")
 def reference_point(cx: np.ndarray, cy: np.ndarray, step: float,
                     s: float) -> tuple[float, float, float, float, float, float]:
     """The reference line at s: x, y and their first and second derivatives along s."""

@@ -17,33 +17,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from envs.sim.primitives import tiv, ttc
+from envs.sim.road import loop_ds
 
 
-@njit(cache=True)
-def lane_neighbours(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray,
-                    ego_s: float, ego_length: float, loop_length: float, lane_width: float,
-                    lanes: int, sensor_range: float, ahead_count: int):
-    """Per lane: indices of the ``ahead_count`` nearest cars ahead, and of the nearest behind.
-
-    Returns (ahead (lanes, ahead_count) int, ahead_gap (lanes, ahead_count), behind (lanes,) int,
-    behind_gap (lanes,)); index −1 where no car is in range. Gaps are bumper to bumper along s.
-    """
-    ahead = -np.ones((lanes, ahead_count), dtype=np.int64)
-    ahead_gap = np.full((lanes, ahead_count), np.inf)
-    behind = -np.ones(lanes, dtype=np.int64)
-    behind_gap = np.full(lanes, np.inf)
-    half_loop = 0.5 * loop_length
+@njit(cache=True, inline="always")
+def _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
+                     ahead, ahead_gap, behind, behind_gap) -> None:
+    """Fill ``ahead`` (lanes, count) / ``ahead_gap`` and ``behind`` (lanes,) / ``behind_gap``
+    (index −1 and gap inf where none) for the lanes in ``lanes``; see :func:`lane_neighbours`."""
+    ahead_count = ahead.shape[1]
     for k in range(s.shape[0]):
-        ds = (s[k] - ego_s + half_loop) % loop_length - half_loop
+        ds = loop_ds(s[k], ego_s, loop_length)
         if abs(ds) > sensor_range:
             continue
         gap = abs(ds) - 0.5 * (length[k] + ego_length)
-        for lane in range(lanes):
+        for lane in lanes:
             centre = (lane + 0.5) * lane_width
             if abs(d[k] - centre) >= 0.5 * lane_width + 0.5 * width[k] - 0.25:
                 continue  # its footprint does not reach into this lane (0.25 m: paint tolerance)
@@ -61,11 +55,41 @@ def lane_neighbours(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.
             elif gap < behind_gap[lane]:
                 behind_gap[lane] = gap
                 behind[lane] = k
+
+
+@njit(cache=True)
+def lane_neighbours(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray,
+                    ego_s: float, ego_length: float, loop_length: float, lane_width: float,
+                    lanes: int, sensor_range: float, ahead_count: int):
+    """Per lane: indices of the ``ahead_count`` nearest cars ahead, and of the nearest behind.
+
+    Returns (ahead (lanes, ahead_count) int, ahead_gap (lanes, ahead_count), behind (lanes,) int,
+    behind_gap (lanes,)); index −1 where no car is in range. Gaps are bumper to bumper along s.
+    """
+    ahead = -np.ones((lanes, ahead_count), dtype=np.int64)
+    ahead_gap = np.full((lanes, ahead_count), np.inf)
+    behind = -np.ones(lanes, dtype=np.int64)
+    behind_gap = np.full(lanes, np.inf)
+    _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_width, range(lanes), sensor_range,
+                     ahead, ahead_gap, behind, behind_gap)
     return ahead, ahead_gap, behind, behind_gap
 
 
-@dataclass(frozen=True)
-class Neighbour:
+@njit(cache=True)
+def lane_pair(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, ego_s: float, ego_length: float,
+              loop_length: float, lane_width: float, lane: int, reach: float) -> tuple[int, float, int, float]:
+    """:func:`lane_neighbours` of one lane with one car ahead: (leader index, its gap, follower
+    index, its gap), index −1 where none is within ``reach``."""
+    ahead = -np.ones((lane + 1, 1), dtype=np.int64)
+    ahead_gap = np.full((lane + 1, 1), np.inf)
+    behind = -np.ones(lane + 1, dtype=np.int64)
+    behind_gap = np.full(lane + 1, np.inf)
+    _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_width, range(lane, lane + 1), reach,
+                     ahead, ahead_gap, behind, behind_gap)
+    return ahead[lane, 0], ahead_gap[lane, 0], behind[lane], behind_gap[lane]
+
+
+class Neighbour(NamedTuple):
     """One car near the ego, as the sensors see it."""
 
     gap: float            # m, bumper to bumper along the lane (negative: overlapping)
@@ -108,11 +132,18 @@ class Scene:
 def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
                 sensor_range: float = 150.0, ahead_count: int = 3) -> Scene:
     """The scene the ego sees now (relative lane −1 is to its left, towards the yellow line)."""
-    ahead, ahead_gap, behind, behind_gap = lane_neighbours(
-        traffic.s, traffic.d, traffic.length, traffic.width, ego_s, ego_length, road.length,
-        road.lane_width, road.lanes, sensor_range, ahead_count)
+    s, d, v, length = traffic.s, traffic.d, traffic.v, traffic.length
+    ahead, ahead_gap, behind, behind_gap = (a.tolist() for a in lane_neighbours(
+        s, d, length, traffic.width, ego_s, ego_length, road.length, road.lane_width, road.lanes, sensor_range,
+        ahead_count))
     lane = int(road.lane_of(ego_d))
     kappa = float(road.curvature(ego_s))
+
+    def seen(k: int, gap: float, ahead_of_ego: bool) -> Neighbour:
+        speed = v.item(k)
+        rear, front = (ego_speed, speed) if ahead_of_ego else (speed, ego_speed)
+        return Neighbour(gap, speed, ttc(gap, rear, front), tiv(gap, rear), s.item(k), d.item(k), length.item(k))
+
     leader, follower, flow, exists = {}, {}, {}, {}
     for rel in (-1, 0, 1):
         absolute = lane + rel
@@ -120,23 +151,15 @@ def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego
         leader[rel], follower[rel], flow[rel] = None, None, []
         if not exists[rel]:
             continue
-        # gaps along s, stretched to metres along that lane's centre
-        stretch = 1.0 + kappa * float(road.lane_center(absolute))
-        for j in range(ahead_count):
-            k = ahead[absolute, j]
+        # gaps along s, stretched to metres along that lane's centre (Road.lane_center)
+        stretch = 1.0 + kappa * ((absolute + 0.5) * road.lane_width)
+        for k, gap in zip(ahead[absolute], ahead_gap[absolute]):
             if k < 0:
                 break
-            gap = float(ahead_gap[absolute, j]) * stretch
-            v = float(traffic.v[k])
-            flow[rel].append(Neighbour(gap, v, ttc(gap, ego_speed, v), tiv(gap, ego_speed),
-                                       float(traffic.s[k]), float(traffic.d[k]), float(traffic.length[k])))
+            flow[rel].append(seen(k, gap * stretch, True))
         leader[rel] = flow[rel][0] if flow[rel] else None
-        k = behind[absolute]
-        if k >= 0:
-            gap = float(behind_gap[absolute]) * stretch
-            v = float(traffic.v[k])
-            follower[rel] = Neighbour(gap, v, ttc(gap, v, ego_speed), tiv(gap, v),
-                                      float(traffic.s[k]), float(traffic.d[k]), float(traffic.length[k]))
+        if behind[absolute] >= 0:
+            follower[rel] = seen(behind[absolute], behind_gap[absolute] * stretch, False)
     return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
 
 
@@ -144,18 +167,23 @@ def lane_conflicts(traffic, road, ego_s: float, ego_d: float, ego_speed: float, 
                    reach: float) -> tuple[float | None, float | None]:
     """The least TTC and TIV [s] between the ego and its leader and follower in its own lane
     (within ``reach`` metres; gaps bumper to bumper along s), each None when undefined."""
-    ahead, ahead_gap, behind, behind_gap = lane_neighbours(
-        traffic.s, traffic.d, traffic.length, traffic.width, ego_s, ego_length, road.length, road.lane_width,
-        road.lanes, reach, 1)
-    lane = int(road.lane_of(ego_d))
-    pairs = []  # (gap, rear speed, front speed)
-    if ahead[lane, 0] >= 0:
-        pairs.append((float(ahead_gap[lane, 0]), ego_speed, float(traffic.v[ahead[lane, 0]])))
-    if behind[lane] >= 0:
-        pairs.append((float(behind_gap[lane]), float(traffic.v[behind[lane]]), ego_speed))
-    ttcs = [t for t in (ttc(gap, rear, front) for gap, rear, front in pairs) if t is not None]
-    tivs = [t for t in (tiv(gap, rear) for gap, rear, _ in pairs) if t is not None]
-    return min(ttcs, default=None), min(tivs, default=None)
+    lead, lead_gap, follow, follow_gap = lane_pair(traffic.s, traffic.d, traffic.length, traffic.width, ego_s,
+                                                   ego_length, road.length, road.lane_width,
+                                                   int(road.lane_of(ego_d)), reach)
+    least_ttc = least_tiv = None
+    if lead >= 0:  # the ego behind its leader
+        least_ttc, least_tiv = ttc(lead_gap, ego_speed, traffic.v.item(lead)), tiv(lead_gap, ego_speed)
+    if follow >= 0:  # the follower behind the ego
+        v = traffic.v.item(follow)
+        least_ttc, least_tiv = _least(least_ttc, ttc(follow_gap, v, ego_speed)), _least(least_tiv, tiv(follow_gap, v))
+    return least_ttc, least_tiv
+
+
+def _least(first: float | None, then: float | None) -> float | None:
+    """``min`` of the values that are not None (the first of equals), or None."""
+    if first is None:
+        return then
+    return first if then is None or not then < first else then
 
 
 def finite(x: float | None, cap: float) -> float:
