@@ -195,8 +195,9 @@ def candidate_arrays(start, d_goal, grid, target, cap, leader, following, weight
     k = 0
     for i in range(m):
         for j in range(n_lat):
-            cs[k] = cs_long[i]
-            cd[k] = cd_lat[j]
+            for q in range(6):  # element by element: a row view costs more than its six copies
+                cs[k, q] = cs_long[i, q]
+                cd[k, q] = cd_lat[j, q]
             T_s[k] = T_long[i]
             T_d[k] = lat_T[j]
             cost[k] = cost_long[i] + cost_lat[j] + w_time * (T_long[i] + lat_T[j])

@@ -129,21 +129,34 @@ class Scene:
                 for rel in (-1, 0, 1)}
 
 
+@njit(cache=True)
+def scene_rows(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, v: np.ndarray, ego_s: float,
+               ego_length: float, loop_length: float, lane_width: float, lanes: int, sensor_range: float,
+               ahead_count: int) -> np.ndarray:
+    """:func:`lane_neighbours` with the cars' numbers gathered: (lanes, ahead_count + 1, 5) rows
+    of (gap along s, speed, s, d, length), the cars ahead nearest first, then the one behind;
+    a gap of NaN where there is none (so the next slots ahead are empty too)."""
+    ahead, ahead_gap, behind, behind_gap = lane_neighbours(s, d, length, width, ego_s, ego_length, loop_length,
+                                                           lane_width, lanes, sensor_range, ahead_count)
+    rows = np.full((lanes, ahead_count + 1, 5), np.nan)
+    for lane in range(lanes):
+        for j in range(ahead_count + 1):
+            k = ahead[lane, j] if j < ahead_count else behind[lane]
+            if k < 0:
+                continue
+            gap = ahead_gap[lane, j] if j < ahead_count else behind_gap[lane]
+            rows[lane, j, 0], rows[lane, j, 1], rows[lane, j, 2] = gap, v[k], s[k]
+            rows[lane, j, 3], rows[lane, j, 4] = d[k], length[k]
+    return rows
+
+
 def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
                 sensor_range: float = 150.0, ahead_count: int = 3) -> Scene:
     """The scene the ego sees now (relative lane −1 is to its left, towards the yellow line)."""
-    s, d, v, length = traffic.s, traffic.d, traffic.v, traffic.length
-    ahead, ahead_gap, behind, behind_gap = (a.tolist() for a in lane_neighbours(
-        s, d, length, traffic.width, ego_s, ego_length, road.length, road.lane_width, road.lanes, sensor_range,
-        ahead_count))
+    rows = scene_rows(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s, ego_length,
+                      road.length, road.lane_width, road.lanes, sensor_range, ahead_count).tolist()
     lane = int(road.lane_of(ego_d))
     kappa = float(road.curvature(ego_s))
-
-    def seen(k: int, gap: float, ahead_of_ego: bool) -> Neighbour:
-        speed = v.item(k)
-        rear, front = (ego_speed, speed) if ahead_of_ego else (speed, ego_speed)
-        return Neighbour(gap, speed, ttc(gap, rear, front), tiv(gap, rear), s.item(k), d.item(k), length.item(k))
-
     leader, follower, flow, exists = {}, {}, {}, {}
     for rel in (-1, 0, 1):
         absolute = lane + rel
@@ -153,13 +166,18 @@ def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego
             continue
         # gaps along s, stretched to metres along that lane's centre (Road.lane_center)
         stretch = 1.0 + kappa * ((absolute + 0.5) * road.lane_width)
-        for k, gap in zip(ahead[absolute], ahead_gap[absolute]):
-            if k < 0:
-                break
-            flow[rel].append(seen(k, gap * stretch, True))
-        leader[rel] = flow[rel][0] if flow[rel] else None
-        if behind[absolute] >= 0:
-            follower[rel] = seen(behind[absolute], behind_gap[absolute] * stretch, False)
+        *ahead, behind = rows[absolute]
+        cars = flow[rel]
+        for gap, speed, s, d, length in ahead:
+            if gap != gap:
+                break  # no more cars ahead
+            gap *= stretch
+            cars.append(Neighbour(gap, speed, ttc(gap, ego_speed, speed), tiv(gap, ego_speed), s, d, length))
+        leader[rel] = cars[0] if cars else None
+        gap, speed, s, d, length = behind
+        if gap == gap:
+            gap *= stretch
+            follower[rel] = Neighbour(gap, speed, ttc(gap, speed, ego_speed), tiv(gap, speed), s, d, length)
     return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
 
 

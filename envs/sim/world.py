@@ -368,11 +368,18 @@ class World:
         d = np.asarray(d, dtype=np.float64)
         if s.shape != d.shape or s.ndim != 1:
             raise ValueError("commit needs 1-D s and d arrays of one length")
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
+        if not (np.isfinite(s).all() and np.isfinite(d).all()):
             raise ValueError("committed points must be finite")
         kept = self.pending() if keep is None else self.pending()[:max(int(keep), 0)]
-        x, y = self.road.to_xy(s, d) if xy is None else (xy[:, 0], xy[:, 1])
-        path = np.ascontiguousarray(np.vstack([kept, np.column_stack([x, y, self.road.wrap(s), d])]))
+        k = len(kept)
+        path = np.empty((k + len(s), 4))  # one allocation (this runs at every plan): kept, then x, y, s, d
+        path[:k] = kept
+        if xy is None:
+            path[k:, 0], path[k:, 1] = self.road.to_xy(s, d)
+        else:
+            path[k:, :2] = xy
+        path[k:, 2] = self.road.wrap(s)
+        path[k:, 3] = d
         self._committed.next_index[0] = 0
         self._committed = self._committed._replace(path=path)
 
