@@ -192,6 +192,7 @@ class HighwayLoopEnv(gym.Env):
         self.world: World | None = None
         self.executor: Executor | None = None
         self._renderer = None
+        self._seen: tuple[World, int, Scene] | None = None  # the last scene built, its world and tick
 
     # --- gymnasium API ---------------------------------------------------------------------
 
@@ -255,10 +256,10 @@ class HighwayLoopEnv(gym.Env):
     CONFIGURATION = ("config", "render_mode", "road", "v_limit", "dt", "decision_period", "decision_ticks",
                      "goal_distance", "time_limit", "latency_ticks", "record_trace", "reward_weights",
                      "sensor_range", "flow_cars", "_scene_obs", "_kin_obs", "observation_space", "action_space",
-                     "spec", "_np_random", "_renderer")
+                     "spec", "_np_random", "_renderer", "_seen")
     """Attributes fixed by the config (or, ``_np_random``, saved as its bit-generator state; the
-    renderer is a window, not state): every other attribute is the episode's, saved by
-    :meth:`get_state`."""
+    renderer is a window, not state; ``_seen``, the last scene, is built again for any other
+    world): every other attribute is the episode's, saved by :meth:`get_state`."""
 
     def get_state(self) -> EnvState:
         """A snapshot of everything that determines the future (see "Copies and snapshots")."""
@@ -294,13 +295,14 @@ class HighwayLoopEnv(gym.Env):
         twin = object.__new__(type(self))
         memo[id(self)] = twin
         _share_fixed_parts(memo, self.world)
-        twin.__dict__.update({key: None if key == "_renderer" else copy.deepcopy(value, memo)
+        twin.__dict__.update({key: None if key in ("_renderer", "_seen") else copy.deepcopy(value, memo)
                               for key, value in self.__dict__.items()})
         return twin
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_renderer"] = None  # a window: a copy opens its own when it renders
+        state["_seen"] = None
         return state
 
     # --- the hooks of a step --------------------------------------------------------------------
@@ -389,8 +391,14 @@ class HighwayLoopEnv(gym.Env):
     # --- pieces -------------------------------------------------------------------------------
 
     def _scene(self) -> Scene:
+        """The scene now: the one the last step returned (what the agent saw) until the world ticks on."""
         w = self.world
-        return build_scene(w.traffic, self.road, w.s, w.d, w.speed, w.ego_length, self.sensor_range, self.flow_cars)
+        seen = self.__dict__.get("_seen")  # (an env unpickled from before the cache has none)
+        if seen is not None and seen[0] is w and seen[1] == w.ticks:
+            return seen[2]
+        scene = build_scene(w.traffic, self.road, w.s, w.d, w.speed, w.ego_length, self.sensor_range, self.flow_cars)
+        self._seen = (w, w.ticks, scene)
+        return scene
 
     def _observe(self, scene: Scene) -> np.ndarray:
         if self._scene_obs is not None:
