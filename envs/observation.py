@@ -62,8 +62,9 @@ class SceneObservation:
                     out += (flow[j].gap / self.range, (flow[j].speed - v_ego) / self.v_limit)
                 else:
                     out += (1.0, 0.0)
-        # every entry clipped to [-1, 1] once, here
-        return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+        # every entry clipped to [-1, 1] once, here (np.clip's bits, without its wrapper's cost)
+        vec = np.array(out, dtype=np.float64)
+        return np.minimum(np.maximum(vec, -1.0, out=vec), 1.0, out=vec).astype(np.float32)
 
 
 class KinematicsObservation:

@@ -67,22 +67,33 @@ class RoadPieces(NamedTuple):
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
 
 @njit(cache=True, inline="always")
+def loop_wrap(s: float, loop_length: float) -> float:
+    """s folded onto [0, L), bit for bit as numpy's (Python's) modulo folds it, but without its
+    division for s within a loop of [0, L) either way: there the modulo is the exact s, s − L
+    (Sterbenz: exact) or the rounded s + L that the modulo itself returns."""
+    if 0.0 < s < loop_length:
+        return s
+    if loop_length <= s < 2.0 * loop_length:
+        return s - loop_length
+    if -loop_length < s < 0.0:
+        return s + loop_length
+    return s % loop_length  # far off, zero (+0.0 for −0.0, as the modulo gives), or not finite
+
+
+@njit(cache=True, inline="always")
 def loop_ds(s_to: float, s_from: float, loop_length: float) -> float:
-    """:meth:`Road.ds` of two stations, for compiled callers: (s_to − s_from + L/2) mod L − L/2,
-    bit for bit as numpy's (Python's) modulo gives it, but without its division when the
-    difference is within a loop either way (stations on the loop): there the modulo is the
-    exact x, x − L (Sterbenz: exact) or the rounded x + L that the modulo itself returns."""
+    """:meth:`Road.ds` of two stations, for compiled callers: (s_to − s_from + L/2) mod L − L/2."""
     half_loop = 0.5 * loop_length
-    x = s_to - s_from + half_loop
-    if 0.0 <= x < loop_length:
-        m = x
-    elif loop_length <= x < 2.0 * loop_length:
-        m = x - loop_length
-    elif -loop_length < x < 0.0:
-        m = x + loop_length
-    else:
-        m = x % loop_length
-    return m - half_loop
+    return loop_wrap(s_to - s_from + half_loop, loop_length) - half_loop
+
+
+@njit(cache=True)
+def wrap_kernel(s: np.ndarray, loop_length: float) -> np.ndarray:
+    """:func:`loop_wrap` of every s (n,)."""
+    out = np.empty(s.shape[0])
+    for k in range(s.shape[0]):
+        out[k] = loop_wrap(s[k], loop_length)
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -547,6 +558,8 @@ class Road:
 
     def wrap(self, s):
         """s folded onto [0, length)."""
+        if isinstance(s, np.ndarray) and s.ndim == 1 and s.dtype == np.float64:
+            return wrap_kernel(s, self.length)  # the same bits, a few times faster
         return np.mod(s, self.length)
 
     def ds(self, s_to, s_from):

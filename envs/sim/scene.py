@@ -101,8 +101,8 @@ class Neighbour(NamedTuple):
     length: float         # m
 
     def as_dict(self) -> dict:
-        return {"gap": self.gap, "speed": self.speed, "ttc": self.ttc, "tiv": self.tiv,
-                "s": self.s, "d": self.d, "length": self.length}
+        gap, speed, ttc_, tiv_, s, d, length = self  # unpacked: half the time of seven attribute reads
+        return {"gap": gap, "speed": speed, "ttc": ttc_, "tiv": tiv_, "s": s, "d": d, "length": length}
 
 
 @dataclass
