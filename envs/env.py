@@ -227,8 +227,8 @@ class HighwayLoopEnv(gym.Env):
             return mask
         free = not self.executor.in_manoeuvre
         left, right = free and self.executor.lane_available(-1), free and self.executor.lane_available(1)
-        mask[[Behaviour.ACCEL_LANE_CHANGE_LEFT, Behaviour.LANE_CHANGE_LEFT]] = left
-        mask[[Behaviour.ACCEL_LANE_CHANGE_RIGHT, Behaviour.LANE_CHANGE_RIGHT]] = right
+        mask[Behaviour.ACCEL_LANE_CHANGE_LEFT] = mask[Behaviour.LANE_CHANGE_LEFT] = left
+        mask[Behaviour.ACCEL_LANE_CHANGE_RIGHT] = mask[Behaviour.LANE_CHANGE_RIGHT] = right
         return mask
 
     def render(self):

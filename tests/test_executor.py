@@ -1,6 +1,6 @@
 """The executor and the planner on hand-placed scenes: every step of the fallback chain forced,
 lane changes refused, aborted and completed, what a decision period reports, and planning
-without a World.
+without a World; and the compiled plan against the public functions it is made of.
 
 Scenes: the default road, the ego at 20 m/s in lane 1 (d = 6 m) at its start (s = 124.8 m), the
 traffic cars placed by writing their public arrays (s, d, v, lane) and kept from changing lanes.
@@ -9,14 +9,19 @@ Every check is on what the world executed or holds committed, measured here.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs.config import env_config
+from envs.planning import jmt
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
+from envs.planning.candidates import Leader, ManoeuvreTimes, build_candidates
 from envs.planning.executor import Executor
 from envs.planning.planner import Planner, PlanningState
-from envs.planning.safety import TrafficSnapshot
+from envs.planning.safety import (TrafficSnapshot, behind_in_ego_lane, lane_change_blocked, predict,
+                                  vet_candidates)
 from envs.sim.world import World
 
 DT = 0.02
@@ -265,3 +270,76 @@ def test_the_planner_begins_refuses_and_carries_through_lane_changes(road):
     done = done._replace(manoeuvre=Manoeuvre(1, 0, Behaviour.LANE_CHANGE_LEFT), home_lane=1)
     replanned = planner.replan(done, Goal(Behaviour.LANE_CHANGE_LEFT, 0, SPEED, keep_speed=True))
     assert replanned.manoeuvre is None and replanned.home_lane == 0 and replanned.executed == Behaviour.ACC
+
+
+# --- the compiled plan is the public functions' plan ------------------------------------------------
+
+def reference_plan(planner: Planner, state: PlanningState, goal: Goal, tiv_min=None):
+    """``Planner.plan`` the long way round: the public functions one after another, every
+    candidate vetted and checked, numpy where the planner once used numpy. (states, xy) or None."""
+    road, start = planner.road, state.start
+    cars = predict(state.traffic, road, start[0], state.lead_time)
+    d_goal = float(road.lane_center(goal.lane))
+    begins_change = state.manoeuvre is None and goal.lane != state.home_lane
+    if planner.safety_filter and begins_change and lane_change_blocked(start, d_goal, road.lane_width, cars,
+                                                                       planner.ego.length, planner.rules):
+        return None
+    reach = max(start[1], planner.speed_cap_min_speed) * planner.horizon + planner.speed_cap_extra
+    kappa = road.curvature(start[0] + np.linspace(0.0, reach, planner.speed_cap_samples))
+    cap = (planner.v_limit - planner.speed_margin) / np.max(1.0 + kappa[:, None] * np.array([start[3], d_goal]))
+    target = min(start[1] if goal.keep_speed else goal.target_speed, cap)
+    ahead = cars.s - start[0]
+    lead = np.flatnonzero((np.abs(cars.d - d_goal) < 0.5 * road.lane_width) & (ahead > 0))
+    leader = Leader.none()
+    if lead.size:
+        k = lead[np.argmin(ahead[lead])]
+        leader = Leader(float(cars.s[k]), float(min(cars.s_dot[k], cap)), 0.5 * float(cars.length[k] + planner.ego.length))
+    lateral = planner.change_times if abs(start[3] - d_goal) > planner.lane_done else planner.keep_times
+    grid = ManoeuvreTimes(lateral, planner.longitudinal_times, planner.speed_offsets)
+    candidates, cost = build_candidates(start, d_goal, grid, float(target), float(cap), leader, planner.following,
+                                        planner.weights, planner.vet_times)
+    ordered = candidates.take(np.argsort(cost, kind="stable"))
+    safe = np.ones(len(ordered.T_s), dtype=bool)
+    if planner.safety_filter and len(cars.s):
+        rules = planner.rules if tiv_min is None else planner.rules._replace(tiv_min=tiv_min)
+        safe, _ = vet_candidates(ordered, planner.vet_times, cars, behind_in_ego_lane(start, cars, planner.ego.width,
+                                                                                      planner.rules),
+                                 planner.ego, rules, road.length)
+    verdicts = jmt.check_candidates(ordered, planner.horizon_ticks, planner.dt, state.history_xy[-3:], planner.pieces,
+                                    planner.limits, state.straddle_ticks)
+    for k in np.flatnonzero(safe & verdicts.feasible):
+        states = jmt.sample_states(ordered.cs[k], ordered.cd[k], ordered.T_s[k], ordered.T_d[k],
+                                   planner.horizon_ticks, planner.dt)
+        xy = np.column_stack(road.to_xy(states[:, 0], states[:, 3]))
+        accel, jerk = jmt.smoothed_accel_jerk(state.history_xy, xy, planner.dt)
+        if accel < planner.smoothed_accel_bound and jerk < planner.smoothed_jerk_bound:
+            return states, xy
+    return None
+
+
+def test_the_compiled_plan_is_the_cheapest_that_the_public_functions_pass(road):
+    """On the planning states of a heavy-traffic episode of random behaviours, for every goal the
+    planner can be asked for (the requested lane changes, ACC, ACC below the time gap): the same
+    plan, bit for bit, or none in both."""
+    env = gym.make("HighwayLoop-v0", config={"traffic": "heavy"})
+    env.reset(seed=3)
+    executor = env.unwrapped.executor
+    planner = executor.planner
+    rng = np.random.default_rng(3)
+    outcomes = {"plan": 0, "none": 0}
+    for _ in range(40):
+        state = executor.planning_state()
+        asks = [(planner.goal_for(b, state), None) for b in Behaviour if planner.lane_available(state.home_lane,
+                                                                                                 b.lane_shift)]
+        asks.append((Goal(Behaviour.ACC, state.home_lane, planner.v_limit), 0.0))
+        for goal, tiv_min in asks:
+            plan = planner.plan(state, goal, tiv_min=tiv_min)
+            expected = reference_plan(planner, state, goal, tiv_min)
+            assert (plan is None) == (expected is None)
+            if plan is not None:
+                assert np.array_equal(plan.states, expected[0]) and np.array_equal(plan.xy, expected[1])
+            outcomes["none" if plan is None else "plan"] += 1
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(len(Behaviour))))
+        if terminated or truncated:
+            env.reset(seed=4)
+    assert outcomes["plan"] > 100 and outcomes["none"] > 5, outcomes

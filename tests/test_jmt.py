@@ -429,3 +429,53 @@ def test_smoothed_agrees_with_the_judge(road):
         assert acc == pytest.approx(verdict.max_smoothed_accel, rel=0.02, abs=0.05)
         assert jerk == pytest.approx(verdict.max_smoothed_jerk, rel=0.02, abs=0.05)
         assert math.isfinite(acc) and math.isfinite(jerk)
+
+
+# --- the first legal candidate ----------------------------------------------------------------
+
+def test_first_legal_is_the_first_in_order_that_passes_every_check(road):
+    """From one state, candidates gentle to violent in a random order: ``first_legal`` returns the
+    first that ``check_candidates`` passes and ``smoothed_accel_jerk`` keeps under its bounds, with
+    the points of ``sample_states`` and ``Road.to_xy`` bit for bit; with that one and those before
+    it left out, the next such one."""
+    rng = np.random.default_rng(5)
+    s0, v0, d0, k = 2000.0, 20.0, 6.0, 400
+    history = np.column_stack(road.to_xy(s0 + v0 * DT * np.arange(-127, 1), np.full(128, d0)))
+    T_s, T_d = rng.uniform(0.8, 5.0, k), rng.uniform(1.0, 4.0, k)
+    cs = jmt.quartic(np.tile([s0, v0, 0.0], (k, 1)), rng.uniform(0.0, 30.0, k), np.zeros(k), T_s)
+    d_goal = road.lane_center(rng.integers(0, 3, k)) + rng.normal(0.0, 0.1, k)
+    cd = jmt.quintic(np.tile([d0, 0.0, 0.0], (k, 1)), np.column_stack([d_goal, np.zeros(k), np.zeros(k)]), T_d)
+    candidates = jmt.CandidateSet(cs, cd, T_s, T_d)
+    limits = jmt.Limits(V_MAX, A_MAX, J_MAX, D_MIN, D_MAX, 0.95, 125)
+    bound = 3.0  # m/s², m/s³: tight, so that some candidates fail on the smoothed limits alone
+    checks = jmt.PlanChecks(200, DT, jmt.road_pieces(road), limits, 10, 50, bound, bound)
+    order = rng.permutation(k)
+    feasible = jmt.check_candidates(candidates.take(order), 200, DT, history[-3:], jmt.road_pieces(road),
+                                    limits).feasible
+    passing = []
+    for j in np.flatnonzero(feasible):
+        i = order[j]
+        states = jmt.sample_states(cs[i], cd[i], T_s[i], T_d[i], 200, DT)
+        xy = np.column_stack(road.to_xy(states[:, 0], states[:, 3]))
+        accel, jerk = jmt.smoothed_accel_jerk(history, xy, DT)
+        if accel < bound and jerk < bound:
+            passing.append((j, states, xy))
+    # the mix has candidates failing per tick, failing only the smoothed limits, and passing
+    assert len(passing) >= 5 and (~feasible).sum() >= 50 and feasible.sum() - len(passing) >= 5
+    for (j, states, xy), (after, _, _) in zip(passing[:3], passing[1:4]):
+        got, got_states, got_xy = jmt.first_legal(candidates, order[j:], history, 0, checks)
+        assert got == order[j]
+        assert np.array_equal(got_states, states) and np.array_equal(got_xy, xy)
+        assert jmt.first_legal(candidates, order[j + 1:], history, 0, checks)[0] == order[after]
+    none, empty_states, empty_xy = jmt.first_legal(candidates, order[~feasible], history, 0, checks)
+    assert none == -1 and empty_states.shape == (0, 6) and empty_xy.shape == (0, 2)
+
+
+@pytest.mark.parametrize("offsets, run, expected", [
+    ([6.0, 6.0, 6.0], 7, 0),        # inside the lane all along: no run
+    ([4.2, 4.5, 4.0], 7, 10),       # across the line all along: the run goes on
+    ([4.2, 6.0, 4.1, 7.9], 7, 2),   # across, clear, then across twice: the trailing run only
+    ([], 7, 7),                     # nothing kept: the run as it is now
+])
+def test_straddle_run_counts_the_trailing_ticks_across_a_lane_line(offsets, run, expected):
+    assert jmt.straddle_run(run, np.array(offsets, dtype=np.float64), 4.0, 3, 0.95) == expected

@@ -321,3 +321,39 @@ def test_load_road_is_keyed_on_the_resolved_path_and_the_content(tmp_path, monke
     assert here is rewritten and there is not here and there.length == pytest.approx(first.length)
     default = load_road("default")
     assert load_road("default") is default and np.array_equal(default.pieces.cx, Road.default().pieces.cx)
+
+
+def test_compiled_folds_along_the_loop_are_numpys_bit_for_bit(road):
+    """``Road.wrap`` and ``loop_ds`` (what the compiled kernels use) skip the modulo's division
+    where they can, and still give numpy's bits: on the loop, laps away, and at the edges."""
+    from numba import njit
+
+    from envs.sim.road import loop_ds
+
+    @njit
+    def all_ds(a, b, length):
+        return np.array([loop_ds(a[i], b[i], length) for i in range(a.shape[0])])
+
+    L = road.length
+    rng = np.random.default_rng(2)
+    edges = np.array([0.0, -0.0, L, -L, 0.5 * L, -0.5 * L, 2 * L, np.nextafter(L, 0.0), np.nextafter(0.5 * L, 0.0),
+                      1e-300, -1e-300, np.inf, -np.inf, np.nan])
+    s = np.concatenate([rng.uniform(0.0, L, 50000), rng.uniform(-3 * L, 4 * L, 50000), edges])
+    with np.errstate(invalid="ignore"):
+        want_wrap = np.mod(s, L)
+        a, b = np.meshgrid(np.concatenate([s[:300], edges]), np.concatenate([s[50000:50300], edges]))
+        a, b = a.ravel(), b.ravel()
+        want_ds = np.mod(a - b + 0.5 * L, L) - 0.5 * L
+    for got, want in ((road.wrap(s), want_wrap), (all_ds(a, b, L), want_ds)):
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)) or \
+            np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_the_frame_of_one_point_is_the_frame_of_an_array(road):
+    s = np.array([0.0, 123.4, road.length - 1e-9, 5000.5])
+    d = np.array([2.0, 6.0, 10.0, -1.0])
+    x, y, heading, kappa = road.frame(s, d)
+    for k in range(len(s)):
+        assert road.frame(float(s[k]), float(d[k])) == (x[k], y[k], heading[k], kappa[k])
+    assert np.array_equal(road.curvature(s), road.frame(s, np.zeros(4))[3])  # s an array, d a number
+    assert np.array_equal(road.to_xy(s, 6.0)[0], road.frame(s, np.full(4, 6.0))[0])

@@ -1,5 +1,5 @@
 """The safety filter's rules on hand-placed cars: box overlap, the time gap to a leader, a new
-follower, the lane-change-blocked rule, and the traffic prediction they all use.
+follower, the lane-change-blocked rule, and the traffic snapshot and prediction they all use.
 
 The ego is at s = 1000 m, 20 m/s, in lane 1 (d = 6) of a 3-lane road with 4 m lanes; every
 candidate is built here from its boundary conditions, every car placed by hand.
@@ -13,7 +13,8 @@ import pytest
 from envs.config import env_config
 from envs.planning import jmt
 from envs.planning.safety import (EgoSize, PredictedCars, SafetyRules, TrafficSnapshot, behind_in_ego_lane,
-                                  lane_change_blocked, predict, vet_candidates)
+                                  lane_change_blocked, predict, snapshot_from_traffic, vet_candidates)
+from envs.sim.world import World
 
 EGO = EgoSize(4.8, 1.9)
 RULES = SafetyRules.from_config(env_config()["safety"])
@@ -169,3 +170,24 @@ def test_the_vetting_prediction_continues_the_snapshot_prediction():
     cand = jmt.CandidateSet(cs, cd, np.array([2.0]), np.array([2.0]))
     safe, _ = vet_candidates(cand, np.array([2.0]), early, np.zeros(1, dtype=bool), EGO, RULES, LOOP)
     assert not safe[0]
+
+
+def test_snapshot_and_prediction_are_the_numpy_formulas_bit_for_bit(road):
+    """The compiled snapshot and prediction give what the formulas in their docstrings give in
+    numpy: the cars within reach (across the loop's end too), ṡ = v / (1 + κd), lane centres,
+    and the prediction unwrapped around an ego laps on."""
+    cfg = env_config({"traffic": "heavy"})
+    world = World(road, cfg, np.random.default_rng(1))
+    tr = world.traffic
+    for ego_s in (50.0, 3000.0, road.length - 20.0):
+        snap = snapshot_from_traffic(tr, road, ego_s, 120.0)
+        near = np.flatnonzero(np.abs(road.ds(tr.s, ego_s)) < 120.0)
+        assert 0 < len(near) < tr.count
+        s, d = tr.s[near], tr.d[near]
+        want = (s, d, tr.v[near] / (1.0 + road.curvature(s) * d), tr.d_dot()[near], road.lane_center(tr.lane[near]),
+                tr.length[near], tr.width[near])
+        for got, expected in zip(snap, want):
+            assert np.array_equal(got, expected)
+        for start_s in (ego_s, ego_s + 2 * road.length):
+            p = predict(snap, road, start_s, 0.2)
+            assert np.array_equal(p.s, start_s + road.ds(snap.s, start_s % road.length) + snap.s_dot * 0.2)
