@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
-from envs.sim.road import Road, RoadPieces
+from envs.sim.road import Road, RoadPieces, loop_wrap
 from envs.sim.traffic import (CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic, lateral_rates,
                               tick)
 from envs.sim.traffic_config import resolve_traffic_config
@@ -253,6 +253,22 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
 _advance_specialised = Specialised(_advance)
 
 
+@njit(cache=True)
+def _joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
+    """The committed path (k + n, 4): the ``kept`` rows, then x, y, s folded onto the loop
+    (``Road.wrap``'s bits) and d of the new points; None if an s or d is not finite. (One
+    compiled call: :meth:`World.commit` runs at every plan.)"""
+    k, n = kept.shape[0], s.shape[0]
+    path = np.empty((k + n, 4))
+    path[:k] = kept
+    for i in range(n):
+        if not (math.isfinite(s[i]) and math.isfinite(d[i])):
+            return None
+        path[k + i, 0], path[k + i, 1] = xy[i, 0], xy[i, 1]
+        path[k + i, 2], path[k + i, 3] = loop_wrap(s[i], loop_length), d[i]
+    return path
+
+
 @dataclass
 class TickEvents:
     """What happened in the ticks of one :meth:`World.advance` call."""
@@ -368,18 +384,16 @@ class World:
         d = np.asarray(d, dtype=np.float64)
         if s.shape != d.shape or s.ndim != 1:
             raise ValueError("commit needs 1-D s and d arrays of one length")
-        if not (np.isfinite(s).all() and np.isfinite(d).all()):
-            raise ValueError("committed points must be finite")
         kept = self.pending() if keep is None else self.pending()[:max(int(keep), 0)]
-        k = len(kept)
-        path = np.empty((k + len(s), 4))  # one allocation (this runs at every plan): kept, then x, y, s, d
-        path[:k] = kept
-        if xy is None:
-            path[k:, 0], path[k:, 1] = self.road.to_xy(s, d)
-        else:
-            path[k:, :2] = xy
-        path[k:, 2] = self.road.wrap(s)
-        path[k:, 3] = d
+        if xy is None and np.isfinite(s).all() and np.isfinite(d).all():  # (others are refused below, unmapped)
+            xy = np.column_stack(self.road.to_xy(s, d))
+        elif xy is not None:
+            xy = np.asarray(xy, dtype=np.float64)
+            if xy.shape != (len(s), 2):
+                raise ValueError(f"commit: xy must be the ({len(s)}, 2) map points of (s, d), got shape {xy.shape}")
+        path = None if xy is None else _joined_path(kept, s, d, xy, self.road.length)
+        if path is None:
+            raise ValueError("committed points must be finite")
         self._committed.next_index[0] = 0
         self._committed = self._committed._replace(path=path)
 
