@@ -293,7 +293,8 @@ def reference_plan(planner: Planner, state: PlanningState, goal: Goal, tiv_min=N
     leader = Leader.none()
     if lead.size:
         k = lead[np.argmin(ahead[lead])]
-        leader = Leader(float(cars.s[k]), float(min(cars.s_dot[k], cap)), 0.5 * float(cars.length[k] + planner.ego.length))
+        leader = Leader(float(cars.s[k]), float(min(cars.s_dot[k], cap)),
+                        0.5 * float(cars.length[k] + planner.ego.length))
     lateral = planner.change_times if abs(start[3] - d_goal) > planner.lane_done else planner.keep_times
     grid = ManoeuvreTimes(lateral, planner.longitudinal_times, planner.speed_offsets)
     candidates, cost = build_candidates(start, d_goal, grid, float(target), float(cap), leader, planner.following,

@@ -529,8 +529,14 @@ def _check_kernel(candidates, n_ticks, dt, history_xy, road, limits, straddle_ti
 
 # --- the simulator's smoothed acceleration and jerk (numpy, for the one chosen candidate) -----
 
-def smoothed_accel_jerk(xy_history_long, candidate_xy, dt: float, *, accel_window: float = 0.2,
-                        jerk_window: float = 1.0) -> tuple[float, float]:
+SMOOTHED_ACCEL_WINDOW = 0.2
+"""s: the simulator's smoothed acceleration differentiates speeds averaged over this long."""
+SMOOTHED_JERK_WINDOW = 1.0
+"""s: its smoothed jerk differentiates accelerations averaged over this long."""
+
+
+def smoothed_accel_jerk(xy_history_long, candidate_xy, dt: float, *, accel_window: float = SMOOTHED_ACCEL_WINDOW,
+                        jerk_window: float = SMOOTHED_JERK_WINDOW) -> tuple[float, float]:
     """Largest smoothed acceleration and jerk at the candidate's ticks, joined to the history.
 
     ``xy_history_long`` (m, 2) are the last driven/committed map points, oldest first;
@@ -673,14 +679,21 @@ def first_legal(candidates: CandidateSet, order: np.ndarray, history_xy: np.ndar
     after ``straddle_ticks0`` ticks across a lane line) and the smoothed ones (joined to all m):
     (its index, its points (n, 6) as :func:`sample_states`, its map points (n, 2)), or
     (−1, empty, empty). Each candidate is looked at only as far as it takes to fail it."""
-    history = np.ascontiguousarray(history_xy, dtype=np.float64)
+    return _first_legal_kernel(tuple(candidates), np.asarray(order, dtype=np.int64), history_points(history_xy),
+                               int(straddle_ticks0), checks.plain())
+
+
+def history_points(history_xy) -> np.ndarray:
+    """``history_xy`` as the kernels take it: a C-ordered float64 (m >= 3, 2) array (ValueError if not)."""
+    history = history_xy
+    if not (isinstance(history, np.ndarray) and history.dtype == np.float64 and history.flags.c_contiguous):
+        history = np.ascontiguousarray(history, dtype=np.float64)
     if history.ndim != 2 or history.shape[0] < 3 or history.shape[1] != 2:
         raise ValueError(f"history_xy must be an (m >= 3, 2) array of map points, got shape {history.shape}")
-    return _first_legal_kernel(tuple(candidates), np.asarray(order, dtype=np.int64), history, int(straddle_ticks0),
-                               checks.plain())
+    return history
 
 
 __all__: Sequence[str] = ("quintic", "quartic", "evaluate", "jerk_cost", "check_candidates",
                           "sample_candidate", "sample_states", "smoothed_accel_jerk", "road_pieces", "first_legal",
-                          "straddle_run", "window_ticks", "CandidateSet", "RoadPieces", "Limits", "Verdicts",
-                          "PlanChecks")
+                          "history_points", "straddle_run", "window_ticks", "CandidateSet", "RoadPieces", "Limits",
+                          "Verdicts", "PlanChecks", "SMOOTHED_ACCEL_WINDOW", "SMOOTHED_JERK_WINDOW")

@@ -6,13 +6,14 @@ the candidates and their cost, and then takes them cheapest first: each is vette
 filter, checked against the per-tick limits on its map points, sampled, and checked against the
 simulator's smoothed limits. The first that passes everything is the plan.
 
-The pieces are the ones the planner's public functions run (``predict``, ``lane_change_blocked``,
-``build_candidates``, ``vet_candidates``, ``check_candidates``, ``sample_states``,
-``smoothed_accel_jerk``), compiled into this one kernel, so a plan gives the same bits as those
-functions called one after another. Only the order of the work differs: where the planner used
-to vet and check ``executor.vet_batch`` candidates at a time, each candidate is now looked at only
-as far as it takes to fail it, and none after the first that passes. The candidates of a batch
-were never reordered, so the first that passes — the plan — is the same.
+The pieces are the compiled insides of the public functions (``predict``, ``lane_change_blocked``,
+``build_candidates``, ``vet_candidates``, ``check_candidates``, ``sample_states``, ``Road.to_xy``,
+``smoothed_accel_jerk``), so a plan has the same bits as those functions called one after
+another on every candidate, cheapest first (``tests/test_executor.py`` holds them to it). Only
+the work differs: each candidate is looked at only as far as it takes to fail it, and none after
+the first that passes. (The planner used to vet and check ``executor.vet_batch`` candidates at a
+time; a batch was never reordered, so its first that passed was this plan too, and the setting
+no longer changes anything.)
 
 The groups cross into the kernel as plain tuples (numba's fast dispatch); :class:`PlanSetup`
 names what the planner fixes once, :class:`GoalSpec` what one plan asks for.

@@ -14,11 +14,13 @@ The planning state is what the design's algorithm flow needs:
 2. *Predict* the nearby traffic (``traffic``, a snapshot now) to the start of the trajectory
    (:func:`envs.planning.safety.predict`).
 3. *Candidates* around the behaviour's goal (:mod:`envs.planning.candidates`), in order of cost.
-4. *Vet and check.* The safety filter vets them a batch at a time
-   (:func:`envs.planning.safety.vet_candidates`); the safe ones are checked, cheapest first,
-   against the hard limits on the map points they would drive (per tick, curvature included,
-   joined to the history: :func:`envs.planning.jmt.check_candidates`); the first that passes,
-   and passes the simulator's smoothed limits, is the plan.
+4. *Vet and check.* Cheapest first, each candidate is vetted by the safety filter
+   (:func:`envs.planning.safety.vet_candidates`) and checked against the hard limits on the map
+   points it would drive (per tick, curvature included, joined to the history:
+   :func:`envs.planning.jmt.check_candidates`); the first that passes, and passes the
+   simulator's smoothed limits, is the plan. Steps 2–4 run as one compiled call
+   (:func:`envs.planning.pipeline.plan_goal`) that looks at each candidate only as far as it
+   takes to fail it.
 5. *Fall back* when the requested behaviour has no safe, legal candidate: a lane change is
    refused (or aborted, back to the lane it left) for ACC; then ACC vetted for collisions only
    (below the time gap); then a jerk-limited emergency stop; then the last resort, which drives
@@ -125,7 +127,6 @@ class Planner:
         self.horizon = float(ex["horizon"])
         self.horizon_ticks = int(round(ex["horizon"] / self.dt))
         self.vet_times = np.arange(0.0, ex["horizon"] + 1e-9, sf["sample_period"])
-        self.vet_batch = int(ex["vet_batch"])
         self.pieces = jmt.road_pieces(road)
         # a margin under the straddle limit, so that the fallbacks still have room
         max_straddle_ticks = int((lim["straddle_time"] - ex["straddle_margin"]) / self.dt)
@@ -158,7 +159,8 @@ class Planner:
         self.cap = SpeedCap(self.v_limit, self.speed_margin, self.speed_cap_samples, self.speed_cap_min_speed,
                             self.speed_cap_extra, self.horizon)
         self.checks = jmt.PlanChecks(self.horizon_ticks, self.dt, self.pieces, self.limits,
-                                     jmt.window_ticks(0.2, self.dt), jmt.window_ticks(1.0, self.dt),
+                                     jmt.window_ticks(jmt.SMOOTHED_ACCEL_WINDOW, self.dt),
+                                     jmt.window_ticks(jmt.SMOOTHED_JERK_WINDOW, self.dt),
                                      self.smoothed_accel_bound, self.smoothed_jerk_bound)
         # plain tuples all the way down: numba's fast dispatch (see envs.planning.pipeline)
         self.setup = tuple(PlanSetup(
@@ -294,8 +296,8 @@ class Planner:
                 state.manoeuvre is None and goal.lane != state.home_lane,
                 self.rules.tiv_min if tiv_min is None else float(tiv_min))
         found, states, xy = plan_goal(np.asarray(state.start, dtype=np.float64), tuple(state.traffic),
-                                      float(state.lead_time), spec, self._history(state), int(state.straddle_ticks),
-                                      self.setup)
+                                      float(state.lead_time), spec, jmt.history_points(state.history_xy),
+                                      int(state.straddle_ticks), self.setup)
         return Plan(states, xy, goal) if found else None
 
     def emergency_stop(self, state: PlanningState) -> Plan | None:
@@ -351,16 +353,8 @@ class Planner:
         """ṡ that keeps the Cartesian speed ṡ·(1 + κ·d) under the limit over the road ahead
         (at the offsets ``d_values``), from s at ṡ = sd."""
         p = self.pieces
-        return speed_cap(p.cx, p.cy, p.step, float(s), float(sd), np.asarray(d_values, dtype=np.float64), tuple(self.cap))
-
-    @staticmethod
-    def _history(state: PlanningState) -> np.ndarray:
-        history = state.history_xy
-        if not (isinstance(history, np.ndarray) and history.dtype == np.float64 and history.flags.c_contiguous):
-            history = np.ascontiguousarray(history, dtype=np.float64)
-        if history.ndim != 2 or history.shape[0] < 3 or history.shape[1] != 2:
-            raise ValueError(f"history_xy must be an (m >= 3, 2) array of map points, got shape {history.shape}")
-        return history
+        return speed_cap(p.cx, p.cy, p.step, float(s), float(sd), np.asarray(d_values, dtype=np.float64),
+                         tuple(self.cap))
 
     def _first_legal(self, ordered: CandidateSet, state: PlanningState, goal: Goal) -> Plan | None:
         """The first of ``ordered`` that keeps the per-tick and the smoothed limits, as a Plan."""
