@@ -19,10 +19,12 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
-from envs.planning.planner import Decision, Planner, PlanningState, straddle_ticks_at_start
-from envs.planning.safety import snapshot_from_traffic
+from envs.planning.jmt import straddle_run
+from envs.planning.planner import Decision, Planner, PlanningState
+from envs.planning.safety import TrafficSnapshot, road_frame, snapshot_rows, traffic_arrays
 from envs.sim.scene import Scene, lane_conflicts
 from envs.sim.world import TickEvents, World
 from envs.units import MPH
@@ -98,6 +100,20 @@ class PeriodResult:
         if outcome is not None and outcome.overridden:
             self.overridden = True
             self.add_reason(outcome.reason)
+
+
+@njit(cache=True, error_model="numpy")
+def _planning_arrays(executed_xy, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
+    """The arrays of a :class:`PlanningState`: the map points driven and kept (executed, then
+    the kept rows' x, y), the ticks across a lane line at the start
+    (:func:`envs.planning.planner.straddle_ticks_at_start`), and the traffic snapshot's rows
+    (:func:`envs.planning.safety.snapshot_rows`)."""
+    m, k = executed_xy.shape[0], kept.shape[0]
+    history = np.empty((m + k, 2))
+    history[:m] = executed_xy
+    history[m:] = kept[:, :2]
+    straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
+    return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
 
 
 def _least(a: float | None, b: float | None) -> float | None:
@@ -253,20 +269,22 @@ class Executor:
         """The planner's view of the world now (see :class:`PlanningState`)."""
         world = self.world
         keep = self._kept()
-        kept = world.pending()[:keep]
-        straddle = straddle_ticks_at_start(int(round(world.straddle_time / self.dt)), kept[:, 3],
-                                           self.road.lane_width, self.road.lanes, 0.5 * world.ego_width)
+        # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
+        history, straddle, traffic = _planning_arrays(
+            world.executed_xy(DRIVEN_POINTS), world.pending()[:keep], int(round(world.straddle_time / self.dt)),
+            self.road.lanes, 0.5 * world.ego_width, traffic_arrays(world.traffic), road_frame(self.road), world.s,
+            self.traffic_range)
         now = world.ticks - self._tick0
         return PlanningState(
             now=self._plan[now],
             start=self._plan[now + keep],
             lead_time=keep * self.dt,
-            history_xy=np.concatenate([world.executed_xy(DRIVEN_POINTS), kept[:, :2]]),
+            history_xy=history,
             straddle_ticks=straddle,
             speed=world.speed,
             home_lane=self.home_lane,
             manoeuvre=self.manoeuvre,
-            traffic=snapshot_from_traffic(world.traffic, self.road, world.s, self.traffic_range),
+            traffic=TrafficSnapshot(*traffic),
             committed=self._plan[now + keep + 1:])
 
     def _apply(self, decision: Decision) -> Outcome:

@@ -92,16 +92,27 @@ class EgoSize(NamedTuple):
 def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficSnapshot:
     """The cars of a :class:`envs.sim.traffic.Traffic` within ``reach`` metres of the ego along
     the road (its public arrays: s, d, v, lane, length, width, d_dot())."""
-    pieces = road.pieces
-    rows = _snapshot_kernel(traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length, traffic.width,
-                            traffic.d_dot(), pieces.cx, pieces.cy, pieces.step, pieces.length, road.lane_width,
-                            float(ego_s), float(reach))
+    rows = _snapshot_kernel(traffic_arrays(traffic), road_frame(road), float(ego_s), float(reach))
     return TrafficSnapshot(*rows)  # each field a row of one array: one allocation, not seven
 
 
-@njit(cache=True, error_model="numpy")
-def _snapshot_kernel(s, d, v, lane, length, width, d_dot, cx, cy, step, loop_length, lane_width, ego_s, reach):
-    """:func:`snapshot_from_traffic` on the traffic's arrays: the snapshot's fields as rows (7, n)."""
+def traffic_arrays(traffic) -> tuple:
+    """What :func:`snapshot_rows` reads of a traffic: (s, d, v, lane, length, width, d_dot)."""
+    return traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length, traffic.width, traffic.d_dot()
+
+
+def road_frame(road) -> tuple:
+    """What :func:`snapshot_rows` reads of a road: (cx, cy, step, loop length, lane width)."""
+    pieces = road.pieces
+    return pieces.cx, pieces.cy, pieces.step, pieces.length, road.lane_width
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def snapshot_rows(traffic, road, ego_s: float, reach: float) -> np.ndarray:
+    """:func:`snapshot_from_traffic` for compiled callers, on :func:`traffic_arrays` and
+    :func:`road_frame`: the snapshot's fields as the rows of one (7, n) array."""
+    s, d, v, lane, length, width, d_dot = traffic
+    cx, cy, step, loop_length, lane_width = road
     near = np.empty(s.shape[0], dtype=np.int64)
     n = 0
     for c in range(s.shape[0]):
@@ -117,6 +128,11 @@ def _snapshot_kernel(s, d, v, lane, length, width, d_dot, cx, cy, step, loop_len
         rows[4, j] = (lane[c] + 0.5) * lane_width  # Road.lane_center
         rows[5, j], rows[6, j] = length[c], width[c]
     return rows
+
+
+@njit(cache=True, error_model="numpy")
+def _snapshot_kernel(traffic, road, ego_s, reach):
+    return snapshot_rows(traffic, road, ego_s, reach)
 
 
 @njit(cache=True, inline="always")
