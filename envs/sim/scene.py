@@ -133,20 +133,20 @@ class Scene:
 def scene_rows(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, v: np.ndarray, ego_s: float,
                ego_length: float, loop_length: float, lane_width: float, lanes: int, sensor_range: float,
                ahead_count: int) -> np.ndarray:
-    """:func:`lane_neighbours` with the cars' numbers gathered: (lanes, ahead_count + 1, 5) rows
-    of (gap along s, speed, s, d, length), the cars ahead nearest first, then the one behind;
-    a gap of NaN where there is none (so the next slots ahead are empty too)."""
+    """:func:`lane_neighbours` with the cars' numbers gathered: (lanes, ahead_count + 1, 6) rows
+    of (present, gap along s, speed, s, d, length), the cars ahead nearest first, then the one
+    behind; present is 1.0 for a car, 0.0 for none (and then none further ahead either)."""
     ahead, ahead_gap, behind, behind_gap = lane_neighbours(s, d, length, width, ego_s, ego_length, loop_length,
                                                            lane_width, lanes, sensor_range, ahead_count)
-    rows = np.full((lanes, ahead_count + 1, 5), np.nan)
+    rows = np.zeros((lanes, ahead_count + 1, 6))
     for lane in range(lanes):
         for j in range(ahead_count + 1):
             k = ahead[lane, j] if j < ahead_count else behind[lane]
             if k < 0:
                 continue
             gap = ahead_gap[lane, j] if j < ahead_count else behind_gap[lane]
-            rows[lane, j, 0], rows[lane, j, 1], rows[lane, j, 2] = gap, v[k], s[k]
-            rows[lane, j, 3], rows[lane, j, 4] = d[k], length[k]
+            rows[lane, j, 0], rows[lane, j, 1], rows[lane, j, 2] = 1.0, gap, v[k]
+            rows[lane, j, 3], rows[lane, j, 4], rows[lane, j, 5] = s[k], d[k], length[k]
     return rows
 
 
@@ -168,14 +168,14 @@ def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego
         stretch = 1.0 + kappa * ((absolute + 0.5) * road.lane_width)
         *ahead, behind = rows[absolute]
         cars = flow[rel]
-        for gap, speed, s, d, length in ahead:
-            if gap != gap:
+        for present, gap, speed, s, d, length in ahead:
+            if not present:
                 break  # no more cars ahead
             gap *= stretch
             cars.append(Neighbour(gap, speed, ttc(gap, ego_speed, speed), tiv(gap, ego_speed), s, d, length))
         leader[rel] = cars[0] if cars else None
-        gap, speed, s, d, length = behind
-        if gap == gap:
+        present, gap, speed, s, d, length = behind
+        if present:
             gap *= stretch
             follower[rel] = Neighbour(gap, speed, ttc(gap, speed, ego_speed), tiv(gap, speed), s, d, length)
     return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
