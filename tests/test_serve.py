@@ -39,6 +39,9 @@ from training.bridges.udacity_sim import (NULL_TELEMETRY, URI_PATH, Gating, Path
 from training.cli import main
 from training.evaluation.judge import judge, limits_from_config
 
+LOCKSTEP_WATCHDOG = 30.0
+"""s: the lock-step runs wait for each reply, so a watchdog's own manual would pair with the
+next telemetry; on a loaded machine a reply can take over the default 0.5 s (the watchdog has its own test)."""
 DT = 0.02
 
 
@@ -391,7 +394,7 @@ def test_read_frame_classifies_what_the_plugin_can_send():
 # --- the double drives the server for minutes ----------------------------------------------------
 
 def test_the_fsm_drives_the_double_for_minutes_without_an_incident(udacity_map):
-    server = build_server(udacity_map, "fsm", port=0)
+    server = build_server(udacity_map, "fsm", port=0, watchdog=LOCKSTEP_WATCHDOG)
     sim = DoubleSimulator(udacity_map, seed=3)
     with ServerThread(server) as running, sim_connect(running.port) as ws:
         headers = ws.response.headers
@@ -446,7 +449,7 @@ def test_the_world_as_simulator_drives_like_the_env_on_the_same_seed(udacity_map
 
     seconds, seed = 60.0, 1
     config = env_config({"map": udacity_map, "traffic": "medium", "record_trace": True})
-    server = build_server(udacity_map, "fsm", port=0)
+    server = build_server(udacity_map, "fsm", port=0, watchdog=LOCKSTEP_WATCHDOG)
     sim = WorldSimulator(load_road(udacity_map), config, seed)
     with ServerThread(server) as running:
         stats = drive_lockstep(sim, uri(running.port), int(seconds / DT), np.random.default_rng(seed), timeout=60)
@@ -550,7 +553,7 @@ def test_a_locked_out_simulator_is_unlocked_by_an_empty_control(udacity_map):
 
 
 def test_a_reconnecting_simulator_carries_on_where_it_was(udacity_map):
-    server = build_server(udacity_map, "fsm", port=0)
+    server = build_server(udacity_map, "fsm", port=0, watchdog=LOCKSTEP_WATCHDOG)
     sim = DoubleSimulator(udacity_map, seed=5)
     rng = np.random.default_rng(5)
     with ServerThread(server) as running:
