@@ -31,8 +31,9 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                        [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
     "soak.py": (["--drivers", "idm", "random", "--laps", "1", "--traffic", "light", "--env-config", "time_limit=5",
                  "--jobs", "1"],
-                [r"\| driver \| laps \| laps driven \| collision \| per-tick limit \| smoothed limit \| off-road \| "
-                 r"straddle > 3 s \| not completed \| crash \| laps with incidents \| wall \[s\] \| laps/s \|",
+                [r"\|\s*driver\s*\|\s*laps\s*\|\s*laps driven\s*\|\s*collision\s*\|\s*per-tick limit\s*\|\s*smoothed limit\s*\|"
+                 r"\s*off-road\s*\|\s*straddle > 3 s\s*\|\s*not completed\s*\|\s*crash\s*\|\s*laps with incidents\s*\|"
+                 r"\s*wall \[s\]\s*\|\s*laps/s\s*\|",  # the columns widen with their numbers (a fast machine's laps/s)
                  rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{7}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
                  rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
