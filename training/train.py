@@ -39,6 +39,7 @@ raise ``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import os
@@ -47,7 +48,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import yaml
 
@@ -296,15 +297,17 @@ def limit_threads() -> None:
         # Only before numba is imported: once its thread pool runs, a changed NUMBA_NUM_THREADS
         # makes the next compilation (which re-reads the environment) raise RuntimeError.
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    try:
-        import torch
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+    # numba first: its first set_num_threads starts its OpenMP pool, which sets OpenMP's thread
+    # count to the pool's size, and torch's count is OpenMP's (torch after numba stays at 1)
     try:
         import numba
         numba.set_num_threads(1)
     except (ImportError, ValueError):  # pragma: no cover
+        pass
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
         pass
 
 
@@ -326,15 +329,42 @@ class EnvFactory:
         return Monitor(adapter_for(self.env_id).make_env(self.config))
 
 
-def make_vec_env(env_config: dict, n_envs: int, env_id: str):
-    """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv."""
+def subprocess_start_method() -> str:
+    """How worker processes start: forkserver where there is one (a fresh interpreter, but quick
+    to fork), else spawn; never fork (a forked copy of torch and numba thread pools can hang)."""
+    import multiprocessing as mp
+    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+
+
+def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False):
+    """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv. With
+    ``masks_from_info``, MaskablePPO's action masks come from the envs' infos rather than one
+    more call into every env per step (``training.vec_envs.ActionMasksFromInfo``)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if n_envs == 1:
-        return DummyVecEnv([EnvFactory(env_config, False, env_id)])
-    import multiprocessing as mp
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    return SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)], start_method=method)
+        vec_env = DummyVecEnv([EnvFactory(env_config, False, env_id)])
+    else:
+        vec_env = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
+                                start_method=subprocess_start_method())
+    if masks_from_info:
+        from training.vec_envs import ActionMasksFromInfo
+        vec_env = ActionMasksFromInfo(vec_env)
+    return vec_env
+
+
+@contextlib.contextmanager
+def distribution_checks_off() -> Iterator[None]:
+    """torch.distributions' argument checks off meanwhile: on these small networks re-checking
+    every step's logits and samples costs about a third of a policy step, and changes no result."""
+    from torch.distributions import Distribution
+
+    before = Distribution._validate_args  # torch has no public getter of the default
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(before)
 
 
 def policy_kwargs_for_sb3(policy_kwargs: dict | None) -> dict | None:
@@ -359,6 +389,27 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
+def evaluate_saved(path: str, env_config: dict, seeds: Sequence[int], deterministic: bool,
+                   env_id: str) -> tuple[dict, float]:
+    """:func:`evaluate_model` of the policy saved at ``path``, and the seconds it took: the work
+    of the evaluation process."""
+    from agents.ppo import PpoAgent
+    from training.bridges import adapter_for
+
+    started = time.perf_counter()
+    result = adapter_for(env_id).evaluate_policy(PpoAgent(path, deterministic=deterministic), env_config, seeds)
+    return result, time.perf_counter() - started
+
+
+def start_evaluation_process() -> None:
+    """The evaluation process's set-up: Ctrl-C is the trainer's to handle; one thread; no
+    torch.distributions checks (see :func:`distribution_checks_off`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    limit_threads()
+    from torch.distributions import Distribution
+    Distribution.set_default_validate_args(False)
+
+
 def _better(a: dict, b: dict | None) -> bool:
     """Fewer incidents per episode first, then a higher mean speed."""
     if b is None:
@@ -376,7 +427,8 @@ class Run:
         self.history: list[dict] = []
         self.best: dict | None = None
         self.start = time.perf_counter()
-        self.eval_time = 0.0
+        self.eval_time = 0.0           # s the training waited for evaluations (and saved their snapshots)
+        self.eval_process_time = 0.0   # s the evaluations took in their own process
         self.interrupted = False
 
     def metrics(self, timesteps: int) -> dict:
@@ -387,6 +439,7 @@ class Run:
             "algo": self.cfg["algo"], "env_id": self.env_id, "timesteps": int(timesteps),
             "timesteps_requested": t["timesteps"],
             "n_envs": t["n_envs"], "seed": t["seed"], "wall_time": wall, "eval_wall_time": self.eval_time,
+            "eval_process_time": self.eval_process_time,
             "steps_per_second": timesteps / train_wall, "interrupted": self.interrupted,
             "eval_seeds": [t["eval_seed"] + i for i in range(t["eval_episodes"])] if t["eval_freq"] else [],
             "eval_history": self.history, "best": self.best,
@@ -398,41 +451,114 @@ class Run:
         return m
 
 
+class Evaluations:
+    """The run's periodic evaluations, each of a snapshot of the policy saved when it falls due,
+    driven in a separate process while the training goes on.
+
+    The training waits only to save the snapshot, and when an evaluation falls due (or the run
+    ends) while the last one still runs: ``Run.eval_time``. A snapshot's results are those of
+    driving it in the trainer's process, and the training's own are those of a run without
+    evaluations (their torch generator is the evaluation process's). A finished evaluation
+    joins ``Run.history`` (in the order of timesteps) and goes to ``on_result``; its snapshot
+    becomes ``best.zip`` when it is the best so far.
+    """
+
+    def __init__(self, run: Run, on_result: Callable[[dict], None]) -> None:
+        import tempfile
+
+        t = run.cfg["training"]
+        self.run, self.on_result = run, on_result
+        self.seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
+        self.deterministic = t["deterministic_eval"]
+        self.last_submitted: int | None = None
+        self._model: Any = None
+        self._pending: tuple[int, Path, Any] | None = None   # timesteps, snapshot, future
+        self._pool: Any = None
+        self._folder = tempfile.TemporaryDirectory(prefix="highway-loop-eval-")
+
+    def submit(self, model, timesteps: int) -> None:
+        """Evaluate ``model`` as it is now (at ``timesteps``), once the last evaluation is done."""
+        self.wait()
+        started = time.perf_counter()
+        snapshot = Path(self._folder.name) / f"policy_{timesteps}.zip"
+        model.save(snapshot)
+        if self._pool is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+            self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context(subprocess_start_method()),
+                                             initializer=start_evaluation_process)
+        future = self._pool.submit(evaluate_saved, str(snapshot), self.run.cfg["env"], self.seeds,
+                                   self.deterministic, self.run.env_id)
+        self._model, self._pending, self.last_submitted = model, (timesteps, snapshot, future), timesteps
+        self.run.eval_time += time.perf_counter() - started
+
+    def poll(self) -> None:
+        """Take in the evaluation that has finished, if any; never waits."""
+        if self._pending is not None and self._pending[2].done():
+            self._take_in()
+
+    def wait(self) -> None:
+        """Take in the running evaluation, waiting for it."""
+        if self._pending is None:
+            return
+        started = time.perf_counter()
+        self._pending[2].result()
+        self.run.eval_time += time.perf_counter() - started
+        self._take_in()
+
+    def close(self, wait: bool) -> None:
+        """Take in the running evaluation (``wait``) or drop it, and stop the process."""
+        try:
+            if wait:
+                self.wait()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=wait, cancel_futures=True)
+            self._folder.cleanup()
+
+    def _take_in(self) -> None:
+        timesteps, snapshot, future = self._pending
+        self._pending = None
+        result, seconds = future.result()
+        self.run.eval_process_time += seconds
+        res = {"timesteps": int(timesteps), "wall_time": time.perf_counter() - self.run.start, **result}
+        self.run.history.append(res)
+        if _better(res, self.run.best):
+            self.run.best = res
+            shutil.copyfile(snapshot, self.run.out / "best.zip")
+        snapshot.unlink()
+        self.run.write_metrics(self._model.num_timesteps)
+        self.on_result(res)
+
+
 def _callbacks(run: Run, model_holder: dict, progress: bool):
     from stable_baselines3.common.callbacks import BaseCallback
 
     t = run.cfg["training"]
-    seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
 
     class Evaluate(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.next_at = t["eval_freq"]
 
-        def evaluate(self) -> None:
-            started = time.perf_counter()
-            res = evaluate_model(self.model, run.cfg["env"], seeds, t["deterministic_eval"], run.env_id)
-            run.eval_time += time.perf_counter() - started
-            res = {"timesteps": int(self.num_timesteps), "wall_time": time.perf_counter() - run.start, **res}
-            run.history.append(res)
+        def record(self, res: dict) -> None:
             for key in ("mean_speed_mph", "incidents", "reward", "collisions", "overrides"):
                 if key in res:
                     self.logger.record(f"eval/{key}", res[key])
-            if _better(res, run.best):
-                run.best = res
-                self.model.save(run.out / "best.zip")
-            run.write_metrics(self.num_timesteps)
             model_holder["last_eval"] = res
 
         def _on_training_start(self) -> None:
             if t["eval_freq"]:
-                self.evaluate()
+                evaluations.submit(self.model, self.num_timesteps)
 
         def _on_step(self) -> bool:
-            if t["eval_freq"] and self.num_timesteps >= self.next_at:
+            if not t["eval_freq"]:
+                return True
+            evaluations.poll()
+            if self.num_timesteps >= self.next_at:
                 while self.next_at <= self.num_timesteps:
                     self.next_at += t["eval_freq"]
-                self.evaluate()
+                evaluations.submit(self.model, self.num_timesteps)
             return True
 
     class Progress(BaseCallback):
@@ -454,12 +580,13 @@ def _callbacks(run: Run, model_holder: dict, progress: bool):
             self.bar.close()
 
     evaluate = Evaluate()
+    evaluations = Evaluations(run, evaluate.record)
     cbs = [evaluate, Progress()]
     if t["checkpoint_freq"]:
         from stable_baselines3.common.callbacks import CheckpointCallback
         cbs.append(CheckpointCallback(save_freq=max(t["checkpoint_freq"] // t["n_envs"], 1),
                                       save_path=str(run.out / "checkpoints"), name_prefix="model"))
-    return cbs, evaluate
+    return cbs, evaluations
 
 
 def _tensorboard_available() -> bool:
@@ -484,6 +611,56 @@ def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
     return path
 
 
+def _build_model(cfg: dict, vec_env, out_path: Path):
+    """The algorithm on ``vec_env`` with the config's hyper-parameters, logging to ``out_path/tb``
+    when TensorBoard is installed; the resolved config written to ``out_path/config.yaml``."""
+    t, algo = cfg["training"], cfg["algo"]
+    hp = dict(cfg["hyperparameters"])
+    if "policy_kwargs" in hp:
+        hp["policy_kwargs"] = policy_kwargs_for_sb3(hp["policy_kwargs"])
+    tb = _tensorboard_available()
+    try:
+        model = algorithm_class(algo)(cfg["policy"], vec_env, seed=t["seed"], device="cpu", verbose=0,
+                                      tensorboard_log=str(out_path / "tb") if tb else None, **hp)
+    except (AssertionError, TypeError, ValueError) as err:
+        raise ConfigError(f"hyperparameters: {algo} rejected them: {err}") from None
+    out_path.mkdir(parents=True, exist_ok=True)
+    (out_path / "config.yaml").write_text(
+        "# resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE\n"
+        + yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+    if not tb:
+        print("highway-loop train: tensorboard is not installed; no TensorBoard logs", file=sys.stderr)
+    return model
+
+
+def _learn(model, run: Run, progress: bool, extra_callbacks: Sequence[Any]) -> None:
+    """``model.learn`` with the run's callbacks; a Ctrl-C stops it (``run.interrupted``); the
+    model saved, and its last evaluation done, either way."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    t = run.cfg["training"]
+    holder: dict = {}
+    callbacks, evaluations = _callbacks(run, holder, progress)
+    finished = False
+    try:
+        run.start = time.perf_counter()
+        try:
+            with distribution_checks_off():
+                model.learn(total_timesteps=t["timesteps"], callback=CallbackList(callbacks + list(extra_callbacks)),
+                            tb_log_name=run.cfg["algo"], progress_bar=False)
+        except KeyboardInterrupt:
+            run.interrupted = True
+            if "bar" in holder:
+                holder["bar"].close()
+            print(f"\nhighway-loop train: interrupted at {model.num_timesteps} timesteps; saving", file=sys.stderr)
+        model.save(run.out / "model.zip")
+        if t["eval_freq"] and not run.interrupted and evaluations.last_submitted != model.num_timesteps:
+            evaluations.submit(model, model.num_timesteps)
+        finished = True
+    finally:
+        evaluations.close(wait=finished)
+
+
 def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progress: bool | None = None,
           extra_callbacks: Sequence[Any] = ()) -> dict:
     """Train with the resolved ``cfg`` (see :func:`resolve_config`) into the folder ``out``.
@@ -501,41 +678,11 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     adapter = adapter_for(env_id)
     adapter.check_algorithm(algo, f"--algo {algo}")
     out_path = prepare_out(out, overwrite)
-    cls = algorithm_class(algo)
-    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id)
+    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo")
     try:
-        hp = dict(cfg["hyperparameters"])
-        if "policy_kwargs" in hp:
-            hp["policy_kwargs"] = policy_kwargs_for_sb3(hp["policy_kwargs"])
-        tb = _tensorboard_available()
-        try:
-            model = cls(cfg["policy"], vec_env, seed=t["seed"], device="cpu", verbose=0,
-                        tensorboard_log=str(out_path / "tb") if tb else None, **hp)
-        except (AssertionError, TypeError, ValueError) as err:
-            raise ConfigError(f"hyperparameters: {algo} rejected them: {err}") from None
-        out_path.mkdir(parents=True, exist_ok=True)
-        (out_path / "config.yaml").write_text(
-            "# resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE\n"
-            + yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
-        if not tb:
-            print("highway-loop train: tensorboard is not installed; no TensorBoard logs", file=sys.stderr)
+        model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
-        holder: dict = {}
-        callbacks, evaluate = _callbacks(run, holder, progress)
-        from stable_baselines3.common.callbacks import CallbackList
-        run.start = time.perf_counter()
-        try:
-            model.learn(total_timesteps=t["timesteps"], callback=CallbackList(callbacks + list(extra_callbacks)),
-                        tb_log_name=algo, progress_bar=False)
-        except KeyboardInterrupt:
-            run.interrupted = True
-            if "bar" in holder:
-                holder["bar"].close()
-            print(f"\nhighway-loop train: interrupted at {model.num_timesteps} timesteps; saving", file=sys.stderr)
-        model.save(out_path / "model.zip")
-        if (t["eval_freq"] and not run.interrupted
-                and (not run.history or run.history[-1]["timesteps"] != model.num_timesteps)):
-            evaluate.evaluate()
+        _learn(model, run, progress, extra_callbacks)
         if run.best is None and t["eval_freq"] == 0:
             shutil.copyfile(out_path / "model.zip", out_path / "best.zip")
         metrics = run.write_metrics(model.num_timesteps)
