@@ -9,14 +9,18 @@ Trains, one after the other, each in a fresh process:
   evaluation, checkpoints and TensorBoard logs), ``--steps`` timesteps on ``--n-envs`` envs;
 * stable-baselines3's PPO on CartPole-v1 with the same hyper-parameters (n_steps, batch size,
   epochs, learning rate, policy network...), the same number of envs and steps, on the CPU, as
-  SB3 builds it by default (``make_vec_env``: a DummyVecEnv; torch's own thread count).
+  SB3 builds it by default (``make_vec_env``: a DummyVecEnv), with torch at one thread as the
+  trainer sets it (``--sb3-threads``: under load, torch's default of one thread per core makes
+  each update several times slower, and the comparison a measure of the load).
 
 CartPole's step costs microseconds, so SB3's run is the floor of what the learner itself costs:
 ``highway-loop ÷ SB3`` is the share of that throughput the project's training reaches (the
 issue's target is 0.6). Per run the table splits the wall time into the gradient updates (from
-the end of each rollout to the start of the next, timed by a callback), the periodic evaluation
-(``metrics.json``'s ``eval_wall_time``) and the rest, which is rollout collection (env steps,
-policy inference, action masks, the rollout buffer, the other callbacks). ``--set`` and
+the end of each rollout to the start of the next, timed by a callback), the time the training
+waited for its periodic evaluation (``metrics.json``'s ``eval_wall_time``; the evaluations' own
+time, ``eval_process_time``, is longer when they run beside the training) and the rest, which
+is rollout collection (env steps, policy inference, action masks, the rollout buffer, the other
+callbacks). ``--set`` and
 ``--env-config`` change the config as on the ``highway-loop train`` command line, e.g. for a
 quick check: ``--steps 64 --n-envs 1 --set n_steps=32 --set eval_episodes=1 --env-config time_limit=5``.
 Timings depend on the machine's load: the load average before and after is printed.
@@ -83,6 +87,8 @@ def highway_loop_run(cfg: dict) -> dict:
         metrics = train(cfg, os.path.join(out, "run"), progress=False, extra_callbacks=[clock])
     return {"label": f"highway-loop train: MaskablePPO, HighwayLoop-v0 {cfg['env']['traffic']}",
             "steps": metrics["timesteps"], "wall": metrics["wall_time"], "evaluation": metrics["eval_wall_time"],
+            # a trainer that evaluates in its own process says how long that took there
+            "evaluation_own": metrics.get("eval_process_time", metrics["eval_wall_time"]),
             "updates": clock.updates, "vec_env": clock.vec_env, "threads": clock.threads}
 
 
@@ -102,18 +108,20 @@ def sb3_cartpole_run(steps: int, n_envs: int, seed: int, hyperparameters: dict[s
     wall = time.perf_counter() - start
     env.close()
     return {"label": "SB3 PPO, CartPole-v1", "steps": model.num_timesteps, "wall": wall, "evaluation": 0.0,
+            "evaluation_own": 0.0,
             "updates": clock.updates, "vec_env": clock.vec_env, "threads": clock.threads}
 
 
 def print_table(runs: Sequence[dict]) -> None:
-    print("| run | vec env | torch threads | steps | wall [s] | steps/s | updates [s] | evaluation [s] "
-          "| evaluation share | collection [s] | collection steps/s |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| run | vec env | torch threads | steps | wall [s] | steps/s | updates [s] | evaluation: waited [s] "
+          "| evaluation share | evaluation: own time [s] | collection [s] | collection steps/s |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for run in runs:
         collection = max(run["wall"] - run["updates"] - run["evaluation"], 1e-9)
         print(f"| {run['label']} | {run['vec_env']} | {run['threads']} | {run['steps']:,} | {run['wall']:.1f} "
               f"| {run['steps'] / run['wall']:,.0f} | {run['updates']:.1f} | {run['evaluation']:.1f} "
-              f"| {run['evaluation'] / run['wall']:.1%} | {collection:.1f} | {run['steps'] / collection:,.0f} |")
+              f"| {run['evaluation'] / run['wall']:.1%} | {run['evaluation_own']:.1f} | {collection:.1f} "
+              f"| {run['steps'] / collection:,.0f} |")
 
 
 def run_part(part: str, args: argparse.Namespace) -> dict:
@@ -122,8 +130,7 @@ def run_part(part: str, args: argparse.Namespace) -> dict:
                *sum((["--set", s] for s in args.sets), []), *sum((["--env-config", s] for s in args.env_sets), [])]
     if args.n_envs is not None:
         command += ["--n-envs", str(args.n_envs)]
-    if args.sb3_threads is not None:
-        command += ["--sb3-threads", str(args.sb3_threads)]
+    command += ["--sb3-threads", str(args.sb3_threads)]
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"train_steps.py: the {part} run failed:\n{proc.stderr}")
@@ -138,8 +145,9 @@ def parse_args() -> argparse.Namespace:
                         help="a hyper-parameter or training key, as on highway-loop train's command line")
     parser.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
                         help="an env key of highway-loop's run, as on highway-loop train's command line")
-    parser.add_argument("--sb3-threads", type=int, default=None,
-                        help="torch threads of the SB3 run (default: torch's own, one per core)")
+    parser.add_argument("--sb3-threads", type=int, default=1,
+                        help="torch threads of the SB3 run (default 1, as highway-loop's trainer sets; "
+                             "0: torch's own default, one per core)")
     parser.add_argument("--only", choices=PARTS, default=None, help="run one part and print its result as JSON")
     return parser.parse_args()
 
@@ -153,7 +161,7 @@ def main() -> None:
         print(RESULT + json.dumps(highway_loop_run(cfg)))
         return
     if args.only == "sb3":
-        if args.sb3_threads is not None:
+        if args.sb3_threads:
             import torch
             torch.set_num_threads(args.sb3_threads)
         print(RESULT + json.dumps(sb3_cartpole_run(args.steps, t["n_envs"], t["seed"], cfg["hyperparameters"])))

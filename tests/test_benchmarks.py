@@ -37,6 +37,12 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                  rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
+    "train_steps.py": (["--steps", "64", "--n-envs", "1", "--set", "n_steps=32", "--set", "batch_size=16",
+                        "--set", "n_epochs=1", "--set", "eval_episodes=1", "--env-config", "time_limit=5"],
+                       [r"\| run \| vec env \| torch threads \| steps \| wall \[s\] \| steps/s \|",
+                        rf"\| highway-loop train: MaskablePPO, HighwayLoop-v0 medium \| DummyVecEnv \| 1 \| 64 \| {NUMBER} \|",
+                        rf"\| SB3 PPO, CartPole-v1 \| DummyVecEnv \| 1 \| 64 \| {NUMBER} \|",
+                        rf"highway-loop ÷ SB3: {NUMBER} \(target >= 0\.6\)"]),
     "copy_cost.py": (["--repeat", "5", "--traffic", "light"],
                      [r"\| traffic \| cars \| round trip \| get_state \| set_state \|",
                       rf"\| light \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|"]),

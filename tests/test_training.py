@@ -262,3 +262,83 @@ def test_a_config_file_names_only_what_it_changes(tmp_path):
     assert cfg["hyperparameters"] == {"learning_rate": pytest.approx(1e-4)}
     assert type(cfg["hyperparameters"]["learning_rate"]) is float
     assert cfg["env"]["traffic"] == "light" and cfg["env"]["laps"] == 1      # the env in full
+
+
+# --- what makes training fast changes nothing it learns -----------------------------------------
+
+def _policy_parameters(path) -> dict:
+    import torch
+    from sb3_contrib import MaskablePPO
+    return {k: v.clone() for k, v in MaskablePPO.load(path, device="cpu").policy.state_dict().items()}
+
+
+def test_masks_read_from_the_infos_are_the_envs_own():
+    """Every step, across episode ends (the mask after an automatic reset is the reset's), the
+    masks answered from the infos equal those the envs compute when asked."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+    from training.train import EnvFactory
+    from training.vec_envs import ActionMasksFromInfo
+
+    config = resolve_config("maskable_ppo", env_sets=["time_limit=6"])["env"]
+    vec = ActionMasksFromInfo(DummyVecEnv([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(2)]))
+    vec.seed(7)
+    vec.reset()
+    rng = np.random.default_rng(0)
+    seen, episode_ends = set(), 0
+    for _ in range(40):
+        answered = np.stack(vec.env_method("action_masks"))
+        asked = np.stack(vec.venv.env_method("action_masks"))
+        np.testing.assert_array_equal(answered, asked)
+        seen.update(map(tuple, asked))
+        actions = [int(rng.choice(np.flatnonzero(mask))) for mask in asked]
+        _, _, dones, _ = vec.step(np.array(actions))
+        episode_ends += int(dones.sum())
+    vec.close()
+    assert episode_ends >= 4 and len(seen) >= 2          # resets happened, and the masks did vary
+
+
+def test_a_seeded_run_learns_the_same_policy_evaluated_or_not(tmp_path):
+    """Two envs in worker processes, the masks from their infos, evaluations in their own process
+    (sampling the policy: the trainer's generator is not theirs): the same seed trains the same
+    policy bit for bit, with or without evaluations, and evaluates it the same way."""
+    runs = {}
+    for name, training in (("a", {"eval_freq": 64}), ("b", {"eval_freq": 64}), ("none", {"eval_freq": 0})):
+        cfg = resolve_config("maskable_ppo", sets=[*TINY, "deterministic_eval=false"], env_sets=SHORT_ENV,
+                             training={"timesteps": 128, "n_envs": 2, "eval_episodes": 1, "checkpoint_freq": 0,
+                                       **training})
+        runs[name] = train(cfg, tmp_path / name, progress=False)
+    params = {name: _policy_parameters(tmp_path / name / "model.zip") for name in runs}
+    for name in ("b", "none"):
+        assert params[name].keys() == params["a"].keys()
+        for key, value in params["a"].items():
+            assert np.array_equal(value.numpy(), params[name][key].numpy()), (name, key)
+    strip = [{k: v for k, v in h.items() if k != "wall_time"} for h in runs["a"]["eval_history"]]
+    assert [h["timesteps"] for h in strip] == [0, 64, 128]
+    assert strip == [{k: v for k, v in h.items() if k != "wall_time"} for h in runs["b"]["eval_history"]]
+    assert runs["a"]["eval_process_time"] > 0 and runs["none"]["eval_history"] == []
+
+
+def test_best_zip_is_the_policy_its_evaluation_measured(tmp_path):
+    """The evaluation runs in another process on a snapshot; best.zip is that snapshot: driving
+    it again here on the evaluation seeds measures what the run recorded for it."""
+    from training.train import evaluate_model
+
+    cfg = _tiny("maskable_ppo", timesteps=128, eval_freq=64, checkpoint_freq=0)
+    metrics = train(cfg, tmp_path / "run", progress=False)
+    agent = agents.make("maskable_ppo", path=str(tmp_path / "run" / "best.zip"))
+    again = evaluate_model(agent.model, cfg["env"], metrics["eval_seeds"], True, "HighwayLoop-v0")
+    best = {k: v for k, v in metrics["best"].items() if k not in ("timesteps", "wall_time")}
+    assert again == best
+
+
+def test_torch_keeps_one_thread_when_numba_starts_after_it():
+    """numba's first ``set_num_threads`` starts its OpenMP pool, which resets OpenMP's (and so
+    torch's) thread count: ``limit_threads`` must leave both at one whatever ran before."""
+    import subprocess
+    import sys
+
+    code = ("import torch, numba; x = torch.ones(200, 200); x @ x; "
+            "from training.train import limit_threads; limit_threads(); "
+            "print(torch.get_num_threads(), numba.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["1", "1"]

@@ -18,7 +18,13 @@ keys), checks every key and value, and only then starts the envs and the learner
 
 Evaluation runs the current policy (its most likely behaviour) on the held-apart seeds
 ``eval_seed + i`` with the trace recorded, and measures it with the same episode loop and judge
-as ``highway-loop evaluate``.
+as ``highway-loop evaluate``. It drives a snapshot of the policy in a process of its own while
+the training goes on (:class:`Evaluations`): the training waits only when an evaluation falls
+due before the last one is done, and learns the same policy as without evaluations.
+
+For speed the trainer keeps torch and numba at one thread in every process (:func:`limit_threads`),
+turns torch.distributions' argument checks off while it learns, and reads MaskablePPO's action
+masks from the envs' infos (``training.vec_envs``) rather than asking every env again each step.
 
 ``--env highway-v0`` / ``--env highway-fast-v0`` trains SB3 PPO on highway-env instead, with
 highway-env's own observation (normalised Kinematics) and its meta-actions, from
