@@ -12,7 +12,9 @@ policy: MlpPolicy
 
 training:
   timesteps: 20000        # decisions (1 s each at highway-env's policy_frequency 1); the example script's budget
-  n_envs: 2               # parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1
+  n_envs: 2               # parallel envs
+  vec_env: subproc        # n_envs > 1: subproc (a worker process per env) or dummy (one after the other
+                          # in the trainer's process); same policy either way, subproc the faster here
   seed: 0                 # seeds the policy and the training envs (env i starts from seed + i)
   eval_freq: 2000         # timesteps between evaluations of the current policy (0: none)
   eval_episodes: 5        # episodes per evaluation

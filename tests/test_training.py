@@ -207,6 +207,7 @@ def test_every_hyperparameter_of_both_algorithms_has_a_spec():
     (["n_steps=1"], {"n_envs": 1}, r"hyperparameters.n_steps: n_steps \* n_envs must be >= 2, got 1 \* 1"),
     (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: checkpoint_freq"),
     ([], {"n_envs": 0}, "training.n_envs: must be an integer >= 1, got 0"),
+    (["vec_env=threads"], {}, "training.vec_env: must be one of 'subproc', 'dummy', got 'threads'"),
     ([], {"timesteps": True}, "training.timesteps: must be an integer >= 1, got True"),
     (["eval_freq=-1"], {}, r"training.eval_freq: must be an integer >= 0, got -1 \(0: no evaluation\)"),
     (["deterministic_eval=yes please"], {}, "training.deterministic_eval: must be true or false"),
@@ -300,9 +301,11 @@ def test_masks_read_from_the_infos_are_the_envs_own():
 def test_a_seeded_run_learns_the_same_policy_evaluated_or_not(tmp_path):
     """Two envs in worker processes, the masks from their infos, evaluations in their own process
     (sampling the policy: the trainer's generator is not theirs): the same seed trains the same
-    policy bit for bit, with or without evaluations, and evaluates it the same way."""
+    policy bit for bit, with or without evaluations, with the envs in workers or in the trainer's
+    process, and evaluates it the same way."""
     runs = {}
-    for name, training in (("a", {"eval_freq": 64}), ("b", {"eval_freq": 64}), ("none", {"eval_freq": 0})):
+    for name, training in (("a", {"eval_freq": 64}), ("b", {"eval_freq": 64}),
+                           ("none", {"eval_freq": 0, "vec_env": "dummy"})):
         cfg = resolve_config("maskable_ppo", sets=[*TINY, "deterministic_eval=false"], env_sets=SHORT_ENV,
                              training={"timesteps": 128, "n_envs": 2, "eval_episodes": 1, "checkpoint_freq": 0,
                                        **training})

@@ -64,6 +64,10 @@ from training.outputs import check_folder
 from training.overrides import assign, parse_assignments, read_yaml_file
 
 ALGOS = ("ppo", "maskable_ppo")
+VEC_ENVS = ("subproc", "dummy")
+"""How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), or one after
+the other in the trainer's process (DummyVecEnv). One env always runs in the trainer's process.
+Both give the same transitions, so the same policy."""
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
@@ -104,6 +108,7 @@ def _seeds_apart(seed: int, cfg: Mapping[str, Any]) -> str | None:
 TRAINING_SCHEMA: dict[str, Spec] = {
     "timesteps": integer(ge=1),
     "n_envs": integer(ge=1),
+    "vec_env": choice(*VEC_ENVS),
     "seed": integer(ge=0, check=_seeds_apart),
     "eval_freq": integer(ge=0, why="0: no evaluation"),
     "eval_episodes": integer(ge=1),
@@ -342,21 +347,23 @@ def subprocess_start_method() -> str:
     return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 
 
-def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False):
-    """``n_envs`` training envs: SubprocVecEnv over processes when > 1, else DummyVecEnv. With
-    ``masks_from_info``, MaskablePPO's action masks come from the envs' infos rather than one
-    more call into every env per step (``training.vec_envs.ActionMasksFromInfo``)."""
+def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
+                 vec_env: str = "subproc"):
+    """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv) or
+    in this one (``"dummy"``, DummyVecEnv; always for one env). With ``masks_from_info``,
+    MaskablePPO's action masks come from the envs' infos rather than one more call into every
+    env per step (``training.vec_envs.ActionMasksFromInfo``)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if n_envs == 1:
-        vec_env = DummyVecEnv([EnvFactory(env_config, False, env_id)])
+    if n_envs == 1 or TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env") == "dummy":
+        envs = DummyVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
     else:
-        vec_env = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
-                                start_method=subprocess_start_method())
+        envs = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
+                             start_method=subprocess_start_method())
     if masks_from_info:
         from training.vec_envs import ActionMasksFromInfo
-        vec_env = ActionMasksFromInfo(vec_env)
-    return vec_env
+        envs = ActionMasksFromInfo(envs)
+    return envs
 
 
 @contextlib.contextmanager
@@ -684,7 +691,8 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     adapter = adapter_for(env_id)
     adapter.check_algorithm(algo, f"--algo {algo}")
     out_path = prepare_out(out, overwrite)
-    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo")
+    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
+                           vec_env=t["vec_env"])
     try:
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
