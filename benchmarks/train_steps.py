@@ -46,9 +46,20 @@ RESULT = "RESULT "
 """The prefix of a part's JSON line (``--only``)."""
 
 
+def worker_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux ``/proc``; 0 elsewhere)."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 class UpdateClock(BaseCallback):
     """The wall time of the gradient updates: from the end of each rollout to the start of the
-    next one (or the end of training)."""
+    next one (or the end of training); and the CPU time the trainer's process and the env
+    workers (of a SubprocVecEnv) spent in training, which the machine's load inflates far less
+    than the wall time."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -56,13 +67,20 @@ class UpdateClock(BaseCallback):
         self.rollouts = 0
         self.vec_env = ""
         self.threads = 0
+        self.trainer_cpu = 0.0
+        self.workers_cpu = 0.0
         self._rollout_ended: float | None = None
+        self._workers: list[int] = []
 
     def _on_training_start(self) -> None:
         import torch
 
-        self.vec_env = type(self.training_env.unwrapped).__name__
+        envs = self.training_env.unwrapped
+        self.vec_env = type(envs).__name__
         self.threads = torch.get_num_threads()
+        self._workers = [p.pid for p in getattr(envs, "processes", [])]
+        self.trainer_cpu = -time.process_time()
+        self.workers_cpu = -sum(map(worker_cpu_seconds, self._workers))
 
     def _on_rollout_start(self) -> None:
         if self._rollout_ended is not None:
@@ -78,6 +96,12 @@ class UpdateClock(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._on_rollout_start()
+        self.trainer_cpu += time.process_time()
+        self.workers_cpu += sum(map(worker_cpu_seconds, self._workers))
+
+    def measured(self) -> dict:
+        return {"updates": self.updates, "vec_env": self.vec_env, "threads": self.threads,
+                "trainer_cpu": self.trainer_cpu, "workers_cpu": self.workers_cpu}
 
 
 def highway_loop_run(cfg: dict) -> dict:
@@ -89,7 +113,7 @@ def highway_loop_run(cfg: dict) -> dict:
             "steps": metrics["timesteps"], "wall": metrics["wall_time"], "evaluation": metrics["eval_wall_time"],
             # a trainer that evaluates in its own process says how long that took there
             "evaluation_own": metrics.get("eval_process_time", metrics["eval_wall_time"]),
-            "updates": clock.updates, "vec_env": clock.vec_env, "threads": clock.threads}
+            **clock.measured()}
 
 
 def sb3_cartpole_run(steps: int, n_envs: int, seed: int, hyperparameters: dict[str, Any]) -> dict:
@@ -109,19 +133,22 @@ def sb3_cartpole_run(steps: int, n_envs: int, seed: int, hyperparameters: dict[s
     env.close()
     return {"label": "SB3 PPO, CartPole-v1", "steps": model.num_timesteps, "wall": wall, "evaluation": 0.0,
             "evaluation_own": 0.0,
-            "updates": clock.updates, "vec_env": clock.vec_env, "threads": clock.threads}
+            **clock.measured()}
 
 
 def print_table(runs: Sequence[dict]) -> None:
     print("| run | vec env | torch threads | steps | wall [s] | steps/s | updates [s] | evaluation: waited [s] "
-          "| evaluation share | evaluation: own time [s] | collection [s] | collection steps/s |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| evaluation share | evaluation: own time [s] | collection [s] | collection steps/s "
+          "| trainer CPU [ms/step] | env workers CPU [ms/step] |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for run in runs:
         collection = max(run["wall"] - run["updates"] - run["evaluation"], 1e-9)
+        per_step = 1000.0 / max(run["steps"], 1)
         print(f"| {run['label']} | {run['vec_env']} | {run['threads']} | {run['steps']:,} | {run['wall']:.1f} "
               f"| {run['steps'] / run['wall']:,.0f} | {run['updates']:.1f} | {run['evaluation']:.1f} "
               f"| {run['evaluation'] / run['wall']:.1%} | {run['evaluation_own']:.1f} | {collection:.1f} "
-              f"| {run['steps'] / collection:,.0f} |")
+              f"| {run['steps'] / collection:,.0f} | {run['trainer_cpu'] * per_step:.2f} "
+              f"| {run['workers_cpu'] * per_step:.2f} |")
 
 
 def run_part(part: str, args: argparse.Namespace) -> dict:
