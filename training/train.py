@@ -340,11 +340,21 @@ class EnvFactory:
         return Monitor(adapter_for(self.env_id).make_env(self.config))
 
 
+WORKER_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "envs", "training.bridges", "agents.ppo")
+"""What the env workers and the evaluation process import: the forkserver imports it once, and
+every process it forks starts with it (instead of each importing torch and the env again)."""
+
+
 def subprocess_start_method() -> str:
-    """How worker processes start: forkserver where there is one (a fresh interpreter, but quick
-    to fork), else spawn; never fork (a forked copy of torch and numba thread pools can hang)."""
+    """How worker processes start: forkserver where there is one (its processes fork from a
+    clean one that has imported ``WORKER_MODULES``, before it starts), else spawn; never fork
+    (a forked copy of torch and numba thread pools can hang)."""
     import multiprocessing as mp
-    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+
+    if "forkserver" not in mp.get_all_start_methods():
+        return "spawn"
+    mp.set_forkserver_preload(list(WORKER_MODULES))   # no effect once the forkserver runs
+    return "forkserver"
 
 
 def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
