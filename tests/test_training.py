@@ -345,3 +345,42 @@ def test_torch_keeps_one_thread_when_numba_starts_after_it():
             "print(torch.get_num_threads(), numba.get_num_threads())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["1", "1"]
+
+
+def _kill_the_evaluation_process() -> None:
+    """SIGKILL the trainer's evaluation process (its only child that is not a daemon: SB3's env
+    workers are daemons)."""
+    import multiprocessing as mp
+    import os
+    import signal
+
+    for process in mp.active_children():
+        if not process.daemon:
+            os.kill(process.pid, signal.SIGKILL)
+            process.join(10)
+
+
+@pytest.mark.parametrize("interrupt", [True, False])
+def test_an_evaluation_process_that_dies_is_dropped_only_after_a_ctrl_c(tmp_path, capsys, interrupt):
+    """A Ctrl-C can end the evaluation process while it starts: the run then saves what it has
+    and says which evaluation was lost. Without a Ctrl-C its death is an error, not hidden."""
+    from concurrent.futures.process import BrokenProcessPool
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class KillAt64(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps == 64:
+                _kill_the_evaluation_process()
+                if interrupt:
+                    raise KeyboardInterrupt
+            return True
+
+    cfg = _tiny("maskable_ppo", timesteps=192, eval_freq=64, checkpoint_freq=0)
+    if not interrupt:
+        with pytest.raises(BrokenProcessPool):
+            train(cfg, tmp_path / "run", progress=False, extra_callbacks=[KillAt64()])
+        return
+    metrics = train(cfg, tmp_path / "run", progress=False, extra_callbacks=[KillAt64()])
+    assert metrics["interrupted"] is True and metrics["timesteps"] == 64
+    assert "timesteps was lost to the interrupt" in capsys.readouterr().err
+    assert (tmp_path / "run" / "model.zip").is_file() and (tmp_path / "run" / "metrics.json").is_file()

@@ -530,10 +530,21 @@ class Evaluations:
         self._take_in()
 
     def close(self, wait: bool) -> None:
-        """Take in the running evaluation (``wait``) or drop it, and stop the process."""
+        """Take in the running evaluation (``wait``) or drop it, and stop the process. A Ctrl-C
+        that reached the process while it was starting (before it ignores Ctrl-C) ended it:
+        its evaluation is dropped then, with a line saying so."""
+        from concurrent.futures.process import BrokenProcessPool
+
         try:
             if wait:
-                self.wait()
+                try:
+                    self.wait()
+                except BrokenProcessPool:
+                    if not self.run.interrupted:
+                        raise
+                    print(f"highway-loop train: the evaluation at {self._pending[0]} timesteps was lost to the "
+                          "interrupt", file=sys.stderr)
+                    self._pending = None
         finally:
             if self._pool is not None:
                 self._pool.shutdown(wait=wait, cancel_futures=True)
