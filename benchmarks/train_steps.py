@@ -20,10 +20,12 @@ the end of each rollout to the start of the next, timed by a callback), the time
 waited for its periodic evaluation (``metrics.json``'s ``eval_wall_time``; the evaluations' own
 time, ``eval_process_time``, is longer when they run beside the training) and the rest, which
 is rollout collection (env steps, policy inference, action masks, the rollout buffer, the other
-callbacks). ``--set`` and
-``--env-config`` change the config as on the ``highway-loop train`` command line, e.g. for a
-quick check: ``--steps 64 --n-envs 1 --set n_steps=32 --set eval_episodes=1 --env-config time_limit=5``.
-Timings depend on the machine's load: the load average before and after is printed.
+callbacks). The CPU time of the trainer's process and of the env workers per step, which the
+machine's load inflates far less than the wall time, comes last. ``--set`` and ``--env-config``
+change the config as on the ``highway-loop train`` command line (``--set vec_env=dummy``: the
+envs in the trainer's process), e.g. for a quick check: ``--steps 64 --n-envs 1 --set n_steps=32
+--set eval_episodes=1 --env-config time_limit=5``. Timings depend on the machine's load: the
+load average before and after is printed.
 """
 
 from __future__ import annotations

@@ -479,11 +479,12 @@ class Evaluations:
     driven in a separate process while the training goes on.
 
     The training waits only to save the snapshot, and when an evaluation falls due (or the run
-    ends) while the last one still runs: ``Run.eval_time``. A snapshot's results are those of
-    driving it in the trainer's process, and the training's own are those of a run without
-    evaluations (their torch generator is the evaluation process's). A finished evaluation
-    joins ``Run.history`` (in the order of timesteps) and goes to ``on_result``; its snapshot
-    becomes ``best.zip`` when it is the best so far.
+    ends) while the last one still runs: ``Run.eval_time``. A snapshot measures what it would
+    measure in the trainer's process; the training does not depend on it (an evaluation that
+    samples the policy draws from its own process's torch generator, not the trainer's), so a
+    seeded run learns the same policy with or without evaluations. A finished evaluation joins
+    ``Run.history`` (in the order of timesteps) and goes to ``on_result``; its snapshot becomes
+    ``best.zip`` when it is the best so far.
     """
 
     def __init__(self, run: Run, on_result: Callable[[dict], None]) -> None:
