@@ -1,12 +1,15 @@
 """Benchmark: PPO training throughput, ``highway-loop train`` against SB3 PPO on CartPole-v1, in one run.
 
-    python benchmarks/train_steps.py [--steps 20000] [--n-envs 2] [--set KEY=VALUE ...] [--env-config KEY=VALUE ...]
+    python benchmarks/train_steps.py [--steps 20000] [--n-envs 2] [--vec-envs subproc thread dummy]
+                                     [--set KEY=VALUE ...] [--env-config KEY=VALUE ...]
 
 Trains, one after the other, each in a fresh process:
 
 * ``highway-loop train``'s default job, built by ``training.train`` as the command line builds it
   (``configs/maskable_ppo.yaml``: MaskablePPO on HighwayLoop-v0, medium traffic, its periodic
-  evaluation, checkpoints and TensorBoard logs), ``--steps`` timesteps on ``--n-envs`` envs;
+  evaluation, checkpoints and TensorBoard logs), ``--steps`` timesteps on ``--n-envs`` envs, once
+  per ``--vec-envs`` kind (``training.vec_env``: worker processes, threads, or one after the
+  other; default the config's);
 * stable-baselines3's PPO on CartPole-v1 with the same hyper-parameters (n_steps, batch size,
   epochs, learning rate, policy network...), the same number of envs and steps, on the CPU, as
   SB3 builds it by default (``make_vec_env``: a DummyVecEnv), with torch at one thread as the
@@ -41,7 +44,7 @@ from typing import Any, Sequence
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from training.train import policy_kwargs_for_sb3, resolve_config, train
+from training.train import VEC_ENVS, policy_kwargs_for_sb3, resolve_config, train
 
 PARTS = ("highway-loop", "sb3")
 RESULT = "RESULT "
@@ -153,10 +156,11 @@ def print_table(runs: Sequence[dict]) -> None:
               f"| {run['workers_cpu'] * per_step:.2f} |")
 
 
-def run_part(part: str, args: argparse.Namespace) -> dict:
+def run_part(part: str, args: argparse.Namespace, vec_env: str | None = None) -> dict:
     """One run in a fresh process (neither run's torch threads or imports reach the other)."""
+    sets = [*args.sets, *([f"vec_env={vec_env}"] if vec_env else [])]
     command = [sys.executable, os.path.abspath(__file__), "--only", part, "--steps", str(args.steps),
-               *sum((["--set", s] for s in args.sets), []), *sum((["--env-config", s] for s in args.env_sets), [])]
+               *sum((["--set", s] for s in sets), []), *sum((["--env-config", s] for s in args.env_sets), [])]
     if args.n_envs is not None:
         command += ["--n-envs", str(args.n_envs)]
     command += ["--sb3-threads", str(args.sb3_threads)]
@@ -174,6 +178,9 @@ def parse_args() -> argparse.Namespace:
                         help="a hyper-parameter or training key, as on highway-loop train's command line")
     parser.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
                         help="an env key of highway-loop's run, as on highway-loop train's command line")
+    parser.add_argument("--vec-envs", nargs="+", choices=VEC_ENVS, default=None, metavar="KIND",
+                        help=f"highway-loop runs, one per vector env kind ({', '.join(VEC_ENVS)}; "
+                             "default: the config's training.vec_env)")
     parser.add_argument("--sb3-threads", type=int, default=1,
                         help="torch threads of the SB3 run (default 1, as highway-loop's trainer sets; "
                              "0: torch's own default, one per core)")
@@ -197,7 +204,8 @@ def main() -> None:
         return
 
     load_before = os.getloadavg()
-    loop, sb3 = run_part("highway-loop", args), run_part("sb3", args)
+    loops = [run_part("highway-loop", args, kind) for kind in (args.vec_envs or [None])]
+    sb3 = run_part("sb3", args)
     load_after = os.getloadavg()
     hp = cfg["hyperparameters"]
     net = hp.get("policy_kwargs") or {}
@@ -206,10 +214,13 @@ def main() -> None:
     print(f"hyper-parameters of both: n_steps {hp.get('n_steps')}, batch_size {hp.get('batch_size')}, "
           f"n_epochs {hp.get('n_epochs')}, net_arch {net.get('net_arch')}, {net.get('activation_fn')}; "
           f"highway-loop evaluates {t['eval_episodes']} episodes every {t['eval_freq']:,} steps\n")
-    print_table([loop, sb3])
-    ratio = (loop["steps"] / loop["wall"]) / (sb3["steps"] / sb3["wall"])
-    without_eval = (loop["steps"] / max(loop["wall"] - loop["evaluation"], 1e-9)) / (sb3["steps"] / sb3["wall"])
-    print(f"\nhighway-loop ÷ SB3: {ratio:.2f} (target >= 0.6); without highway-loop's evaluation: {without_eval:.2f}")
+    print_table([*loops, sb3])
+    print()
+    for loop in loops:
+        ratio = (loop["steps"] / loop["wall"]) / (sb3["steps"] / sb3["wall"])
+        without_eval = (loop["steps"] / max(loop["wall"] - loop["evaluation"], 1e-9)) / (sb3["steps"] / sb3["wall"])
+        print(f"highway-loop ({loop['vec_env']}) ÷ SB3: {ratio:.2f} (target >= 0.6); "
+              f"without highway-loop's evaluation: {without_eval:.2f}")
 
 
 if __name__ == "__main__":

@@ -207,7 +207,7 @@ def test_every_hyperparameter_of_both_algorithms_has_a_spec():
     (["n_steps=1"], {"n_envs": 1}, r"hyperparameters.n_steps: n_steps \* n_envs must be >= 2, got 1 \* 1"),
     (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: checkpoint_freq"),
     ([], {"n_envs": 0}, "training.n_envs: must be an integer >= 1, got 0"),
-    (["vec_env=threads"], {}, "training.vec_env: must be one of 'subproc', 'dummy', got 'threads'"),
+    (["vec_env=threads"], {}, "training.vec_env: must be one of 'subproc', 'thread', 'dummy', got 'threads'"),
     ([], {"timesteps": True}, "training.timesteps: must be an integer >= 1, got True"),
     (["eval_freq=-1"], {}, r"training.eval_freq: must be an integer >= 0, got -1 \(0: no evaluation\)"),
     (["deterministic_eval=yes please"], {}, "training.deterministic_eval: must be true or false"),
@@ -298,6 +298,60 @@ def test_masks_read_from_the_infos_are_the_envs_own():
     assert episode_ends >= 4 and len(seen) >= 2          # resets happened, and the masks did vary
 
 
+def test_thread_vec_env_steps_like_dummy_vec_env():
+    """Two envs stepped at once in threads give DummyVecEnv's transitions, step by step and
+    across episode ends: observations, rewards, dones, the masks and terminal observations."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+    from training.train import EnvFactory
+    from training.vec_envs import ThreadVecEnv
+
+    config = resolve_config("maskable_ppo", env_sets=["time_limit=5", "traffic=heavy"])["env"]
+    vecs = [kind([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(2)]) for kind in (DummyVecEnv, ThreadVecEnv)]
+    for vec in vecs:
+        vec.seed(11)
+    first = [vec.reset() for vec in vecs]
+    np.testing.assert_array_equal(*first)
+    rng = np.random.default_rng(3)
+    episode_ends = 0
+    for _ in range(24):
+        actions = rng.integers(0, 5, size=2)
+        (obs_a, rew_a, done_a, info_a), (obs_b, rew_b, done_b, info_b) = (vec.step(actions) for vec in vecs)
+        np.testing.assert_array_equal(obs_a, obs_b)
+        np.testing.assert_array_equal(rew_a, rew_b)
+        np.testing.assert_array_equal(done_a, done_b)
+        for a, b in zip(info_a, info_b):
+            assert a.keys() == b.keys()
+            np.testing.assert_array_equal(a["action_mask"], b["action_mask"])
+            if "terminal_observation" in a:
+                np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
+        episode_ends += int(done_a.sum())
+    for vec in vecs:
+        vec.close()
+    assert episode_ends >= 4                            # both envs ended episodes and went on
+
+
+def test_training_envs_pass_on_only_what_the_learner_reads():
+    """The training env's info holds the mask and the few facts of TRAINING_INFO_KEYS, not the
+    scene; its observations and rewards are the env's own."""
+    import gymnasium as gym
+    from training.train import EnvFactory
+    from training.vec_envs import TRAINING_INFO_KEYS
+
+    config = resolve_config("maskable_ppo", env_sets=["time_limit=10"])["env"]
+    training_env = EnvFactory(config, False, "HighwayLoop-v0")()
+    plain = gym.make("HighwayLoop-v0", config=config)
+    (obs_t, info_t), (obs_p, info_p) = training_env.reset(seed=4), plain.reset(seed=4)
+    np.testing.assert_array_equal(obs_t, obs_p)
+    for action in (0, 1, 3, 0, 2):
+        *step_t, info_t = training_env.step(action)
+        *step_p, info_p = plain.step(action)
+        np.testing.assert_array_equal(step_t[0], step_p[0])
+        assert step_t[1:] == step_p[1:]
+        assert set(info_t) <= set(TRAINING_INFO_KEYS) and "scene" not in info_t
+        np.testing.assert_array_equal(info_t["action_mask"], info_p["action_mask"])
+        assert info_t["speed"] == info_p["speed"] and info_t["overridden"] == info_p["overridden"]
+
+
 def test_a_seeded_run_learns_the_same_policy_evaluated_or_not(tmp_path):
     """Two envs in worker processes, the masks from their infos, evaluations in their own process
     (sampling the policy: the trainer's generator is not theirs): the same seed trains the same
@@ -305,13 +359,14 @@ def test_a_seeded_run_learns_the_same_policy_evaluated_or_not(tmp_path):
     process, and evaluates it the same way."""
     runs = {}
     for name, training in (("a", {"eval_freq": 64}), ("b", {"eval_freq": 64}),
-                           ("none", {"eval_freq": 0, "vec_env": "dummy"})):
+                           ("none", {"eval_freq": 0, "vec_env": "dummy"}),
+                           ("thread", {"eval_freq": 0, "vec_env": "thread"})):
         cfg = resolve_config("maskable_ppo", sets=[*TINY, "deterministic_eval=false"], env_sets=SHORT_ENV,
                              training={"timesteps": 128, "n_envs": 2, "eval_episodes": 1, "checkpoint_freq": 0,
                                        **training})
         runs[name] = train(cfg, tmp_path / name, progress=False)
     params = {name: _policy_parameters(tmp_path / name / "model.zip") for name in runs}
-    for name in ("b", "none"):
+    for name in ("b", "none", "thread"):
         assert params[name].keys() == params["a"].keys()
         for key, value in params["a"].items():
             assert np.array_equal(value.numpy(), params[name][key].numpy()), (name, key)

@@ -64,10 +64,11 @@ from training.outputs import check_folder
 from training.overrides import assign, parse_assignments, read_yaml_file
 
 ALGOS = ("ppo", "maskable_ppo")
-VEC_ENVS = ("subproc", "dummy")
-"""How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), or one after
-the other in the trainer's process (DummyVecEnv). One env always runs in the trainer's process.
-Both give the same transitions, so the same policy."""
+VEC_ENVS = ("subproc", "thread", "dummy")
+"""How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), at the same time
+in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
+kernels release the GIL), or one after the other there (DummyVecEnv). One env always runs in
+the trainer's process. All give the same transitions, so the same policy."""
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
@@ -323,7 +324,8 @@ def limit_threads() -> None:
 
 
 class EnvFactory:
-    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv)."""
+    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv), its
+    infos cut down to what the learner reads (``training.vec_envs.TrainingInfo``)."""
 
     def __init__(self, config: dict, in_subprocess: bool, env_id: str) -> None:
         self.config = config
@@ -337,7 +339,8 @@ class EnvFactory:
         from stable_baselines3.common.monitor import Monitor
 
         from training.bridges import adapter_for
-        return Monitor(adapter_for(self.env_id).make_env(self.config))
+        from training.vec_envs import TrainingInfo
+        return Monitor(TrainingInfo(adapter_for(self.env_id).make_env(self.config)))
 
 
 WORKER_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "envs", "training.bridges", "agents.ppo")
@@ -359,14 +362,19 @@ def subprocess_start_method() -> str:
 
 def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
                  vec_env: str = "subproc"):
-    """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv) or
-    in this one (``"dummy"``, DummyVecEnv; always for one env). With ``masks_from_info``,
+    """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv), in
+    threads of this one (``"thread"``, ThreadVecEnv) or one after the other here (``"dummy"``,
+    DummyVecEnv; always for one env). With ``masks_from_info``,
     MaskablePPO's action masks come from the envs' infos rather than one more call into every
     env per step (``training.vec_envs.ActionMasksFromInfo``)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if n_envs == 1 or TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env") == "dummy":
+    kind = TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env")
+    if n_envs == 1 or kind == "dummy":
         envs = DummyVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
+    elif kind == "thread":
+        from training.vec_envs import ThreadVecEnv
+        envs = ThreadVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
     else:
         envs = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
                              start_method=subprocess_start_method())

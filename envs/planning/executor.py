@@ -102,7 +102,7 @@ class PeriodResult:
             self.add_reason(outcome.reason)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _planning_arrays(executed_xy, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
     """The arrays of a :class:`PlanningState`: the map points driven and kept (executed, then
     the kept rows' x, y), the ticks across a lane line at the start

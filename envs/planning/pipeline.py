@@ -90,7 +90,7 @@ def cost_order(cost: np.ndarray) -> np.ndarray:
     return order
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def plan_goal(start, snapshot, lead_time, goal, history_xy, straddle_ticks, setup):
     """The cheapest safe, legal trajectory for ``goal`` (a :class:`GoalSpec`) from ``start``
     (s, ṡ, s̈, d, ḋ, d̈), ``lead_time`` seconds after the traffic ``snapshot`` (a

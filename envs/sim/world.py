@@ -247,7 +247,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
         others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", nogil=True, **NO_RUNTIME)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
              geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
