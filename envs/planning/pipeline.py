@@ -90,6 +90,7 @@ def cost_order(cost: np.ndarray) -> np.ndarray:
     return order
 
 
+# nogil: envs stepped in threads of one process overlap here (training.vec_envs.ThreadVecEnv)
 @njit(cache=True, error_model="numpy", nogil=True)
 def plan_goal(start, snapshot, lead_time, goal, history_xy, straddle_ticks, setup):
     """The cheapest safe, legal trajectory for ``goal`` (a :class:`GoalSpec`) from ``start``

@@ -75,7 +75,7 @@ def lane_neighbours(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.
     return ahead, ahead_gap, behind, behind_gap
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def lane_pair(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, ego_s: float, ego_length: float,
               loop_length: float, lane_width: float, lane: int, reach: float) -> tuple[int, float, int, float]:
     """:func:`lane_neighbours` of one lane with one car ahead: (leader index, its gap, follower
@@ -129,7 +129,7 @@ class Scene:
                 for rel in (-1, 0, 1)}
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scene_rows(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, v: np.ndarray, ego_s: float,
                ego_length: float, loop_length: float, lane_width: float, lanes: int, sensor_range: float,
                ahead_count: int) -> np.ndarray:

@@ -247,6 +247,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
         others[3, r, c], others[4, r, c] = cars.s[c], cars.d[c]
 
 
+# nogil: envs stepped in threads of one process overlap here (training.vec_envs.ThreadVecEnv)
 @njit(cache=True, error_model="numpy", nogil=True, **NO_RUNTIME)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
@@ -283,7 +284,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
 _advance_specialised = Specialised(_advance)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
     """The committed path (k + n, 4): the ``kept`` rows, then x, y, s folded onto the loop
     (``Road.wrap``'s bits) and d of the new points; None if an s or d is not finite. (One
