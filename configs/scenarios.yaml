@@ -12,7 +12,7 @@ version: 0
 
 suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
   presets: [light, medium, heavy]
-  decisions: [slow, long-vehicles, cut-ins, latency, bends]
+  decisions: [slow, long-vehicles, trucks, cut-ins, latency, bends]
 
 scoring:                  # the normalised scores of `evaluate --suite` (training/evaluation/scores.py)
   min_gap_mph: 1.0        # mph: a scenario enters the suite's IQM only when the reference's gain over idm is
@@ -55,6 +55,16 @@ scenarios:
           length: [4.3, 14.0]
         mobil:
           threshold: 0.6              # m/s^2: slow cars stay in their lane, fast ones overtake seldom
+  trucks:
+    version: 0
+    description: medium density, 30 % of the cars trucks (12-18 m, 28-38 mph) that keep to the two right lanes
+    config:
+      traffic:
+        preset: medium
+        drivers:
+          trucks_share: 0.3           # of all cars (traffic.yaml drivers.trucks: lengths, speeds, lanes)
+          trucks:
+            keep_right_bias: 0.1      # m/s^2 (traffic.yaml 0.3): more trucks stay in the middle lane (tuned: see the end)
   cut-ins:
     version: 0
     description: an aggressive mix, most drivers assertive, many cut-ins
@@ -88,4 +98,6 @@ scenarios:
 # 6 laps on seeds 30000-30005; the reported figures use other seeds): slow with the preset's
 # threshold 0.2 spread +1.7 mph (too little), at density 6 +3.4, with desired speeds 30-45 mph
 # +3.7, 25-50 mph +4.4, with mobil.threshold 0.4 +4.7 (kept: the issue's 30-50 mph at medium
-# density). long-vehicles +8.3, cut-ins +4.1 as written here.
+# density). long-vehicles +8.3, cut-ins +4.1 as written here. trucks (4 laps on seeds 100-103):
+# share 0.25 with traffic.yaml's keep-right bias 0.3 +1.7, share 0.3 with bias 0.1 +6.6 (kept),
+# share 0.35 with no bias +12.0.

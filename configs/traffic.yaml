@@ -29,6 +29,14 @@ drivers:
   assertive:
     politeness: [0.0, 0.05]         # MOBIL p, in [0, 1]
     time_headway: [0.7, 1.0]        # s
+  trucks_share: 0.0                 # share of all cars (in [0, 1]) that are trucks: long, slow, kept to the right
+  trucks:                           # drawn only when trucks_share > 0 (the other cars' draws stay as they were)
+    desired_speed_mph: [28.0, 38.0] # mph
+    length: [12.0, 18.0]            # m
+    max_accel: [0.4, 0.8]           # m/s^2, IDM a
+    time_headway: [1.5, 2.2]        # s, IDM T
+    lanes: 2                        # a truck starts in, and never leaves, the rightmost `lanes` lanes
+    keep_right_bias: 0.3            # m/s^2 added to a truck's incentive to move right, taken off one to move left
 
 idm:
   delta: 4.0                        # acceleration exponent (dimensionless, > 0)

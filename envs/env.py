@@ -414,7 +414,8 @@ def _share_fixed_parts(memo: dict, world: World | None) -> dict:
     and model constants, all fixed at reset (the road and the planner share themselves)."""
     if world is not None:
         tr = world.traffic
-        for part in (world.rules, world.traffic_config, tr.config, tr.geometry, tr.model, tr.drivers, tr.assertive):
+        for part in (world.rules, world.traffic_config, tr.config, tr.geometry, tr.model, tr.drivers, tr.assertive,
+                     tr.truck):
             memo[id(part)] = part
     return memo
 

@@ -520,3 +520,58 @@ def test_lane_neighbours_wrap_and_count_changing_cars_in_both_lanes():
     assert list(ahead[0]) == [4, -1] and behind[0] == -1
     ahead, _, behind, _ = lane_neighbours(s, d, length, width, 15.0, 4.0, 1000.0, 4.0, 3, 600.0, 1)
     assert ahead[1, 0] == 3 and behind[1] == 0
+
+
+# --- trucks ----------------------------------------------------------------------------------------
+
+TRUCKS = {"preset": "medium", "drivers": {"trucks_share": 0.3}}
+
+
+def test_trucks_are_drawn_in_the_right_lanes_with_their_own_parameters():
+    """A share of the cars, all starting in the two right lanes, long and slow as configured; a
+    config without trucks draws the cars it always did."""
+    road = FakeRoad()
+    tr = make(road, TRUCKS, seed=5)
+    trucks = tr.truck
+    spec = tr.config["drivers"]["trucks"]
+    assert 0.2 < trucks.mean() < 0.4
+    assert set(tr.lane[trucks].tolist()) <= {1, 2} and trucks[tr.lane == 0].sum() == 0
+    assert np.all((tr.length[trucks] >= spec["length"][0]) & (tr.length[trucks] <= spec["length"][1]))
+    mph = tr.desired_speed[trucks] / MPH
+    assert np.all((mph >= spec["desired_speed_mph"][0] - 1e-9) & (mph <= spec["desired_speed_mph"][1] + 1e-9))
+    assert not np.any(tr.assertive & trucks)
+    assert tr.length[~trucks].max() <= tr.config["drivers"]["length"][1]
+    plain, zero_share = make(road, "medium", seed=5), make(road, {"preset": "medium", "drivers": {"trucks_share": 0.0}},
+                                                           seed=5)
+    for name in ("s", "v", "length", "desired_speed", "time_headway", "politeness", "next_decision"):
+        np.testing.assert_array_equal(getattr(plain, name), getattr(zero_share, name))
+    assert not plain.truck.any()
+
+
+def test_trucks_keep_to_the_right_lanes_and_drift_right():
+    """Four simulated minutes of medium traffic with trucks: no truck is ever in (or heading to, or
+    leaving) the inner lane, no collision, and the trucks move right when they may."""
+    road = FakeRoad()
+    tr = make(road, TRUCKS, seed=2)
+    trucks = tr.truck
+    right_lane_start = int((tr.lane[trucks] == 2).sum())
+    inner_lane_visits, collisions = 0, 0
+    for k in range(int(240 / DT)):
+        tr.step(DT, (124.8 + 20.0 * k * DT) % road.length, 6.0, 20.0, EGO_LENGTH, EGO_WIDTH)
+        inner_lane_visits += int(np.sum(trucks & ((tr.lane == 0) | (tr.lane_from == 0))))
+        if k % 50 == 0:
+            collisions += len(overlapping_pairs(tr, road))
+    assert inner_lane_visits == 0 and collisions == 0
+    assert int((tr.lane[trucks] == 2).sum()) > right_lane_start + 5
+    assert np.all(tr.d[trucks] > 4.0 + 0.5 * tr.width[trucks])   # never over the inner lane line
+
+
+@pytest.mark.parametrize("drivers, key", [({"trucks_share": 1.5}, "traffic.drivers.trucks_share"),
+                                          ({"trucks": {"lanes": 0}}, "traffic.drivers.trucks.lanes"),
+                                          ({"trucks": {"keep_right_bias": -0.1}}, "traffic.drivers.trucks.keep_right_bias"),
+                                          ({"trucks": {"length": [18.0, 12.0]}}, "traffic.drivers.trucks.length"),
+                                          ({"trucks": {"axles": 5}}, "traffic.drivers.trucks")])
+def test_truck_keys_are_checked(drivers, key):
+    from envs.config import ConfigError
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        resolve_traffic_config({"preset": "medium", "drivers": drivers}, None, LOOP, 3)

@@ -105,6 +105,8 @@ class DriverParams(NamedTuple):
     comfort_decel: np.ndarray         # (N+1,) m/s², IDM b
     politeness: np.ndarray            # (N,) MOBIL p
     lane_change_duration: np.ndarray  # (N,) s, lateral motion of a change
+    lowest_lane: np.ndarray           # (N,) int64: the innermost lane the car may use (0: any; trucks keep right)
+    keep_right_bias: np.ndarray       # (N,) m/s² added to the incentive of a change rightwards, taken off leftwards
 
 
 class ModelConstants(NamedTuple):
@@ -449,7 +451,7 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     left, right = cur - 1, cur + 1
     left_safe, right_safe = False, False
     left_self, left_follower, left_pos, right_self, right_follower, right_pos = 0.0, 0.0, -1, 0.0, 0.0, -1
-    if 0 <= left < lanes:
+    if drivers.lowest_lane[i] <= left < lanes:
         left_safe, left_self, left_follower, left_pos = _lane_offer(i, left, cars, drivers, geometry, model,
                                                                     scratch)
     if 0 <= right < lanes:
@@ -459,15 +461,16 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
         return False
     a_self_old, gain_old_follower = _what_leaving_costs(i, cars, drivers, geometry, model, scratch)
     politeness = drivers.politeness[i]
+    bias = drivers.keep_right_bias[i]  # 0 but for trucks (adding 0.0 changes no incentive, bit for bit)
     best_gain = model.threshold
     best_lane = -1
     best_pos = -1
     if left_safe:
-        gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower)
+        gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower) - bias
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, left, left_pos
     if right_safe:
-        gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower)
+        gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower) + bias
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, right, right_pos
     if best_lane < 0:
@@ -782,7 +785,7 @@ class Traffic:
     ``changing`` (bool), ``began_change`` (bool: began a change during the last step),
     ``length``, ``width`` [m], the driver ``desired_speed`` [m/s], ``time_headway`` [s],
     ``min_gap`` [m], ``max_accel``, ``comfort_decel`` [m/s²], ``politeness``, ``assertive``
-    (bool), and the lane-change state ``lane_change_time`` (nominal seconds done) / ``lane_change_duration``
+    (bool), ``truck`` (bool: long and slow, kept to the right lanes), and the lane-change state ``lane_change_time`` (nominal seconds done) / ``lane_change_duration``
     [s], ``cooldown_left`` [s] and ``next_decision`` [s until the car next considers a change];
     ``lane_centres`` [m] of the lanes.
     """
@@ -836,7 +839,10 @@ class Traffic:
             safe_decel=float(mob["safe_decel"]), ego_safe_decel=float(mob["ego_safe_decel"]),
             decision_interval=float(mob["decision_interval"]), cooldown=float(mob["cooldown"]),
             min_speed=float(mob["min_speed"]), max_lateral_slope=float(np.tan(np.radians(mob["max_yaw_deg"]))))
-        self.assertive, self.drivers, length, width = _draw_drivers(config, rng, n)
+        zones, room = self._lane_rooms(int(ego_lane), float(clear_behind), float(clear_ahead))
+        lane_of_car = np.repeat(np.arange(self.lanes), _cars_per_lane(n, room))  # placement fills lanes in order
+        self.assertive, self.truck, self.drivers, length, width = _draw_drivers(config, rng, n, lane_of_car,
+                                                                                self.lanes)
         self.cars = CarState(
             s=np.zeros(n + 1), v=np.zeros(n + 1), length=length, d=np.empty(n), a=np.zeros(n),
             lane=np.empty(n, dtype=np.int64), lane_from=np.empty(n, dtype=np.int64),
@@ -868,18 +874,10 @@ class Traffic:
         """
         n = self.count
         place, idm = self.config["placement"], self.config["idm"]
-        min_gap, jitter, adjacent = place["min_gap"], place["jitter"], place["adjacent_clear"]
+        min_gap, jitter = place["min_gap"], place["jitter"]
         lane_total, theta_nodes = self.geometry.total, self.geometry.theta_nodes
-        zones = np.array([(clear_behind, clear_ahead) if k == ego_lane else (adjacent, adjacent)
-                          for k in range(self.lanes)])
-        room = lane_total - zones.sum(axis=1)
-        require(bool(np.all(room > 0.0)), "clear_zone", "the ego's clear zone is longer than the loop")
-
-        # cars per lane in proportion to room (largest remainder; no randomness needed)
-        share = n * room / room.sum()
-        per_lane = np.floor(share).astype(np.int64)
-        rest = n - int(per_lane.sum())
-        per_lane[np.argsort(-(share - per_lane), kind="stable")[:rest]] += 1
+        zones, room = self._lane_rooms(ego_lane, clear_behind, clear_ahead)
+        per_lane = _cars_per_lane(n, room)
 
         first = 0
         for k in range(self.lanes):
@@ -919,6 +917,16 @@ class Traffic:
                                             idm["delta"], idm["max_decel"], place["start_decel"])
         self.lane_from[:] = self.lane
         self.d[:] = self.lane_centres[self.lane]
+
+    def _lane_rooms(self, ego_lane: int, clear_behind: float, clear_ahead: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each lane's zone kept free around the ego (behind, ahead) [m] and the room left round
+        the loop outside it [m]."""
+        adjacent = self.config["placement"]["adjacent_clear"]
+        zones = np.array([(clear_behind, clear_ahead) if k == ego_lane else (adjacent, adjacent)
+                          for k in range(self.lanes)])
+        room = self.geometry.total - zones.sum(axis=1)
+        require(bool(np.all(room > 0.0)), "clear_zone", "the ego's clear zone is longer than the loop")
+        return zones, room
 
     # -- stepping ----------------------------------------------------------------------------------
 
@@ -972,11 +980,24 @@ class Traffic:
         return pos_to - pos_from + np.where(s_to < s_from, geometry.total[np.asarray(lane)], 0.0)
 
 
-def _draw_drivers(config: dict, rng: np.random.Generator,
-                  n: int) -> tuple[np.ndarray, DriverParams, np.ndarray, np.ndarray]:
+def _cars_per_lane(n: int, room: np.ndarray) -> np.ndarray:
+    """Cars per lane in proportion to each lane's room (largest remainder; no randomness)."""
+    share = n * room / room.sum()
+    per_lane = np.floor(share).astype(np.int64)
+    rest = n - int(per_lane.sum())
+    per_lane[np.argsort(-(share - per_lane), kind="stable")[:rest]] += 1
+    return per_lane
+
+
+def _draw_drivers(config: dict, rng: np.random.Generator, n: int, lane_of_car: np.ndarray,
+                  lanes: int) -> tuple[np.ndarray, np.ndarray, DriverParams, np.ndarray, np.ndarray]:
     """The drivers and bodies of n cars, in a fixed sequence of draws (a seed gives the same cars
-    bit for bit): (assertive (N,) bool, the driver parameters with the ego model in slot N,
-    length (N+1,) and width (N,) [m])."""
+    bit for bit): (assertive (N,) bool, truck (N,) bool, the driver parameters with the ego model
+    in slot N, length (N+1,) and width (N,) [m]).
+
+    Trucks (``drivers.trucks_share`` of all cars) are drawn among the cars that start in the
+    ``drivers.trucks.lanes`` rightmost lanes (``lane_of_car``), after every other draw and only
+    when the share is above 0, so a config without trucks draws exactly the cars it always did."""
     drv, mob, ego_model = config["drivers"], config["mobil"], config["ego_model"]
 
     def draw(pair) -> np.ndarray:
@@ -992,13 +1013,30 @@ def _draw_drivers(config: dict, rng: np.random.Generator,
     min_gap = draw(drv["min_gap"])
     max_accel = draw(drv["max_accel"])
     comfort_decel = draw(drv["comfort_decel"])
-    length = with_ego(draw(drv["length"]), 0.0)  # the ego's slot is set every tick
+    length = draw(drv["length"])
     width = draw(drv["width"])
+    lane_change_duration = draw(mob["duration"])
+    truck = np.zeros(n, dtype=bool)
+    lowest_lane, keep_right_bias = np.zeros(n, dtype=np.int64), np.zeros(n)
+    trucks = drv["trucks"]
+    if drv["trucks_share"] > 0.0:
+        first_truck_lane = max(lanes - int(trucks["lanes"]), 0)
+        may_be_truck = lane_of_car >= first_truck_lane
+        share = min(drv["trucks_share"] * n / max(int(may_be_truck.sum()), 1), 1.0)
+        truck = may_be_truck & (rng.random(n) < share)
+        assertive &= ~truck
+        desired_speed = np.where(truck, draw(trucks["desired_speed_mph"]) * MPH, desired_speed)
+        length = np.where(truck, draw(trucks["length"]), length)
+        max_accel = np.where(truck, draw(trucks["max_accel"]), max_accel)
+        time_headway = np.where(truck, draw(trucks["time_headway"]), time_headway)
+        lowest_lane = np.where(truck, first_truck_lane, 0).astype(np.int64)
+        keep_right_bias = np.where(truck, float(trucks["keep_right_bias"]), 0.0)
     drivers = DriverParams(
         desired_speed=with_ego(desired_speed, ego_model["desired_speed_mph"] * MPH),
         time_headway=with_ego(time_headway, ego_model["time_headway"]),
         min_gap=with_ego(min_gap, ego_model["min_gap"]),
         max_accel=with_ego(max_accel, ego_model["max_accel"]),
         comfort_decel=with_ego(comfort_decel, ego_model["comfort_decel"]),
-        politeness=politeness, lane_change_duration=draw(mob["duration"]))
-    return assertive, drivers, length, width
+        politeness=politeness, lane_change_duration=lane_change_duration, lowest_lane=lowest_lane,
+        keep_right_bias=keep_right_bias)
+    return assertive, truck, drivers, with_ego(length, 0.0), width  # the ego's length slot is set every tick

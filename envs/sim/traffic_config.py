@@ -34,6 +34,13 @@ TRAFFIC_SCHEMA: dict[str, Spec] = {
     "drivers.assertive_share": number(ge=0, le=1),
     "drivers.assertive.politeness": pair(ge=0, le=1),
     "drivers.assertive.time_headway": pair(gt=0),
+    "drivers.trucks_share": number(ge=0, le=1),
+    "drivers.trucks.desired_speed_mph": pair(gt=0),
+    "drivers.trucks.length": pair(gt=0),
+    "drivers.trucks.max_accel": pair(gt=0),
+    "drivers.trucks.time_headway": pair(gt=0),
+    "drivers.trucks.lanes": integer(ge=1),
+    "drivers.trucks.keep_right_bias": number(ge=0),
 
     "idm.delta": number(gt=0),
     "idm.max_decel": number(ge=computed("the top of traffic.drivers.comfort_decel",
