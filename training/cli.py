@@ -146,7 +146,8 @@ def _train(args: argparse.Namespace) -> int:
 def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
     from envs.scenarios import WHOLE_SUITE, load_suite
-    from training.evaluation.evaluate import load_benchmark, traffic_presets
+    from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
+    from training.evaluation.ray_backend import TASK_RETRIES
 
     bench = load_benchmark()
     suite = load_suite()
@@ -175,7 +176,16 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode (HighwayLoop-v0 only)")
     ev.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/eval-TIME)")
     ev.add_argument("--jobs", type=_positive_int, default=bench.get("jobs"),
-                    help="episodes run in parallel (spawned processes; default: every core)")
+                    help="episodes run in parallel (spawned processes; default: every core; --backend local)")
+    ev.add_argument("--backend", choices=list(BACKENDS), default="local",
+                    help="where the episodes run: local (a pool of --jobs processes, the default) or ray (one Ray "
+                         "task each, on a local Ray instance or the cluster at --address; needs the ray extra)")
+    ev.add_argument("--address", default=None, metavar="ADDR",
+                    help="--backend ray: the Ray cluster to join (auto, or the HOST:PORT of `ray start --head`); "
+                         "default: a local Ray instance on every core")
+    ev.add_argument("--retries", type=_count, default=TASK_RETRIES,
+                    help=f"--backend ray: tries after the first for an episode that raises (default {TASK_RETRIES}); "
+                         "one that still fails is reported by its seed and left out")
     ev.add_argument("--no-safety-filter", action="store_true",
                     help="run the behaviours unvetted (HighwayLoop-v0 only)")
     ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
@@ -201,18 +211,26 @@ def _evaluate(args: argparse.Namespace) -> int:
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
     out = check_folder(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}", "--out")
+    if args.backend == "ray" and args.jobs is not None:
+        raise ConfigError("--jobs: the local backend's pool; --backend ray runs on every CPU of the Ray cluster")
+    where = dict(backend=args.backend, address=args.address, retries=args.retries)
     if args.suite is not None or args.scenarios:
-        return _evaluate_suite(args, bench, specs, out)
+        return _evaluate_suite(args, bench, specs, out, where)
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
-                    plots=not args.no_plots, env_id=args.env_id)
-    return 130 if data["interrupted"] else 0
+                    plots=not args.no_plots, env_id=args.env_id, **where)
+    return _evaluate_status(data)
 
 
-def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
+def _evaluate_status(data: dict) -> int:
+    """The exit status of an evaluation: 130 when Ctrl-C stopped it, 1 when an episode failed."""
+    return 130 if data["interrupted"] else 1 if data["failed"] else 0
+
+
+def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
     from envs.scenarios import load_suite
     from training.bridges import ENV_IDS
@@ -234,8 +252,8 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
-                          suite_version=suite.version, min_gap=suite.min_gap_mph)
-    return 130 if data["interrupted"] else 0
+                          suite_version=suite.version, min_gap=suite.min_gap_mph, **where)
+    return _evaluate_status(data)
 
 
 def _add_serve(sub) -> None:

@@ -61,10 +61,14 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
+from training.evaluation.ray_backend import TASK_RETRIES
 from training.outputs import check_folder
 from training.overrides import read_yaml_file
 
 MODEL_KINDS = ("ppo", "maskable_ppo")
+BACKENDS = ("local", "ray")
+"""Where the episodes run: ``local``, a pool of ``--jobs`` spawned processes (the default), or
+``ray``, one Ray task each (``training.evaluation.ray_backend``)."""
 
 
 # --- the agents ---------------------------------------------------------------------------------
@@ -133,6 +137,12 @@ def _agent_for(spec: AgentSpec):
     if key not in _MODEL_CACHE:
         _MODEL_CACHE[key] = make_agent(spec)
     return _MODEL_CACHE[key]
+
+
+def use_model(spec: AgentSpec, agent) -> None:
+    """Drive ``spec``'s episodes in this process with ``agent``, a policy loaded elsewhere (a Ray
+    worker loads it from the bytes of ``spec.path``, which its node may not have)."""
+    _MODEL_CACHE[(spec.kind, spec.path)] = agent
 
 
 # --- config -------------------------------------------------------------------------------------
@@ -308,17 +318,38 @@ def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, adapter) -> None:
         env.close()
 
 
-def _run_tasks(tasks: Sequence[tuple], jobs: int, progress: bool) -> tuple[list[tuple], bool]:
-    """Every task, in this process (``jobs == 1``) or over spawned workers; Ctrl-C stops early and
-    keeps what finished. Returns the results (in finishing order) and whether it was interrupted."""
+def episode_backend(backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES):
+    """None for the local pool (``backend="local"``); for ``"ray"`` a
+    ``training.evaluation.ray_backend.RayBackend`` joining ``address``; a backend object as it is."""
+    if not isinstance(backend, str):
+        return backend
+    if backend not in BACKENDS:
+        raise ConfigError(f"--backend: must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "local":
+        if address is not None:
+            raise ConfigError("--address: the address of a Ray cluster, for --backend ray only")
+        return None
+    from training.evaluation.ray_backend import RayBackend
+    return RayBackend(address, retries)
+
+
+def _run_tasks(tasks: Sequence[tuple], jobs: int, progress: bool, backend: Any = None) -> tuple[list[tuple], bool]:
+    """Every task, in this process (``jobs == 1``), over spawned workers, or on the ``backend``
+    (:func:`episode_backend`); Ctrl-C stops early and keeps what finished. Returns the results (in
+    finishing order) and whether it was interrupted."""
     from tqdm import tqdm
 
     results: list[tuple] = []
     interrupted = False
     bar = tqdm(total=len(tasks), unit="episode", desc="evaluate", disable=not progress, dynamic_ncols=True)
-    pool = None
+    pool = stream = None
     try:
-        if jobs == 1:
+        if backend is not None:
+            stream = backend.episodes(tasks)
+            for res in stream:
+                results.append(res)
+                bar.update()
+        elif jobs == 1:
             _init_worker()
             for task in tasks:
                 results.append(run_task(task))
@@ -342,23 +373,35 @@ def _run_tasks(tasks: Sequence[tuple], jobs: int, progress: bool) -> tuple[list[
         print(f"\nhighway-loop evaluate: interrupted after {len(results)} of {len(tasks)} episodes; "
               "writing what was measured", file=sys.stderr)
     finally:
+        if stream is not None:
+            stream.close()   # cancels what still runs
         bar.close()
     return results, interrupted
 
 
+def _workers(header: Mapping[str, Any]) -> str:
+    """Where a run's episodes ran, for its last line: ``2 processes``, ``4 Ray CPUs``."""
+    if header.get("backend") == "ray":
+        return f"{header['jobs']} Ray CPU{'s' if header['jobs'] > 1 else ''}"
+    return f"{header['jobs']} process{'es' if header['jobs'] > 1 else ''}"
+
+
 def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: int, out: str | os.PathLike,
              jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
-             progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str | None = None) -> dict:
+             progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str | None = None,
+             backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES) -> dict:
     """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
 
     ``env_id``: HighwayLoop-v0 (the default) or a highway-env id, ``env_cfg`` from
-    :func:`resolve_env` with the same ``env_id``."""
+    :func:`resolve_env` with the same ``env_id``. ``backend``, ``address``, ``retries``: where the
+    episodes run (:func:`episode_backend`); the rows are the same on every backend."""
     from training.bridges import ENV_IDS, adapter_for
 
     episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
     out_path = check_folder(out, "--out")
     adapter = adapter_for(env_id or ENV_IDS[0])
+    runner = episode_backend(backend, address, retries)
     _check_agents(specs, env_cfg, adapter)
     out_path.mkdir(parents=True, exist_ok=True)
     first_of_group = {}
@@ -368,19 +411,25 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
              for e in range(episodes) for i, s in enumerate(specs)]
     jobs = min(jobs or os.cpu_count() or 1, len(tasks))
     started = time.perf_counter()
-    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress)
+    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress, runner)
     wall = time.perf_counter() - started
     results.sort(key=lambda r: (r[0], r[1]))
     header = {"env_id": adapter.env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
               **adapter.header(env_cfg), "confidence": confidence, "bootstrap_reps": reps,
-              "agents": [s.text for s in specs], "jobs": jobs}
+              "agents": [s.text for s in specs], **_where(runner, jobs)}
     return _write_report(results, specs, env_cfg, header, adapter, out_path, wall=wall, interrupted=interrupted,
-                         bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
+                         bootstrap_seed=bootstrap_seed, plots=plots, echo=echo,
+                         failed=[] if runner is None else runner.failed)
+
+
+def _where(runner: Any, jobs: int) -> dict:
+    """The header's ``backend`` and ``jobs`` (processes, or the Ray cluster's CPUs)."""
+    return {"backend": "local", "jobs": jobs} if runner is None else {"backend": runner.name, "jobs": runner.cpus}
 
 
 def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg: dict, header: dict, adapter,
                   out_path: Path, *, wall: float, interrupted: bool, bootstrap_seed: int, plots: bool,
-                  echo: bool) -> dict:
+                  echo: bool, failed: Sequence[dict] = ()) -> dict:
     """The statistics of the finished episodes and every artefact: ``episodes.csv``, ``summary.md``,
     ``summary.json`` and the adapter's plots; returns the JSON summary."""
     from training.evaluation import report
@@ -395,7 +444,7 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
     markdown = report.summary_markdown(summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics,
                                        title=adapter.title(env_cfg), note=adapter.note)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
-    data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted,
+    data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted, "failed": list(failed),
             "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
                                   for i, s in enumerate(specs) if any(r[0] == i for r in results)},
             "groups": summary, "episodes": rows}
@@ -404,8 +453,7 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
         adapter.write_plots(summary, traces, env_cfg, out_path, confidence)
     if echo:
         print(markdown)
-        print(f"{len(rows)} episodes in {wall:.1f} s over {header['jobs']} process{'es' if header['jobs'] > 1 else ''}; "
-              f"written to {out_path}/")
+        print(f"{len(rows)} episodes in {wall:.1f} s over {_workers(header)}; written to {out_path}/")
     return _clean(data)
 
 
@@ -457,7 +505,8 @@ def _group_of_kind(specs: Sequence[AgentSpec], kind: str) -> str | None:
 def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Mapping[str, dict], *, episodes: int,
                    seed: int, out: str | os.PathLike, jobs: int | None = None, confidence: float = 0.95,
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
-                   echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0) -> dict:
+                   echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
+                   backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -466,6 +515,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     the per-scenario means, the normalised scores (``training.evaluation.scores``) and the raw
     safety, comfort and courtesy tables; ``suite_speed.png`` and ``normalised_scores.png`` the plots.
     ``min_gap`` [mph]: the least reference gain over IDM for a scenario to enter the suite's IQM.
+    ``backend``, ``address``, ``retries``: where the episodes run (:func:`episode_backend`).
     """
     from training.bridges import ENV_IDS, adapter_for
 
@@ -473,6 +523,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
     out_path = check_folder(out, "--out")
     adapter = adapter_for(ENV_IDS[0])
+    runner = episode_backend(backend, address, retries)
     for scenario in scenarios:
         _check_agents(specs, env_cfgs[scenario.name], adapter)
     out_path.mkdir(parents=True, exist_ok=True)
@@ -481,7 +532,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
              for e in range(episodes) for sc in scenarios for i, s in enumerate(specs)]
     jobs = min(jobs or os.cpu_count() or 1, len(tasks))
     started = time.perf_counter()
-    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress)
+    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress, runner)
     wall = time.perf_counter() - started
     order = {sc.name: k for k, sc in enumerate(scenarios)}
     results.sort(key=lambda r: (order[r[2]["scenario"]], r[0], r[1]))
@@ -489,14 +540,17 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
               "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "confidence": confidence,
-              "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs], "jobs": jobs}
+              "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs],
+              **_where(runner, jobs)}
     return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, wall=wall,
-                               interrupted=interrupted, bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
+                               interrupted=interrupted, bootstrap_seed=bootstrap_seed, plots=plots, echo=echo,
+                               failed=[] if runner is None else runner.failed)
 
 
 def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], scenarios: Sequence,
                         env_cfgs: Mapping[str, dict], header: dict, adapter, out_path: Path, *, wall: float,
-                        interrupted: bool, bootstrap_seed: int, plots: bool, echo: bool) -> dict:
+                        interrupted: bool, bootstrap_seed: int, plots: bool, echo: bool,
+                        failed: Sequence[dict] = ()) -> dict:
     """Per-scenario statistics, the normalised scores and every file of a suite run."""
     from training.evaluation import report
     from training.evaluation.scores import HIGH, LOW, suite_scores
@@ -522,7 +576,7 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
                                      laps=sorted({c["laps"] for c in env_cfgs.values()}))
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": header, "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
-            "interrupted": interrupted, "scenarios": per_scenario, "scores": scores, "episodes": rows}
+            "interrupted": interrupted, "failed": list(failed), "scenarios": per_scenario, "scores": scores, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots and rows:
         report.plot_suite_bars(per_scenario, "mean_speed_mph", "mean speed [mph]", out_path / "suite_speed.png",
@@ -530,6 +584,6 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
         report.plot_score_profile(scores, groups, out_path / "normalised_scores.png", confidence=confidence)
     if echo:
         print(markdown)
-        print(f"{len(rows)} episodes over {len(scenarios)} scenarios in {wall:.1f} s over {header['jobs']} "
-              f"process{'es' if header['jobs'] > 1 else ''}; written to {out_path}/")
+        print(f"{len(rows)} episodes over {len(scenarios)} scenarios in {wall:.1f} s over {_workers(header)}; "
+              f"written to {out_path}/")
     return _clean(data)

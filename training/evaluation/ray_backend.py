@@ -1,0 +1,186 @@
+"""The Ray backend of ``highway-loop evaluate``: every episode a Ray task, on one machine or a cluster.
+
+``highway-loop evaluate ... --backend ray [--address ADDR] [--retries N]`` runs the same tasks as
+the local process pool (``training.evaluation.evaluate.run_task``, one per agent, episode seed and
+scenario) as Ray tasks instead, and the harness writes the same files from them: the rows of an
+episode depend only on its task, so a seed gives the same row on either backend.
+
+* Without ``--address`` a local Ray instance is started, sized to the machine
+  (``ray.init(num_cpus=os.cpu_count())``) and stopped at the end; with it (``auto``, or the
+  ``HOST:PORT`` that ``ray start --head`` printed) the run joins that cluster, whose every node
+  must have the project installed (``pip install -e ".[ray]"``). A caller that started Ray itself
+  (a test, a notebook) keeps its instance.
+* Each env config and each model file goes into the object store once (``ray.put``); a task
+  carries references to them, and a worker loads a model from its bytes once (a cluster's nodes
+  need not share a disk with the driver).
+* Results come back as they finish, into the same progress bar. A task that raises is tried again
+  up to ``retries`` times (Ray's ``max_retries`` with ``retry_exceptions``); an episode that still
+  fails is reported by its agent, scenario and seed (a line on stderr and :attr:`RayBackend.failed`)
+  and the run goes on without it. Ctrl-C cancels what is still running and keeps what finished.
+* One thread for torch and numba in every task (``training.train.limit_threads``), as in the pool.
+
+Ray is an optional extra: without it, :class:`RayBackend` raises ConfigError naming
+``pip install -e ".[ray]"``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+from envs.config import ConfigError
+
+EXTRA = 'pip install -e ".[ray]"'
+"""How to install the optional Ray dependency (``pyproject.toml``'s ``ray`` extra)."""
+
+TASK_RETRIES = 2
+"""How many times a failed episode task is tried again before it is reported as failed."""
+
+# the models this worker process has loaded from their bytes (the original path -> loaded)
+_LOADED_MODELS: set[str] = set()
+
+
+def import_ray(option: str = "--backend ray"):
+    """The ``ray`` module; ConfigError naming the extra when it is not installed."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(f"{option}: Ray is not installed; install the extra: {EXTRA}") from None
+    return ray
+
+
+def connect(address: str | None, option: str = "--backend ray") -> bool:
+    """Join the Ray cluster at ``address``, or start a local instance on every core; True when this
+    call started it (the caller then shuts it down), False when Ray was already running here."""
+    ray = import_ray(option)
+    if ray.is_initialized():
+        return False
+    # the workers start from this process's environment: one thread each (limit_threads repeats it)
+    runtime_env = {"env_vars": {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}}
+    try:
+        if address is None:
+            # Ray renices its workers by 15 by default: on a shared machine they would then get a
+            # fraction of the CPU the local pool's processes get; here they run as this process does
+            ray.init(num_cpus=os.cpu_count(), include_dashboard=False, logging_level=logging.WARNING,
+                     runtime_env=runtime_env, _system_config={"worker_niceness": 0})
+        else:
+            ray.init(address=address, logging_level=logging.WARNING, runtime_env=runtime_env)
+    except ConnectionError as err:
+        raise ConfigError(f"--address {address}: cannot connect to a Ray cluster there ({err})") from None
+    return True
+
+
+def cluster_cpus() -> int:
+    """The CPUs of the connected Ray cluster (how many episodes run at once)."""
+    import ray
+
+    return int(ray.cluster_resources().get("CPU", 1))
+
+
+def _load_model(spec, data: bytes) -> None:
+    """Load the model ``spec`` names from its file's ``data`` into this worker's agent cache, once."""
+    from training.evaluation.evaluate import AgentSpec, make_agent, use_model
+
+    if spec.path in _LOADED_MODELS:
+        return
+    folder = Path(tempfile.mkdtemp(prefix="highway-loop-ray-"))
+    local = folder / f"{hashlib.sha1(spec.path.encode()).hexdigest()[:12]}.zip"
+    local.write_bytes(data)
+    use_model(spec, make_agent(AgentSpec(text=spec.text, kind=spec.kind, group=spec.group, path=str(local))))
+    _LOADED_MODELS.add(spec.path)
+
+
+def run_episode_task(task: tuple, env_cfg: dict, model: bytes | None, run: Callable[[tuple], tuple]) -> tuple:
+    """One episode in a Ray worker: the task (its env config sent apart, by reference) with the
+    model loaded from ``model``'s bytes, driven by ``run`` (``evaluate.run_task``)."""
+    from training.train import limit_threads
+
+    limit_threads()
+    if model is not None:
+        _load_model(task[1], model)
+    return run((*task[:4], env_cfg, *task[5:]))
+
+
+def describe_task(task: tuple) -> dict:
+    """Who and what a task drives: agent, member, scenario (a suite's), episode and seed."""
+    index, spec, episode, seed, *rest = task
+    scenario = rest[3] if len(rest) > 3 else None
+    return {"agent": spec.group, "member": spec.member, "scenario": scenario, "episode": episode, "seed": seed}
+
+
+def _reason(err: Exception) -> str:
+    """One line for a task's error: the exception the task raised, else Ray's (a lost worker)."""
+    cause = getattr(err, "cause", None)
+    err = cause if isinstance(cause, BaseException) else err
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[-1] if text else ''}".rstrip(": ")
+
+
+class RayBackend:
+    """Runs episode tasks (``evaluate.run_task``'s tuples) as Ray tasks; see the module docstring.
+
+    :param address: the cluster to join; None starts a local instance on every core.
+    :param retries: tries after the first for a task that raises (Ray's ``max_retries``).
+    :param run: what a worker runs for one task (``evaluate.run_task``; a test may wrap it).
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, retries: int = TASK_RETRIES,
+                 run: Callable[[tuple], tuple] | None = None) -> None:
+        import_ray()
+        if retries < 0:
+            raise ConfigError(f"--retries: must be >= 0, got {retries}")
+        self.address, self.retries, self.run = address, retries, run
+        self.cpus = 0
+        self.failed: list[dict] = []
+
+    def episodes(self, tasks: Sequence[tuple]) -> Iterator[tuple]:
+        """Every task's result, in finishing order; a failed episode is noted in :attr:`failed`
+        instead. Closing the iterator (Ctrl-C) cancels the tasks still pending."""
+        import ray
+        from tqdm import tqdm
+
+        from training.evaluation.evaluate import MODEL_KINDS, run_task
+
+        started = connect(self.address)
+        pending: dict[Any, tuple] = {}
+        try:
+            self.cpus = cluster_cpus()
+            remote = ray.remote(num_cpus=1, max_retries=self.retries, retry_exceptions=True)(run_episode_task)
+            run_ref = ray.put(self.run or run_task)
+            configs: dict[int, Any] = {}   # id of an env config -> its object (each put once)
+            models: dict[str, Any] = {}    # model path -> its bytes' object
+            for task in tasks:
+                spec, env_cfg = task[1], task[4]
+                if id(env_cfg) not in configs:
+                    configs[id(env_cfg)] = ray.put(env_cfg)
+                if spec.kind in MODEL_KINDS and spec.path not in models:
+                    models[spec.path] = ray.put(Path(spec.path).read_bytes())
+                light = (*task[:4], None, *task[5:])   # the config travels by reference
+                ref = remote.remote(light, configs[id(env_cfg)], models.get(spec.path), run_ref)
+                pending[ref] = task
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                task = pending.pop(ready[0])
+                try:
+                    result = ray.get(ready[0])
+                except ray.exceptions.RayError as err:
+                    failure = {**describe_task(task), "error": _reason(err), "tries": self.retries + 1}
+                    self.failed.append(failure)
+                    where = f" in {failure['scenario']}" if failure["scenario"] else ""
+                    tqdm.write(f"highway-loop evaluate: {failure['agent']} ({failure['member']}){where}, seed "
+                               f"{failure['seed']}: failed {failure['tries']} times ({failure['error']}); "
+                               "left out", file=sys.stderr)
+                    continue
+                yield result
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            if started:
+                ray.shutdown()
