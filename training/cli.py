@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     drive.set_defaults(func=_drive)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_sweep(sub)
     _add_serve(sub)
     return parser
 
@@ -254,6 +255,42 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: di
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
                           suite_version=suite.version, min_gap=suite.min_gap_mph, **where)
     return _evaluate_status(data)
+
+
+def _add_sweep(sub) -> None:
+    sweep = sub.add_parser(
+        "sweep", help="training runs over a grid as Ray Tune trials, each evaluated; one summary",
+        description="Run every combination of the sweep config's grid (algorithm x seed x training scenario x env "
+                    "and hyper-parameter values) as a Ray Tune trial: a highway-loop train run into --out/runs/TRIAL, "
+                    "then an evaluation of its model on the evaluation scenarios into --out/evals/TRIAL; then "
+                    "summary.md/.csv/.json with the IQM over seeds and stratified-bootstrap intervals. The config "
+                    "and every trial's training config are checked first. Running the same command again resumes. "
+                    "Needs the ray extra (pip install -e \".[ray]\"). See training/sweep.py.")
+    sweep.add_argument("--config", default=None, metavar="FILE",
+                       help="the sweep config, merged over configs/sweep.yaml (default: configs/sweep.yaml itself)")
+    sweep.add_argument("--address", default=None, metavar="ADDR",
+                       help="the Ray cluster to join (auto, or the HOST:PORT of `ray start --head`); "
+                            "default: a local Ray instance on every core")
+    sweep.add_argument("--out", default=None, metavar="DIR",
+                       help="the sweep folder (default runs/sweep-NAME); the same folder again resumes")
+    sweep.set_defaults(func=_sweep)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from training.sweep import load_sweep, run_sweep
+
+    cfg = load_sweep(args.config)
+    out = args.out or f"runs/sweep-{cfg['name']}"
+    data = run_sweep(cfg, out, address=args.address)
+    print((check_folder(out, "--out") / "summary.md").read_text(encoding="utf-8"))
+    if data["interrupted"]:
+        print(f"highway-loop sweep: interrupted; run the same command again to resume ({out}/)", file=sys.stderr)
+        return 130
+    if data["missing"]:
+        print(f"highway-loop sweep: no result for {', '.join(data['missing'])} (see {out}/tune/)", file=sys.stderr)
+        return 1
+    print(f"highway-loop sweep: {len(data['trials'])} trials; written to {out}/")
+    return 0
 
 
 def _add_serve(sub) -> None:

@@ -228,6 +228,10 @@ def _clean(x: Any) -> Any:
     return x
 
 
+clean_json = _clean
+"""JSON-safe data (NaN and inf as null, numpy scalars as Python ones), for other modules' files."""
+
+
 def _value(row: dict, key: str) -> float:
     v = row.get(key)
     return math.nan if v is None else float(v)
