@@ -100,13 +100,36 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["failed"] == data["failed"]
 
 
-def test_the_cli_exits_1_when_an_episode_failed_and_refuses_jobs_with_ray(tmp_path, capsys):
+def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):
+    real_wait, waits = ray.wait, []
+
+    def wait(refs, **kw):   # Ctrl-C while waiting for the second episode
+        waits.append(len(refs))
+        if len(waits) == 2:
+            raise KeyboardInterrupt
+        return real_wait(refs, **kw)
+
+    monkeypatch.setattr(ray, "wait", wait)
+    specs = parse_agents(["idm"], ["idm"])
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
+    data = evaluate(specs, env, episodes=4, seed=0, out=tmp_path / "out", backend="ray", **QUIET)
+    rows = _table(tmp_path / "out")
+    assert data["interrupted"] is True and waits == [4, 3]
+    assert len(rows) == 1 and rows[0]["seed"] in {"0", "1", "2", "3"}
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["interrupted"] is True
+
+
+def test_the_cli_refuses_jobs_with_ray_and_an_address_without_it(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         cli.main(["evaluate", "--agents", "idm", "--backend", "ray", "--jobs", "2", "--out", str(tmp_path / "x")])
     assert stop.value.code == 2 and "--jobs" in capsys.readouterr().err
     with pytest.raises(SystemExit) as stop:
         cli.main(["evaluate", "--agents", "idm", "--address", "auto", "--out", str(tmp_path / "y")])
     assert stop.value.code == 2 and "--backend ray" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:   # nothing listens on port 1: refused at once, not after Ray's retries
+        cli.main(["evaluate", "--agents", "idm", "--backend", "ray", "--address", "127.0.0.1:1",
+                  "--out", str(tmp_path / "z")])
+    assert stop.value.code == 2 and "no Ray cluster answers" in capsys.readouterr().err
 
 
 def test_without_ray_the_error_names_the_extra(tmp_path, monkeypatch, capsys):

@@ -516,12 +516,12 @@ def run_sweep(sweep: Mapping[str, Any], out: str | Path, *, address: str | None 
     a result). ConfigError before anything runs for a bad config, ``--out`` or a missing Ray."""
     from training.evaluation.ray_backend import connect, import_ray
 
-    import_ray("highway-loop sweep")
+    import_ray("sweep")
     plan = plan_sweep(sweep, out)
     resume = _claim_folder(plan)
     if resume:
         print(f"highway-loop sweep: resuming the sweep in {plan.out}/", file=sys.stderr)
-    started = connect(address, "highway-loop sweep")
+    started = connect(address, "sweep")
     interrupted = False
     try:
         results = _tuner(plan, resume).fit()

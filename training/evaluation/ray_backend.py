@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import socket
 import sys
 import tempfile
 from pathlib import Path
@@ -50,8 +51,21 @@ def import_ray(option: str = "--backend ray"):
     try:
         import ray
     except ImportError:
-        raise ConfigError(f"{option}: Ray is not installed; install the extra: {EXTRA}") from None
+        raise ConfigError(f"{option} needs Ray, which is not installed; install the extra: {EXTRA}") from None
     return ray
+
+
+def check_address(address: str) -> None:
+    """A ``HOST:PORT`` address must have something listening (Ray itself retries for minutes
+    before it gives up on a wrong one); ``auto`` and ``ray://`` addresses are left to Ray."""
+    host, sep, port = address.rpartition(":")
+    if address == "auto" or "://" in address or not sep or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=5.0).close()
+    except OSError as err:
+        raise ConfigError(f"--address {address}: no Ray cluster answers there ({err.strerror or err}); "
+                          "start one with `ray start --head`, or drop --address for a local instance") from None
 
 
 def connect(address: str | None, option: str = "--backend ray") -> bool:
@@ -69,6 +83,7 @@ def connect(address: str | None, option: str = "--backend ray") -> bool:
             ray.init(num_cpus=os.cpu_count(), include_dashboard=False, logging_level=logging.WARNING,
                      runtime_env=runtime_env, _system_config={"worker_niceness": 0})
         else:
+            check_address(address)
             ray.init(address=address, logging_level=logging.WARNING, runtime_env=runtime_env)
     except ConnectionError as err:
         raise ConfigError(f"--address {address}: cannot connect to a Ray cluster there ({err})") from None
@@ -136,6 +151,8 @@ class RayBackend:
         import_ray()
         if retries < 0:
             raise ConfigError(f"--retries: must be >= 0, got {retries}")
+        if address is not None:
+            check_address(address)   # before any episode is set up
         self.address, self.retries, self.run = address, retries, run
         self.cpus = 0
         self.failed: list[dict] = []
