@@ -6,7 +6,9 @@ time, mean speed, incidents, worst acceleration and jerk (``--agent ppo --model 
 drives a trained policy; ``--video lap.gif`` or ``lap.mp4`` films it). ``highway-loop train --algo
 ppo|maskable_ppo`` trains into a run folder (training/train.py); ``highway-loop evaluate --agents
 fsm idm ppo=runs/a/best.zip`` benchmarks drivers on paired seeds (training/evaluation/evaluate.py,
-with stats.py and report.py). Both take ``--env highway-v0|highway-fast-v0`` to train and compare
+with stats.py and report.py; ``--backend ray`` runs its episodes on Ray); ``highway-loop sweep --config
+configs/sweep.yaml`` runs a grid of training runs as Ray Tune trials and summarises them (training/sweep.py).
+Both train and evaluate take ``--env highway-v0|highway-fast-v0`` to train and compare
 on highway-env instead: each simulator is one adapter in training/bridges/ (highway_loop.py,
 highway_env.py), chosen by ``adapter_for(env_id)``.
 

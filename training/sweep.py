@@ -526,7 +526,7 @@ def run_sweep(sweep: Mapping[str, Any], out: str | Path, *, address: str | None 
     try:
         results = _tuner(plan, resume).fit()
         # Tune takes Ctrl-C itself: it stops the trials, keeps its state, and fit returns
-        interrupted = any(not r.metrics and r.error is None for r in results)
+        interrupted = results.num_terminated + results.num_errors < len(results)
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -41,6 +41,9 @@ IDM, the normalised scores of ``training.evaluation.scores`` with their IQM over
 the raw safety, comfort and courtesy tables), ``suite_speed.png`` (per-scenario bars with
 intervals) and ``normalised_scores.png`` (the score profile). Runs without them are unchanged.
 
+``--backend ray [--address ADDR]`` runs the same tasks as Ray tasks, on a local Ray instance or a
+cluster (``training.evaluation.ray_backend``): the same rows for the same seeds, into the same files.
+
 What differs between the simulators (the env config, one episode's row, the tables and plots)
 is asked of the simulator's adapter, ``training.bridges.adapter_for(env_id)``; this module runs
 the tasks, the statistics and the files the same way for both.
