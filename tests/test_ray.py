@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -28,6 +29,7 @@ from training.evaluation.evaluate import (evaluate, evaluate_suite, load_benchma
 from training.evaluation.ray_backend import EXTRA, RayBackend
 from training.evaluation.stats import stratified_bootstrap_ci
 from training.sweep import SWEEP_SCHEMA, load_sweep, plan_sweep, resolve_sweep
+from training.train import resolve_config
 
 
 MODEL = str(Path(__file__).resolve().parents[1] / "models" / "maskable_ppo_medium.zip")
@@ -208,6 +210,24 @@ def test_the_shipped_sweep_config_is_complete_and_plans(tmp_path):
     plan = plan_sweep(sweep, tmp_path / "plan")
     assert len(plan.trials) == len(sweep["grid"]["algo"]) * len(sweep["grid"]["seed"])
     assert not (tmp_path / "plan").exists()     # planning writes nothing
+
+
+def test_each_trial_is_the_train_command_it_records(tmp_path):
+    grid = {"algo": ["ppo"], "seed": [3], "scenario": [None, "heavy"], "hyperparameters": {"gamma": [0.9]},
+            "env": {"time_limit": [20.0, 40.0]}}
+    plan = plan_sweep(resolve_sweep({**TINY, "grid": grid}), tmp_path / "plan")
+    assert len(plan.trials) == 4 and len({t.config for t in plan.trials.values()}) == 4
+    parser = cli.build_parser()
+    for trial in plan.trials.values():
+        args = parser.parse_args(shlex.split(trial.command)[1:])
+        again = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
+                               training={"seed": args.seed})
+        assert again == trial.cfg, trial.name
+        assert trial.cfg["hyperparameters"]["gamma"] == 0.9 and trial.cfg["training"]["seed"] == 3
+        assert trial.cfg["env"]["time_limit"] == trial.values["env"]["time_limit"]
+    heavy = resolve_config("ppo", env_sets=["traffic=heavy"])["env"]["traffic"]
+    for trial in plan.trials.values():
+        assert (trial.cfg["env"]["traffic"] == heavy) == (trial.values["scenario"] == "heavy"), trial.name
 
 
 @pytest.mark.parametrize("change, named", [

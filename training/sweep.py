@@ -10,7 +10,8 @@ scenarios. The folder ``--out`` (default ``runs/sweep-NAME``):
 
 =========================  ======================================================================
 ``sweep.json``             the resolved sweep config and every trial (its training config, the
-                           equivalent ``highway-loop train`` command): what a resume must match
+                           ``highway-loop train`` command that gives the same config; add ``--out``):
+                           what a resume must match
 ``runs/TRIAL/``            each trial's run folder (``config.yaml``, ``model.zip``, ``best.zip``,
                            ``metrics.json``...), as ``highway-loop train --out`` writes it
 ``evals/TRIAL/``           its evaluation, as ``highway-loop evaluate --scenario ... --out`` writes it
@@ -232,7 +233,7 @@ def plan_trials(sweep: Mapping[str, Any]) -> list[Trial]:
             raise ConfigError(f"sweep trial {name} ({label}, seed {point['seed']}): {err}") from None
         command = " ".join(["highway-loop train", f"--algo {point['algo']}", f"--seed {point['seed']}",
                             *(f"--set {shlex.quote(s)}" for s in sets),
-                            *(f"--env-config {shlex.quote(s)}" for s in env_sets), f"--out runs/{name}"])
+                            *(f"--env-config {shlex.quote(s)}" for s in env_sets)])   # --out: its run folder
         cpus = sweep["resources"]["cpus_per_trial"] or cfg["training"]["n_envs"]
         trials.append(Trial(name=name, config=label, values=point, cfg=cfg, command=command, cpus=float(cpus)))
     return trials
