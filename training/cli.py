@@ -6,7 +6,9 @@ time, mean speed, incidents, worst acceleration and jerk (``--agent ppo --model 
 drives a trained policy; ``--video lap.gif`` or ``lap.mp4`` films it). ``highway-loop train --algo
 ppo|maskable_ppo`` trains into a run folder (training/train.py); ``highway-loop evaluate --agents
 fsm idm ppo=runs/a/best.zip`` benchmarks drivers on paired seeds (training/evaluation/evaluate.py,
-with stats.py and report.py). Both take ``--env highway-v0|highway-fast-v0`` to train and compare
+with stats.py and report.py; ``--backend ray`` runs its episodes on Ray); ``highway-loop sweep --config
+configs/sweep.yaml`` runs a grid of training runs as Ray Tune trials and summarises them (training/sweep.py).
+Both train and evaluate take ``--env highway-v0|highway-fast-v0`` to train and compare
 on highway-env instead: each simulator is one adapter in training/bridges/ (highway_loop.py,
 highway_env.py), chosen by ``adapter_for(env_id)``.
 
@@ -75,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     drive.set_defaults(func=_drive)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_sweep(sub)
     _add_serve(sub)
     return parser
 
@@ -146,7 +149,8 @@ def _train(args: argparse.Namespace) -> int:
 def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
     from envs.scenarios import WHOLE_SUITE, load_suite
-    from training.evaluation.evaluate import load_benchmark, traffic_presets
+    from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
+    from training.evaluation.ray_backend import TASK_RETRIES
 
     bench = load_benchmark()
     suite = load_suite()
@@ -175,7 +179,16 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode (HighwayLoop-v0 only)")
     ev.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/eval-TIME)")
     ev.add_argument("--jobs", type=_positive_int, default=bench.get("jobs"),
-                    help="episodes run in parallel (spawned processes; default: every core)")
+                    help="episodes run in parallel (spawned processes; default: every core; --backend local)")
+    ev.add_argument("--backend", choices=list(BACKENDS), default="local",
+                    help="where the episodes run: local (a pool of --jobs processes, the default) or ray (one Ray "
+                         "task each, on a local Ray instance or the cluster at --address; needs the ray extra)")
+    ev.add_argument("--address", default=None, metavar="ADDR",
+                    help="--backend ray: the Ray cluster to join (auto, or the HOST:PORT of `ray start --head`); "
+                         "default: a local Ray instance on every core")
+    ev.add_argument("--retries", type=_count, default=TASK_RETRIES,
+                    help=f"--backend ray: tries after the first for an episode that raises (default {TASK_RETRIES}); "
+                         "one that still fails is reported by its seed and left out")
     ev.add_argument("--no-safety-filter", action="store_true",
                     help="run the behaviours unvetted (HighwayLoop-v0 only)")
     ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
@@ -201,18 +214,26 @@ def _evaluate(args: argparse.Namespace) -> int:
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
     out = check_folder(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}", "--out")
+    if args.backend == "ray" and args.jobs is not None:
+        raise ConfigError("--jobs: the local backend's pool; --backend ray runs on every CPU of the Ray cluster")
+    where = dict(backend=args.backend, address=args.address, retries=args.retries)
     if args.suite is not None or args.scenarios:
-        return _evaluate_suite(args, bench, specs, out)
+        return _evaluate_suite(args, bench, specs, out, where)
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
     data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
-                    plots=not args.no_plots, env_id=args.env_id)
-    return 130 if data["interrupted"] else 0
+                    plots=not args.no_plots, env_id=args.env_id, **where)
+    return _evaluate_status(data)
 
 
-def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
+def _evaluate_status(data: dict) -> int:
+    """The exit status of an evaluation: 130 when Ctrl-C stopped it, 1 when an episode failed."""
+    return 130 if data["interrupted"] else 1 if data["failed"] else 0
+
+
+def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
     from envs.scenarios import load_suite
     from training.bridges import ENV_IDS
@@ -234,8 +255,44 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out) -> int:
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
-                          suite_version=suite.version, min_gap=suite.min_gap_mph)
-    return 130 if data["interrupted"] else 0
+                          suite_version=suite.version, min_gap=suite.min_gap_mph, **where)
+    return _evaluate_status(data)
+
+
+def _add_sweep(sub) -> None:
+    sweep = sub.add_parser(
+        "sweep", help="training runs over a grid as Ray Tune trials, each evaluated; one summary",
+        description="Run every combination of the sweep config's grid (algorithm x seed x training scenario x env "
+                    "and hyper-parameter values) as a Ray Tune trial: a highway-loop train run into --out/runs/TRIAL, "
+                    "then an evaluation of its model on the evaluation scenarios into --out/evals/TRIAL; then "
+                    "summary.md/.csv/.json with the IQM over seeds and stratified-bootstrap intervals. The config "
+                    "and every trial's training config are checked first. Running the same command again resumes. "
+                    "Needs the ray extra (pip install -e \".[ray]\"). See training/sweep.py.")
+    sweep.add_argument("--config", default=None, metavar="FILE",
+                       help="the sweep config, merged over configs/sweep.yaml (default: configs/sweep.yaml itself)")
+    sweep.add_argument("--address", default=None, metavar="ADDR",
+                       help="the Ray cluster to join (auto, or the HOST:PORT of `ray start --head`); "
+                            "default: a local Ray instance on every core")
+    sweep.add_argument("--out", default=None, metavar="DIR",
+                       help="the sweep folder (default runs/sweep-NAME); the same folder again resumes")
+    sweep.set_defaults(func=_sweep)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from training.sweep import load_sweep, run_sweep
+
+    cfg = load_sweep(args.config)
+    out = args.out or f"runs/sweep-{cfg['name']}"
+    data = run_sweep(cfg, out, address=args.address)
+    print((check_folder(out, "--out") / "summary.md").read_text(encoding="utf-8"))
+    if data["interrupted"]:
+        print(f"highway-loop sweep: interrupted; run the same command again to resume ({out}/)", file=sys.stderr)
+        return 130
+    if data["missing"]:
+        print(f"highway-loop sweep: no result for {', '.join(data['missing'])} (see {out}/tune/)", file=sys.stderr)
+        return 1
+    print(f"highway-loop sweep: {len(data['trials'])} trials; written to {out}/")
+    return 0
 
 
 def _add_serve(sub) -> None:
