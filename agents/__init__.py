@@ -1,7 +1,9 @@
 """Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``.
 
 ``ppo`` and ``maskable_ppo`` take the model file, ``path=``, and optionally the env they will
-drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`).
+drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`). ``lookahead``, the
+privileged search reference (:mod:`agents.lookahead`), searches copies of the env it drives:
+``env=``, or ``bind(env)`` as the harness does.
 """
 
 from __future__ import annotations
@@ -11,13 +13,14 @@ import inspect
 from agents.base import Agent
 from agents.baselines import IdmAgent, RandomAgent
 from agents.fsm import FsmAgent
+from agents.lookahead import LookaheadAgent
 from agents.mobil import MobilAgent
 from envs.config import ConfigError
 
 from agents.ppo import MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
 
-_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "maskable_ppo": MaskablePpoAgent, "mobil": MobilAgent,
-             "ppo": PpoAgent, "random": RandomAgent}
+_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "lookahead": LookaheadAgent, "maskable_ppo": MaskablePpoAgent,
+             "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
 MODEL_AGENTS = ("ppo", "maskable_ppo")
 """The drivers that take a trained model: ``make(name, path="runs/NAME/best.zip")``."""
 

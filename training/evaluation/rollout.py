@@ -87,6 +87,8 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
     if own_env:
         env = gym.make("HighwayLoop-v0", config=cfg)
     base = env.unwrapped
+    if hasattr(agent, "bind"):  # a driver that searches copies of the env it drives (lookahead)
+        agent.bind(env)
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     judge = StreamJudge(**limits_from_config(base.config))

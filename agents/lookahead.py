@@ -1,0 +1,375 @@
+"""``lookahead``: a *privileged* reference driver that searches behaviour plans on copies of the env.
+
+Every other driver decides from what its sensors report (``obs`` and ``info["scene"]``). This one
+also knows how the traffic will move: it snapshots the env it drives
+(:meth:`envs.env.HighwayLoopEnv.get_state`), restores the snapshot into a copy of that env and
+drives the copy ahead, as often as it likes, before it commits to a behaviour. The traffic is
+deterministic given the snapshot, so a plan tried on the copy is exactly what would happen; what
+it finds is an estimate of how much better than the rule-based drivers a driver *could* be, not a
+driver that could be built from the sensors. Its ``name`` says so: ``"lookahead (privileged)"``.
+
+How one decision is made (a receding horizon over behaviour plans)
+------------------------------------------------------------------
+A *plan* is one behaviour per decision (every ``decision_period``) from now to the horizon
+(``horizon`` seconds, N decisions) and what it led to on the copy: the distance driven (the
+Cartesian metres the mean speed is measured on), the penalties it collected (collisions, off
+road, no legal trajectory, safety-filter overrides, hard brakes imposed on the follower) and the
+speed at every decision. Its *score* at decision k is ``distance − penalties + terminal_time ×
+speed`` there.
+
+1. *Start from the rollout driver* (``rollout_driver``, the FSM by default): the first plan is the
+   FSM driving the copy for N decisions, so the search starts where the FSM would go.
+2. *Deviations* (a local search over plans): a candidate leaves the plan at decision point j of
+   the next ``depth`` with another unmasked behaviour b (``info["action_mask"]`` there) and lets
+   the rollout driver drive on from there to the horizon. It replaces the plan when its score
+   beats the plan's, at the same moment, by ``min_gain`` metres. So a plan can be "keep the lane
+   for three seconds, then change left": later deviations build on earlier ones.
+3. *The next decision*: every unmasked behaviour at the next decision is tried, each followed by
+   the rollout driver to the full horizon — the FSM's own choice among them, which is the FSM
+   from here on. The plan keeps its first behaviour unless one of them scores more by
+   ``min_gain``. On the copy the chosen plan can therefore only be as good as the FSM's or
+   better, judged over the horizon; what is left is the horizon's myopia.
+4. *Commit and re-plan*: the driver returns the plan's first behaviour; at the next decision the
+   plan's second node *is* the env's state (the copy is the env, bit for bit), so the plan and
+   every candidate still valid carry over and are only driven one decision further to the new
+   horizon. Candidates deviating after a point where the plan changed are dropped. If the env is
+   not where the plan said it would be (another env, a reset, a step the driver did not choose),
+   the search starts again from step 1.
+
+What a decision costs: the alternatives of the next decision are mostly carried over from when
+they were deeper deviations, so each decision drives the copy one decision further per cached
+candidate plus at most ``rollouts_per_decision`` new rollouts (deviations entering the
+``depth`` window, or replacing those a plan change dropped), and every alternative of the next
+decision that was not cached. The copy records no trace (the harness's env does), which halves
+its cost; the dynamics do not depend on it (``tests/test_lookahead.py`` checks that bit for bit).
+``stats`` counts decisions, rollouts and simulated decision periods.
+
+The harness gives the driver the env it drives: ``agents.make("lookahead", env=env)`` or
+``driver.bind(env)`` (``training.evaluation.rollout.run_episode`` binds every driver that has
+``bind``). A ``copy.deepcopy`` of the driver drives the same env (the env is what it drives, not
+what it is); a pickled copy must be bound again.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from agents.baselines import IdmAgent
+from agents.fsm import FsmAgent
+from agents.mobil import MobilAgent
+from envs.config import ConfigError, choice, integer, load_yaml, number, resolve
+from envs.env import EnvState, HighwayLoopEnv
+from envs.planning.behaviour import Behaviour
+
+ROLLOUT_DRIVERS = {"fsm": FsmAgent, "mobil": MobilAgent, "idm": IdmAgent}
+"""The drivers ``rollout_driver`` may name: each drives a plan on after its last deviation."""
+
+LOOKAHEAD_SCHEMA = {
+    "horizon": number(gt=0),                    # s
+    "depth": integer(ge=1),                     # decision points
+    "rollouts_per_decision": integer(ge=0),
+    "min_gain": number(ge=0),                   # m
+    "terminal_time": number(ge=0),              # s
+    "rollout_driver": choice(*ROLLOUT_DRIVERS),
+    "penalties.*": number(ge=0),                # m (per event)
+}
+"""Every key of ``configs/lookahead.yaml`` and what it allows."""
+
+
+def lookahead_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``configs/lookahead.yaml`` with ``overrides`` merged and checked (ConfigError naming the key)."""
+    return resolve(load_yaml("lookahead.yaml"), overrides, LOOKAHEAD_SCHEMA, where="lookahead")
+
+
+# --- plans -----------------------------------------------------------------------------------------
+
+@dataclass
+class Plan:
+    """Behaviours from decision ``start`` on, and what they led to on the copy.
+
+    Node i is the env before decision ``start + i`` (i = 0 … len(actions)): its ``info`` (what the
+    drivers read), the distance driven, the penalties collected so far, the speed, and its
+    snapshot — kept at the first node, the last (to drive on from) and the deviation points in
+    use; None elsewhere (:meth:`LookaheadAgent._state_at` replays it from an earlier one).
+    """
+
+    start: int
+    infos: list[dict]
+    states: list[EnvState | None]
+    distance: list[float]
+    penalty: list[float]
+    speed: list[float]
+    actions: list[int] = field(default_factory=list)
+    driver_from: int = 0          # decisions from this one on are the rollout driver's
+    finished: bool = False        # the laps were completed at the last node
+    ended: bool = False           # the episode ended at the last node (finished, crashed, timed out)
+
+    @property
+    def end(self) -> int:
+        """The decision index of the last node."""
+        return self.start + len(self.actions)
+
+    def branch(self, j: int) -> "Plan":
+        """A plan that starts at node j of this one (nothing driven yet)."""
+        return Plan(self.start + j, [self.infos[j]], [self.states[j]], [self.distance[j]], [self.penalty[j]],
+                    [self.speed[j]], driver_from=self.start + j)
+
+    def drop_first(self) -> None:
+        """The first decision was taken: the plan starts at its second node."""
+        for nodes in (self.infos, self.states, self.distance, self.penalty, self.speed, self.actions):
+            del nodes[0]
+        self.start += 1
+
+    def splice(self, other: "Plan") -> None:
+        """Follow ``other`` from its first node (a node of this plan) on."""
+        j = other.start - self.start
+        for name in ("infos", "states", "distance", "penalty", "speed", "actions"):
+            setattr(self, name, getattr(self, name)[:j] + getattr(other, name))
+        self.driver_from, self.finished, self.ended = other.driver_from, other.finished, other.ended
+
+
+def same_node(info: Mapping[str, Any], expected: Mapping[str, Any]) -> bool:
+    """Whether the env's ``info`` is the one a plan expected at this node (bit for bit)."""
+    return all(info.get(key) == expected.get(key) for key in ("time", "distance", "progress", "s", "d", "speed"))
+
+
+# --- the driver --------------------------------------------------------------------------------------
+
+class LookaheadAgent:
+    """Privileged reference: behaviour plans searched on copies of the env (see the module docstring).
+
+    :param config: overrides of ``configs/lookahead.yaml`` (also as keyword arguments).
+    :param env: the env it will drive (or ``bind(env)`` later): a ``HighwayLoop-v0`` env or a
+        wrapper of one.
+    """
+
+    name = "lookahead (privileged)"
+
+    def __init__(self, config: Mapping[str, Any] | None = None, *, env: Any = None, **kwargs: Any) -> None:
+        overrides = dict(config or {})
+        overrides.update(kwargs)
+        self.config = lookahead_config(overrides)
+        self.driver = ROLLOUT_DRIVERS[self.config["rollout_driver"]]()
+        self.stats = dict.fromkeys(("decisions", "restarts", "rollouts", "periods", "plan_changes"), 0)
+        """Counts since construction: decisions, searches started afresh (the first of each episode
+        included), rollouts (new candidate plans), decision periods driven on the copy, plan changes."""
+        self._env: HighwayLoopEnv | None = None
+        self._sim: HighwayLoopEnv | None = None
+        self._plan: Plan | None = None
+        self._candidates: dict[tuple[int, int], Plan] = {}
+        self._now = -1
+        if env is not None:
+            self.bind(env)
+
+    # --- the agent protocol ---------------------------------------------------------------------
+
+    def bind(self, env: Any) -> None:
+        """Drive ``env`` (a ``HighwayLoop-v0`` env or a wrapper of one): the env whose snapshots
+        are searched. Its copy is made again only when the config differs."""
+        unwrapped = getattr(env, "unwrapped", env)
+        if not isinstance(unwrapped, HighwayLoopEnv):
+            raise ConfigError(f"lookahead: it searches copies of a HighwayLoop-v0 env, got {type(unwrapped).__name__}")
+        self._env = unwrapped
+        if self._sim is None or self._sim.config != unwrapped.config:
+            self._sim = HighwayLoopEnv(copy.deepcopy(unwrapped.config))
+            self._sim.record_trace = False  # its info carries no trace (and see _restore)
+        self._plan, self._candidates = None, {}
+
+    def reset(self, seed: int | None = None) -> None:
+        self._plan, self._candidates, self._now = None, {}, -1
+        self.driver.reset(seed)
+
+    def act(self, obs: np.ndarray, info: dict) -> Behaviour:
+        """The first behaviour of the best plan found from the env's current state."""
+        if self._env is None:
+            raise ConfigError("lookahead: bind it to the env it drives first: agents.make('lookahead', env=env) "
+                              "or driver.bind(env) (training.evaluation.rollout.run_episode does this)")
+        self._now += 1
+        self.stats["decisions"] += 1
+        self._follow_or_restart(info)
+        horizon = self._now + self._periods()
+        self._grow(self._plan, horizon)
+        self._search(horizon)
+        self._choose_next(horizon)
+        action = self._plan.actions[0]
+        if not self._env.action_masks()[action]:  # not expected: every plan is made of allowed moves
+            self._plan = None
+            return Behaviour.ACC
+        return Behaviour(action)
+
+    # --- carrying the plan over -------------------------------------------------------------------
+
+    def _periods(self) -> int:
+        """N, the decisions to the horizon."""
+        return max(int(round(self.config["horizon"] / self._env.decision_period)), 1)
+
+    def _follow_or_restart(self, info: Mapping[str, Any]) -> None:
+        """Carry the plan over when the env is at its second node; else start from the rollout
+        driver's plan from the env's state."""
+        p = self._plan
+        if p is not None and p.start == self._now - 1 and p.actions and same_node(info, p.infos[1]):
+            p.drop_first()
+            if p.states[0] is None:
+                p.states[0] = self._env.get_state()  # the same state (the copy is the env)
+            self._candidates = {key: c for key, c in self._candidates.items() if key[0] >= self._now}
+            return
+        self.stats["restarts"] += 1
+        self._plan = Plan(self._now, [dict(info)], [self._env.get_state()], [float(info["distance"])], [0.0],
+                          [float(info["speed"])], driver_from=self._now)
+        self._candidates = {}
+
+    # --- the search --------------------------------------------------------------------------------
+
+    def _search(self, horizon: int) -> None:
+        """New deviations at decision points 1 … ``depth`` − 1, nearest first, within the budget;
+        each replaces the plan if it beats it."""
+        p = self._plan
+        budget = self.config["rollouts_per_decision"]
+        for j in range(1, min(self.config["depth"], len(p.actions))):
+            for b in self._alternatives(p, j):
+                key = (p.start + j, b)
+                if key in self._candidates:
+                    continue
+                if budget == 0:
+                    return
+                budget -= 1
+                candidate = self._deviate(p, j, b, horizon)
+                if not self._consider(candidate, horizon):
+                    self._candidates[key] = candidate
+
+    def _choose_next(self, horizon: int) -> None:
+        """Every alternative of the next decision, driven to the full horizon (carried over or
+        new); the best replaces the plan if it beats it."""
+        p = self._plan
+        options = []
+        for b in self._alternatives(p, 0):
+            candidate = self._candidates.get((p.start, b))
+            if candidate is None:
+                candidate = self._candidates[(p.start, b)] = self._deviate(p, 0, b, horizon)
+            else:
+                self._grow(candidate, horizon)
+            options.append(candidate)
+        if options:
+            self._consider(max(options, key=lambda c: self.score(c, horizon)), horizon)
+
+    def _alternatives(self, p: Plan, j: int) -> list[int]:
+        """The allowed behaviours at node j of ``p`` whose plan (b, then the rollout driver) is not ``p``."""
+        mask = self._env.action_masks() if j == 0 else p.infos[j]["action_mask"]
+        same = p.driver_from <= p.start + j + 1
+        return [b for b in range(len(Behaviour)) if mask[b] and not (same and b == p.actions[j])]
+
+    def _consider(self, candidate: Plan, horizon: int) -> bool:
+        """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon; the
+        candidates that deviate after it are then dropped."""
+        if self.score(candidate, horizon) <= self.score(self._plan, horizon) + self.config["min_gain"]:
+            return False
+        first = (candidate.start, candidate.actions[0])
+        self._candidates = {key: c for key, c in self._candidates.items()
+                            if key[0] < candidate.start or (key[0] == candidate.start and key != first)}
+        self._plan.splice(candidate)
+        self.stats["plan_changes"] += 1
+        return True
+
+    def score(self, p: Plan, at: int) -> float:
+        """``distance − penalties + terminal_time × speed`` of ``p`` at decision ``at``; past the end
+        of an ended plan what it had there, for completed laps as if driven on at the speed limit."""
+        i = at - p.start
+        t_end = self.config["terminal_time"]
+        if i < len(p.distance):
+            return p.distance[i] - p.penalty[i] + t_end * p.speed[i]
+        if not p.ended:
+            raise ValueError(f"lookahead: the plan from decision {p.start} is not driven to decision {at}")
+        base = p.distance[-1] - p.penalty[-1]
+        if not p.finished:
+            return base
+        v_limit = self._env.v_limit
+        return base + v_limit * (at - p.end) * self._env.decision_period + t_end * v_limit
+
+    # --- driving the copy ---------------------------------------------------------------------------
+
+    def _deviate(self, p: Plan, j: int, b: int, horizon: int) -> Plan:
+        """Leave ``p`` at node j with behaviour b, then the rollout driver to the horizon."""
+        candidate = p.branch(j)
+        candidate.states[0] = self._state_at(p, j)
+        self._restore(candidate.states[0])
+        self._drive(candidate, b)
+        candidate.driver_from = candidate.start + 1
+        self.stats["rollouts"] += 1
+        self._grow(candidate, horizon, restored=True)
+        return candidate
+
+    def _grow(self, p: Plan, horizon: int, restored: bool = False) -> None:
+        """The rollout driver drives ``p`` on to decision ``horizon`` (or the episode's end).
+        ``restored``: the copy is at ``p``'s last node already."""
+        if not (p.ended or p.end >= horizon):
+            if not restored:
+                self._restore(p.states[-1])
+            while not (p.ended or p.end >= horizon):
+                self._drive(p, self.driver.act(None, p.infos[-1]))
+        if p.states[-1] is None:
+            p.states[-1] = self._sim.get_state()
+
+    def _drive(self, p: Plan, action: int) -> None:
+        """One decision period of the copy (which is at ``p``'s last node), appended to ``p``. The
+        snapshot of the node left is dropped unless it is a deviation point (memory: ~0.2 MB each)."""
+        _, _, terminated, truncated, info = self._sim.step(int(action))
+        self.stats["periods"] += 1
+        if p.end > self._now + self.config["depth"] and len(p.states) > 1:
+            p.states[-1] = None
+        p.actions.append(int(action))
+        p.infos.append(info)
+        p.states.append(None)
+        p.distance.append(float(info["distance"]))
+        p.penalty.append(p.penalty[-1] + self._penalty(info))
+        p.speed.append(float(info["speed"]))
+        p.finished, p.ended = bool(info["lap_complete"]), bool(terminated or truncated)
+
+    def _penalty(self, info: Mapping[str, Any]) -> float:
+        """Metres off the score for what happened in one decision period."""
+        pen = self.config["penalties"]
+        reason = info.get("termination_reason") or ""
+        return (pen["collision"] * bool(info["collision"]) + pen["off_road"] * bool(info["off_road"])
+                + pen["no_legal_trajectory"] * reason.startswith("no legal trajectory")
+                + pen["override"] * bool(info["overridden"])
+                + pen["follower_hard_brake"] * int(info["follower_hard_brakes"]))
+
+    def _state_at(self, p: Plan, j: int) -> EnvState:
+        """The snapshot of node j of ``p``, replayed (and kept) from the nearest kept one before it."""
+        if p.states[j] is not None:
+            return p.states[j]
+        k = max(i for i in range(j) if p.states[i] is not None)
+        self._restore(p.states[k])
+        for i in range(k, j):
+            _, _, _, _, info = self._sim.step(p.actions[i])
+            self.stats["periods"] += 1
+            if not same_node(info, p.infos[i + 1]):
+                raise RuntimeError(f"lookahead: replaying decision {p.start + i} gave another state "
+                                   "than driving it did (the env is not deterministic given its snapshot)")
+            p.states[i + 1] = self._sim.get_state()
+        return p.states[j]
+
+    def _restore(self, state: EnvState) -> None:
+        """Put the copy at ``state``, recording no trace. Besides the snapshot API this is the one
+        thing set inside the copy: ``set_state`` wants the env's own config (``record_trace``
+        included), and a traced period costs about 1.5 times an untraced one."""
+        self._sim.set_state(state)
+        self._sim.world.recording = False
+
+    # --- copies ------------------------------------------------------------------------------------
+
+    def __deepcopy__(self, memo: dict) -> "LookaheadAgent":
+        if self._env is not None:
+            memo[id(self._env)] = self._env  # a copy drives the same env
+        twin = object.__new__(type(self))
+        memo[id(self)] = twin
+        twin.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        return twin
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_env"] = None  # the env it drives is not part of it: bind the unpickled copy
+        return state

@@ -1,0 +1,19 @@
+# The privileged search reference (agents/lookahead.py): plans over behaviours on copies of the env.
+# agents.make("lookahead", key=value, ...) or LookaheadAgent(config={...}) overrides these; unknown
+# keys raise ValueError naming the key. SI units (m, s, m/s).
+
+horizon: 30.0              # s: every plan is driven (on a copy of the env) and scored this far ahead
+depth: 6                   # decisions: the plan may change at any of the next `depth` decision points
+rollouts_per_decision: 4   # most new rollouts per decision at the deviation points past the next one,
+                           # nearest first (the next decision's alternatives are always rolled out)
+min_gain: 1.0              # m of score a plan must gain over the current one to replace it
+terminal_time: 2.0         # s: a plan's score is its distance plus this times its speed at the horizon
+                           # (of two plans level at the horizon, the one still moving is ahead)
+rollout_driver: fsm        # drives every plan after its last deviation: fsm, mobil or idm (its own
+                           # configs/<name>.yaml); its plan is the first one, so the search starts from it
+penalties:                 # m off a plan's score
+  collision: 1000.0        # the episode would end: no plan with one is ever preferred to one without
+  off_road: 1000.0
+  no_legal_trajectory: 1000.0
+  override: 5.0            # per decision at which the safety filter changed the behaviour
+  follower_hard_brake: 0.0 # per tick at which the ego makes its follower brake harder than limits.follower_hard_brake

@@ -1,0 +1,206 @@
+"""The privileged search reference ``lookahead``: what it chooses on hand-placed scenes, that it
+never chooses a masked behaviour, its config, its determinism and copies, and the harness.
+
+The scenes are the ego at 20 m/s with one car stopped ahead in its lane and the other lanes free.
+The driver searches with the IDM (keep the lane, never change) as its rollout driver, so its
+first plan is to stop behind the car: leaving the lane is what the search has to find.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import envs  # noqa: F401  (registers HighwayLoop-v0)
+from agents.lookahead import LOOKAHEAD_SCHEMA, LookaheadAgent
+from envs.config import ConfigError, load_yaml, schema_gaps
+from envs.planning.behaviour import Behaviour
+from training.evaluation.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
+from training.evaluation.rollout import run_episode
+
+NO_LANE_CHANGES = {"preset": "light", "mobil": {"threshold": 1000.0}}  # placed cars stay in their lanes
+SHORT = dict(horizon=8.0, depth=2, rollouts_per_decision=2)           # a short search: cheap tests
+
+
+def blocked_lane(lane: int, gap: float = 90.0) -> tuple[gym.Env, np.ndarray, dict]:
+    """The env one decision after the ego (20 m/s, lane ``lane``) was given a car stopped ``gap``
+    metres ahead of it (centre to centre) in its lane; no other car. The obs and info of that step."""
+    env = gym.make("HighwayLoop-v0", config={"traffic": NO_LANE_CHANGES, "vehicles_count": 1,
+                                             "ego": {"initial_speed": 20.0, "initial_lane": lane}})
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    tr = world.traffic
+    tr.s[0], tr.d[0], tr.v[0], tr.desired_speed[0] = world.road.wrap(world.s + gap), world.d, 0.0, 0.0
+    tr.lane[0] = lane
+    obs, _, _, _, info = env.step(Behaviour.ACC)  # the scene (and the executor) now see it
+    assert info["scene"][0]["leader"]["speed"] == 0.0
+    return env, obs, info
+
+
+def searcher(env: gym.Env, **config) -> LookaheadAgent:
+    driver = agents.make("lookahead", env=env, rollout_driver="idm", **{**SHORT, **config})
+    driver.reset(0)
+    return driver
+
+
+# --- what it chooses ------------------------------------------------------------------------------
+
+def test_it_leaves_a_lane_blocked_by_a_stopped_car_and_passes_it():
+    """Its rollout driver would stop behind the car; the search changes lane and drives past."""
+    env, obs, info = blocked_lane(1)
+    driver = searcher(env)
+    first = driver.act(obs, info)
+    assert first.is_lane_change
+    car_s = float(env.unwrapped.world.traffic.s[0])
+    lanes, speeds = [], []
+    for _ in range(10):
+        obs, _, terminated, _, info = env.step(driver.act(obs, info))
+        lanes.append(info["lane"])
+        speeds.append(info["speed"])
+        assert not terminated
+    assert lanes[-1] != 1 and info["s"] > car_s + 20.0  # in another lane, past the stopped car
+    assert min(speeds) > 10.0                            # without having stopped behind it
+    assert driver.stats["plan_changes"] >= 1
+
+
+@pytest.mark.parametrize("lane, side", [(0, +1), (2, -1)])
+def test_at_the_edge_of_the_road_it_leaves_to_the_only_side_there_is(lane, side):
+    env, obs, info = blocked_lane(lane)
+    mask = env.unwrapped.action_masks()
+    assert not all(mask)  # the changes off the road are masked
+    choice = searcher(env).act(obs, info)
+    assert mask[choice] and choice.lane_shift == side
+
+
+def test_it_never_picks_a_masked_behaviour():
+    """Medium traffic, 40 decisions (lane changes under way mask every change, the road's edges
+    mask one side): every choice is allowed in the env's mask when it is made."""
+    env = gym.make("HighwayLoop-v0", config={"traffic": "medium"})
+    obs, info = env.reset(seed=4)
+    driver = agents.make("lookahead", env=env, **SHORT)
+    driver.reset(4)
+    masked_some = 0
+    for _ in range(40):
+        mask = env.unwrapped.action_masks()
+        masked_some += not mask.all()
+        action = driver.act(obs, info)
+        assert mask[action], (action, mask)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not (terminated or truncated)
+    assert masked_some > 0  # the masks did rule something out
+
+
+# --- config --------------------------------------------------------------------------------------------
+
+def test_every_yaml_key_has_its_own_spec():
+    assert schema_gaps(load_yaml("lookahead.yaml"), LOOKAHEAD_SCHEMA) == ([], [])
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"horizn": 10.0}, "lookahead.horizn"),
+    ({"horizon": 0.0}, "lookahead.horizon"),
+    ({"horizon": float("nan")}, "lookahead.horizon"),
+    ({"depth": 1.5}, "lookahead.depth"),
+    ({"depth": 0}, "lookahead.depth"),
+    ({"rollouts_per_decision": -1}, "lookahead.rollouts_per_decision"),
+    ({"rollout_driver": "ppo"}, "lookahead.rollout_driver"),
+    ({"penalties": {"collision": -1.0}}, "lookahead.penalties.collision"),
+    ({"penalties": {"crash": 1.0}}, "lookahead.penalties.crash"),
+    ({"config": {"min_gain": "a lot"}}, "lookahead.min_gain"),
+])
+def test_a_bad_setting_is_refused_naming_the_key(kwargs, named):
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
+        agents.make("lookahead", **kwargs)
+
+
+def test_settings_merge_over_the_file():
+    driver = agents.make("lookahead", config={"horizon": 12.0}, penalties={"override": 9.0})
+    defaults = load_yaml("lookahead.yaml")
+    assert driver.config["horizon"] == 12.0 and driver.config["penalties"]["override"] == 9.0
+    assert driver.config["penalties"]["collision"] == defaults["penalties"]["collision"]
+    assert driver.config["depth"] == defaults["depth"]
+
+
+def test_it_needs_the_env_it_drives():
+    env = gym.make("HighwayLoop-v0", config={"traffic": "light"})
+    obs, info = env.reset(seed=0)
+    driver = agents.make("lookahead")
+    with pytest.raises(ConfigError, match="bind"):
+        driver.act(obs, info)
+    with pytest.raises(ConfigError, match="HighwayLoop-v0"):
+        driver.bind(gym.make("CartPole-v1"))
+
+
+# --- determinism and copies -------------------------------------------------------------------------
+
+def drive(driver: LookaheadAgent, env: gym.Env, seed: int, decisions: int) -> list[int]:
+    obs, info = env.reset(seed=seed)
+    driver.bind(env)
+    driver.reset(seed)
+    actions = []
+    for _ in range(decisions):
+        actions.append(int(driver.act(obs, info)))
+        obs, _, terminated, truncated, info = env.step(actions[-1])
+        if terminated or truncated:
+            break
+    return actions
+
+
+def test_the_same_seed_gives_the_same_decisions():
+    """Two drivers, two envs, one seed: the same choices; and each plan the copy predicted was
+    what the env then did, bit for bit (the search never had to start again: the copy, which
+    records no trace, drives like the env, which does)."""
+    runs = []
+    for _ in range(2):
+        env = gym.make("HighwayLoop-v0", config={"traffic": "heavy", "record_trace": True})
+        driver = agents.make("lookahead", **SHORT)
+        runs.append(drive(driver, env, seed=7, decisions=30))
+        assert driver.stats["restarts"] == 1 and driver.stats["rollouts"] > 0
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_driver_acts_like_the_original(how):
+    """Copied mid-episode: a deepcopy drives the same env; a pickled copy is bound to it again."""
+    env = gym.make("HighwayLoop-v0", config={"traffic": "medium"})
+    driver = agents.make("lookahead", **SHORT)
+    obs, info = env.reset(seed=1)
+    driver.bind(env)
+    driver.reset(1)
+    for _ in range(8):
+        obs, _, _, _, info = env.step(driver.act(obs, info))
+    if how == "deepcopy":
+        twin = copy.deepcopy(driver)
+        assert twin._env is driver._env and twin._sim is not driver._sim
+    else:
+        twin = pickle.loads(pickle.dumps(driver))
+        twin.bind(env)
+    for k in range(12):
+        action = driver.act(obs, info)
+        assert twin.act(obs, info) == action, f"decision {k}"
+        obs, _, _, _, info = env.step(action)
+
+
+# --- the harness -------------------------------------------------------------------------------------
+
+def test_run_episode_binds_the_driver_to_its_env():
+    driver = agents.make("lookahead", **SHORT)
+    result = run_episode(driver, 3, {"traffic": "light", "time_limit": 5.0})
+    assert result.steps == 5 and driver.stats["decisions"] == 5
+    assert result.agent == "lookahead (privileged)" and result.collisions == 0
+
+
+def test_evaluate_runs_it_in_worker_processes(tmp_path):
+    """``highway-loop evaluate --agents fsm lookahead --jobs 2``: episodes in spawned workers."""
+    specs = parse_agents(["fsm", "lookahead"], agents.available())
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=4"])
+    evaluate(specs, env, episodes=2, seed=0, out=tmp_path, jobs=2, reps=100, progress=False, plots=False, echo=False)
+    with open(tmp_path / "episodes.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["agent"] == "lookahead"]
+    assert len(rows) == 2 and all(float(r["mean_speed_mph"]) > 0 for r in rows)
