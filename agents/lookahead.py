@@ -12,10 +12,10 @@ How one decision is made (a receding horizon over behaviour plans)
 ------------------------------------------------------------------
 A *plan* is one behaviour per decision (every ``decision_period``) from now to the horizon
 (``horizon`` seconds, N decisions) and what it led to on the copy: the distance driven (the
-Cartesian metres the mean speed is measured on), the penalties it collected (collisions, off
-road, no legal trajectory, safety-filter overrides, hard brakes imposed on the follower) and the
-speed at every decision. Its *score* at decision k is ``distance − penalties + terminal_time ×
-speed`` there.
+Cartesian metres the mean speed is measured on), the penalties it collected (``penalties.*``:
+collisions, off road, no legal trajectory, safety-filter overrides, lane changes begun, hard
+brakes imposed on the follower) and the speed at every decision. Its *score* at decision k is
+``distance − penalties + terminal_time × speed`` there.
 
 1. *Start from the rollout driver* (``rollout_driver``, the FSM by default): the first plan is the
    FSM driving the copy for N decisions, so the search starts where the FSM would go.
@@ -237,24 +237,25 @@ class LookaheadAgent:
                 if budget == 0:
                     return
                 budget -= 1
-                candidate = self._deviate(p, j, b, horizon)
+                candidate = self._deviate(p, j, b, horizon, self._to_beat(horizon))
                 if not self._consider(candidate, horizon):
                     self._candidates[key] = candidate
 
     def _choose_next(self, horizon: int) -> None:
         """Every alternative of the next decision, driven to the full horizon (carried over or
-        new); the best replaces the plan if it beats it."""
+        new) unless it cannot beat the best so far; the best replaces the plan if it beats it."""
         p = self._plan
-        options = []
+        best, to_beat = None, self._to_beat(horizon)
         for b in self._alternatives(p, 0):
             candidate = self._candidates.get((p.start, b))
             if candidate is None:
-                candidate = self._candidates[(p.start, b)] = self._deviate(p, 0, b, horizon)
+                candidate = self._candidates[(p.start, b)] = self._deviate(p, 0, b, horizon, to_beat)
             else:
-                self._grow(candidate, horizon)
-            options.append(candidate)
-        if options:
-            self._consider(max(options, key=lambda c: self.score(c, horizon)), horizon)
+                self._grow(candidate, horizon, to_beat)
+            if self._complete(candidate, horizon) and self.score(candidate, horizon) > to_beat:
+                best, to_beat = candidate, self.score(candidate, horizon)
+        if best is not None:
+            self._consider(best, horizon)
 
     def _alternatives(self, p: Plan, j: int) -> list[int]:
         """The allowed behaviours at node j of ``p`` whose plan (b, then the rollout driver) is not ``p``."""
@@ -262,10 +263,19 @@ class LookaheadAgent:
         same = p.driver_from <= p.start + j + 1
         return [b for b in range(len(Behaviour)) if mask[b] and not (same and b == p.actions[j])]
 
+    def _to_beat(self, horizon: int) -> float:
+        """The score a candidate must exceed at the horizon to replace the plan."""
+        return self.score(self._plan, horizon) + self.config["min_gain"]
+
+    @staticmethod
+    def _complete(p: Plan, horizon: int) -> bool:
+        """Driven to the horizon (or the episode's end), not stopped early as hopeless."""
+        return p.ended or p.end >= horizon
+
     def _consider(self, candidate: Plan, horizon: int) -> bool:
         """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon; the
         candidates that deviate after it are then dropped."""
-        if self.score(candidate, horizon) <= self.score(self._plan, horizon) + self.config["min_gain"]:
+        if not self._complete(candidate, horizon) or self.score(candidate, horizon) <= self._to_beat(horizon):
             return False
         first = (candidate.start, candidate.actions[0])
         self._candidates = {key: c for key, c in self._candidates.items()
@@ -291,27 +301,36 @@ class LookaheadAgent:
 
     # --- driving the copy ---------------------------------------------------------------------------
 
-    def _deviate(self, p: Plan, j: int, b: int, horizon: int) -> Plan:
-        """Leave ``p`` at node j with behaviour b, then the rollout driver to the horizon."""
+    def _deviate(self, p: Plan, j: int, b: int, horizon: int, to_beat: float) -> Plan:
+        """Leave ``p`` at node j with behaviour b, then the rollout driver towards the horizon."""
         candidate = p.branch(j)
         candidate.states[0] = self._state_at(p, j)
         self._restore(candidate.states[0])
         self._drive(candidate, b)
         candidate.driver_from = candidate.start + 1
         self.stats["rollouts"] += 1
-        self._grow(candidate, horizon, restored=True)
+        self._grow(candidate, horizon, to_beat, restored=True)
         return candidate
 
-    def _grow(self, p: Plan, horizon: int, restored: bool = False) -> None:
-        """The rollout driver drives ``p`` on to decision ``horizon`` (or the episode's end).
+    def _grow(self, p: Plan, horizon: int, to_beat: float | None = None, restored: bool = False) -> None:
+        """The rollout driver drives ``p`` on to decision ``horizon`` (or the episode's end), or
+        until it could no longer score more than ``to_beat`` there even at the speed limit
+        (the rest of the way is then driven only if it is grown again, against a lower bar).
         ``restored``: the copy is at ``p``'s last node already."""
-        if not (p.ended or p.end >= horizon):
+        while not self._complete(p, horizon) and (to_beat is None or self._best_case(p, horizon) > to_beat):
             if not restored:
                 self._restore(p.states[-1])
-            while not (p.ended or p.end >= horizon):
-                self._drive(p, self.driver.act(None, p.infos[-1]))
+                restored = True
+            self._drive(p, self.driver.act(None, p.infos[-1]))
         if p.states[-1] is None:
             p.states[-1] = self._sim.get_state()
+
+    def _best_case(self, p: Plan, horizon: int) -> float:
+        """The most ``p`` could score at the horizon: at the speed limit from its last node on
+        (the executor never exceeds it, and penalties only ever lower a score)."""
+        v_limit, t_end = self._env.v_limit, self.config["terminal_time"]
+        return (p.distance[-1] - p.penalty[-1] + v_limit * (horizon - p.end) * self._env.decision_period
+                + t_end * v_limit)
 
     def _drive(self, p: Plan, action: int) -> None:
         """One decision period of the copy (which is at ``p``'s last node), appended to ``p``. The
@@ -324,17 +343,19 @@ class LookaheadAgent:
         p.infos.append(info)
         p.states.append(None)
         p.distance.append(float(info["distance"]))
-        p.penalty.append(p.penalty[-1] + self._penalty(info))
+        p.penalty.append(p.penalty[-1] + self._penalty(info, p.infos[-2]))
         p.speed.append(float(info["speed"]))
         p.finished, p.ended = bool(info["lap_complete"]), bool(terminated or truncated)
 
-    def _penalty(self, info: Mapping[str, Any]) -> float:
-        """Metres off the score for what happened in one decision period."""
+    def _penalty(self, info: Mapping[str, Any], before: Mapping[str, Any]) -> float:
+        """Metres off the score for what happened in one decision period (``before``: the info
+        it started from)."""
         pen = self.config["penalties"]
         reason = info.get("termination_reason") or ""
+        began_change = bool(info["in_manoeuvre"]) and not before["in_manoeuvre"]
         return (pen["collision"] * bool(info["collision"]) + pen["off_road"] * bool(info["off_road"])
                 + pen["no_legal_trajectory"] * reason.startswith("no legal trajectory")
-                + pen["override"] * bool(info["overridden"])
+                + pen["override"] * bool(info["overridden"]) + pen["lane_change"] * began_change
                 + pen["follower_hard_brake"] * int(info["follower_hard_brakes"]))
 
     def _state_at(self, p: Plan, j: int) -> EnvState:

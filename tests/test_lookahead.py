@@ -9,6 +9,7 @@ first plan is to stop behind the car: leaving the lane is what the search has to
 from __future__ import annotations
 
 import copy
+import math
 import csv
 import pickle
 
@@ -204,3 +205,17 @@ def test_evaluate_runs_it_in_worker_processes(tmp_path):
     with open(tmp_path / "episodes.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["agent"] == "lookahead"]
     assert len(rows) == 2 and all(float(r["mean_speed_mph"]) > 0 for r in rows)
+
+
+def test_stopping_hopeless_rollouts_early_changes_no_decision(monkeypatch):
+    """A rollout stops once even the speed limit to the horizon could not make it win; driving
+    every rollout to the end instead gives the same decisions, at a higher cost."""
+    def decisions():
+        env = gym.make("HighwayLoop-v0", config={"traffic": "heavy"})
+        driver = agents.make("lookahead", **SHORT)
+        return drive(driver, env, seed=2, decisions=25), driver.stats["periods"]
+
+    pruned, pruned_cost = decisions()
+    monkeypatch.setattr(LookaheadAgent, "_best_case", lambda self, p, horizon: math.inf)
+    full, full_cost = decisions()
+    assert pruned == full and pruned_cost < full_cost
