@@ -37,6 +37,9 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                  rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
+    "lookahead_gain.py": (["--scenarios", "light", "--seeds", "0", "--time-limit", "3", "--set", "horizon=5"],
+                          [r"\| scenario \| seeds \| fsm \[mph\] \| lookahead \[mph\] \| lookahead − fsm \[mph\] \|",
+                           rf"\| light \| 1 \| {NUMBER} \| {NUMBER} \| [+-]{NUMBER} ± nan \|"]),
     "copy_cost.py": (["--repeat", "5", "--traffic", "light"],
                      [r"\| traffic \| cars \| round trip \| get_state \| set_state \|",
                       rf"\| light \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|"]),
