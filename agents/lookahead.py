@@ -132,9 +132,14 @@ class Plan:
         self.driver_from, self.finished, self.ended = other.driver_from, other.finished, other.ended
 
 
+NODE_KEYS = ("time", "distance", "progress", "s", "d", "speed", "behaviour_requested", "behaviour_executed",
+             "overridden", "in_manoeuvre")
+"""The entries of ``info`` that tell whether the env is at the node a plan expected."""
+
+
 def same_node(info: Mapping[str, Any], expected: Mapping[str, Any]) -> bool:
     """Whether the env's ``info`` is the one a plan expected at this node (bit for bit)."""
-    return all(info.get(key) == expected.get(key) for key in ("time", "distance", "progress", "s", "d", "speed"))
+    return all(info.get(key) == expected.get(key) for key in NODE_KEYS)
 
 
 # --- the driver --------------------------------------------------------------------------------------

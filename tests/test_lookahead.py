@@ -219,3 +219,21 @@ def test_stopping_hopeless_rollouts_early_changes_no_decision(monkeypatch):
     monkeypatch.setattr(LookaheadAgent, "_best_case", lambda self, p, horizon: math.inf)
     full, full_cost = decisions()
     assert pruned == full and pruned_cost < full_cost
+
+
+def test_a_step_it_did_not_choose_starts_the_search_again():
+    """The env stepped with another behaviour than the one returned: the plan no longer holds."""
+    env = gym.make("HighwayLoop-v0", config={"traffic": "medium"})
+    obs, info = env.reset(seed=5)
+    driver = agents.make("lookahead", env=env, **SHORT)
+    driver.reset(5)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(driver.act(obs, info))
+    while env.unwrapped.action_masks().sum() < 2:  # not during a lane change: then every choice means ACC
+        obs, _, _, _, info = env.step(driver.act(obs, info))
+    assert driver.stats["restarts"] == 1
+    action = driver.act(obs, info)
+    other = next(b for b in range(5) if b != action and env.unwrapped.action_masks()[b])
+    obs, _, _, _, info = env.step(other)
+    driver.act(obs, info)
+    assert driver.stats["restarts"] == 2
