@@ -10,25 +10,29 @@ driver that could be built from the sensors. Its ``name`` says so: ``"lookahead 
 
 How one decision is made (a receding horizon over behaviour plans)
 ------------------------------------------------------------------
-A *plan* is one behaviour per decision (every ``decision_period``) from now to the horizon
-(``horizon`` seconds, N decisions) and what it led to on the copy: the distance driven (the
-Cartesian metres the mean speed is measured on), the penalties it collected (``penalties.*``:
-collisions, off road, no legal trajectory, safety-filter overrides, lane changes begun, hard
-brakes imposed on the follower) and the speed at every decision. Its *score* at decision k is
-``distance − penalties + terminal_time × speed`` there.
+A *plan* is one behaviour per decision (every ``decision_period``) and what it led to on the
+copy: the distance driven (the Cartesian metres the mean speed is measured on), the penalties it
+collected (``penalties.*``: collisions, off road, no legal trajectory, safety-filter overrides,
+lane changes begun, hard brakes imposed on the follower) and the speed, at every decision. Its
+*score* at decision k is ``distance − penalties + terminal_time × speed`` there; its *outcome*,
+once driven to the end of the episode, is its mean speed (and that less the penalties per second).
 
 1. *Start from the rollout driver* (``rollout_driver``, the FSM by default): the first plan is the
-   FSM driving the copy for N decisions, so the search starts where the FSM would go.
+   FSM driving the copy to the end of the episode — exactly the episode the FSM would drive.
 2. *Deviations* (a local search over plans): a candidate leaves the plan at decision point j of
    the next ``depth`` with another unmasked behaviour b (``info["action_mask"]`` there) and lets
-   the rollout driver drive on from there to the horizon. It replaces the plan when its score
-   beats the plan's, at the same moment, by ``min_gain`` metres. So a plan can be "keep the lane
-   for three seconds, then change left": later deviations build on earlier ones.
+   the rollout driver drive on from there. It is driven to the horizon (``horizon`` seconds
+   ahead) and *screened*: its score there must beat the plan's, at the same moment, by
+   ``min_gain`` metres. A rollout stops early once even the speed limit from there to the horizon
+   could not make it pass (exact: the executor never exceeds the limit, and penalties only lower
+   a score). A candidate that passes is *confirmed* (``confirm_to_end``): driven on to the end of
+   the episode, its outcome must be at least the plan's mean speed and more once the penalties
+   are taken off. Only then does it replace the plan. So a plan can be "keep the lane for three
+   seconds, then change left", later deviations building on earlier ones, and no plan change
+   ever lowers the mean speed the episode will end with.
 3. *The next decision*: every unmasked behaviour at the next decision is tried, each followed by
-   the rollout driver to the full horizon — the FSM's own choice among them, which is the FSM
-   from here on. The plan keeps its first behaviour unless one of them scores more by
-   ``min_gain``. On the copy the chosen plan can therefore only be as good as the FSM's or
-   better, judged over the horizon; what is left is the horizon's myopia.
+   the rollout driver — the FSM's own choice among them, which is the FSM from here on — and the
+   best screened one that is confirmed replaces the plan.
 4. *Commit and re-plan*: the driver returns the plan's first behaviour; at the next decision the
    plan's second node *is* the env's state (the copy is the env, bit for bit), so the plan and
    every candidate still valid carry over and are only driven one decision further to the new
@@ -36,13 +40,21 @@ brakes imposed on the follower) and the speed at every decision. Its *score* at 
    not where the plan said it would be (another env, a reset, a step the driver did not choose),
    the search starts again from step 1.
 
+Because the copy is exact and the episode is the last plan followed to its end, the episode's
+mean speed is never below that of the rollout driver's own episode from the same seed (with
+``confirm_to_end``; without it, the screen alone judges over the horizon, which can trade the
+last part of the episode for the next 30 s: a lane that is faster for a minute and slower for the
+rest of the lap).
+
 What a decision costs: the alternatives of the next decision are mostly carried over from when
 they were deeper deviations, so each decision drives the copy one decision further per cached
 candidate plus at most ``rollouts_per_decision`` new rollouts (deviations entering the
-``depth`` window, or replacing those a plan change dropped), and every alternative of the next
-decision that was not cached. The copy records no trace (the harness's env does), which halves
-its cost; the dynamics do not depend on it (``tests/test_lookahead.py`` checks that bit for bit).
-``stats`` counts decisions, rollouts and simulated decision periods.
+``depth`` window, or replacing those a plan change dropped), every alternative of the next
+decision that was not cached, and the drive to the end of the episode of each candidate that
+passes the screen. The copy records no trace (the harness's env does), which makes a period
+about a third cheaper; the dynamics do not depend on it (``tests/test_lookahead.py`` checks
+that every plan the copy predicted is what the env then did). ``stats`` counts decisions,
+rollouts, periods driven on the copy, plan changes and candidates refused at the end.
 
 The harness gives the driver the env it drives: ``agents.make("lookahead", env=env)`` or
 ``driver.bind(env)`` (``training.evaluation.rollout.run_episode`` binds every driver that has
@@ -53,6 +65,7 @@ what it is); a pickled copy must be bound again.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -61,9 +74,12 @@ import numpy as np
 from agents.baselines import IdmAgent
 from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
-from envs.config import ConfigError, choice, integer, load_yaml, number, resolve
+from envs.config import ConfigError, choice, flag, integer, load_yaml, number, resolve
 from envs.env import EnvState, HighwayLoopEnv
 from envs.planning.behaviour import Behaviour
+
+END = math.inf
+"""A horizon past the end of any episode: drive to where the episode ends."""
 
 ROLLOUT_DRIVERS = {"fsm": FsmAgent, "mobil": MobilAgent, "idm": IdmAgent}
 """The drivers ``rollout_driver`` may name: each drives a plan on after its last deviation."""
@@ -75,6 +91,7 @@ LOOKAHEAD_SCHEMA = {
     "min_gain": number(ge=0),                   # m
     "terminal_time": number(ge=0),              # s
     "rollout_driver": choice(*ROLLOUT_DRIVERS),
+    "confirm_to_end": flag(),
     "penalties.*": number(ge=0),                # m (per event)
 }
 """Every key of ``configs/lookahead.yaml`` and what it allows."""
@@ -107,11 +124,18 @@ class Plan:
     driver_from: int = 0          # decisions from this one on are the rollout driver's
     finished: bool = False        # the laps were completed at the last node
     ended: bool = False           # the episode ended at the last node (finished, crashed, timed out)
+    refused: bool = False         # driven to the end of the episode, it did worse than the plan
 
     @property
     def end(self) -> int:
         """The decision index of the last node."""
         return self.start + len(self.actions)
+
+    def outcome(self) -> tuple[float, float]:
+        """Of a plan driven to the end of the episode: its mean speed and its mean speed less the
+        penalties spread over its time (m/s)."""
+        time = max(float(self.infos[-1]["time"]), 1e-9)
+        return self.distance[-1] / time, (self.distance[-1] - self.penalty[-1]) / time
 
     def branch(self, j: int) -> "Plan":
         """A plan that starts at node j of this one (nothing driven yet)."""
@@ -130,6 +154,7 @@ class Plan:
         for name in ("infos", "states", "distance", "penalty", "speed", "actions"):
             setattr(self, name, getattr(self, name)[:j] + getattr(other, name))
         self.driver_from, self.finished, self.ended = other.driver_from, other.finished, other.ended
+        self.refused = False
 
 
 NODE_KEYS = ("time", "distance", "progress", "s", "d", "speed", "behaviour_requested", "behaviour_executed",
@@ -159,9 +184,10 @@ class LookaheadAgent:
         overrides.update(kwargs)
         self.config = lookahead_config(overrides)
         self.driver = ROLLOUT_DRIVERS[self.config["rollout_driver"]]()
-        self.stats = dict.fromkeys(("decisions", "restarts", "rollouts", "periods", "plan_changes"), 0)
+        self.stats = dict.fromkeys(("decisions", "restarts", "rollouts", "periods", "plan_changes", "refused"), 0)
         """Counts since construction: decisions, searches started afresh (the first of each episode
-        included), rollouts (new candidate plans), decision periods driven on the copy, plan changes."""
+        included), rollouts (new candidate plans), decision periods driven on the copy, plan changes,
+        and candidates that won at the horizon but lost by the end of the episode."""
         self._env: HighwayLoopEnv | None = None
         self._sim: HighwayLoopEnv | None = None
         self._plan: Plan | None = None
@@ -197,7 +223,7 @@ class LookaheadAgent:
         self.stats["decisions"] += 1
         self._follow_or_restart(info)
         horizon = self._now + self._periods()
-        self._grow(self._plan, horizon)
+        self._grow(self._plan, END if self.config["confirm_to_end"] else horizon)
         self._search(horizon)
         self._choose_next(horizon)
         action = self._plan.actions[0]
@@ -248,19 +274,19 @@ class LookaheadAgent:
 
     def _choose_next(self, horizon: int) -> None:
         """Every alternative of the next decision, driven to the full horizon (carried over or
-        new) unless it cannot beat the best so far; the best replaces the plan if it beats it."""
+        new) unless it cannot beat the plan; the best that replaces the plan does."""
         p = self._plan
-        best, to_beat = None, self._to_beat(horizon)
+        to_beat = self._to_beat(horizon)
+        options = []
         for b in self._alternatives(p, 0):
             candidate = self._candidates.get((p.start, b))
             if candidate is None:
                 candidate = self._candidates[(p.start, b)] = self._deviate(p, 0, b, horizon, to_beat)
             else:
                 self._grow(candidate, horizon, to_beat)
-            if self._complete(candidate, horizon) and self.score(candidate, horizon) > to_beat:
-                best, to_beat = candidate, self.score(candidate, horizon)
-        if best is not None:
-            self._consider(best, horizon)
+            options.append(candidate)
+        ranked = sorted((c for c in options if self._complete(c, horizon)), key=lambda c: -self.score(c, horizon))
+        any(self._consider(c, horizon) for c in ranked)  # the first that is taken ends it
 
     def _alternatives(self, p: Plan, j: int) -> list[int]:
         """The allowed behaviours at node j of ``p`` whose plan (b, then the rollout driver) is not ``p``."""
@@ -278,9 +304,13 @@ class LookaheadAgent:
         return p.ended or p.end >= horizon
 
     def _consider(self, candidate: Plan, horizon: int) -> bool:
-        """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon; the
-        candidates that deviate after it are then dropped."""
-        if not self._complete(candidate, horizon) or self.score(candidate, horizon) <= self._to_beat(horizon):
+        """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon and
+        (``confirm_to_end``) does no worse by the end of the episode; the candidates that deviate
+        after it are then dropped."""
+        if (candidate.refused or not self._complete(candidate, horizon)
+                or self.score(candidate, horizon) <= self._to_beat(horizon)):
+            return False
+        if self.config["confirm_to_end"] and not self._holds_to_the_end(candidate):
             return False
         first = (candidate.start, candidate.actions[0])
         self._candidates = {key: c for key, c in self._candidates.items()
@@ -288,6 +318,17 @@ class LookaheadAgent:
         self._plan.splice(candidate)
         self.stats["plan_changes"] += 1
         return True
+
+    def _holds_to_the_end(self, candidate: Plan) -> bool:
+        """Driven on by the rollout driver to the end of the episode, does ``candidate`` end with
+        a mean speed at least the plan's, and more of it once the penalties are taken off? (If
+        not, it is marked refused: the answer never changes.)"""
+        self._grow(candidate, END)
+        speed, value = candidate.outcome()
+        plan_speed, plan_value = self._plan.outcome()
+        candidate.refused = not (value > plan_value and speed >= plan_speed)
+        self.stats["refused"] += candidate.refused
+        return not candidate.refused
 
     def score(self, p: Plan, at: int) -> float:
         """``distance − penalties + terminal_time × speed`` of ``p`` at decision ``at``; past the end
@@ -317,7 +358,7 @@ class LookaheadAgent:
         self._grow(candidate, horizon, to_beat, restored=True)
         return candidate
 
-    def _grow(self, p: Plan, horizon: int, to_beat: float | None = None, restored: bool = False) -> None:
+    def _grow(self, p: Plan, horizon: float, to_beat: float | None = None, restored: bool = False) -> None:
         """The rollout driver drives ``p`` on to decision ``horizon`` (or the episode's end), or
         until it could no longer score more than ``to_beat`` there even at the speed limit
         (the rest of the way is then driven only if it is grown again, against a lower bar).

@@ -9,6 +9,9 @@ rollouts_per_decision: 4   # most new rollouts per decision at the deviation poi
 min_gain: 1.0              # m of score a plan must gain over the current one to replace it
 terminal_time: 2.0         # s: a plan's score is its distance plus this times its speed at the horizon
                            # (of two plans level at the horizon, the one still moving is ahead)
+confirm_to_end: true       # a plan replaces the current one only if, the rollout driver driving it on to
+                           # the end of the episode, it ends with at least the mean speed: so an episode
+                           # never ends slower than the rollout driver alone would have driven it
 rollout_driver: fsm        # drives every plan after its last deviation: fsm, mobil or idm (its own
                            # configs/<name>.yaml); its plan is the first one, so the search starts from it
 penalties:                 # m off a plan's score
