@@ -74,7 +74,7 @@ import numpy as np
 from agents.baselines import IdmAgent
 from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
-from envs.config import ConfigError, choice, flag, integer, load_yaml, number, resolve
+from envs.config import ConfigError, choice, integer, load_yaml, number, resolve
 from envs.env import EnvState, HighwayLoopEnv
 from envs.planning.behaviour import Behaviour
 
@@ -91,7 +91,7 @@ LOOKAHEAD_SCHEMA = {
     "min_gain": number(ge=0),                   # m
     "terminal_time": number(ge=0),              # s
     "rollout_driver": choice(*ROLLOUT_DRIVERS),
-    "confirm_to_end": flag(),
+    "confirm": choice("plan", "driver", "off"),
     "penalties.*": number(ge=0),                # m (per event)
 }
 """Every key of ``configs/lookahead.yaml`` and what it allows."""
@@ -191,6 +191,7 @@ class LookaheadAgent:
         self._env: HighwayLoopEnv | None = None
         self._sim: HighwayLoopEnv | None = None
         self._plan: Plan | None = None
+        self._floor: tuple[float, float] | None = None  # the rollout driver's own outcome (confirm: driver)
         self._candidates: dict[tuple[int, int], Plan] = {}
         self._now = -1
         if env is not None:
@@ -221,9 +222,9 @@ class LookaheadAgent:
                               "or driver.bind(env) (training.evaluation.rollout.run_episode does this)")
         self._now += 1
         self.stats["decisions"] += 1
-        self._follow_or_restart(info)
         horizon = self._now + self._periods()
-        self._grow(self._plan, END if self.config["confirm_to_end"] else horizon)
+        self._follow_or_restart(info, horizon)
+        self._grow(self._plan, horizon)
         self._search(horizon)
         self._choose_next(horizon)
         action = self._plan.actions[0]
@@ -238,9 +239,10 @@ class LookaheadAgent:
         """N, the decisions to the horizon."""
         return max(int(round(self.config["horizon"] / self._env.decision_period)), 1)
 
-    def _follow_or_restart(self, info: Mapping[str, Any]) -> None:
+    def _follow_or_restart(self, info: Mapping[str, Any], horizon: int) -> None:
         """Carry the plan over when the env is at its second node; else start from the rollout
-        driver's plan from the env's state."""
+        driver's plan from the env's state, to the end of the episode when plan changes are
+        confirmed there (its outcome is then the floor of ``confirm: driver``)."""
         p = self._plan
         if p is not None and p.start == self._now - 1 and p.actions and same_node(info, p.infos[1]):
             p.drop_first()
@@ -252,6 +254,9 @@ class LookaheadAgent:
         self._plan = Plan(self._now, [dict(info)], [self._env.get_state()], [float(info["distance"])], [0.0],
                           [float(info["speed"])], driver_from=self._now)
         self._candidates = {}
+        confirmed = self.config["confirm"] != "off"
+        self._grow(self._plan, END if confirmed else horizon)
+        self._floor = self._plan.outcome() if confirmed else None
 
     # --- the search --------------------------------------------------------------------------------
 
@@ -310,7 +315,7 @@ class LookaheadAgent:
         if (candidate.refused or not self._complete(candidate, horizon)
                 or self.score(candidate, horizon) <= self._to_beat(horizon)):
             return False
-        if self.config["confirm_to_end"] and not self._holds_to_the_end(candidate):
+        if self.config["confirm"] != "off" and not self._holds_to_the_end(candidate):
             return False
         first = (candidate.start, candidate.actions[0])
         self._candidates = {key: c for key, c in self._candidates.items()
@@ -321,12 +326,18 @@ class LookaheadAgent:
 
     def _holds_to_the_end(self, candidate: Plan) -> bool:
         """Driven on by the rollout driver to the end of the episode, does ``candidate`` end with
-        a mean speed at least the plan's, and more of it once the penalties are taken off? (If
-        not, it is marked refused: the answer never changes.)"""
+        a mean speed at least the plan's (``confirm: plan``; and more of it once the penalties are
+        taken off), or at least the rollout driver's own episode (``confirm: driver``; and as much
+        with the penalties off)? If not, it is marked refused: the answer never changes, since
+        the plan's outcome only rises and the driver's is fixed."""
         self._grow(candidate, END)
         speed, value = candidate.outcome()
-        plan_speed, plan_value = self._plan.outcome()
-        candidate.refused = not (value > plan_value and speed >= plan_speed)
+        if self.config["confirm"] == "plan":
+            bar_speed, bar_value = self._plan.outcome()
+            candidate.refused = not (value > bar_value and speed >= bar_speed)
+        else:
+            bar_speed, bar_value = self._floor
+            candidate.refused = not (value >= bar_value and speed >= bar_speed)
         self.stats["refused"] += candidate.refused
         return not candidate.refused
 

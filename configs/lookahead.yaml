@@ -9,9 +9,11 @@ rollouts_per_decision: 4   # most new rollouts per decision at the deviation poi
 min_gain: 1.0              # m of score a plan must gain over the current one to replace it
 terminal_time: 2.0         # s: a plan's score is its distance plus this times its speed at the horizon
                            # (of two plans level at the horizon, the one still moving is ahead)
-confirm_to_end: true       # a plan replaces the current one only if, the rollout driver driving it on to
-                           # the end of the episode, it ends with at least the mean speed: so an episode
-                           # never ends slower than the rollout driver alone would have driven it
+confirm: plan              # what a plan change is checked against, the rollout driver driving it on to the end of
+                           # the episode: `plan`, it ends the episode with at least the mean speed of the plan it
+                           # replaces; `driver`, with at least that of the rollout driver's own episode (a floor,
+                           # not a ratchet: the horizon alone judges above it); `off`, the horizon alone judges.
+                           # With `plan` or `driver` no episode ends slower than the rollout driver's would
 rollout_driver: fsm        # drives every plan after its last deviation: fsm, mobil or idm (its own
                            # configs/<name>.yaml); its plan is the first one, so the search starts from it
 penalties:                 # m off a plan's score

@@ -26,7 +26,7 @@ from training.evaluation.evaluate import evaluate, load_benchmark, parse_agents,
 from training.evaluation.rollout import run_episode
 
 NO_LANE_CHANGES = {"preset": "light", "mobil": {"threshold": 1000.0}}  # placed cars stay in their lanes
-SHORT = dict(horizon=8.0, depth=2, rollouts_per_decision=2, confirm_to_end=False)  # a short search: cheap tests
+SHORT = dict(horizon=8.0, depth=2, rollouts_per_decision=2, confirm="off")  # a short search: cheap tests
 SLOW = {"preset": "medium", "drivers": {"desired_speed_mph": [30.0, 50.0]}}  # most drivers below the limit
 
 
@@ -112,6 +112,7 @@ def test_every_yaml_key_has_its_own_spec():
     ({"depth": 0}, "lookahead.depth"),
     ({"rollouts_per_decision": -1}, "lookahead.rollouts_per_decision"),
     ({"rollout_driver": "ppo"}, "lookahead.rollout_driver"),
+    ({"confirm": "maybe"}, "lookahead.confirm"),
     ({"penalties": {"collision": -1.0}}, "lookahead.penalties.collision"),
     ({"penalties": {"crash": 1.0}}, "lookahead.penalties.crash"),
     ({"config": {"min_gain": "a lot"}}, "lookahead.min_gain"),
@@ -191,16 +192,17 @@ def test_a_copied_driver_acts_like_the_original(how):
 
 # --- the harness -------------------------------------------------------------------------------------
 
+@pytest.mark.parametrize("confirm", ["plan", "driver"])
 @pytest.mark.parametrize("traffic", ["heavy", "slow"])
-def test_an_episode_never_ends_slower_than_the_fsm_would_drive_it(traffic):
-    """With ``confirm_to_end`` every plan change is checked to the end of the episode (here the
-    45 s time limit): on each seed the mean speed is at least the FSM's, and the search finds a
-    faster episode on some."""
+def test_an_episode_never_ends_slower_than_the_fsm_would_drive_it(traffic, confirm):
+    """Every plan change is checked to the end of the episode (here the 45 s time limit), against
+    the plan it replaces or against the FSM's own episode: on each seed the mean speed is at least
+    the FSM's, and the search finds a faster episode on some."""
     config = {"traffic": SLOW if traffic == "slow" else traffic, "time_limit": 45.0}
     gains = []
     for seed in range(3):
         fsm = run_episode(agents.make("fsm"), seed, config)
-        driver = agents.make("lookahead", horizon=10.0, depth=3, rollouts_per_decision=2)
+        driver = agents.make("lookahead", horizon=10.0, depth=3, rollouts_per_decision=2, confirm=confirm)
         look = run_episode(driver, seed, config)
         assert driver.stats["restarts"] == 1
         gains.append(look.mean_speed_mph - fsm.mean_speed_mph)
