@@ -25,11 +25,12 @@ once driven to the end of the episode, is its mean speed (and that less the pena
    ahead) and *screened*: its score there must beat the plan's, at the same moment, by
    ``min_gain`` metres. A rollout stops early once even the speed limit from there to the horizon
    could not make it pass (exact: the executor never exceeds the limit, and penalties only lower
-   a score). A candidate that passes is *confirmed* (``confirm_to_end``): driven on to the end of
-   the episode, its outcome must be at least the plan's mean speed and more once the penalties
-   are taken off. Only then does it replace the plan. So a plan can be "keep the lane for three
-   seconds, then change left", later deviations building on earlier ones, and no plan change
-   ever lowers the mean speed the episode will end with.
+   a score). A candidate that passes is *confirmed* (``confirm``): driven on to the end of the
+   episode, its outcome must be at least the plan's mean speed and more once the penalties are
+   taken off (``plan``: a ratchet, no plan change ever lowers the mean speed the episode will end
+   with), or at least the rollout driver's own episode's (``driver``: a floor; above it the
+   horizon alone judges). Only then does it replace the plan. So a plan can be "keep the lane
+   for three seconds, then change left", later deviations building on earlier ones.
 3. *The next decision*: every unmasked behaviour at the next decision is tried, each followed by
    the rollout driver — the FSM's own choice among them, which is the FSM from here on — and the
    best screened one that is confirmed replaces the plan.
@@ -42,9 +43,11 @@ once driven to the end of the episode, is its mean speed (and that less the pena
 
 Because the copy is exact and the episode is the last plan followed to its end, the episode's
 mean speed is never below that of the rollout driver's own episode from the same seed (with
-``confirm_to_end``; without it, the screen alone judges over the horizon, which can trade the
-last part of the episode for the next 30 s: a lane that is faster for a minute and slower for the
-rest of the lap).
+``confirm: plan`` or ``driver``; with ``off`` the screen alone judges over the horizon, which can
+trade the rest of the episode for the next 30 s: a lane that is faster for a minute and slower for
+the rest of the lap). The ratchet also refuses changes that the search would have turned into
+gains later (it judges each change with the rollout driver's future, not the search's); the floor
+keeps those.
 
 What a decision costs: the alternatives of the next decision are mostly carried over from when
 they were deeper deviations, so each decision drives the copy one decision further per cached
@@ -124,7 +127,7 @@ class Plan:
     driver_from: int = 0          # decisions from this one on are the rollout driver's
     finished: bool = False        # the laps were completed at the last node
     ended: bool = False           # the episode ended at the last node (finished, crashed, timed out)
-    refused: bool = False         # driven to the end of the episode, it did worse than the plan
+    refused: bool = False         # driven to the end of the episode, it fell short of the bar (``confirm``)
 
     @property
     def end(self) -> int:
@@ -310,7 +313,7 @@ class LookaheadAgent:
 
     def _consider(self, candidate: Plan, horizon: int) -> bool:
         """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon and
-        (``confirm_to_end``) does no worse by the end of the episode; the candidates that deviate
+        (``confirm``) does well enough by the end of the episode; the candidates that deviate
         after it are then dropped."""
         if (candidate.refused or not self._complete(candidate, horizon)
                 or self.score(candidate, horizon) <= self._to_beat(horizon)):
