@@ -45,9 +45,11 @@ Because the copy is exact and the episode is the last plan followed to its end, 
 mean speed is never below that of the rollout driver's own episode from the same seed (with
 ``confirm: plan`` or ``driver``; with ``off`` the screen alone judges over the horizon, which can
 trade the rest of the episode for the next 30 s: a lane that is faster for a minute and slower for
-the rest of the lap). The ratchet also refuses changes that the search would have turned into
-gains later (it judges each change with the rollout driver's future, not the search's); the floor
-keeps those.
+the rest of the lap). With ``plan`` this is Bertsekas' *fortified rollout* (the rollout algorithm
+that keeps the best complete trajectory found so far, and so is never worse than its base
+heuristic, here the FSM), its alternatives screened over a truncated horizon and searched at
+several deviation points. The ratchet judges each change with the rollout driver's future, not
+the search's, so it also refuses some changes the search would have turned into gains later.
 
 What a decision costs: the alternatives of the next decision are mostly carried over from when
 they were deeper deviations, so each decision drives the copy one decision further per cached

@@ -21,5 +21,5 @@ penalties:                 # m off a plan's score
   off_road: 1000.0
   no_legal_trajectory: 1000.0
   override: 5.0            # per decision at which the safety filter changed the behaviour
-  lane_change: 0.0         # per lane change begun (a change that gains less is not worth making)
-  follower_hard_brake: 0.0 # per tick at which the ego makes its follower brake harder than limits.follower_hard_brake
+  lane_change: 2.0         # per lane change begun (a change that gains less is not worth making)
+  follower_hard_brake: 1.0 # per tick at which the ego makes its follower brake harder than limits.follower_hard_brake
