@@ -228,7 +228,7 @@ def test_make_names_the_argument_or_algorithm_it_refuses(other_bounds):
         agents.make("idm", path=str(SHIPPED))
     with pytest.raises(ConfigError, match="holds a ppo model, not a maskable_ppo one"):
         agents.make("maskable_ppo", path=other_bounds)
-    with pytest.raises(ConfigError, match="unknown agent 'teleport'; choose one of fsm, idm, maskable_ppo, mobil"):
+    with pytest.raises(ConfigError, match="unknown agent 'teleport'; choose one of fsm, idm, lookahead, maskable_ppo, mobil"):
         agents.make("teleport")
 
 
@@ -237,7 +237,7 @@ def test_evaluate_lists_each_model_kind_once():
     with pytest.raises(ConfigError) as err:
         parse_agents(["teleport"], agents.available())
     names = str(err.value).split("choose one of ")[1].split(" (")[0].split(", ")
-    assert sorted(names) == sorted(set(names)) == ["fsm", "idm", "maskable_ppo", "mobil", "ppo", "random"]
+    assert sorted(names) == sorted(set(names)) == ["fsm", "idm", "lookahead", "maskable_ppo", "mobil", "ppo", "random"]
 
 
 # --- maps and config through the env and the CLI ----------------------------------------------

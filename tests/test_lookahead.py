@@ -197,12 +197,15 @@ def test_a_copied_driver_acts_like_the_original(how):
 def test_an_episode_never_ends_slower_than_the_fsm_would_drive_it(traffic, confirm):
     """Every plan change is checked to the end of the episode (here the 45 s time limit), against
     the plan it replaces or against the FSM's own episode: on each seed the mean speed is at least
-    the FSM's, and the search finds a faster episode on some."""
+    the FSM's, and the search finds a faster episode on some. (No lane-change or courtesy
+    penalties: the shipped ones may be tuned without changing what this test means.)"""
     config = {"traffic": SLOW if traffic == "slow" else traffic, "time_limit": 45.0}
+    free = {"lane_change": 0.0, "follower_hard_brake": 0.0}
     gains = []
     for seed in range(3):
         fsm = run_episode(agents.make("fsm"), seed, config)
-        driver = agents.make("lookahead", horizon=10.0, depth=3, rollouts_per_decision=2, confirm=confirm)
+        driver = agents.make("lookahead", horizon=10.0, depth=3, rollouts_per_decision=2, confirm=confirm,
+                             penalties=free)
         look = run_episode(driver, seed, config)
         assert driver.stats["restarts"] == 1
         gains.append(look.mean_speed_mph - fsm.mean_speed_mph)
