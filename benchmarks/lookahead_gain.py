@@ -1,7 +1,7 @@
 """Benchmark: how much further than the FSM the privileged ``lookahead`` reference gets, and its cost.
 
     python benchmarks/lookahead_gain.py [--scenarios heavy slow] [--seeds 40000 40001 ...]
-        [--jobs 2] [--set horizon=20 --set penalties.lane_change=3] [--time-limit S]
+        [--jobs 2] [--set horizon=20 --set penalties.lane_change=3] [--time-limit S] [--out rows.csv]
 
 For every scenario and seed the FSM and ``lookahead`` each drive one lap (the episode of
 ``training.evaluation.rollout.run_episode``, judged from its trace) on the same seed: a paired
@@ -10,12 +10,14 @@ Student-t interval, the least and largest difference, incidents, overrides and l
 each, and what a lookahead decision cost: wall ms, new rollouts and decision periods driven on the
 copy. ``slow`` is medium density with desired speeds of 30–50 mph (the scenario where the issue
 found the drivers spread out); ``light``, ``medium``, ``heavy`` are the traffic presets.
-Episodes run over ``--jobs`` spawned processes; wall times are per process (noisy under load).
+Below the table, each scenario's paired differences seed by seed; ``--out`` writes every lap's row
+as CSV. Episodes run over ``--jobs`` spawned processes; wall times are per process (noisy under load).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import multiprocessing as mp
 import os
@@ -85,6 +87,12 @@ def table(rows: list[dict], scenarios: list[str]) -> str:
                      f"{avg(fsm, 'overrides'):.1f} / {avg(look, 'overrides'):.1f} | "
                      f"{avg(fsm, 'lane_changes'):.1f} / {avg(look, 'lane_changes'):.1f} | {avg(look, 'ms'):.0f} | "
                      f"{avg(look, 'rollouts'):.1f} | {avg(look, 'periods'):.0f} |")
+    for scenario in scenarios:
+        diffs = {r["seed"]: r["mph"] for r in rows if r["scenario"] == scenario and r["driver"] == "lookahead"}
+        for r in rows:
+            if r["scenario"] == scenario and r["driver"] == "fsm":
+                diffs[r["seed"]] -= r["mph"]
+        lines.append(f"{scenario}, seed by seed: " + " ".join(f"{diffs[k]:+.2f}" for k in sorted(diffs)))
     return "\n".join(lines)
 
 
@@ -96,6 +104,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a configs/lookahead.yaml setting (dotted for nested keys)")
     parser.add_argument("--time-limit", type=float, default=None, help="s per episode (default: the env's)")
+    parser.add_argument("--out", default=None, help="write every lap's row to this CSV file")
     args = parser.parse_args()
     tasks = [(sc, seed, driver, args.set, args.time_limit) for sc in args.scenarios for seed in args.seeds
              for driver in ("lookahead", "fsm")]
@@ -108,6 +117,11 @@ def main() -> None:
     print(f"lookahead {' '.join(args.set) or '(configs/lookahead.yaml)'}; seeds {args.seeds[0]}..{args.seeds[-1]}")
     print(table(rows, args.scenarios))
     print(f"{len(tasks)} laps in {time.perf_counter() - started:.0f} s wall over {args.jobs} process(es)")
+    if args.out is not None:
+        with open(args.out, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
 
 
 if __name__ == "__main__":
