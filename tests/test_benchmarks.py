@@ -31,8 +31,9 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                        [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
     "soak.py": (["--drivers", "idm", "random", "--laps", "1", "--traffic", "light", "--env-config", "time_limit=5",
                  "--jobs", "1"],
-                [r"\| driver \| laps \| laps driven \| collision \| per-tick limit \| smoothed limit \| off-road \| "
-                 r"straddle > 3 s \| not completed \| crash \| laps with incidents \| wall \[s\] \| laps/s \|",
+                [r"\|\s*driver\s*\|\s*laps\s*\|\s*laps driven\s*\|\s*collision\s*\|\s*per-tick limit\s*\|\s*smoothed limit\s*\|"
+                 r"\s*off-road\s*\|\s*straddle > 3 s\s*\|\s*not completed\s*\|\s*crash\s*\|\s*laps with incidents\s*\|"
+                 r"\s*wall \[s\]\s*\|\s*laps/s\s*\|",  # the columns widen with their numbers (a fast machine's laps/s)
                  rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{7}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
                  rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
@@ -40,9 +41,27 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
     "lookahead_gain.py": (["--scenarios", "light", "--seeds", "0", "--time-limit", "3", "--set", "horizon=5"],
                           [r"\| scenario \| seeds \| fsm \[mph\] \| lookahead \[mph\] \| lookahead − fsm \[mph\] \|",
                            rf"\| light \| 1 \| {NUMBER} \| {NUMBER} \| [+-]{NUMBER} ± nan \|"]),
+    "train_steps.py": (["--steps", "64", "--n-envs", "1", "--set", "n_steps=32", "--set", "batch_size=16",
+                        "--set", "n_epochs=1", "--set", "eval_episodes=1", "--env-config", "time_limit=5"],
+                       [r"\| run \| vec env \| torch threads \| steps \| wall \[s\] \| steps/s \|",
+                        rf"\| highway-loop train: MaskablePPO, HighwayLoop-v0 medium \| DummyVecEnv \| 1 \| 64 \| {NUMBER} \|",
+                        rf"\| SB3 PPO, CartPole-v1 \| DummyVecEnv \| 1 \| 64 \| {NUMBER} \|",
+                        rf"highway-loop ÷ SB3: {NUMBER} \(target >= 0\.6\)"]),
     "copy_cost.py": (["--repeat", "5", "--traffic", "light"],
                      [r"\| traffic \| cars \| round trip \| get_state \| set_state \|",
                       rf"\| light \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|"]),
+    "memory.py": (["--num-envs", "2", "--steps", "2", "--traffic", "light"],
+                  [r"\| traffic \| setup \| processes \| RSS \| over imports \| RSS summed \| PSS summed \|",
+                   rf"\| light \| 1 env \| 1 \| {NUMBER} \| -?{NUMBER} \| {NUMBER} \|",
+                   rf"\| light \| 2 envs, sync \| 1 \| {NUMBER} \|", rf"\| light \| 2 envs, async \| 3 \| {NUMBER} \|"]),
+    "vector_steps.py": (["--seconds", "0.05", "--sync", "2", "--async", "2", "--traffic", "light"],
+                        [r"\| setup \| env steps/s \| env steps timed \| µs per env step \| ÷ 1 env \|",
+                         rf"\| 1 env, plain loop \| {NUMBER} \| {NUMBER} \| {NUMBER} \| 1\.00× \| — \| — \|",
+                         rf"\| sync, 2 envs \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER}× \| -?{NUMBER} \| -?{NUMBER}% \|",
+                         rf"\| async, 2 envs \| {NUMBER} \|"]),
+    "serve_latency.py": (["--seconds", "1", "--agents", "idm", "--traffic", "light"],
+                         [r"\| driver \| traffic \| telemetries \| planned \| reply p50 \| p99 \| max \|",
+                          rf"\| idm \| light \| \d+ \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|.* \| 0 \| 0 \|"]),
 }
 
 
