@@ -9,8 +9,9 @@ first plan is to stop behind the car: leaving the lane is what the search has to
 from __future__ import annotations
 
 import copy
-import math
 import csv
+import json
+import math
 import pickle
 
 import gymnasium as gym
@@ -22,7 +23,7 @@ import envs  # noqa: F401  (registers HighwayLoop-v0)
 from agents.lookahead import LOOKAHEAD_SCHEMA, LookaheadAgent
 from envs.config import ConfigError, load_yaml, schema_gaps
 from envs.planning.behaviour import Behaviour
-from training.evaluation.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
+from training import cli
 from training.evaluation.rollout import run_episode
 
 NO_LANE_CHANGES = {"preset": "light", "mobil": {"threshold": 1000.0}}  # placed cars stay in their lanes
@@ -80,12 +81,13 @@ def test_at_the_edge_of_the_road_it_leaves_to_the_only_side_there_is(lane, side)
     assert mask[choice] and choice.lane_shift == side
 
 
-def test_it_never_picks_a_masked_behaviour():
+@pytest.mark.parametrize("confirm", ["off", "plan"])
+def test_it_never_picks_a_masked_behaviour(confirm):
     """Medium traffic, 40 decisions (lane changes under way mask every change, the road's edges
     mask one side): every choice is allowed in the env's mask when it is made."""
     env = gym.make("HighwayLoop-v0", config={"traffic": "medium"})
     obs, info = env.reset(seed=4)
-    driver = agents.make("lookahead", env=env, **SHORT)
+    driver = agents.make("lookahead", env=env, **{**SHORT, "confirm": confirm})
     driver.reset(4)
     masked_some = 0
     for _ in range(40):
@@ -197,19 +199,22 @@ def test_a_copied_driver_acts_like_the_original(how):
 def test_an_episode_never_ends_slower_than_the_fsm_would_drive_it(traffic, confirm):
     """Every plan change is checked to the end of the episode (here the 45 s time limit), against
     the plan it replaces or against the FSM's own episode: on each seed the mean speed is at least
-    the FSM's, and the search finds a faster episode on some. (No lane-change or courtesy
-    penalties: the shipped ones may be tuned without changing what this test means.)"""
+    the FSM's, with the shipped penalties and without any for lane changes and courtesy (they only
+    decide which changes are worth making, not whether the guarantee holds). Without them the search
+    finds a faster episode on some seed; with them it may find none worth its lane changes in 45 s."""
     config = {"traffic": SLOW if traffic == "slow" else traffic, "time_limit": 45.0}
+    short = dict(horizon=10.0, depth=3, rollouts_per_decision=2, confirm=confirm)
     free = {"lane_change": 0.0, "follower_hard_brake": 0.0}
-    gains = []
+    gains: dict[str, list[float]] = {"shipped": [], "free": []}
     for seed in range(3):
         fsm = run_episode(agents.make("fsm"), seed, config)
-        driver = agents.make("lookahead", horizon=10.0, depth=3, rollouts_per_decision=2, confirm=confirm,
-                             penalties=free)
-        look = run_episode(driver, seed, config)
-        assert driver.stats["restarts"] == 1
-        gains.append(look.mean_speed_mph - fsm.mean_speed_mph)
-    assert min(gains) >= 0.0 and max(gains) > 0.0, gains
+        for penalties, overrides in (("shipped", {}), ("free", {"penalties": free})):
+            driver = agents.make("lookahead", **short, **overrides)
+            look = run_episode(driver, seed, config)
+            assert driver.stats["restarts"] == 1  # the plans the copy predicted held all the way
+            gains[penalties].append(look.mean_speed_mph - fsm.mean_speed_mph)
+    assert min(gains["shipped"]) >= 0.0 and min(gains["free"]) >= 0.0, gains
+    assert max(gains["free"]) > 0.0, gains
 
 
 def test_run_episode_binds_the_driver_to_its_env():
@@ -219,14 +224,20 @@ def test_run_episode_binds_the_driver_to_its_env():
     assert result.agent == "lookahead (privileged)" and result.collisions == 0
 
 
-def test_evaluate_runs_it_in_worker_processes(tmp_path):
-    """``highway-loop evaluate --agents fsm lookahead --jobs 2``: episodes in spawned workers."""
-    specs = parse_agents(["fsm", "lookahead"], agents.available())
-    env = resolve_env(load_benchmark(), env_sets=["time_limit=4"])
-    evaluate(specs, env, episodes=2, seed=0, out=tmp_path, jobs=2, reps=100, progress=False, plots=False, echo=False)
-    with open(tmp_path / "episodes.csv", newline="") as f:
+def test_evaluate_suite_runs_it_in_worker_processes(tmp_path):
+    """``highway-loop evaluate --scenario slow --scenario bends --agents idm fsm lookahead --jobs 2``:
+    the driver is pickled into spawned workers and bound there to each episode's env; the suite's
+    scores then have their reference."""
+    out = tmp_path / "suite"
+    code = cli.main(["evaluate", "--scenario", "slow", "--scenario", "bends", "--agents", "idm", "fsm", "lookahead",
+                     "--episodes", "1", "--seed", "30000", "--jobs", "2", "--no-progress", "--no-plots",
+                     "--out", str(out), "--env-config", "time_limit=4"])
+    assert code == 0
+    with open(out / "episodes.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["agent"] == "lookahead"]
-    assert len(rows) == 2 and all(float(r["mean_speed_mph"]) > 0 for r in rows)
+    assert sorted(r["scenario"] for r in rows) == ["bends", "slow"]
+    assert all(float(r["mean_speed_mph"]) > 0 and r["incidents"] == "0" for r in rows)
+    assert json.loads((out / "summary.json").read_text())["scores"]["reference_present"] is True
 
 
 def test_stopping_hopeless_rollouts_early_changes_no_decision(monkeypatch):
