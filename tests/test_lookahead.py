@@ -1,5 +1,6 @@
 """The privileged search reference ``lookahead``: what it chooses on hand-placed scenes, that it
-never chooses a masked behaviour, its config, its determinism and copies, and the harness.
+never chooses a masked behaviour, its config, its determinism and copies, that no episode ends
+slower than the FSM's own from the same seed, and the harness (``evaluate`` in worker processes).
 
 The scenes are the ego at 20 m/s with one car stopped ahead in its lane and the other lanes free.
 The driver searches with the IDM (keep the lane, never change) as its rollout driver, so its
@@ -23,6 +24,7 @@ import envs  # noqa: F401  (registers HighwayLoop-v0)
 from agents.lookahead import LOOKAHEAD_SCHEMA, LookaheadAgent
 from envs.config import ConfigError, load_yaml, schema_gaps
 from envs.planning.behaviour import Behaviour
+from envs.scenarios import scenario_config
 from training import cli
 from training.evaluation.rollout import run_episode
 
@@ -193,6 +195,24 @@ def test_a_copied_driver_acts_like_the_original(how):
 
 
 # --- the harness -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scenario", ["heavy", "latency", "bends"])
+def test_when_no_plan_beats_the_first_it_drives_the_fsms_own_episode(scenario):
+    """The first plan is the FSM driving a copy of the env to the end of the episode; with a bar
+    no candidate can pass, that plan is the episode: the same behaviours, bit for bit the same
+    distance and time as the FSM's own episode from the seed (the copy continues like the env,
+    and the FSM keeps no state a rollout would miss)."""
+    config = scenario_config(scenario, {"time_limit": 40.0})
+    fsm_actions, look_actions = [], []
+    fsm = run_episode(agents.make("fsm"), 3, config, on_step=lambda env, info: fsm_actions.append(
+        info["behaviour_requested"]))
+    driver = agents.make("lookahead", horizon=8.0, depth=2, rollouts_per_decision=2, min_gain=1e9)
+    look = run_episode(driver, 3, config, on_step=lambda env, info: look_actions.append(info["behaviour_requested"]))
+    assert driver.stats["rollouts"] > 0 and driver.stats["plan_changes"] == 0 and driver.stats["restarts"] == 1
+    assert look_actions == fsm_actions
+    assert (look.distance, look.time, look.lane_changes) == (fsm.distance, fsm.time, fsm.lane_changes)
+    assert fsm.lane_changes > 0  # the FSM did decide something in those 40 s
+
 
 @pytest.mark.parametrize("confirm", ["plan", "driver"])
 @pytest.mark.parametrize("traffic", ["heavy", "slow"])
