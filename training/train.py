@@ -90,6 +90,7 @@ RUN_SCHEMA: dict[str, Spec] = {
     "training": mapping(null=True),           # resolved against TRAINING_SCHEMA
     "hyperparameters": mapping(null=True),    # against HYPER_SCHEMA, over the algorithm's own defaults
     "env": mapping(null=True),                # by the simulator's adapter
+    "mixture": mapping(null=True),            # envs.mixture.MIXTURE_SCHEMA; null: every episode on the env section
 }
 """The top level of a training config file (``configs/ppo.yaml``, a run's ``config.yaml``)."""
 TOP_KEYS = tuple(RUN_SCHEMA)
@@ -234,8 +235,31 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     cfg["training"] = resolve(defaults, cfg["training"], TRAINING_SCHEMA, where="training")
     cfg["hyperparameters"] = _hyperparameters(cfg["hyperparameters"], algo, cfg["training"]["n_envs"])
     # the env section: every key and value (the traffic preset, the map...), by building one env
-    cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
+    if cfg["mixture"] is None:
+        cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
+    else:
+        cfg["mixture"], cfg["env"] = _checked_mixture(cfg["mixture"], cfg["env"], env_id)
     return cfg
+
+
+def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id: str) -> tuple[dict, dict]:
+    """The resolved mixture, and the env section as given: overrides merged over each of its
+    scenarios (kept as overrides, so that they do not replace the scenarios' own keys). Every
+    variant's config is checked, and one env built and reset."""
+    from training.bridges import ENV_IDS
+    from envs.mixture import ScenarioMixtureEnv, resolve_mixture
+
+    if env_id != ENV_IDS[0]:
+        raise ConfigError(f"mixture: the scenario suite is HighwayLoop-v0's; drop the mixture or --env {env_id}")
+    resolved = resolve_mixture(mixture)
+    env = dict(env)
+    env.pop("record_trace", None)
+    probe = ScenarioMixtureEnv(resolved, env)
+    try:
+        probe.reset(seed=0)
+    finally:
+        probe.close()
+    return resolved, env
 
 
 def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, config_file: str | None) -> dict:
@@ -244,7 +268,7 @@ def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, confi
     from training.bridges import ENV_IDS, adapter_for
 
     base = {"algo": algo or "ppo", "env_id": ENV_IDS[0], "policy": POLICIES[0],
-            **{section: {} for section in SECTIONS}}
+            **{section: {} for section in SECTIONS}, "mixture": None}
     cfg = resolve(base, data, RUN_SCHEMA)
     if algo is not None and config_file is not None and cfg["algo"] != algo:
         raise ConfigError(f"--algo {algo} but {config_file} is a {cfg['algo']!r} config")
@@ -269,6 +293,10 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
             section, path = head, path[1:]
         elif head == "policy" and len(path) == 1:
             cfg["policy"] = value
+            continue
+        elif head == "mixture" and len(path) > 1:
+            cfg["mixture"] = dict(cfg["mixture"] or {})
+            assign(cfg["mixture"], path[1:], value)
             continue
         elif head in names:
             section = "hyperparameters"
@@ -323,12 +351,15 @@ def limit_threads() -> None:
 
 
 class EnvFactory:
-    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv)."""
+    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv): the
+    simulator's env of ``config``, or with ``mixture`` an ``envs.mixture.ScenarioMixtureEnv``
+    (``config`` then holds the overrides merged over each scenario)."""
 
-    def __init__(self, config: dict, in_subprocess: bool, env_id: str) -> None:
+    def __init__(self, config: dict, in_subprocess: bool, env_id: str, mixture: dict | None = None) -> None:
         self.config = config
         self.in_subprocess = in_subprocess
         self.env_id = env_id
+        self.mixture = mixture
 
     def __call__(self):
         if self.in_subprocess:
@@ -336,6 +367,9 @@ class EnvFactory:
             limit_threads()
         from stable_baselines3.common.monitor import Monitor
 
+        if self.mixture is not None:
+            from envs.mixture import ScenarioMixtureEnv
+            return Monitor(ScenarioMixtureEnv(self.mixture, self.config))
         from training.bridges import adapter_for
         return Monitor(adapter_for(self.env_id).make_env(self.config))
 
@@ -358,17 +392,18 @@ def subprocess_start_method() -> str:
 
 
 def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
-                 vec_env: str = "subproc"):
+                 vec_env: str = "subproc", mixture: dict | None = None):
     """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv) or
     in this one (``"dummy"``, DummyVecEnv; always for one env). With ``masks_from_info``,
     MaskablePPO's action masks come from the envs' infos rather than one more call into every
-    env per step (``training.vec_envs.ActionMasksFromInfo``)."""
+    env per step (``training.vec_envs.ActionMasksFromInfo``). With ``mixture``, each env draws a
+    scenario per episode (:class:`EnvFactory`)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if n_envs == 1 or TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env") == "dummy":
-        envs = DummyVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
+        envs = DummyVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
     else:
-        envs = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
+        envs = SubprocVecEnv([EnvFactory(env_config, True, env_id, mixture) for _ in range(n_envs)],
                              start_method=subprocess_start_method())
     if masks_from_info:
         from training.vec_envs import ActionMasksFromInfo
@@ -412,16 +447,56 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
-def evaluate_saved(path: str, env_config: dict, seeds: Sequence[int], deterministic: bool,
-                   env_id: str) -> tuple[dict, float]:
-    """:func:`evaluate_model` of the policy saved at ``path``, and the seconds it took: the work
-    of the evaluation process."""
+EvaluationPlan = list  # [(scenario name or None, env config, seeds)]
+
+
+def evaluation_plan(cfg: Mapping[str, Any]) -> EvaluationPlan:
+    """The periodic evaluation's episodes: ``eval_seed + i`` for i < ``eval_episodes`` on the env
+    section; with a mixture, episode i on its scenario i mod n (in the mixture's order, at
+    density scale 1), so every scenario is evaluated when there are at least as many episodes."""
+    t = cfg["training"]
+    seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
+    if not cfg.get("mixture"):
+        return [(None, cfg["env"], seeds)]
+    from envs.scenarios import get_scenario
+
+    names = list(cfg["mixture"]["scenarios"])
+    plan = []
+    for k, name in enumerate(names):
+        mine = seeds[k::len(names)]
+        if mine:
+            plan.append((name, get_scenario(name).env_config(cfg["env"]), mine))
+    return plan
+
+
+def merge_evaluations(parts: Sequence[tuple[str | None, dict]]) -> dict:
+    """One evaluation of several groups of episodes: each number the mean over the episodes
+    (groups weighted by their episode counts, None values left out), ``episodes`` their sum, and
+    with named groups each group's own result under ``scenarios``."""
+    if len(parts) == 1 and parts[0][0] is None:
+        return parts[0][1]
+    merged: dict[str, Any] = {}
+    for key in parts[0][1]:
+        if key == "episodes":
+            continue
+        pairs = [(r[key], r["episodes"]) for _, r in parts if isinstance(r.get(key), (int, float))]
+        merged[key] = sum(v * n for v, n in pairs) / sum(n for _, n in pairs) if pairs else None
+    merged["episodes"] = sum(r["episodes"] for _, r in parts)
+    merged["scenarios"] = {name: r for name, r in parts}
+    return merged
+
+
+def evaluate_saved(path: str, plan: EvaluationPlan, deterministic: bool, env_id: str) -> tuple[dict, float]:
+    """:func:`evaluate_model` of the policy saved at ``path`` on every group of the
+    :func:`evaluation_plan`, merged (:func:`merge_evaluations`), and the seconds it took: the
+    work of the evaluation process."""
     from agents.ppo import PpoAgent
     from training.bridges import adapter_for
 
     started = time.perf_counter()
-    result = adapter_for(env_id).evaluate_policy(PpoAgent(path, deterministic=deterministic), env_config, seeds)
-    return result, time.perf_counter() - started
+    agent = PpoAgent(path, deterministic=deterministic)
+    parts = [(name, adapter_for(env_id).evaluate_policy(agent, config, seeds)) for name, config, seeds in plan]
+    return merge_evaluations(parts), time.perf_counter() - started
 
 
 def start_evaluation_process() -> None:
@@ -494,6 +569,7 @@ class Evaluations:
         self.run, self.on_result = run, on_result
         self.seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
         self.deterministic = t["deterministic_eval"]
+        self.plan = evaluation_plan(run.cfg)
         self.last_submitted: int | None = None
         self._model: Any = None
         self._pending: tuple[int, Path, Any] | None = None   # timesteps, snapshot, future
@@ -511,8 +587,7 @@ class Evaluations:
             from concurrent.futures import ProcessPoolExecutor
             self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context(subprocess_start_method()),
                                              initializer=start_evaluation_process)
-        future = self._pool.submit(evaluate_saved, str(snapshot), self.run.cfg["env"], self.seeds,
-                                   self.deterministic, self.run.env_id)
+        future = self._pool.submit(evaluate_saved, str(snapshot), self.plan, self.deterministic, self.run.env_id)
         self._model, self._pending, self.last_submitted = model, (timesteps, snapshot, future), timesteps
         self.run.eval_time += time.perf_counter() - started
 
@@ -714,7 +789,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     adapter.check_algorithm(algo, f"--algo {algo}")
     out_path = prepare_out(out, overwrite)
     vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
-                           vec_env=t["vec_env"])
+                           vec_env=t["vec_env"], mixture=cfg.get("mixture"))
     try:
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
