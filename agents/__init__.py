@@ -1,6 +1,6 @@
 """Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``.
 
-``ppo`` and ``maskable_ppo`` take the model file, ``path=``, and optionally the env they will
+``ppo``, ``maskable_ppo``, ``dqn`` and ``a2c`` take the model file, ``path=``, and optionally the env they will
 drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`).
 """
 
@@ -14,11 +14,11 @@ from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
 from envs.config import ConfigError
 
-from agents.ppo import MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
+from agents.ppo import A2cAgent, DqnAgent, MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
 
-_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "maskable_ppo": MaskablePpoAgent, "mobil": MobilAgent,
-             "ppo": PpoAgent, "random": RandomAgent}
-MODEL_AGENTS = ("ppo", "maskable_ppo")
+_REGISTRY = {"a2c": A2cAgent, "dqn": DqnAgent, "fsm": FsmAgent, "idm": IdmAgent, "maskable_ppo": MaskablePpoAgent,
+             "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
+MODEL_AGENTS = ("ppo", "maskable_ppo", "dqn", "a2c")
 """The drivers that take a trained model: ``make(name, path="runs/NAME/best.zip")``."""
 
 

@@ -1,9 +1,9 @@
-"""The ``ppo`` driver: a policy trained by ``highway-loop train`` (SB3 PPO or sb3-contrib
-MaskablePPO), loaded from its ``.zip``.
+"""The ``ppo`` driver: a policy trained by ``highway-loop train`` (SB3 PPO, A2C or DQN, or
+sb3-contrib MaskablePPO), loaded from its ``.zip``.
 
-``agents.make("ppo", path="runs/a/best.zip")`` finds out which of the two algorithms saved the
-file (``agents.make("maskable_ppo", path=...)`` insists on MaskablePPO); a MaskablePPO policy is
-given the env's ``info["action_mask"]`` at every decision. The model must have been trained on an
+``agents.make("ppo", path="runs/a/best.zip")`` finds out which of the algorithms saved the
+file (``agents.make("maskable_ppo", path=...)``, ``"dqn"``, ``"a2c"`` insist on theirs); a
+MaskablePPO policy is given the env's ``info["action_mask"]`` at every decision. The model must have been trained on an
 env with the same spaces: ``env=`` (or :meth:`PpoAgent.check_env`) compares the spaces in full,
 shape, dtype and bounds, and says what differs; without it the first observation of every
 episode is checked against the model's bounds. Actions
@@ -28,11 +28,14 @@ import numpy as np
 from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour
 
-ALGORITHMS = ("ppo", "maskable_ppo")
+ALGORITHMS = ("ppo", "maskable_ppo", "dqn", "a2c")
+CLASS_NAMES = {"PPO": "ppo", "MaskablePPO": "maskable_ppo", "DQN": "dqn", "A2C": "a2c"}
+"""The SB3 class name of each algorithm's model."""
 
 
 def saved_algorithm(path: str) -> str:
-    """``"ppo"`` or ``"maskable_ppo"``: which algorithm saved the SB3 ``.zip`` at ``path``.
+    """``"ppo"``, ``"maskable_ppo"``, ``"dqn"`` or ``"a2c"``: which algorithm saved the SB3
+    ``.zip`` at ``path`` (PPO and A2C share their policy class: PPO's model has a clip range).
 
     ValueError (naming the file) when it is missing, not a zip, or not an SB3 model.
     """
@@ -47,7 +50,11 @@ def saved_algorithm(path: str) -> str:
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
     if not module:
         raise ConfigError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
-    return "maskable_ppo" if "maskable" in module else "ppo"
+    if "maskable" in module:
+        return "maskable_ppo"
+    if "dqn" in module:
+        return "dqn"
+    return "ppo" if "clip_range" in data else "a2c"
 
 
 def no_schedule(progress_remaining: float) -> float:
@@ -66,8 +73,8 @@ class PpoAgent:
     """Drives with a saved PPO / MaskablePPO policy.
 
     ``path``: the model ``.zip``; or ``model``: an SB3 model in memory (used by the trainer's
-    periodic evaluation). ``algo``: when given (``"ppo"`` or ``"maskable_ppo"``), the file must
-    hold that algorithm's model.
+    periodic evaluation). ``algo``: when given (one of :data:`ALGORITHMS`), the file must hold
+    that algorithm's model.
 
     ``copy.deepcopy`` and pickle give a driver that acts like the original: with
     ``deterministic=True`` (the default) the same action for the same observation and mask, bit
@@ -85,7 +92,7 @@ class PpoAgent:
         self.deterministic = bool(deterministic)
         if model is not None:
             self.model = model
-            self.algo = "maskable_ppo" if type(model).__name__ == "MaskablePPO" else "ppo"
+            self.algo = CLASS_NAMES.get(type(model).__name__, "ppo")
             self.path = None
         else:
             self.path = _resolve(path)
@@ -109,7 +116,8 @@ class PpoAgent:
         if algo == "maskable_ppo":
             from sb3_contrib import MaskablePPO as cls
         else:
-            from stable_baselines3 import PPO as cls
+            import stable_baselines3
+            cls = getattr(stable_baselines3, {"ppo": "PPO", "dqn": "DQN", "a2c": "A2C"}[algo])
         # schedules are not needed to act; replacing them avoids unpickling closures, and a
         # module-level function (not a lambda) keeps the loaded model picklable
         custom = {"learning_rate": 0.0, "lr_schedule": no_schedule, "clip_range": no_schedule}
@@ -190,6 +198,23 @@ class MaskablePpoAgent(PpoAgent):
                  device: str = "cpu", env: Any = None) -> None:
         super().__init__(path, model=model, algo="maskable_ppo", deterministic=deterministic, device=device,
                          env=env)
+
+
+class DqnAgent(PpoAgent):
+    """``agents.make("dqn", path=...)``: a :class:`PpoAgent` whose file must hold an SB3 DQN model
+    (its greedy action unless ``deterministic=False``, which takes DQN's exploration rate)."""
+
+    def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, deterministic: bool = True,
+                 device: str = "cpu", env: Any = None) -> None:
+        super().__init__(path, model=model, algo="dqn", deterministic=deterministic, device=device, env=env)
+
+
+class A2cAgent(PpoAgent):
+    """``agents.make("a2c", path=...)``: a :class:`PpoAgent` whose file must hold an SB3 A2C model."""
+
+    def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, deterministic: bool = True,
+                 device: str = "cpu", env: Any = None) -> None:
+        super().__init__(path, model=model, algo="a2c", deterministic=deterministic, device=device, env=env)
 
 
 def _env_name(env: Any) -> str:

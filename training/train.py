@@ -63,7 +63,9 @@ from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_ya
 from training.outputs import check_folder
 from training.overrides import assign, parse_assignments, read_yaml_file
 
-ALGOS = ("ppo", "maskable_ppo")
+ALGOS = ("ppo", "maskable_ppo", "dqn", "a2c")
+ON_POLICY = ("ppo", "maskable_ppo", "a2c")
+"""The algorithms that learn from rollouts of ``n_steps`` per env (DQN learns from a replay buffer)."""
 VEC_ENVS = ("subproc", "dummy")
 """How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), or one after
 the other in the trainer's process (DummyVecEnv). One env always runs in the trainer's process.
@@ -72,7 +74,7 @@ POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
 RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model",
-            "rollout_buffer_class")
+            "rollout_buffer_class", "replay_buffer_class")
 
 
 # --- the schemas of a training config -----------------------------------------------------------
@@ -146,6 +148,10 @@ def _policy_kwargs(value: Mapping[str, Any], cfg: Mapping[str, Any]) -> str | No
     return None
 
 
+def _gradient_steps(value: int, cfg: Mapping[str, Any]) -> str | None:
+    return None if value != 0 else "must be >= 1, or -1 (as many as the env steps since the last update), got 0"
+
+
 def _discrete_actions(value: bool, cfg: Mapping[str, Any]) -> str | None:
     return None if value is False else f"must be false (the action space is discrete), got {value!r}"
 
@@ -175,14 +181,47 @@ HYPER_SCHEMA: dict[str, Spec] = {
 or ``sde_sample_freq``); resolved over the constructor's own defaults, so a parameter a new
 stable-baselines3 adds is held to its default's kind until it gets a line here."""
 
+A2C_SCHEMA: dict[str, Spec] = {
+    **{key: HYPER_SCHEMA[key] for key in ("learning_rate", "n_steps", "gamma", "gae_lambda", "ent_coef", "vf_coef",
+                                          "max_grad_norm", "use_sde", "sde_sample_freq", "normalize_advantage",
+                                          "stats_window_size", "policy_kwargs", "rollout_buffer_kwargs")},
+    "rms_prop_eps": number(gt=0, from_text=True),
+    "use_rms_prop": flag(),
+}
+"""Every keyword argument of SB3's A2C a config may set (its rollout keys are PPO's)."""
+
+DQN_SCHEMA: dict[str, Spec] = {
+    **{key: HYPER_SCHEMA[key] for key in ("learning_rate", "batch_size", "gamma", "max_grad_norm",
+                                          "stats_window_size", "policy_kwargs")},
+    "n_steps": integer(ge=1, why="steps of the n-step return"),
+    "buffer_size": integer(ge=1, why="transitions kept in the replay buffer"),
+    "learning_starts": integer(ge=0, why="steps of experience before the first update"),
+    "tau": number(gt=0, le=1, from_text=True),
+    "train_freq": integer(ge=1, why="env steps (per env) between updates"),
+    "gradient_steps": integer(ge=-1, check=_gradient_steps),
+    "replay_buffer_kwargs": mapping(null=True),
+    "optimize_memory_usage": flag(),
+    "target_update_interval": integer(ge=1),
+    "exploration_fraction": number(ge=0, le=1, from_text=True),
+    "exploration_initial_eps": number(ge=0, le=1, from_text=True),
+    "exploration_final_eps": number(ge=0, le="exploration_initial_eps", from_text=True),
+}
+"""Every keyword argument of SB3's DQN a config may set."""
+
+
+def hyper_schema(algo: str) -> dict[str, Spec]:
+    """The schema of ``algo``'s hyper-parameters: HYPER_SCHEMA (PPO, MaskablePPO), A2C_SCHEMA or DQN_SCHEMA."""
+    return {"dqn": DQN_SCHEMA, "a2c": A2C_SCHEMA}.get(algo, HYPER_SCHEMA)
+
 
 def algorithm_class(algo: str):
-    """The SB3 class of ``algo`` (``ppo`` or ``maskable_ppo``)."""
-    if RUN_SCHEMA["algo"].parse(algo, "--algo") == "ppo":
-        from stable_baselines3 import PPO
-        return PPO
-    from sb3_contrib import MaskablePPO
-    return MaskablePPO
+    """The SB3 class of ``algo`` (one of :data:`ALGOS`)."""
+    algo = RUN_SCHEMA["algo"].parse(algo, "--algo")
+    if algo == "maskable_ppo":
+        from sb3_contrib import MaskablePPO
+        return MaskablePPO
+    import stable_baselines3
+    return getattr(stable_baselines3, {"ppo": "PPO", "dqn": "DQN", "a2c": "A2C"}[algo])
 
 
 def hyperparameter_defaults(algo: str) -> dict[str, Any]:
@@ -316,13 +355,14 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
 
 def _hyperparameters(given: Mapping[str, Any], algo: str, n_envs: int) -> dict:
     """The hyper-parameters ``given``, checked over the constructor's defaults (``HYPER_SCHEMA``),
-    none of them one the trainer sets; a rollout of ``n_steps`` on ``n_envs`` envs of 2+ steps."""
+    none of them one the trainer sets; an on-policy rollout of ``n_steps`` on ``n_envs`` envs of
+    2+ steps."""
     for key in given:
         if key in RESERVED:
             raise ConfigError(f"hyperparameters.{key}: set by the trainer, not the config")
-    resolved = resolve(hyperparameter_defaults(algo), given, HYPER_SCHEMA, where="hyperparameters")
+    resolved = resolve(hyperparameter_defaults(algo), given, hyper_schema(algo), where="hyperparameters")
     n_steps = resolved["n_steps"]
-    require(n_steps * n_envs >= 2, "hyperparameters.n_steps",
+    require(algo not in ON_POLICY or n_steps * n_envs >= 2, "hyperparameters.n_steps",
             f"n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
     return {key: resolved[key] for key in given}
 

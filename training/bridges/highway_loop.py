@@ -98,7 +98,7 @@ class HighwayLoopAdapter(EnvAdapter):
 
     env_id = ENV_ID
     family = ENV_ID
-    algorithms = ("ppo", "maskable_ppo")
+    algorithms = ("ppo", "maskable_ppo", "dqn", "a2c")
     incidents_name = "incidents"
     reward_format = ".1f"
     metrics = METRICS

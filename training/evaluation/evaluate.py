@@ -60,11 +60,13 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from agents.ppo import ALGORITHMS
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
 from training.outputs import check_folder
 from training.overrides import read_yaml_file
 
-MODEL_KINDS = ("ppo", "maskable_ppo")
+MODEL_KINDS = ALGORITHMS
+"""The drivers that take a model file: ``ppo=PATH.zip``, ``maskable_ppo=...``, ``dqn=...``, ``a2c=...``."""
 
 
 # --- the agents ---------------------------------------------------------------------------------
