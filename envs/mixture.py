@@ -36,7 +36,7 @@ import numpy as np
 
 from envs.config import ConfigError, env_config, free, numbers, resolve
 from envs.scenarios import Scenario, load_suite, overlay
-from envs.sim.traffic_config import traffic_settings
+from envs.sim.traffic_config import resolve_traffic_config, traffic_settings
 
 EPISODE_SEEDS = (1_000_000, 2**31 - 1)
 """The range ``[low, high)`` of the seeds of a mixture's episodes (apart from every evaluation's)."""
@@ -132,15 +132,25 @@ class ScenarioMixtureEnv(gym.Env):
                 except ConfigError as err:
                     raise ConfigError(f"mixture: scenario {name!r} at density scale {scale:g}: {err}") from None
         self._envs: dict[tuple[int, int], HighwayLoopEnv] = {}
+        self._check_variants()
+        self.current: tuple[int, int] = (0, 0)
+
+    def _check_variants(self) -> None:
+        """Every scenario's spaces are the first one's, and every variant's cars fit on its road."""
         first = self._variant((0, 0))
         self.observation_space, self.action_space = first.observation_space, first.action_space
-        for i, name in enumerate(self.names[1:], start=1):
-            other = self._variant((i, 0))
-            if other.observation_space != self.observation_space or other.action_space != self.action_space:
-                raise ConfigError(f"mixture.scenarios: {name!r} gives observations {other.observation_space} and "
-                                  f"actions {other.action_space}, {self.names[0]!r} {self.observation_space} and "
+        for i, name in enumerate(self.names):
+            env = self._variant((i, 0))
+            if env.observation_space != self.observation_space or env.action_space != self.action_space:
+                raise ConfigError(f"mixture.scenarios: {name!r} gives observations {env.observation_space} and "
+                                  f"actions {env.action_space}, {self.names[0]!r} {self.observation_space} and "
                                   f"{self.action_space}; a mixture's scenarios must share their spaces")
-        self.current: tuple[int, int] = (0, 0)
+            for j, scale in enumerate(self.density_scales):
+                cfg = self._configs[i, j]
+                try:
+                    resolve_traffic_config(cfg["traffic"], cfg["vehicles_count"], env.road.length, env.road.lanes)
+                except ConfigError as err:
+                    raise ConfigError(f"mixture: scenario {name!r} at density scale {scale:g}: {err}") from None
 
     def _variant(self, key: tuple[int, int]):
         from envs.env import HighwayLoopEnv
