@@ -136,11 +136,11 @@ def test_bad_config_fails_before_training_naming_it(tmp_path, capsys, args, name
 
 
 def test_bad_cli_numbers_and_algo(capsys):
-    for args in (["--timesteps", "0"], ["--n-envs", "-1"], ["--algo", "dqn"]):
+    for args in (["--timesteps", "0"], ["--n-envs", "-1"], ["--algo", "sac"]):
         with pytest.raises(SystemExit) as exc:
             cli.main(["train", *args])
         assert exc.value.code == 2
-    assert "dqn" in capsys.readouterr().err
+    assert "sac" in capsys.readouterr().err
 
 
 def test_existing_run_folder_is_not_mixed_into(tmp_path, capsys):

@@ -1,7 +1,8 @@
-"""Training: SB3 PPO or sb3-contrib MaskablePPO on HighwayLoop-v0 (or PPO on highway-env), into a run folder.
+"""Training: SB3 PPO, A2C, DQN or sb3-contrib MaskablePPO on HighwayLoop-v0 (or PPO on highway-env), into a run folder.
 
 ``highway-loop train --algo ppo --timesteps 200000 --n-envs 2 --out runs/NAME`` reads
-``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, or ``--config FILE``), applies the command line's
+``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, ``dqn.yaml``, ``a2c.yaml``, or ``--config FILE``,
+e.g. the recipe ``configs/recipe.yaml``), applies the command line's
 ``--set KEY=VALUE`` (hyper-parameters and ``training`` keys) and ``--env-config KEY=VALUE`` (env
 keys), checks every key and value, and only then starts the envs and the learner. The run folder:
 
@@ -37,10 +38,18 @@ What differs per simulator (the defaults file, the env, the evaluation) is asked
 
 The config is checked the way every config of the project is, by ``envs.config.resolve`` against
 a schema: ``RUN_SCHEMA`` for the file's top level, ``TRAINING_SCHEMA`` for the ``training``
-section (over the defaults file's), ``HYPER_SCHEMA`` for the hyper-parameters (over the
-constructor's own defaults), the simulator's adapter for the ``env`` section. Bad keys and values
-raise ``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must be an integer
->= 1, got 0``.
+section (over the defaults file's), ``hyper_schema(algo)`` for the hyper-parameters (over the
+constructor's own defaults: ``HYPER_SCHEMA`` for PPO and MaskablePPO, ``A2C_SCHEMA``,
+``DQN_SCHEMA``), the simulator's adapter for the ``env`` section. Bad keys and values raise
+``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must be an integer >= 1,
+got 0``.
+
+Across the suite: a ``mixture`` section (``envs.mixture.MIXTURE_SCHEMA``; ``--set
+mixture.scenarios=[heavy, cut-ins]``) trains on ``envs.mixture.ScenarioMixtureEnv``, a scenario
+of ``configs/scenarios.yaml`` and a density scale drawn per episode; the ``env`` section then
+holds the overrides merged over every scenario (saved as given, not in full), and the periodic
+evaluation drives episode i on the mixture's scenario i mod n (:func:`evaluation_plan`), its
+result the mean over the episodes with each scenario's own under ``scenarios``.
 """
 
 from __future__ import annotations
