@@ -230,7 +230,7 @@ def test_seeds_overlap_only_when_the_ranges_meet():
 
 
 @pytest.mark.parametrize("text, message", [
-    ("algo: dqn\n", "algo: must be one of 'ppo', 'maskable_ppo', got 'dqn'"),
+    ("algo: sac\n", "algo: must be one of 'ppo', 'maskable_ppo', 'dqn', 'a2c', got 'sac'"),
     ("env_id: racetrack-v0\n", "env_id: must be one of HighwayLoop-v0, highway-v0, highway-fast-v0"),
     ("polcy: MlpPolicy\n", "unknown key 'polcy'; known keys here: algo, env, env_id"),
     ("training: [1, 2]\n", r"training: must be null or a mapping, got \[1, 2\]"),
