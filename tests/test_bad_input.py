@@ -179,7 +179,7 @@ def test_drive_writes_the_video_it_reports(suffix, ring, tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--agent", "ppo"], "--agent ppo needs --model PATH.zip"),
     (["--agent", "maskable_ppo"], "--agent maskable_ppo needs --model PATH.zip"),
-    (["--agent", "idm", "--model", str(SHIPPED)], "--model: only --agent ppo or maskable_ppo takes a model"),
+    (["--agent", "idm", "--model", str(SHIPPED)], "--model: only --agent ppo or maskable_ppo or dqn or a2c takes a model"),
     (["--agent", "ppo", "--model", "/no/such/model.zip"], "model file '/no/such/model.zip' does not exist"),
 ])
 def test_drive_model_arguments(argv, message, monkeypatch, capsys):
@@ -228,7 +228,7 @@ def test_make_names_the_argument_or_algorithm_it_refuses(other_bounds):
         agents.make("idm", path=str(SHIPPED))
     with pytest.raises(ConfigError, match="holds a ppo model, not a maskable_ppo one"):
         agents.make("maskable_ppo", path=other_bounds)
-    with pytest.raises(ConfigError, match="unknown agent 'teleport'; choose one of fsm, idm, maskable_ppo, mobil"):
+    with pytest.raises(ConfigError, match="unknown agent 'teleport'; choose one of a2c, dqn, fsm, idm, maskable_ppo, mobil"):
         agents.make("teleport")
 
 
@@ -237,7 +237,8 @@ def test_evaluate_lists_each_model_kind_once():
     with pytest.raises(ConfigError) as err:
         parse_agents(["teleport"], agents.available())
     names = str(err.value).split("choose one of ")[1].split(" (")[0].split(", ")
-    assert sorted(names) == sorted(set(names)) == ["fsm", "idm", "maskable_ppo", "mobil", "ppo", "random"]
+    assert sorted(names) == sorted(set(names)) == ["a2c", "dqn", "fsm", "idm", "maskable_ppo", "mobil", "ppo",
+                                                      "random"]
 
 
 # --- maps and config through the env and the CLI ----------------------------------------------

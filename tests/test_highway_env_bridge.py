@@ -124,7 +124,7 @@ def test_one_adapter_per_env_id():
     assert all(adapter_for(env_id).env_id == env_id for env_id in ENV_IDS)
     loop, fast, slow = (adapter_for(e) for e in ("HighwayLoop-v0", "highway-fast-v0", "highway-v0"))
     assert fast.family == slow.family != loop.family          # highway-env configs serve both of its ids
-    assert loop.algorithms == ("ppo", "maskable_ppo") and fast.algorithms == ("ppo",)
+    assert loop.algorithms == ("ppo", "maskable_ppo", "dqn", "a2c") and fast.algorithms == ("ppo",)
     with pytest.raises(ConfigError, match="action masks"):
         fast.check_algorithm("maskable_ppo", "--algo maskable_ppo")
     with pytest.raises(ConfigError, match="--env must be one of HighwayLoop-v0, highway-v0, highway-fast-v0"):
