@@ -496,7 +496,8 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
-EvaluationPlan = list  # [(scenario name or None, env config, seeds)]
+EvaluationPlan = list[tuple[str | None, dict, list[int]]]
+"""The periodic evaluation's groups of episodes: (the scenario's name or None, env config, seeds)."""
 
 
 def evaluation_plan(cfg: Mapping[str, Any]) -> EvaluationPlan:
