@@ -1,9 +1,9 @@
 """Drivers: ``agents.make(name, **kwargs)`` returns one with ``reset(seed)`` and ``act(obs, info)``.
 
-``ppo`` and ``maskable_ppo`` take the model file, ``path=``, and optionally the env they will
-drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`). ``lookahead``, the
-privileged search reference (:mod:`agents.lookahead`), searches copies of the env it drives:
-``env=``, or ``bind(env)`` as the harness does.
+``ppo``, ``maskable_ppo``, ``dqn`` and ``a2c`` take the model file, ``path=``, and optionally the
+env they will drive, ``env=``, whose spaces the model's must match (see :mod:`agents.ppo`).
+``lookahead``, the privileged search reference (:mod:`agents.lookahead`), searches copies of the
+env it drives: ``env=``, or ``bind(env)`` as the harness does.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from agents.lookahead import LookaheadAgent
 from agents.mobil import MobilAgent
 from envs.config import ConfigError
 
-from agents.ppo import MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
+from agents.ppo import A2cAgent, DqnAgent, MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
 
-_REGISTRY = {"fsm": FsmAgent, "idm": IdmAgent, "lookahead": LookaheadAgent, "maskable_ppo": MaskablePpoAgent,
-             "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
-MODEL_AGENTS = ("ppo", "maskable_ppo")
+_REGISTRY = {"a2c": A2cAgent, "dqn": DqnAgent, "fsm": FsmAgent, "idm": IdmAgent, "lookahead": LookaheadAgent,
+             "maskable_ppo": MaskablePpoAgent, "mobil": MobilAgent, "ppo": PpoAgent, "random": RandomAgent}
+MODEL_AGENTS = ("ppo", "maskable_ppo", "dqn", "a2c")
 """The drivers that take a trained model: ``make(name, path="runs/NAME/best.zip")``."""
 
 

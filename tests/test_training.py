@@ -136,11 +136,11 @@ def test_bad_config_fails_before_training_naming_it(tmp_path, capsys, args, name
 
 
 def test_bad_cli_numbers_and_algo(capsys):
-    for args in (["--timesteps", "0"], ["--n-envs", "-1"], ["--algo", "dqn"]):
+    for args in (["--timesteps", "0"], ["--n-envs", "-1"], ["--algo", "sac"]):
         with pytest.raises(SystemExit) as exc:
             cli.main(["train", *args])
         assert exc.value.code == 2
-    assert "dqn" in capsys.readouterr().err
+    assert "sac" in capsys.readouterr().err
 
 
 def test_existing_run_folder_is_not_mixed_into(tmp_path, capsys):
@@ -230,7 +230,7 @@ def test_seeds_overlap_only_when_the_ranges_meet():
 
 
 @pytest.mark.parametrize("text, message", [
-    ("algo: dqn\n", "algo: must be one of 'ppo', 'maskable_ppo', got 'dqn'"),
+    ("algo: sac\n", "algo: must be one of 'ppo', 'maskable_ppo', 'dqn', 'a2c', got 'sac'"),
     ("env_id: racetrack-v0\n", "env_id: must be one of HighwayLoop-v0, highway-v0, highway-fast-v0"),
     ("polcy: MlpPolicy\n", "unknown key 'polcy'; known keys here: algo, env, env_id"),
     ("training: [1, 2]\n", r"training: must be null or a mapping, got \[1, 2\]"),

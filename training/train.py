@@ -1,7 +1,8 @@
-"""Training: SB3 PPO or sb3-contrib MaskablePPO on HighwayLoop-v0 (or PPO on highway-env), into a run folder.
+"""Training: SB3 PPO, A2C, DQN or sb3-contrib MaskablePPO on HighwayLoop-v0 (or PPO on highway-env), into a run folder.
 
 ``highway-loop train --algo ppo --timesteps 200000 --n-envs 2 --out runs/NAME`` reads
-``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, or ``--config FILE``), applies the command line's
+``configs/ppo.yaml`` (or ``maskable_ppo.yaml``, ``dqn.yaml``, ``a2c.yaml``, or ``--config FILE``,
+e.g. the recipe ``configs/recipe.yaml``), applies the command line's
 ``--set KEY=VALUE`` (hyper-parameters and ``training`` keys) and ``--env-config KEY=VALUE`` (env
 keys), checks every key and value, and only then starts the envs and the learner. The run folder:
 
@@ -37,10 +38,18 @@ What differs per simulator (the defaults file, the env, the evaluation) is asked
 
 The config is checked the way every config of the project is, by ``envs.config.resolve`` against
 a schema: ``RUN_SCHEMA`` for the file's top level, ``TRAINING_SCHEMA`` for the ``training``
-section (over the defaults file's), ``HYPER_SCHEMA`` for the hyper-parameters (over the
-constructor's own defaults), the simulator's adapter for the ``env`` section. Bad keys and values
-raise ``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must be an integer
->= 1, got 0``.
+section (over the defaults file's), ``hyper_schema(algo)`` for the hyper-parameters (over the
+constructor's own defaults: ``HYPER_SCHEMA`` for PPO and MaskablePPO, ``A2C_SCHEMA``,
+``DQN_SCHEMA``), the simulator's adapter for the ``env`` section. Bad keys and values raise
+``envs.config.ConfigError`` naming the dotted key: ``training.n_envs: must be an integer >= 1,
+got 0``.
+
+Across the suite: a ``mixture`` section (``envs.mixture.MIXTURE_SCHEMA``; ``--set
+mixture.scenarios=[heavy, cut-ins]``) trains on ``envs.mixture.ScenarioMixtureEnv``, a scenario
+of ``configs/scenarios.yaml`` and a density scale drawn per episode; the ``env`` section then
+holds the overrides merged over every scenario (saved as given, not in full), and the periodic
+evaluation drives episode i on the mixture's scenario i mod n (:func:`evaluation_plan`), its
+result the mean over the episodes with each scenario's own under ``scenarios``.
 """
 
 from __future__ import annotations
@@ -63,7 +72,9 @@ from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_ya
 from training.outputs import check_folder
 from training.overrides import assign, parse_assignments, read_yaml_file
 
-ALGOS = ("ppo", "maskable_ppo")
+ALGOS = ("ppo", "maskable_ppo", "dqn", "a2c")
+ON_POLICY = ("ppo", "maskable_ppo", "a2c")
+"""The algorithms that learn from rollouts of ``n_steps`` per env (DQN learns from a replay buffer)."""
 VEC_ENVS = ("subproc", "thread", "dummy")
 """How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), at the same time
 in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
@@ -73,7 +84,7 @@ POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
 RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model",
-            "rollout_buffer_class")
+            "rollout_buffer_class", "replay_buffer_class")
 
 
 # --- the schemas of a training config -----------------------------------------------------------
@@ -91,6 +102,7 @@ RUN_SCHEMA: dict[str, Spec] = {
     "training": mapping(null=True),           # resolved against TRAINING_SCHEMA
     "hyperparameters": mapping(null=True),    # against HYPER_SCHEMA, over the algorithm's own defaults
     "env": mapping(null=True),                # by the simulator's adapter
+    "mixture": mapping(null=True),            # envs.mixture.MIXTURE_SCHEMA; null: every episode on the env section
 }
 """The top level of a training config file (``configs/ppo.yaml``, a run's ``config.yaml``)."""
 TOP_KEYS = tuple(RUN_SCHEMA)
@@ -146,6 +158,10 @@ def _policy_kwargs(value: Mapping[str, Any], cfg: Mapping[str, Any]) -> str | No
     return None
 
 
+def _gradient_steps(value: int, cfg: Mapping[str, Any]) -> str | None:
+    return None if value != 0 else "must be >= 1, or -1 (as many as the env steps since the last update), got 0"
+
+
 def _discrete_actions(value: bool, cfg: Mapping[str, Any]) -> str | None:
     return None if value is False else f"must be false (the action space is discrete), got {value!r}"
 
@@ -175,14 +191,47 @@ HYPER_SCHEMA: dict[str, Spec] = {
 or ``sde_sample_freq``); resolved over the constructor's own defaults, so a parameter a new
 stable-baselines3 adds is held to its default's kind until it gets a line here."""
 
+A2C_SCHEMA: dict[str, Spec] = {
+    **{key: HYPER_SCHEMA[key] for key in ("learning_rate", "n_steps", "gamma", "gae_lambda", "ent_coef", "vf_coef",
+                                          "max_grad_norm", "use_sde", "sde_sample_freq", "normalize_advantage",
+                                          "stats_window_size", "policy_kwargs", "rollout_buffer_kwargs")},
+    "rms_prop_eps": number(gt=0, from_text=True),
+    "use_rms_prop": flag(),
+}
+"""Every keyword argument of SB3's A2C a config may set (its rollout keys are PPO's)."""
+
+DQN_SCHEMA: dict[str, Spec] = {
+    **{key: HYPER_SCHEMA[key] for key in ("learning_rate", "batch_size", "gamma", "max_grad_norm",
+                                          "stats_window_size", "policy_kwargs")},
+    "n_steps": integer(ge=1, why="steps of the n-step return"),
+    "buffer_size": integer(ge=1, why="transitions kept in the replay buffer"),
+    "learning_starts": integer(ge=0, why="steps of experience before the first update"),
+    "tau": number(gt=0, le=1, from_text=True),
+    "train_freq": integer(ge=1, why="env steps (per env) between updates"),
+    "gradient_steps": integer(ge=-1, check=_gradient_steps),
+    "replay_buffer_kwargs": mapping(null=True),
+    "optimize_memory_usage": flag(),
+    "target_update_interval": integer(ge=1),
+    "exploration_fraction": number(ge=0, le=1, from_text=True),
+    "exploration_initial_eps": number(ge=0, le=1, from_text=True),
+    "exploration_final_eps": number(ge=0, le="exploration_initial_eps", from_text=True),
+}
+"""Every keyword argument of SB3's DQN a config may set."""
+
+
+def hyper_schema(algo: str) -> dict[str, Spec]:
+    """The schema of ``algo``'s hyper-parameters: HYPER_SCHEMA (PPO, MaskablePPO), A2C_SCHEMA or DQN_SCHEMA."""
+    return {"dqn": DQN_SCHEMA, "a2c": A2C_SCHEMA}.get(algo, HYPER_SCHEMA)
+
 
 def algorithm_class(algo: str):
-    """The SB3 class of ``algo`` (``ppo`` or ``maskable_ppo``)."""
-    if RUN_SCHEMA["algo"].parse(algo, "--algo") == "ppo":
-        from stable_baselines3 import PPO
-        return PPO
-    from sb3_contrib import MaskablePPO
-    return MaskablePPO
+    """The SB3 class of ``algo`` (one of :data:`ALGOS`)."""
+    algo = RUN_SCHEMA["algo"].parse(algo, "--algo")
+    if algo == "maskable_ppo":
+        from sb3_contrib import MaskablePPO
+        return MaskablePPO
+    import stable_baselines3
+    return getattr(stable_baselines3, {"ppo": "PPO", "dqn": "DQN", "a2c": "A2C"}[algo])
 
 
 def hyperparameter_defaults(algo: str) -> dict[str, Any]:
@@ -235,8 +284,31 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     cfg["training"] = resolve(defaults, cfg["training"], TRAINING_SCHEMA, where="training")
     cfg["hyperparameters"] = _hyperparameters(cfg["hyperparameters"], algo, cfg["training"]["n_envs"])
     # the env section: every key and value (the traffic preset, the map...), by building one env
-    cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
+    if cfg["mixture"] is None:
+        cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
+    else:
+        cfg["mixture"], cfg["env"] = _checked_mixture(cfg["mixture"], cfg["env"], env_id)
     return cfg
+
+
+def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id: str) -> tuple[dict, dict]:
+    """The resolved mixture, and the env section as given: overrides merged over each of its
+    scenarios (kept as overrides, so that they do not replace the scenarios' own keys). Every
+    variant's config is checked, and one env built and reset."""
+    from training.bridges import ENV_IDS
+    from envs.mixture import ScenarioMixtureEnv, resolve_mixture
+
+    if env_id != ENV_IDS[0]:
+        raise ConfigError(f"mixture: the scenario suite is HighwayLoop-v0's; drop the mixture or --env {env_id}")
+    resolved = resolve_mixture(mixture)
+    env = dict(env)
+    env.pop("record_trace", None)
+    probe = ScenarioMixtureEnv(resolved, env)
+    try:
+        probe.reset(seed=0)
+    finally:
+        probe.close()
+    return resolved, env
 
 
 def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, config_file: str | None) -> dict:
@@ -245,7 +317,7 @@ def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, confi
     from training.bridges import ENV_IDS, adapter_for
 
     base = {"algo": algo or "ppo", "env_id": ENV_IDS[0], "policy": POLICIES[0],
-            **{section: {} for section in SECTIONS}}
+            **{section: {} for section in SECTIONS}, "mixture": None}
     cfg = resolve(base, data, RUN_SCHEMA)
     if algo is not None and config_file is not None and cfg["algo"] != algo:
         raise ConfigError(f"--algo {algo} but {config_file} is a {cfg['algo']!r} config")
@@ -271,6 +343,10 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
         elif head == "policy" and len(path) == 1:
             cfg["policy"] = value
             continue
+        elif head == "mixture" and len(path) > 1:
+            cfg["mixture"] = dict(cfg["mixture"] or {})
+            assign(cfg["mixture"], path[1:], value)
+            continue
         elif head in names:
             section = "hyperparameters"
         elif head in TRAINING_SCHEMA:
@@ -289,13 +365,14 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
 
 def _hyperparameters(given: Mapping[str, Any], algo: str, n_envs: int) -> dict:
     """The hyper-parameters ``given``, checked over the constructor's defaults (``HYPER_SCHEMA``),
-    none of them one the trainer sets; a rollout of ``n_steps`` on ``n_envs`` envs of 2+ steps."""
+    none of them one the trainer sets; an on-policy rollout of ``n_steps`` on ``n_envs`` envs of
+    2+ steps."""
     for key in given:
         if key in RESERVED:
             raise ConfigError(f"hyperparameters.{key}: set by the trainer, not the config")
-    resolved = resolve(hyperparameter_defaults(algo), given, HYPER_SCHEMA, where="hyperparameters")
+    resolved = resolve(hyperparameter_defaults(algo), given, hyper_schema(algo), where="hyperparameters")
     n_steps = resolved["n_steps"]
-    require(n_steps * n_envs >= 2, "hyperparameters.n_steps",
+    require(algo not in ON_POLICY or n_steps * n_envs >= 2, "hyperparameters.n_steps",
             f"n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
     return {key: resolved[key] for key in given}
 
@@ -324,13 +401,16 @@ def limit_threads() -> None:
 
 
 class EnvFactory:
-    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv), its
-    infos cut down to what the learner reads (``training.vec_envs.TrainingInfo``)."""
+    """Builds one monitored training env inside a worker (picklable for SubprocVecEnv): the
+    simulator's env of ``config``, or with ``mixture`` an ``envs.mixture.ScenarioMixtureEnv``
+    (``config`` then holds the overrides merged over each scenario); its infos cut down to what
+    the learner reads (``training.vec_envs.TrainingInfo``)."""
 
-    def __init__(self, config: dict, in_subprocess: bool, env_id: str) -> None:
+    def __init__(self, config: dict, in_subprocess: bool, env_id: str, mixture: dict | None = None) -> None:
         self.config = config
         self.in_subprocess = in_subprocess
         self.env_id = env_id
+        self.mixture = mixture
 
     def __call__(self):
         if self.in_subprocess:
@@ -338,8 +418,11 @@ class EnvFactory:
             limit_threads()
         from stable_baselines3.common.monitor import Monitor
 
-        from training.bridges import adapter_for
         from training.vec_envs import TrainingInfo
+        if self.mixture is not None:
+            from envs.mixture import ScenarioMixtureEnv
+            return Monitor(TrainingInfo(ScenarioMixtureEnv(self.mixture, self.config)))
+        from training.bridges import adapter_for
         return Monitor(TrainingInfo(adapter_for(self.env_id).make_env(self.config)))
 
 
@@ -361,22 +444,23 @@ def subprocess_start_method() -> str:
 
 
 def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
-                 vec_env: str = "subproc"):
+                 vec_env: str = "subproc", mixture: dict | None = None):
     """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv), in
     threads of this one (``"thread"``, ThreadVecEnv) or one after the other here (``"dummy"``,
     DummyVecEnv; always for one env). With ``masks_from_info``,
     MaskablePPO's action masks come from the envs' infos rather than one more call into every
-    env per step (``training.vec_envs.ActionMasksFromInfo``)."""
+    env per step (``training.vec_envs.ActionMasksFromInfo``). With ``mixture``, each env draws a
+    scenario per episode (:class:`EnvFactory`)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     kind = TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env")
     if n_envs == 1 or kind == "dummy":
-        envs = DummyVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
+        envs = DummyVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
     elif kind == "thread":
         from training.vec_envs import ThreadVecEnv
-        envs = ThreadVecEnv([EnvFactory(env_config, False, env_id) for _ in range(n_envs)])
+        envs = ThreadVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
     else:
-        envs = SubprocVecEnv([EnvFactory(env_config, True, env_id) for _ in range(n_envs)],
+        envs = SubprocVecEnv([EnvFactory(env_config, True, env_id, mixture) for _ in range(n_envs)],
                              start_method=subprocess_start_method())
     if masks_from_info:
         from training.vec_envs import ActionMasksFromInfo
@@ -420,16 +504,57 @@ def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic:
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
-def evaluate_saved(path: str, env_config: dict, seeds: Sequence[int], deterministic: bool,
-                   env_id: str) -> tuple[dict, float]:
-    """:func:`evaluate_model` of the policy saved at ``path``, and the seconds it took: the work
-    of the evaluation process."""
+EvaluationPlan = list[tuple[str | None, dict, list[int]]]
+"""The periodic evaluation's groups of episodes: (the scenario's name or None, env config, seeds)."""
+
+
+def evaluation_plan(cfg: Mapping[str, Any]) -> EvaluationPlan:
+    """The periodic evaluation's episodes: ``eval_seed + i`` for i < ``eval_episodes`` on the env
+    section; with a mixture, episode i on its scenario i mod n (in the mixture's order, at
+    density scale 1), so every scenario is evaluated when there are at least as many episodes."""
+    t = cfg["training"]
+    seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
+    if not cfg.get("mixture"):
+        return [(None, cfg["env"], seeds)]
+    from envs.scenarios import get_scenario
+
+    names = list(cfg["mixture"]["scenarios"])
+    plan = []
+    for k, name in enumerate(names):
+        mine = seeds[k::len(names)]
+        if mine:
+            plan.append((name, get_scenario(name).env_config(cfg["env"]), mine))
+    return plan
+
+
+def merge_evaluations(parts: Sequence[tuple[str | None, dict]]) -> dict:
+    """One evaluation of several groups of episodes: each number the mean over the episodes
+    (groups weighted by their episode counts, None values left out), ``episodes`` their sum, and
+    with named groups each group's own result under ``scenarios``."""
+    if len(parts) == 1 and parts[0][0] is None:
+        return parts[0][1]
+    merged: dict[str, Any] = {}
+    for key in parts[0][1]:
+        if key == "episodes":
+            continue
+        pairs = [(r[key], r["episodes"]) for _, r in parts if isinstance(r.get(key), (int, float))]
+        merged[key] = sum(v * n for v, n in pairs) / sum(n for _, n in pairs) if pairs else None
+    merged["episodes"] = sum(r["episodes"] for _, r in parts)
+    merged["scenarios"] = {name: r for name, r in parts}
+    return merged
+
+
+def evaluate_saved(path: str, plan: EvaluationPlan, deterministic: bool, env_id: str) -> tuple[dict, float]:
+    """:func:`evaluate_model` of the policy saved at ``path`` on every group of the
+    :func:`evaluation_plan`, merged (:func:`merge_evaluations`), and the seconds it took: the
+    work of the evaluation process."""
     from agents.ppo import PpoAgent
     from training.bridges import adapter_for
 
     started = time.perf_counter()
-    result = adapter_for(env_id).evaluate_policy(PpoAgent(path, deterministic=deterministic), env_config, seeds)
-    return result, time.perf_counter() - started
+    agent = PpoAgent(path, deterministic=deterministic)
+    parts = [(name, adapter_for(env_id).evaluate_policy(agent, config, seeds)) for name, config, seeds in plan]
+    return merge_evaluations(parts), time.perf_counter() - started
 
 
 def start_evaluation_process() -> None:
@@ -502,6 +627,7 @@ class Evaluations:
         self.run, self.on_result = run, on_result
         self.seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
         self.deterministic = t["deterministic_eval"]
+        self.plan = evaluation_plan(run.cfg)
         self.last_submitted: int | None = None
         self._model: Any = None
         self._pending: tuple[int, Path, Any] | None = None   # timesteps, snapshot, future
@@ -519,8 +645,7 @@ class Evaluations:
             from concurrent.futures import ProcessPoolExecutor
             self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context(subprocess_start_method()),
                                              initializer=start_evaluation_process)
-        future = self._pool.submit(evaluate_saved, str(snapshot), self.run.cfg["env"], self.seeds,
-                                   self.deterministic, self.run.env_id)
+        future = self._pool.submit(evaluate_saved, str(snapshot), self.plan, self.deterministic, self.run.env_id)
         self._model, self._pending, self.last_submitted = model, (timesteps, snapshot, future), timesteps
         self.run.eval_time += time.perf_counter() - started
 
@@ -722,7 +847,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     adapter.check_algorithm(algo, f"--algo {algo}")
     out_path = prepare_out(out, overwrite)
     vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
-                           vec_env=t["vec_env"])
+                           vec_env=t["vec_env"], mixture=cfg.get("mixture"))
     try:
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)

@@ -36,7 +36,7 @@ MASK_KEY = "action_mask"
 
 
 TRAINING_INFO_KEYS = ("action_mask", "overridden", "collision", "off_road", "lap_complete", "speed",
-                      "termination_reason", "scenario", "is_success")
+                      "termination_reason", "scenario", "density_scale", "is_success")
 """The ``info`` keys a training env passes on: the mask, and a few small facts a callback may
 log; SB3 adds its own (``episode``, ``TimeLimit.truncated``, ``terminal_observation``) outside."""
 
