@@ -13,7 +13,7 @@ training:
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
                           # in [1e6, 2^31) from it (envs.mixture.EPISODE_SEEDS), apart from every evaluation's
   eval_freq: 50000        # timesteps between evaluations
-  eval_episodes: 8        # one per scenario of the mixture (episode i on scenario i mod 8, seed eval_seed + i)
+  eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)
   eval_seed: 10000        # held apart from training and from the reports' seeds (30000+)
   deterministic_eval: true
   checkpoint_freq: 100000
@@ -40,6 +40,7 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     heavy: 2.0
     slow: 1.0
     long-vehicles: 1.0
+    trucks: 1.0           # (added after this session's 1M-step run, which trained without it)
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
