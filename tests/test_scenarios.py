@@ -89,6 +89,19 @@ def test_every_scenario_builds_and_drives_a_slice_cleanly(name):
         env.close()
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_every_scenario_is_a_lap_the_fsm_drives_cleanly(name):
+    """A full lap of each scenario by the FSM, judged from its executed trace like every
+    evaluated episode: the lap is complete, with no incident of any kind (collision, limit,
+    off road, straddle), at a speed the scenario's traffic allows."""
+    from training.evaluation.rollout import run_episode
+
+    result = run_episode(agents.make("fsm"), 30007, scenario_config(name))
+    assert result.lap_complete and result.laps_completed == 1
+    assert result.incidents == 0 and result.collisions == 0 and result.limit_violations == 0
+    assert 25.0 < result.mean_speed_mph <= 50.0
+
+
 def test_the_shipped_map_is_the_bends_loop_regenerated(tmp_path):
     fresh = tmp_path / "bends.txt"
     write_bends_map(fresh)
