@@ -38,6 +38,11 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                  rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
+    # evaluation folders written by the test (_fake_suite): learned is 1, 1 and 1.5 mph faster than the fsm
+    "learned_vs_fsm.py": (["on", "--off", "off"],
+                          [r"\| scenario \| agent \| laps \| speed − fsm \[mph\] \| above 0 \|",
+                           r"\| light \| learned \| 3 \| \+1\.17 \[\+0\.45, \+1\.88\] \| yes \| 0\.67 \(2\.00\) \| 0 \| 33% \(0%\) \|",
+                           r"\| learned \| 1 \| \+1\.17 \| \+0\.45 \| 0\.67 \| 0 \| 33\.3% vs 0\.0% \|"]),
     "lookahead_gain.py": (["--scenarios", "light", "--seeds", "0", "--time-limit", "3", "--set", "horizon=5"],
                           [r"\| scenario \| seeds \| fsm \[mph\] \| lookahead \[mph\] \| lookahead − fsm \[mph\] \|",
                            rf"\| light \| 1 \| {NUMBER} \| {NUMBER} \| [+-]{NUMBER} ± nan \|"]),
@@ -85,6 +90,19 @@ def _fake_run(folder: Path, algo: str) -> Path:
     return folder
 
 
+def _fake_suite(folder: Path, collisions: dict[str, list[int]]) -> None:
+    """An evaluation folder as ``highway-loop evaluate --suite`` leaves it, as far as the report reads it."""
+    folder.mkdir()
+    speeds = {"fsm": [40.0, 41.0, 42.0], "learned": [41.0, 42.0, 43.5]}
+    overrides = {"fsm": [2, 2, 2], "learned": [0, 1, 1]}
+    lines = ["scenario,agent,seed,traffic,mean_speed_mph,overrides,incidents,collisions,rms_jerk,follower_hard_brakes"]
+    for agent in speeds:
+        for k in range(3):
+            lines.append(f"light,{agent},{31000 + k},light,{speeds[agent][k]},{overrides[agent][k]},0,"
+                         f"{collisions[agent][k]},1.0,0")
+    (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
+
+
 @pytest.mark.parametrize("script", sorted(RUNS))
 def test_benchmark_runs_with_tiny_arguments_and_prints_its_table(script, tmp_path):
     args, patterns = RUNS[script]
@@ -92,6 +110,9 @@ def test_benchmark_runs_with_tiny_arguments_and_prints_its_table(script, tmp_pat
         out = tmp_path / "curves.png"
         args = [str(_fake_run(tmp_path / "a", "ppo")), str(_fake_run(tmp_path / "b", "maskable_ppo")),
                 "--out", str(out)]
+    if script == "learned_vs_fsm.py":
+        _fake_suite(tmp_path / "on", {"fsm": [0, 0, 0], "learned": [0, 0, 0]})
+        _fake_suite(tmp_path / "off", {"fsm": [0, 0, 0], "learned": [0, 2, 0]})
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=300)

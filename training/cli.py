@@ -142,7 +142,14 @@ def _train(args: argparse.Namespace) -> int:
               f"{best['incidents']:.2f} {adapter.incidents_name}/episode, "
               f"reward {best['reward']:{adapter.reward_format}} "
               f"({best['episodes']} episodes, seeds {t['eval_seed']}+)")
-    print(f"run folder: {out}/ (config.yaml, model.zip, best.zip, metrics.json, learning_curve.png)")
+    im = metrics.get("imitation")
+    if im is not None:
+        fit = im["fits"][-1]
+        print(f"warm start: {im['decisions']} decisions of {im['teacher']} ({im['episodes']} episodes) in "
+              f"{im['seconds']:.0f} s; the cloned policy agreed on {fit['held_out_agreement']:.1%} of held-out "
+              f"decisions with a choice, {fit['held_out_change_recall']:.1%} of the teacher's lane changes")
+    extra = ", warm_start.zip, demonstrations.npz" if im is not None else ""
+    print(f"run folder: {out}/ (config.yaml, model.zip, best.zip, metrics.json, learning_curve.png{extra})")
     return 130 if metrics["interrupted"] else 0
 
 

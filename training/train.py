@@ -103,6 +103,7 @@ RUN_SCHEMA: dict[str, Spec] = {
     "hyperparameters": mapping(null=True),    # against HYPER_SCHEMA, over the algorithm's own defaults
     "env": mapping(null=True),                # by the simulator's adapter
     "mixture": mapping(null=True),            # envs.mixture.MIXTURE_SCHEMA; null: every episode on the env section
+    "imitation": mapping(null=True),          # training.imitation.IMITATION_SCHEMA; null: no warm start
 }
 """The top level of a training config file (``configs/ppo.yaml``, a run's ``config.yaml``)."""
 TOP_KEYS = tuple(RUN_SCHEMA)
@@ -283,6 +284,7 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     defaults = load_config_file(None, algo, env_id)["training"]
     cfg["training"] = resolve(defaults, cfg["training"], TRAINING_SCHEMA, where="training")
     cfg["hyperparameters"] = _hyperparameters(cfg["hyperparameters"], algo, cfg["training"]["n_envs"])
+    cfg["imitation"] = _checked_imitation(cfg["imitation"], algo, env_id)
     # the env section: every key and value (the traffic preset, the map...), by building one env
     if cfg["mixture"] is None:
         cfg["env"] = adapter_for(env_id).check_config(cfg["env"])
@@ -311,13 +313,28 @@ def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id:
     return resolved, env
 
 
+def _checked_imitation(section: Mapping[str, Any] | None, algo: str, env_id: str) -> dict | None:
+    """The resolved ``imitation`` section (``training.imitation.IMITATION_SCHEMA``), for an
+    algorithm with a policy network on HighwayLoop-v0 (the teachers drive its scenes)."""
+    from training.bridges import ENV_IDS
+    from training.imitation import resolve_imitation
+
+    if section is None:
+        return None
+    if env_id != ENV_IDS[0]:
+        raise ConfigError(f"imitation: the teachers drive HighwayLoop-v0; drop the imitation section or --env {env_id}")
+    if algo == "dqn":
+        raise ConfigError("imitation: the warm start fits a policy network (ppo, maskable_ppo, a2c); dqn has none")
+    return resolve_imitation(section)
+
+
 def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, config_file: str | None) -> dict:
     """The file's top level resolved (``RUN_SCHEMA``), its algorithm and env id agreeing with
     ``--algo`` and ``--env`` (which win); the three sections as mappings, empty when unset."""
     from training.bridges import ENV_IDS, adapter_for
 
     base = {"algo": algo or "ppo", "env_id": ENV_IDS[0], "policy": POLICIES[0],
-            **{section: {} for section in SECTIONS}, "mixture": None}
+            **{section: {} for section in SECTIONS}, "mixture": None, "imitation": None}
     cfg = resolve(base, data, RUN_SCHEMA)
     if algo is not None and config_file is not None and cfg["algo"] != algo:
         raise ConfigError(f"--algo {algo} but {config_file} is a {cfg['algo']!r} config")
@@ -343,9 +360,9 @@ def _apply_overrides(cfg: dict, algo: str, names: Sequence[str], sets: Iterable[
         elif head == "policy" and len(path) == 1:
             cfg["policy"] = value
             continue
-        elif head == "mixture" and len(path) > 1:
-            cfg["mixture"] = dict(cfg["mixture"] or {})
-            assign(cfg["mixture"], path[1:], value)
+        elif head in ("mixture", "imitation") and len(path) > 1:
+            cfg[head] = dict(cfg[head] or {})
+            assign(cfg[head], path[1:], value)
             continue
         elif head in names:
             section = "hyperparameters"
@@ -586,6 +603,7 @@ class Run:
         self.eval_time = 0.0           # s the training waited for evaluations (and saved their snapshots)
         self.eval_process_time = 0.0   # s the evaluations took in their own process
         self.interrupted = False
+        self.imitation: dict | None = None   # the warm start's (training.imitation.warm_start)
 
     def metrics(self, timesteps: int) -> dict:
         wall = time.perf_counter() - self.start
@@ -599,6 +617,7 @@ class Run:
             "steps_per_second": timesteps / train_wall, "interrupted": self.interrupted,
             "eval_seeds": [t["eval_seed"] + i for i in range(t["eval_episodes"])] if t["eval_freq"] else [],
             "eval_history": self.history, "best": self.best,
+            **({"imitation": self.imitation} if self.imitation else {}),
         }
 
     def write_metrics(self, timesteps: int) -> dict:
@@ -772,7 +791,8 @@ def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
             raise ConfigError(f"--out: {str(path)!r} already holds files; pick a new folder or pass --overwrite")
-        for name in ("model.zip", "best.zip", "metrics.json", "learning_curve.png", "config.yaml"):
+        for name in ("model.zip", "best.zip", "metrics.json", "learning_curve.png", "config.yaml", "warm_start.zip",
+                     "demonstrations.npz"):
             (path / name).unlink(missing_ok=True)
         for name in ("checkpoints", "tb"):
             shutil.rmtree(path / name, ignore_errors=True)
@@ -851,6 +871,9 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     try:
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
+        if cfg.get("imitation"):
+            from training.imitation import warm_start
+            run.imitation = warm_start(model, cfg, out_path, progress)
         _learn(model, run, progress, extra_callbacks)
         if run.best is None and t["eval_freq"] == 0:
             shutil.copyfile(out_path / "model.zip", out_path / "best.zip")

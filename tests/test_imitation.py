@@ -1,0 +1,117 @@
+"""The warm start: demonstrations recorded from a teacher, their returns, behaviour cloning under
+the action mask, DAgger rounds, the ``imitation`` config section and a training run that uses it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import agents
+from envs.config import ConfigError
+from envs.env import HighwayLoopEnv
+from envs.config import env_config
+from training.imitation import Demonstrations, clone, record, resolve_imitation
+from training.train import _build_model, make_vec_env, resolve_config, train
+
+SHORT = {"time_limit": 8.0, "traffic": "heavy"}
+
+
+def test_recorded_rows_are_the_teachers_choices_on_the_episode_it_drove():
+    demos = record("fsm", mixture=None, overrides=SHORT, episodes=2, first_seed=41)
+    assert demos.episodes == 2 and len(demos) == 16 and demos.driven_by_teacher.all()
+    assert demos.masks[np.arange(len(demos)), demos.actions].all()   # every choice was allowed
+    # replay: the FSM on the same seed chooses the same and sees the same
+    env, fsm = HighwayLoopEnv(config=env_config(SHORT)), agents.make("fsm")
+    for e, seed in enumerate((41, 42)):
+        obs, info = env.reset(seed=seed)
+        fsm.reset(seed)
+        rows = np.flatnonzero(demos.episode == e)
+        for row in rows:
+            assert np.array_equal(obs, demos.obs[row])
+            action = int(fsm.act(obs, info))
+            assert action == demos.actions[row]
+            obs, reward, *_, info = env.step(action)
+            assert reward == demos.rewards[row]
+    again = record("fsm", mixture=None, overrides=SHORT, episodes=2, first_seed=41, jobs=2)
+    assert np.array_equal(again.obs, demos.obs) and np.array_equal(again.actions, demos.actions)
+
+
+def test_a_student_drives_its_share_of_a_dagger_round(tmp_path):
+    cfg = resolve_config("maskable_ppo", sets=["n_steps=8", "eval_freq=0"], env_sets=[f"{k}={v}" for k, v in SHORT.items()])
+    venv = make_vec_env(cfg["env"], 1, cfg["env_id"], vec_env="dummy")
+    model = _build_model(cfg, venv, tmp_path)
+    model.save(tmp_path / "student.zip")
+    mixed = record("fsm", mixture=None, overrides=SHORT, episodes=3, first_seed=5, student=str(tmp_path / "student.zip"),
+                   beta=0.5)
+    share = mixed.driven_by_teacher.mean()
+    assert 0.2 < share < 0.8            # each decision: the teacher's with probability beta
+    alone = record("fsm", mixture=None, overrides=SHORT, episodes=3, first_seed=5, student=str(tmp_path / "student.zip"),
+                   beta=0.0)
+    assert not alone.driven_by_teacher.any()
+
+
+def test_returns_bootstrap_a_cut_episode_and_not_a_crashed_one():
+    demos = Demonstrations(obs=np.zeros((4, 1), np.float32), masks=np.ones((4, 2), bool), actions=np.zeros(4, np.int64),
+                           rewards=np.array([1.0, 1.0, 2.0, 2.0]), episode=np.array([0, 0, 1, 1], np.int32),
+                           terminated=np.array([False, True]))
+    g = demos.returns(0.5)
+    # truncated: the tail is the mean reward held for ever, 1 / (1 - 0.5) = 2
+    assert g[1] == pytest.approx(1 + 0.5 * 2) and g[0] == pytest.approx(1 + 0.5 * g[1])
+    assert g[3] == pytest.approx(2.0) and g[2] == pytest.approx(2 + 0.5 * 2)
+
+
+def test_cloning_learns_a_rule_under_the_mask_and_reports_agreement(tmp_path):
+    cfg = resolve_config("maskable_ppo", sets=["n_steps=8", "eval_freq=0"], env_sets=[f"{k}={v}" for k, v in SHORT.items()])
+    venv = make_vec_env(cfg["env"], 1, cfg["env_id"], vec_env="dummy")
+    model = _build_model(cfg, venv, tmp_path)
+    rng = np.random.default_rng(0)
+    n, dim = 3000, venv.observation_space.shape[0]
+    obs = rng.uniform(-1, 1, (n, dim)).astype(np.float32)
+    masks = np.ones((n, 5), bool)
+    masks[:, 3:] = False                              # behaviours 3 and 4 never allowed
+    actions = np.where(obs[:, 0] > 0.3, 1, np.where(obs[:, 1] > 0.5, 2, 0)).astype(np.int64)
+    demos = Demonstrations(obs=obs, masks=masks, actions=actions, rewards=np.ones(n), episode=np.arange(n) // 100,
+                           terminated=np.zeros(n // 100, bool), driven_by_teacher=np.ones(n, bool))
+    history = clone(model, demos, epochs=15, batch_size=128, learning_rate=3e-3, gamma=0.9, seed=1)
+    last = history[-1]
+    assert last["held_out_agreement"] > 0.9 and last["held_out_change_recall"] > 0.8
+    assert history[0]["loss"] > last["loss"]
+    with torch.no_grad():
+        probs = model.policy.get_distribution(torch.as_tensor(obs[:50]), action_masks=masks[:50]).distribution.probs
+    assert float(probs[:, 3:].max()) == 0.0           # the mask holds in the cloned policy
+
+
+def test_the_imitation_section_is_checked():
+    with pytest.raises(ConfigError, match="imitation.teachr"):
+        resolve_imitation({"teachr": "fsm"})
+    with pytest.raises(ConfigError, match="imitation.teacher"):
+        resolve_imitation({"teacher": "oracle"})
+    with pytest.raises(ConfigError, match="imitation.episodes"):
+        resolve_imitation({"episodes": 0})
+    with pytest.raises(ConfigError, match="imitation.demonstrations"):
+        resolve_imitation({"demonstrations": "no/such/file.npz"})
+    with pytest.raises(ConfigError, match="dqn has none"):
+        resolve_config("dqn", sets=["imitation.teacher=fsm"])
+    assert resolve_config("maskable_ppo")["imitation"] is None
+
+
+def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
+    sets = ["timesteps=32", "n_steps=16", "eval_freq=0", "checkpoint_freq=0", "vec_env=dummy", "imitation.teacher=fsm",
+            "imitation.episodes=2", "imitation.epochs=2", "imitation.jobs=1", "imitation.dagger_rounds=1",
+            "imitation.dagger_episodes=1"]
+    cfg = resolve_config("maskable_ppo", sets=sets, env_sets=[f"{k}={v}" for k, v in SHORT.items()],
+                         training={"n_envs": 1})
+    metrics = train(cfg, tmp_path / "run", progress=False)
+    run = tmp_path / "run"
+    demos = Demonstrations.load(run / "demonstrations.npz")
+    assert demos.episodes == 3 and metrics["imitation"]["decisions"] == len(demos)
+    assert (run / "warm_start.zip").is_file() and (run / "model.zip").is_file()
+    assert json.loads((run / "metrics.json").read_text())["imitation"]["teacher"] == "fsm"
+    # the saved demonstrations can start another run without recording
+    cfg2 = resolve_config("maskable_ppo", sets=sets[:5] + [f"imitation.demonstrations={run / 'demonstrations.npz'}",
+                                                          "imitation.episodes=0", "imitation.epochs=1"],
+                          env_sets=[f"{k}={v}" for k, v in SHORT.items()], training={"n_envs": 1})
+    assert train(cfg2, tmp_path / "run2", progress=False)["imitation"]["decisions"] == len(demos)
