@@ -7,7 +7,8 @@ algo: maskable_ppo
 policy: MlpPolicy
 
 training:
-  timesteps: 300000       # environment steps (decisions of 1 s) of fine-tuning after the warm start
+  timesteps: 100000       # environment steps (decisions of 1 s) of fine-tuning after the warm start: longer
+                          # fine-tuning bought speed with refusals again (README, the warm-start recipe)
   n_envs: 2
   vec_env: subproc
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
@@ -50,15 +51,16 @@ env:                      # merged over every scenario of the mixture
   laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
   time_limit: 240.0
   reward:
-    override: -1.0        # per behaviour the safety filter overrides: one second of driving at the limit
-                          # (the default -0.05 is 0.3 % of a lap's progress at 20 overrides a lap)
+    override: -3.0        # per behaviour the safety filter overrides: three seconds of driving at the limit
+                          # (-1 let the fine-tuning drift back to 2-3 overrides a lap)
 
 imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
   episodes: 300           # teacher-driven episodes of the mixture (240 decisions each)
-  dagger_rounds: 1        # then the student drives (the teacher's choice with probability dagger_beta)
-  dagger_episodes: 100
-  dagger_beta: 0.5
+  dagger_rounds: 2        # then the student drives (the teacher's choice with probability dagger_beta)
+  dagger_episodes: 80
+  dagger_beta: 0.5        # round 1; round 2 0.3
+  dagger_beta_decay: 0.6
   jobs: 2
   epochs: 30
   batch_size: 256

@@ -4,6 +4,7 @@ the action mask, DAgger rounds, the ``imitation`` config section and a training 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from training.imitation import Demonstrations, clone, record, resolve_imitation
 from training.train import _build_model, make_vec_env, resolve_config, train
 
 SHORT = {"time_limit": 8.0, "traffic": "heavy"}
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_recorded_rows_are_the_teachers_choices_on_the_episode_it_drove():
@@ -115,3 +117,22 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
                                                           "imitation.episodes=0", "imitation.epochs=1"],
                           env_sets=[f"{k}={v}" for k, v in SHORT.items()], training={"n_envs": 1})
     assert train(cfg2, tmp_path / "run2", progress=False)["imitation"]["decisions"] == len(demos)
+
+
+def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
+    cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
+    im = cfg["imitation"]
+    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 2
+    assert im["dagger_beta"] * im["dagger_beta_decay"] == pytest.approx(0.3)
+    assert cfg["env"]["reward"]["override"] == -3.0
+    env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
+    for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge"):
+        driver = agents.make("maskable_ppo", path=str(ROOT / "models" / f"{name}.zip"), env=env)
+        obs, info = env.reset(seed=3)
+        done = False
+        while not done:
+            action = int(driver.act(obs, info))
+            assert info["action_mask"][action]          # the masked policy only asks for allowed behaviours
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        assert not terminated                          # no collision, still on the road

@@ -15,7 +15,7 @@ A training config's ``imitation`` section (:data:`IMITATION_SCHEMA`) turns it on
     imitation:
       teacher: lookahead        # fsm, mobil, idm or lookahead (privileged)
       episodes: 240             # teacher-driven training episodes of the mixture (or the env section)
-      dagger_rounds: 1          # then rounds of episodes the student drives (teacher labels)
+      dagger_rounds: 2          # then rounds of episodes the student drives (teacher labels)
       demonstrations: null      # or a .npz from an earlier run (`demonstrations.npz`): reused
 
 Episodes are the training envs' own (a mixture's, seeded from :data:`DEMONSTRATION_SEEDS`, apart
@@ -45,7 +45,7 @@ DEMONSTRATION_SEEDS = 5_000_000
 
 IMITATION_DEFAULTS: dict[str, Any] = {
     "teacher": "lookahead", "teacher_config": None, "episodes": 120, "demonstrations": None,
-    "dagger_rounds": 0, "dagger_episodes": 60, "dagger_beta": 0.5, "jobs": 2,
+    "dagger_rounds": 0, "dagger_episodes": 60, "dagger_beta": 0.5, "dagger_beta_decay": 1.0, "jobs": 2,
     "epochs": 30, "batch_size": 256, "learning_rate": 1.0e-3, "value_coef": 0.5, "validation_share": 0.1,
     "change_weight": 1.0,
 }
@@ -62,7 +62,8 @@ IMITATION_SCHEMA: dict[str, Spec] = {
     "demonstrations": text(null=True, check=_existing_file),
     "dagger_rounds": integer(ge=0),
     "dagger_episodes": integer(ge=1, why="student-driven episodes per DAgger round"),
-    "dagger_beta": number(ge=0, le=1, why="chance that the teacher's choice is driven at a decision of a DAgger round"),
+    "dagger_beta": number(ge=0, le=1, why="chance that the teacher's choice is driven at a decision of DAgger round 1"),
+    "dagger_beta_decay": number(ge=0, le=1, why="the chance of round r is dagger_beta * dagger_beta_decay ** (r - 1)"),
     "jobs": integer(ge=1, why="processes recording episodes"),
     "epochs": integer(ge=1),
     "batch_size": integer(ge=2),
@@ -380,7 +381,8 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
             student = os.path.join(folder, "student.zip")
             model.save(student)
             parts.append(record(im["teacher"], episodes=im["dagger_episodes"], first_seed=base_seed + 100_000 * r,
-                                student=student, beta=im["dagger_beta"], desc=f"DAgger round {r}", **kw))
+                                student=student, beta=im["dagger_beta"] * im["dagger_beta_decay"] ** (r - 1),
+                                desc=f"DAgger round {r}", **kw))
         fits.append(_fit(model, Demonstrations.concatenate(parts), im, gamma, t["seed"], progress))
     demos = Demonstrations.concatenate(parts)
     demos.save(out / "demonstrations.npz")
