@@ -362,9 +362,7 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     ``out``. Returns the imitation metrics for ``metrics.json``."""
     import time
 
-    im, t = cfg["imitation"], cfg["training"]
-    if cfg["algo"] == "dqn":
-        raise ConfigError("imitation: the warm start fits a policy network (PPO, MaskablePPO, A2C); DQN has none")
+    im, t = cfg["imitation"], cfg["training"]   # checked by training.train.resolve_config (dqn refused there)
     gamma = float(cfg["hyperparameters"].get("gamma", model.gamma))
     started = time.perf_counter()
     parts = [Demonstrations.load(im["demonstrations"])] if im["demonstrations"] else []
@@ -374,8 +372,7 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     if im["episodes"]:
         parts.append(record(im["teacher"], episodes=im["episodes"], first_seed=base_seed,
                             desc=f"{im['teacher']} drives", **kw))
-    fits = []
-    fits.append(_fit(model, Demonstrations.concatenate(parts), im, gamma, t["seed"], progress))
+    fits = [_fit(model, Demonstrations.concatenate(parts), im, gamma, t["seed"], progress)]
     for r in range(1, im["dagger_rounds"] + 1):
         with tempfile.TemporaryDirectory(prefix="highway-loop-dagger-") as folder:
             student = os.path.join(folder, "student.zip")
