@@ -136,3 +136,17 @@ def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
         assert not terminated                          # no collision, still on the road
+
+
+def test_the_baseline_configs_train_on_the_recipes_mixture_with_its_charge():
+    recipe = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
+    # the teacher's search is the cheaper one the 30-minute recipe records with
+    assert recipe["imitation"]["teacher_config"] == {"horizon": 20.0, "confirm": "off"}
+    agents.make("lookahead", config=recipe["imitation"]["teacher_config"])   # keys the teacher accepts
+    a2c = resolve_config(config_file=str(ROOT / "configs" / "imitation_a2c.yaml"))
+    dqn = resolve_config(config_file=str(ROOT / "configs" / "dqn_recipe.yaml"))
+    assert (a2c["algo"], dqn["algo"]) == ("a2c", "dqn")
+    assert a2c["imitation"] == recipe["imitation"] and dqn.get("imitation") is None  # dqn: no policy to clone into
+    for cfg in (a2c, dqn):
+        assert cfg["mixture"] == recipe["mixture"] and cfg["env"] == recipe["env"]
+        assert cfg["training"]["eval_episodes"] == len(recipe["mixture"]["scenarios"])

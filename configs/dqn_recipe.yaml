@@ -1,0 +1,54 @@
+# SB3's DQN from scratch across the suite, a further RL baseline beside the warm-start recipe
+# (configs/imitation.yaml; DQN has no policy network to clone the teacher into): the recipe's
+# scenario mixture and override charge, configs/dqn.yaml's hyper-parameters.
+# `highway-loop train --config configs/dqn_recipe.yaml`
+algo: dqn
+policy: MlpPolicy
+
+training:
+  timesteps: 300000       # environment steps (decisions of 1 s)
+  n_envs: 2
+  vec_env: subproc
+  seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
+  eval_freq: 25000        # timesteps between evaluations
+  eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)
+  eval_seed: 10000        # held apart from training and from the reports' seeds (30000+)
+  deterministic_eval: true
+  checkpoint_freq: 100000
+
+hyperparameters:          # keyword arguments of stable_baselines3.DQN
+  learning_rate: 5.0e-4
+  buffer_size: 100000     # transitions (about 70 laps)
+  learning_starts: 5000   # transitions collected before the first update
+  batch_size: 64
+  tau: 1.0                # hard target updates ...
+  target_update_interval: 2000  # ... every this many env steps (counted over all envs)
+  gamma: 0.99             # a horizon of about 100 s of driving
+  train_freq: 4           # env steps per env between updates
+  gradient_steps: 1
+  exploration_fraction: 0.2     # share of the run over which epsilon falls ...
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.05   # ... to this
+  max_grad_norm: 10.0
+  policy_kwargs:
+    net_arch: [128, 128]
+    activation_fn: relu   # tanh, relu, elu or leaky_relu
+
+mixture:                  # a scenario (and a density scale) drawn per training episode, seeded by the env's reset
+  scenarios:              # name -> weight (configs/scenarios.yaml); the decision scenarios and heavy traffic weigh more
+    light: 1.0
+    medium: 1.0
+    heavy: 2.0
+    slow: 1.0
+    long-vehicles: 1.0
+    trucks: 1.0           # (added after this session's 1M-step run, which trained without it)
+    cut-ins: 2.0
+    latency: 1.0
+    bends: 1.0
+  density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
+
+env:                      # merged over every scenario of the mixture
+  laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
+  time_limit: 240.0
+  reward:
+    override: -3.0        # the warm-start recipe's charge per behaviour the safety filter overrides
