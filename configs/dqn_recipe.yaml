@@ -51,4 +51,5 @@ env:                      # merged over every scenario of the mixture
   laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
   time_limit: 240.0
   reward:
-    override: -3.0        # the warm-start recipe's charge per behaviour the safety filter overrides
+    override: -5.0        # per behaviour the safety filter overrides (the warm-start recipe charges -3; DQN has no
+                          # masks and must learn the lanes that exist too: every such request is overridden)

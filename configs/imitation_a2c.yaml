@@ -55,9 +55,6 @@ env:                      # merged over every scenario of the mixture
 
 imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
-  teacher_config:         # over configs/lookahead.yaml: a 20 s horizon judged alone, about half the search's cost
-    horizon: 20.0         # (8 mixture episodes: the same return as the shipped search's, in 55 % of its time)
-    confirm: "off"
   episodes: 300           # teacher-driven episodes of the mixture (240 decisions each)
   dagger_rounds: 2        # then the student drives (the teacher's choice with probability dagger_beta)
   dagger_episodes: 80

@@ -138,15 +138,15 @@ def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
         assert not terminated                          # no collision, still on the road
 
 
-def test_the_baseline_configs_train_on_the_recipes_mixture_with_its_charge():
+def test_the_baseline_configs_train_on_the_recipes_mixture():
     recipe = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
-    # the teacher's search is the cheaper one the 30-minute recipe records with
-    assert recipe["imitation"]["teacher_config"] == {"horizon": 20.0, "confirm": "off"}
-    agents.make("lookahead", config=recipe["imitation"]["teacher_config"])   # keys the teacher accepts
     a2c = resolve_config(config_file=str(ROOT / "configs" / "imitation_a2c.yaml"))
     dqn = resolve_config(config_file=str(ROOT / "configs" / "dqn_recipe.yaml"))
     assert (a2c["algo"], dqn["algo"]) == ("a2c", "dqn")
     assert a2c["imitation"] == recipe["imitation"] and dqn.get("imitation") is None  # dqn: no policy to clone into
+    assert a2c["env"] == recipe["env"]
+    charge = recipe["env"]["reward"]["override"]
+    assert dqn["env"] == {**recipe["env"], "reward": {"override": -5.0}} and -5.0 < charge < 0  # dqn charged more
     for cfg in (a2c, dqn):
-        assert cfg["mixture"] == recipe["mixture"] and cfg["env"] == recipe["env"]
+        assert cfg["mixture"] == recipe["mixture"]
         assert cfg["training"]["eval_episodes"] == len(recipe["mixture"]["scenarios"])

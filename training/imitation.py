@@ -59,7 +59,7 @@ IMITATION_SCHEMA: dict[str, Spec] = {
     "teacher": choice(*TEACHERS),
     "teacher_config": free(),
     "episodes": integer(ge=0, why="teacher-driven episodes to record (0: only `demonstrations`)"),
-    "demonstrations": text(null=True, check=_existing_file),
+    "demonstrations": text(null=True, check=_existing_file),  # added to: `episodes` and the DAgger rounds record on top
     "dagger_rounds": integer(ge=0),
     "dagger_episodes": integer(ge=1, why="student-driven episodes per DAgger round"),
     "dagger_beta": number(ge=0, le=1, why="chance that the teacher's choice is driven at a decision of DAgger round 1"),
