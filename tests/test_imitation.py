@@ -140,6 +140,8 @@ def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
 
 def test_the_baseline_configs_train_on_the_recipes_mixture():
     recipe = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
+    ppo = resolve_config(config_file=str(ROOT / "configs" / "imitation_ppo.yaml"))
+    assert ppo["algo"] == "ppo" and {**ppo, "algo": "maskable_ppo"} == recipe   # the recipe but for the masks
     a2c = resolve_config(config_file=str(ROOT / "configs" / "imitation_a2c.yaml"))
     dqn = resolve_config(config_file=str(ROOT / "configs" / "dqn_recipe.yaml"))
     assert (a2c["algo"], dqn["algo"]) == ("a2c", "dqn")

@@ -1,0 +1,68 @@
+# The warm-start recipe of configs/imitation.yaml with SB3's PPO (no action masks) as the learner:
+# the same teacher, demonstrations, cloning, hyper-parameters and override charge.
+# `highway-loop train --config configs/imitation_ppo.yaml`
+# (`--set imitation.demonstrations=RUN/demonstrations.npz --set imitation.episodes=0
+#  --set imitation.dagger_rounds=0` reuses a recording alone).
+algo: ppo
+policy: MlpPolicy
+
+training:
+  timesteps: 100000       # environment steps (decisions of 1 s) of fine-tuning after the warm start: longer
+                          # fine-tuning bought speed with refusals again (README, the warm-start recipe)
+  n_envs: 2
+  vec_env: subproc
+  seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
+                          # in [1e6, 2^31) from it (envs.mixture.EPISODE_SEEDS), apart from every evaluation's
+  eval_freq: 25000        # timesteps between evaluations (the first, at 0, is the cloned policy's)
+  eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)
+  eval_seed: 10000        # held apart from training and from the reports' seeds (30000+)
+  deterministic_eval: true
+  checkpoint_freq: 50000
+
+hyperparameters:          # the default job's (configs/maskable_ppo.yaml), gentler: fine-tuning, not learning from scratch
+  learning_rate: 1.0e-4
+  n_steps: 1024
+  batch_size: 128
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.1
+  ent_coef: 0.001
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [128, 128]
+    activation_fn: tanh
+
+mixture:                  # a scenario (and a density scale) drawn per training episode, seeded by the env's reset
+  scenarios:              # name -> weight (configs/scenarios.yaml); the decision scenarios and heavy traffic weigh more
+    light: 1.0
+    medium: 1.0
+    heavy: 2.0
+    slow: 1.0
+    long-vehicles: 1.0
+    trucks: 1.0           # (added after this session's 1M-step run, which trained without it)
+    cut-ins: 2.0
+    latency: 1.0
+    bends: 1.0
+  density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
+
+env:                      # merged over every scenario of the mixture
+  laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
+  time_limit: 240.0
+  reward:
+    override: -3.0        # per behaviour the safety filter overrides: three seconds of driving at the limit
+                          # (-1 let the fine-tuning drift back to 2-3 overrides a lap)
+
+imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
+  teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
+  episodes: 300           # teacher-driven episodes of the mixture (240 decisions each)
+  dagger_rounds: 2        # then the student drives (the teacher's choice with probability dagger_beta)
+  dagger_episodes: 80
+  dagger_beta: 0.5        # round 1; round 2 0.3
+  dagger_beta_decay: 0.6
+  jobs: 2
+  epochs: 30
+  batch_size: 256
+  learning_rate: 1.0e-3
+  change_weight: 10.0     # a lane change the teacher makes weighs as much as 10 decisions to keep the lane
