@@ -16,7 +16,7 @@ A training config's ``imitation`` section (:data:`IMITATION_SCHEMA`) turns it on
       teacher: lookahead        # fsm, mobil, idm or lookahead (privileged)
       episodes: 240             # teacher-driven training episodes of the mixture (or the env section)
       dagger_rounds: 2          # then rounds of episodes the student drives (teacher labels)
-      demonstrations: null      # or a .npz from an earlier run (`demonstrations.npz`): reused
+      demonstrations: null      # or a .npz of an earlier run (`demonstrations.npz`): added to (episodes: 0 to reuse it alone)
 
 Episodes are the training envs' own (a mixture's, seeded from :data:`DEMONSTRATION_SEEDS`, apart
 from every evaluation's); the demonstrations are saved to the run folder as
