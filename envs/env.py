@@ -359,7 +359,7 @@ class HighwayLoopEnv(gym.Env):
             "overridden": bool(result.overridden),
             "override_reason": result.reason,
             "action_mask": self.action_masks(),
-            "scene": PerEnvDict(scene.as_dict()),  # kept whole per env by vector envs
+            "scene": PerEnvDict.later(scene.as_dict),  # kept whole per env by vector envs; built when read
             "speed": w.speed,
             "lane": int(self.road.lane_of(w.d)),
             "s": w.s,

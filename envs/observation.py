@@ -12,10 +12,14 @@ speed, normalised as highway-env does (rows of absent cars are zero).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
-from envs.sim.scene import Scene, finite
+from envs.sim.primitives import CLOSING_EPS
+from envs.sim.scene import RELATIVE_LANES, Scene
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 
@@ -36,35 +40,64 @@ class SceneObservation:
         self.size = 6 + 3 * per_lane
         self.space = spaces.Box(-1.0, 1.0, (self.size,), np.float32)
 
-    def _car(self, n, v_ego: float, ahead: bool) -> tuple[float, float, float, float]:
-        if n is None:
-            return (1.0 if ahead else -1.0), 0.0, 1.0, 1.0
-        return (n.gap / self.range, (n.speed - v_ego) / self.v_limit,
-                2.0 * finite(n.ttc, self.max_ttc) / self.max_ttc - 1.0,
-                2.0 * finite(n.tiv, self.max_tiv) / self.max_tiv - 1.0)
-
     def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int) -> np.ndarray:
-        lane_centre = (scene.lane + 0.5) * self.lane_width
-        v_ego = scene.ego_speed
-        out = [2.0 * v_ego / self.v_limit - 1.0,
-               accel / self.max_accel,
-               2.0 * scene.lane / max(self.lanes - 1, 1) - 1.0,
-               (scene.ego_d - lane_centre) / (0.5 * self.lane_width),
-               1.0 if manoeuvre_shift else -1.0,
-               float(manoeuvre_shift)]
-        for rel in (-1, 0, 1):
-            out.append(1.0 if scene.lane_exists[rel] else -1.0)
-            out += self._car(scene.leader[rel], v_ego, True)
-            out += self._car(scene.follower[rel], v_ego, False)
-            flow = scene.flow[rel]
-            for j in range(1, self.flow_cars):
-                if j < len(flow):
-                    out += (flow[j].gap / self.range, (flow[j].speed - v_ego) / self.v_limit)
-                else:
-                    out += (1.0, 0.0)
-        # every entry clipped to [-1, 1] once, here (np.clip's bits, without its wrapper's cost)
-        vec = np.array(out, dtype=np.float64)
-        return np.minimum(np.maximum(vec, -1.0, out=vec), 1.0, out=vec).astype(np.float32)
+        exists = np.array([scene.lane_exists[rel] for rel in RELATIVE_LANES])
+        return scene_vector(scene.table, exists, scene.ego_speed, scene.ego_d, accel, scene.lane, self.lanes,
+                            int(manoeuvre_shift), self.lane_width, self.range, self.v_limit, self.max_ttc,
+                            self.max_tiv, self.max_accel, self.flow_cars, self.size)
+
+
+@njit(cache=True, inline="always")
+def _capped_ratio(gap: float, rate: float, cap: float) -> float:
+    """``finite(gap / rate, cap)`` of a TTC or TIV (``envs.sim.primitives.ttc`` / ``tiv``): the
+    cap where the rate is not above their epsilon (None there), else max(gap, 0) / rate."""
+    if rate <= CLOSING_EPS:
+        return cap
+    t = (0.0 if 0.0 > gap else gap) / rate
+    if not math.isfinite(t):
+        return cap
+    return cap if cap < t else t
+
+
+@njit(cache=True, inline="always")
+def _car_entries(out, i, row, v_ego, ahead, r_range, v_limit, max_ttc, max_tiv) -> int:
+    """A leader's (``ahead``) or follower's four entries from its table row, at ``out[i:]``."""
+    if row[0] == 0.0:
+        out[i], out[i + 1], out[i + 2], out[i + 3] = (1.0 if ahead else -1.0), 0.0, 1.0, 1.0
+        return i + 4
+    gap, speed = row[1], row[2]
+    rear, front = (v_ego, speed) if ahead else (speed, v_ego)
+    out[i], out[i + 1] = gap / r_range, (speed - v_ego) / v_limit
+    out[i + 2] = 2.0 * _capped_ratio(gap, rear - front, max_ttc) / max_ttc - 1.0
+    out[i + 3] = 2.0 * _capped_ratio(gap, rear, max_tiv) / max_tiv - 1.0
+    return i + 4
+
+
+@njit(cache=True, nogil=True)
+def scene_vector(table, exists, v_ego, ego_d, accel, lane, lanes, shift, lane_width, r_range, v_limit, max_ttc,
+                 max_tiv, max_accel, flow_cars, size):
+    """The observation vector of a scene's table (``Scene.table``), every entry clipped to [−1, 1]."""
+    out = np.empty(size)
+    lane_centre = (lane + 0.5) * lane_width
+    out[0] = 2.0 * v_ego / v_limit - 1.0
+    out[1] = accel / max_accel
+    out[2] = 2.0 * lane / max(lanes - 1, 1) - 1.0
+    out[3] = (ego_d - lane_centre) / (0.5 * lane_width)
+    out[4] = 1.0 if shift else -1.0
+    out[5] = float(shift)
+    ahead = table.shape[1] - 1
+    i = 6
+    for r in range(3):
+        out[i] = 1.0 if exists[r] else -1.0
+        i = _car_entries(out, i + 1, table[r, 0], v_ego, True, r_range, v_limit, max_ttc, max_tiv)
+        i = _car_entries(out, i, table[r, ahead], v_ego, False, r_range, v_limit, max_ttc, max_tiv)
+        for j in range(1, flow_cars):
+            if j < ahead and table[r, j, 0] != 0.0:
+                out[i], out[i + 1] = table[r, j, 1] / r_range, (table[r, j, 2] - v_ego) / v_limit
+            else:
+                out[i], out[i + 1] = 1.0, 0.0
+            i += 2
+    return np.minimum(np.maximum(out, -1.0), 1.0).astype(np.float32)
 
 
 class KinematicsObservation:

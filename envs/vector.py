@@ -25,7 +25,7 @@ NaN for None when the first env had a float, as an object array otherwise;
 from __future__ import annotations
 
 from collections import UserDict
-from typing import Any
+from typing import Any, Callable
 
 
 class PerEnvDict(UserDict):
@@ -33,8 +33,31 @@ class PerEnvDict(UserDict):
 
     Wraps ``data`` itself (no copy). Reads and writes like a dict; ``isinstance(x, dict)`` is
     False (``dict(x)`` gives the plain dict), which is what keeps Gymnasium's info merge from
-    recursing into it.
+    recursing into it. :meth:`later` makes one whose dict is built on first use (a training env
+    whose learner never reads ``info["scene"]`` does not pay for it); copies and pickles hold
+    the built dict.
     """
 
     def __init__(self, data: dict[Any, Any] | None = None) -> None:
-        self.data = {} if data is None else data
+        self._data = {} if data is None else data
+        self._build: Callable[[], dict] | None = None
+
+    @classmethod
+    def later(cls, build: Callable[[], dict[Any, Any]]) -> "PerEnvDict":
+        """The entry of the dict ``build()`` returns, called when the entry is first read."""
+        entry = cls.__new__(cls)
+        entry._data, entry._build = None, build
+        return entry
+
+    @property
+    def data(self) -> dict[Any, Any]:
+        if self._build is not None:
+            self._data, self._build = self._build(), None
+        return self._data
+
+    @data.setter
+    def data(self, value: dict[Any, Any]) -> None:
+        self._data, self._build = value, None
+
+    def __reduce__(self):
+        return type(self), (self.data,)

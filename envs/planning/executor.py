@@ -30,7 +30,8 @@ from envs.sim.world import TickEvents, World
 from envs.units import MPH
 
 DRIVEN_POINTS = 128
-"""Executed points joined to a plan for the smoothed check (which needs 119 at the defaults)."""
+"""Executed points joined to a plan for the smoothed check (which needs 119 at the defaults):
+the world's ring of them (``World.executed_ring``)."""
 
 
 class Outcome(NamedTuple):
@@ -103,14 +104,17 @@ class PeriodResult:
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _planning_arrays(executed_xy, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
-    """The arrays of a :class:`PlanningState`: the map points driven and kept (executed, then
-    the kept rows' x, y), the ticks across a lane line at the start
+def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
+    """The arrays of a :class:`PlanningState`: the map points driven and kept (the executed
+    ones, oldest first, read from the world's ring of them (``World.executed_ring``), then the
+    kept rows' x, y), the ticks across a lane line at the start
     (:func:`envs.planning.planner.straddle_ticks_at_start`), and the traffic snapshot's rows
     (:func:`envs.planning.safety.snapshot_rows`)."""
-    m, k = executed_xy.shape[0], kept.shape[0]
+    m, k = ring.shape[0], kept.shape[0]
     history = np.empty((m + k, 2))
-    history[:m] = executed_xy
+    for i in range(m):
+        row = (newest + 1 + i) % m  # the oldest follows the newest
+        history[i, 0], history[i, 1] = ring[row, 0], ring[row, 1]
     history[m:] = kept[:, :2]
     straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
     return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
@@ -144,6 +148,7 @@ class Executor:
         self.brake_trigger = float(ex["brake_trigger"])
         self.conflict_range = float(ex["conflict_range"])
         self.traffic_range = float(config["safety"]["range"])
+        self._road_frame = road_frame(self.road)  # fixed with the road, read at every plan
 
         # Frenet kinematics of the committed points: row i is executed at world tick tick0 + i.
         # Row 0 is the point the ego is on now (the initial state at reset).
@@ -270,10 +275,10 @@ class Executor:
         world = self.world
         keep = self._kept()
         # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
+        ring, newest = world.executed_ring()
         history, straddle, traffic = _planning_arrays(
-            world.executed_xy(DRIVEN_POINTS), world.pending()[:keep], int(round(world.straddle_time / self.dt)),
-            self.road.lanes, 0.5 * world.ego_width, traffic_arrays(world.traffic), road_frame(self.road), world.s,
-            self.traffic_range)
+            ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
+            0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range)
         now = world.ticks - self._tick0
         return PlanningState(
             now=self._plan[now],

@@ -15,14 +15,12 @@ one scene, so they see the same world.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from envs.sim.primitives import tiv, ttc
+from envs.sim.primitives import CLOSING_EPS, tiv, ttc
 from envs.sim.road import loop_ds
 
 
@@ -105,28 +103,117 @@ class Neighbour(NamedTuple):
         return {"gap": gap, "speed": speed, "ttc": ttc_, "tiv": tiv_, "s": s, "d": d, "length": length}
 
 
-@dataclass
 class Scene:
-    """The scene around the ego: per relative lane −1 (left), 0, +1 (right)."""
+    """The scene around the ego: per relative lane −1 (left), 0, +1 (right).
 
-    ego_s: float
-    ego_d: float
-    ego_speed: float
-    ego_length: float
-    lane: int                                  # the lane the ego's centre is in
-    lanes: int
-    leader: dict[int, Neighbour | None]
-    follower: dict[int, Neighbour | None]
-    flow: dict[int, list[Neighbour]]           # the next cars ahead in each lane, nearest first
-    lane_exists: dict[int, bool]
+    ``leader`` / ``follower`` map a relative lane to its nearest car ahead / behind (or None),
+    ``flow`` to the next cars ahead, nearest first, and ``lane_exists`` to whether the lane is
+    there. :func:`build_scene` makes a scene from the sensor rows (:meth:`sensed`): their
+    :class:`Neighbour` objects are built when first read, since a training step reads only the
+    observation, which is computed from :attr:`table` directly.
+    """
+
+    def __init__(self, ego_s: float, ego_d: float, ego_speed: float, ego_length: float, lane: int, lanes: int,
+                 leader: dict[int, Neighbour | None], follower: dict[int, Neighbour | None],
+                 flow: dict[int, list[Neighbour]], lane_exists: dict[int, bool]) -> None:
+        self.ego_s, self.ego_d, self.ego_speed, self.ego_length = ego_s, ego_d, ego_speed, ego_length
+        self.lane, self.lanes, self.lane_exists = lane, lanes, lane_exists
+        self._neighbours: tuple | None = (leader, follower, flow)
+        self._table: np.ndarray | None = None
+
+    @classmethod
+    def sensed(cls, table: np.ndarray, ego_s: float, ego_d: float, ego_speed: float, ego_length: float, lane: int,
+               lanes: int) -> "Scene":
+        """The scene of a :func:`lane_table`; its neighbours are read from the table when first asked for."""
+        scene = cls.__new__(cls)
+        scene.ego_s, scene.ego_d, scene.ego_speed, scene.ego_length = ego_s, ego_d, ego_speed, ego_length
+        scene.lane, scene.lanes = lane, lanes
+        scene.lane_exists = {rel: 0 <= lane + rel < lanes for rel in RELATIVE_LANES}
+        scene._neighbours, scene._table = None, table
+        return scene
+
+    @property
+    def leader(self) -> dict[int, Neighbour | None]:
+        return self._lanes()[0]
+
+    @property
+    def follower(self) -> dict[int, Neighbour | None]:
+        return self._lanes()[1]
+
+    @property
+    def flow(self) -> dict[int, list[Neighbour]]:
+        return self._lanes()[2]
+
+    @property
+    def table(self) -> np.ndarray:
+        """The scene as a :func:`lane_table`: (3, ahead + 1, 6) rows of (present, gap, speed, s,
+        d, length) per relative lane −1, 0, +1, the cars ahead nearest first, then the one behind."""
+        if self._table is None:
+            self._table = _table_of(*self._lanes())
+        return self._table
+
+    def _lanes(self) -> tuple:
+        if self._neighbours is None:
+            self._neighbours = _neighbours_of(self._table.tolist(), self.ego_speed)
+        return self._neighbours
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Scene):
+            return NotImplemented
+        return self._fields() == other._fields()
+
+    def _fields(self) -> tuple:
+        return (self.ego_s, self.ego_d, self.ego_speed, self.ego_length, self.lane, self.lanes, self.leader,
+                self.follower, self.flow, self.lane_exists)
+
+    def __repr__(self) -> str:
+        names = ("ego_s", "ego_d", "ego_speed", "ego_length", "lane", "lanes", "leader", "follower", "flow",
+                 "lane_exists")
+        return "Scene(" + ", ".join(f"{n}={v!r}" for n, v in zip(names, self._fields())) + ")"
 
     def as_dict(self) -> dict:
         """The ``info["scene"]`` form: plain dicts keyed by relative lane."""
         def nd(n):
             return None if n is None else n.as_dict()
-        return {rel: {"exists": self.lane_exists[rel], "leader": nd(self.leader[rel]),
-                      "follower": nd(self.follower[rel]), "flow": [n.as_dict() for n in self.flow[rel]]}
-                for rel in (-1, 0, 1)}
+        leader, follower, flow = self._lanes()
+        return {rel: {"exists": self.lane_exists[rel], "leader": nd(leader[rel]),
+                      "follower": nd(follower[rel]), "flow": [n.as_dict() for n in flow[rel]]}
+                for rel in RELATIVE_LANES}
+
+
+RELATIVE_LANES = (-1, 0, 1)
+"""Left, own, right: the lanes a scene describes (rows 0, 1, 2 of its table)."""
+
+
+def _neighbours_of(table: list, ego_speed: float) -> tuple:
+    """(leader, follower, flow) of a :func:`lane_table` (as nested lists)."""
+    leader, follower, flow = {}, {}, {}
+    for rel, slots in zip(RELATIVE_LANES, table):
+        *ahead, behind = slots
+        cars = flow[rel] = []
+        for present, gap, speed, s, d, length in ahead:
+            if not present:
+                break  # no more cars ahead
+            cars.append(Neighbour(gap, speed, ttc(gap, ego_speed, speed), tiv(gap, ego_speed), s, d, length))
+        leader[rel] = cars[0] if cars else None
+        present, gap, speed, s, d, length = behind
+        follower[rel] = Neighbour(gap, speed, ttc(gap, speed, ego_speed), tiv(gap, speed), s, d, length) \
+            if present else None
+    return leader, follower, flow
+
+
+def _table_of(leader: dict, follower: dict, flow: dict) -> np.ndarray:
+    """The :func:`lane_table` of a scene given by its neighbours (as the simulator bridges build it)."""
+    ahead = max([1] + [len(cars) for cars in flow.values()])
+    table = np.zeros((3, ahead + 1, 6))
+    for r, rel in enumerate(RELATIVE_LANES):
+        cars = flow.get(rel) or ([leader[rel]] if leader.get(rel) is not None else [])
+        for j, n in enumerate(cars):
+            table[r, j] = (1.0, n.gap, n.speed, n.s, n.d, n.length)
+        if follower.get(rel) is not None:
+            n = follower[rel]
+            table[r, ahead] = (1.0, n.gap, n.speed, n.s, n.d, n.length)
+    return table
 
 
 @njit(cache=True, nogil=True)
@@ -150,62 +237,73 @@ def scene_rows(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarr
     return rows
 
 
+@njit(cache=True, nogil=True)
+def lane_table(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarray, v: np.ndarray, ego_s: float,
+               ego_length: float, loop_length: float, lane_width: float, lanes: int, sensor_range: float,
+               ahead_count: int, lane: int, kappa: float) -> np.ndarray:
+    """:func:`scene_rows` of the lanes left of, at and right of ``lane`` (rows 0, 1, 2; no car
+    in a lane that is not there), their gaps stretched from s to metres along each lane's centre
+    (``Road.lane_center``) at curvature ``kappa``: the (3, ahead_count + 1, 6) table of a Scene."""
+    rows = scene_rows(s, d, length, width, v, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
+                      ahead_count)
+    table = np.zeros((3, ahead_count + 1, 6))
+    for r in range(3):
+        absolute = lane + r - 1
+        if absolute < 0 or absolute >= lanes:
+            continue
+        stretch = 1.0 + kappa * ((absolute + 0.5) * lane_width)
+        for j in range(ahead_count + 1):
+            if rows[absolute, j, 0] != 0.0:
+                table[r, j] = rows[absolute, j]
+                table[r, j, 1] = rows[absolute, j, 1] * stretch
+    return table
+
+
 def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
                 sensor_range: float = 150.0, ahead_count: int = 3) -> Scene:
     """The scene the ego sees now (relative lane −1 is to its left, towards the yellow line)."""
-    rows = scene_rows(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s, ego_length,
-                      road.length, road.lane_width, road.lanes, sensor_range, ahead_count).tolist()
     lane = int(road.lane_of(ego_d))
-    kappa = float(road.curvature(ego_s))
-    leader, follower, flow, exists = {}, {}, {}, {}
-    for rel in (-1, 0, 1):
-        absolute = lane + rel
-        exists[rel] = 0 <= absolute < road.lanes
-        leader[rel], follower[rel], flow[rel] = None, None, []
-        if not exists[rel]:
-            continue
-        # gaps along s, stretched to metres along that lane's centre (Road.lane_center)
-        stretch = 1.0 + kappa * ((absolute + 0.5) * road.lane_width)
-        *ahead, behind = rows[absolute]
-        cars = flow[rel]
-        for present, gap, speed, s, d, length in ahead:
-            if not present:
-                break  # no more cars ahead
-            gap *= stretch
-            cars.append(Neighbour(gap, speed, ttc(gap, ego_speed, speed), tiv(gap, ego_speed), s, d, length))
-        leader[rel] = cars[0] if cars else None
-        present, gap, speed, s, d, length = behind
-        if present:
-            gap *= stretch
-            follower[rel] = Neighbour(gap, speed, ttc(gap, speed, ego_speed), tiv(gap, speed), s, d, length)
-    return Scene(ego_s, ego_d, ego_speed, ego_length, lane, road.lanes, leader, follower, flow, exists)
+    table = lane_table(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s, ego_length,
+                       road.length, road.lane_width, road.lanes, sensor_range, ahead_count, lane,
+                       float(road.curvature(ego_s)))
+    return Scene.sensed(table, ego_s, ego_d, ego_speed, ego_length, lane, road.lanes)
+
+
+@njit(cache=True, nogil=True)
+def _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, loop_length, lane_width, lane, reach):
+    """:func:`lane_conflicts`' TTC and TIV in one compiled call, NaN for None."""
+    lead, lead_gap, follow, follow_gap = lane_pair(s, d, length, width, ego_s, ego_length, loop_length, lane_width,
+                                                   lane, reach)
+    least_ttc = least_tiv = np.nan
+    if lead >= 0:  # the ego behind its leader
+        least_ttc, least_tiv = _time_or_nan(lead_gap, ego_speed - v[lead]), _time_or_nan(lead_gap, ego_speed)
+    if follow >= 0:  # the follower behind the ego
+        least_ttc = _least_time(least_ttc, _time_or_nan(follow_gap, v[follow] - ego_speed))
+        least_tiv = _least_time(least_tiv, _time_or_nan(follow_gap, v[follow]))
+    return least_ttc, least_tiv
+
+
+@njit(cache=True, inline="always")
+def _time_or_nan(gap: float, rate: float) -> float:
+    """``ttc`` / ``tiv``'s max(gap, 0) / rate (their rate is the closing speed / the rear speed), NaN for None."""
+    if rate <= CLOSING_EPS:
+        return np.nan
+    return (0.0 if 0.0 > gap else gap) / rate
+
+
+@njit(cache=True, inline="always")
+def _least_time(first: float, then: float) -> float:
+    """:func:`_least` with NaN for None."""
+    if first != first:
+        return then
+    return first if then != then or not then < first else then
 
 
 def lane_conflicts(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
                    reach: float) -> tuple[float | None, float | None]:
     """The least TTC and TIV [s] between the ego and its leader and follower in its own lane
     (within ``reach`` metres; gaps bumper to bumper along s), each None when undefined."""
-    lead, lead_gap, follow, follow_gap = lane_pair(traffic.s, traffic.d, traffic.length, traffic.width, ego_s,
-                                                   ego_length, road.length, road.lane_width,
-                                                   int(road.lane_of(ego_d)), reach)
-    least_ttc = least_tiv = None
-    if lead >= 0:  # the ego behind its leader
-        least_ttc, least_tiv = ttc(lead_gap, ego_speed, traffic.v.item(lead)), tiv(lead_gap, ego_speed)
-    if follow >= 0:  # the follower behind the ego
-        v = traffic.v.item(follow)
-        least_ttc, least_tiv = _least(least_ttc, ttc(follow_gap, v, ego_speed)), _least(least_tiv, tiv(follow_gap, v))
-    return least_ttc, least_tiv
-
-
-def _least(first: float | None, then: float | None) -> float | None:
-    """``min`` of the values that are not None (the first of equals), or None."""
-    if first is None:
-        return then
-    return first if then is None or not then < first else then
-
-
-def finite(x: float | None, cap: float) -> float:
-    """A TTC/TIV/gap as a finite number for the observation: None and inf become ``cap``."""
-    if x is None or not math.isfinite(x):
-        return cap
-    return min(x, cap)
+    least_ttc, least_tiv = _conflict_times(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s,
+                                           ego_length, ego_speed, road.length, road.lane_width,
+                                           int(road.lane_of(ego_d)), reach)
+    return (None if least_ttc != least_ttc else least_ttc), (None if least_tiv != least_tiv else least_tiv)

@@ -432,6 +432,11 @@ class World:
         self._committed.next_index[0] = 0
         self._committed = self._committed._replace(path=path)
 
+    def executed_ring(self) -> tuple[np.ndarray, int]:
+        """The last 128 executed map points as the world keeps them, a ring (128, 2), and the row
+        of the newest (the oldest follows it): :meth:`executed_xy` without the copy."""
+        return self._committed.history, int(self._committed.newest[0])
+
     def executed_xy(self, n: int) -> np.ndarray:
         """The last ``n`` executed map points (n, 2), oldest first (n <= 128)."""
         history, newest = self._committed.history, int(self._committed.newest[0])
