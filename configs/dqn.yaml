@@ -10,7 +10,8 @@ policy: MlpPolicy
 training:
   timesteps: 200000       # environment steps (decisions of 1 s) to train for
   n_envs: 2               # parallel envs (each env step adds n_envs transitions to the buffer)
-  vec_env: subproc        # n_envs > 1: subproc (a worker process per env) or dummy
+  vec_env: dummy          # n_envs > 1: dummy (one after the other in the trainer's process: the fastest on
+                          # 2 cores), subproc (a worker process per env) or thread; the same policy
   seed: 0                 # seeds the policy and the training envs (env i starts from seed + i)
   eval_freq: 10000        # timesteps between evaluations of the current policy (0: none)
   eval_episodes: 3        # episodes per evaluation

@@ -8,7 +8,7 @@ policy: MlpPolicy
 training:
   timesteps: 300000       # environment steps (decisions of 1 s)
   n_envs: 2
-  vec_env: subproc
+  vec_env: dummy          # the fastest on 2 cores (configs/maskable_ppo.yaml)
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
   eval_freq: 25000        # timesteps between evaluations
   eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)

@@ -12,9 +12,10 @@ policy: MlpPolicy
 training:
   timesteps: 200000       # environment steps (decisions of 1 s) to train for
   n_envs: 2               # parallel envs
-  vec_env: subproc        # n_envs > 1: subproc (a worker process per env), thread (at once, in threads of
-                          # the trainer's process) or dummy (one after the other there); the same policy
-                          # whichever runs them (benchmarks/train_steps.py --vec-envs compares their speed)
+  vec_env: dummy          # n_envs > 1: dummy (one after the other in the trainer's process), subproc (a
+                          # worker process per env) or thread (at once, in threads of the trainer's
+                          # process); the same policy whichever runs them. dummy trains fastest on 2
+                          # cores (benchmarks/train_steps.py --vec-envs subproc thread dummy)
   seed: 0                 # seeds the policy and the training envs (env i starts from seed + i)
   eval_freq: 10000        # timesteps between evaluations of the current policy (0: none)
   eval_episodes: 3        # episodes per evaluation

@@ -298,32 +298,36 @@ def test_masks_read_from_the_infos_are_the_envs_own():
     assert episode_ends >= 4 and len(seen) >= 2          # resets happened, and the masks did vary
 
 
-def test_thread_vec_env_steps_like_dummy_vec_env():
-    """Two envs stepped at once in threads give DummyVecEnv's transitions, step by step and
-    across episode ends: observations, rewards, dones, the masks and terminal observations."""
+def test_thread_and_sequential_vec_envs_step_like_dummy_vec_env():
+    """Two envs stepped at once in threads, or one after the other with the infos copied dict by
+    dict, give DummyVecEnv's transitions, step by step and across episode ends: observations,
+    rewards, dones, the masks and terminal observations."""
     from stable_baselines3.common.vec_env import DummyVecEnv
     from training.train import EnvFactory
-    from training.vec_envs import ThreadVecEnv
+    from training.vec_envs import SequentialVecEnv, ThreadVecEnv
 
     config = resolve_config("maskable_ppo", env_sets=["time_limit=5", "traffic=heavy"])["env"]
-    vecs = [kind([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(2)]) for kind in (DummyVecEnv, ThreadVecEnv)]
+    kinds = (DummyVecEnv, SequentialVecEnv, ThreadVecEnv)
+    vecs = [kind([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(2)]) for kind in kinds]
     for vec in vecs:
         vec.seed(11)
-    first = [vec.reset() for vec in vecs]
-    np.testing.assert_array_equal(*first)
+    first, *others = [vec.reset() for vec in vecs]
+    for obs in others:
+        np.testing.assert_array_equal(first, obs)
     rng = np.random.default_rng(3)
     episode_ends = 0
     for _ in range(24):
         actions = rng.integers(0, 5, size=2)
-        (obs_a, rew_a, done_a, info_a), (obs_b, rew_b, done_b, info_b) = (vec.step(actions) for vec in vecs)
-        np.testing.assert_array_equal(obs_a, obs_b)
-        np.testing.assert_array_equal(rew_a, rew_b)
-        np.testing.assert_array_equal(done_a, done_b)
-        for a, b in zip(info_a, info_b):
-            assert a.keys() == b.keys()
-            np.testing.assert_array_equal(a["action_mask"], b["action_mask"])
-            if "terminal_observation" in a:
-                np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
+        (obs_a, rew_a, done_a, info_a), *rest = (vec.step(actions) for vec in vecs)
+        for obs_b, rew_b, done_b, info_b in rest:
+            np.testing.assert_array_equal(obs_a, obs_b)
+            np.testing.assert_array_equal(rew_a, rew_b)
+            np.testing.assert_array_equal(done_a, done_b)
+            for a, b in zip(info_a, info_b):
+                assert a.keys() == b.keys()
+                np.testing.assert_array_equal(a["action_mask"], b["action_mask"])
+                if "terminal_observation" in a:
+                    np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
         episode_ends += int(done_a.sum())
     for vec in vecs:
         vec.close()

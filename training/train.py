@@ -78,8 +78,10 @@ ON_POLICY = ("ppo", "maskable_ppo", "a2c")
 VEC_ENVS = ("subproc", "thread", "dummy")
 """How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), at the same time
 in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
-kernels release the GIL), or one after the other there (DummyVecEnv). One env always runs in
-the trainer's process. All give the same transitions, so the same policy."""
+kernels release the GIL), or one after the other there (``training.vec_envs.SequentialVecEnv``,
+SB3's DummyVecEnv without its deep copy of every info). One env always runs in the trainer's
+process. All give the same transitions, so the same policy. On 2 cores ``dummy`` trains fastest
+(``benchmarks/train_steps.py --vec-envs subproc thread dummy``): the configs' default."""
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
@@ -464,15 +466,17 @@ def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info:
                  vec_env: str = "subproc", mixture: dict | None = None):
     """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv), in
     threads of this one (``"thread"``, ThreadVecEnv) or one after the other here (``"dummy"``,
-    DummyVecEnv; always for one env). With ``masks_from_info``,
+    SequentialVecEnv; always for one env). With ``masks_from_info``,
     MaskablePPO's action masks come from the envs' infos rather than one more call into every
     env per step (``training.vec_envs.ActionMasksFromInfo``). With ``mixture``, each env draws a
     scenario per episode (:class:`EnvFactory`)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from training.vec_envs import SequentialVecEnv
 
     kind = TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env")
     if n_envs == 1 or kind == "dummy":
-        envs = DummyVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
+        envs = SequentialVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
     elif kind == "thread":
         from training.vec_envs import ThreadVecEnv
         envs = ThreadVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])

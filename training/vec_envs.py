@@ -12,7 +12,9 @@ The env's ``info`` is made for evaluation and for the rule-based drivers: the wh
 behaviours, the step's measurements. The learner reads only the mask (and SB3 its own episode
 and time-limit keys), but it pays for the rest on every step: a DummyVecEnv deep-copies every
 info (about 0.4 ms for this one, as long as the env's step takes), a SubprocVecEnv pickles it
-through a pipe. :class:`TrainingInfo` keeps :data:`TRAINING_INFO_KEYS` only.
+through a pipe. :class:`TrainingInfo` keeps :data:`TRAINING_INFO_KEYS` only, in a fresh dict
+every step, so :class:`SequentialVecEnv` (the ``dummy`` kind) copies the infos dict by dict
+instead of deep-copying them.
 
 :class:`ThreadVecEnv` steps the envs of one process at the same time, one per thread. The env's
 compiled kernels (the world's ticks, the plan) release the GIL, and they are about two thirds of
@@ -94,17 +96,11 @@ class ActionMasksFromInfo(VecEnvWrapper):
         return self.venv.env_method(method_name, *method_args, indices=indices, **method_kwargs)
 
 
-class ThreadVecEnv(DummyVecEnv):
-    """DummyVecEnv whose ``step`` runs the envs concurrently: env 0 in the caller's thread, each
-    other env in a thread of its own (kept for the vector env's life). The same transitions as
-    DummyVecEnv, env by env (each env is stepped by one thread at a time, and shares nothing
-    mutable with the others); the infos are copied dict by dict rather than deep-copied (the
-    envs here return a fresh info every step: :class:`TrainingInfo`).
-    """
-
-    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
-        super().__init__(env_fns)
-        self._pool = ThreadPoolExecutor(max(self.num_envs - 1, 1), thread_name_prefix="env")
+class SequentialVecEnv(DummyVecEnv):
+    """SB3's DummyVecEnv (the envs one after the other, in this process) whose infos are copied
+    dict by dict rather than deep-copied: the envs here return a fresh info every step
+    (:class:`TrainingInfo`), so the deep copy (about 25 µs an env step, the longest of the
+    vector env's own costs) protects nothing. The same transitions as DummyVecEnv."""
 
     def _step_env(self, index: int) -> None:
         env = self.envs[index]
@@ -117,13 +113,33 @@ class ThreadVecEnv(DummyVecEnv):
         self.buf_infos[index] = info
         self._save_obs(index, obs)
 
+    def _results(self):
+        return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones),
+                [dict(info) for info in self.buf_infos])
+
+    def step_wait(self):
+        for index in range(self.num_envs):
+            self._step_env(index)
+        return self._results()
+
+
+class ThreadVecEnv(SequentialVecEnv):
+    """:class:`SequentialVecEnv` whose ``step`` runs the envs concurrently: env 0 in the caller's
+    thread, each other env in a thread of its own (kept for the vector env's life). The same
+    transitions, env by env (each env is stepped by one thread at a time, and shares nothing
+    mutable with the others).
+    """
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
+        super().__init__(env_fns)
+        self._pool = ThreadPoolExecutor(max(self.num_envs - 1, 1), thread_name_prefix="env")
+
     def step_wait(self):
         others = [self._pool.submit(self._step_env, i) for i in range(1, self.num_envs)]
         self._step_env(0)
         for future in others:
             future.result()   # re-raises an env's error here
-        return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones),
-                [dict(info) for info in self.buf_infos])
+        return self._results()
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
