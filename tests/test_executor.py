@@ -344,3 +344,40 @@ def test_the_compiled_plan_is_the_cheapest_that_the_public_functions_pass(road):
         if terminated or truncated:
             env.reset(seed=4)
     assert outcomes["plan"] > 100 and outcomes["none"] > 5, outcomes
+
+
+def test_the_compiled_first_try_commits_what_the_planners_decision_would():
+    """Executor.decide / replan plan the first try and commit it in one compiled call; on copies
+    of driven envs, that commits exactly what committing the planner's own decision on the full
+    planning state does: the same outcome, lane state, goal, committed path and Frenet rows."""
+    import copy
+
+    env = gym.make("HighwayLoop-v0", config={"traffic": "heavy"})
+    rng = np.random.default_rng(5)
+    env.reset(seed=5)
+    first_tries = fallbacks = 0
+    for _ in range(80):
+        u = env.unwrapped
+        behaviour = Behaviour(int(rng.integers(5)))
+        for replan in (False, True):
+            fast, full = copy.deepcopy(u), copy.deepcopy(u)
+            ex, ref = fast.executor, full.executor
+            if replan:
+                outcome = ex.replan()
+                expected = ref._apply(ref.planner.replan(ref.planning_state(), ref.goal))
+            else:
+                outcome = ex.decide(behaviour, fast._scene())
+                expected = ref._apply(ref.planner.decide(ref.planning_state(), behaviour, full._scene()))
+            assert outcome == expected
+            assert (ex.manoeuvre, ex.home_lane, ex.goal, ex.plans) == (ref.manoeuvre, ref.home_lane, ref.goal,
+                                                                       ref.plans)
+            np.testing.assert_array_equal(ex._plan, ref._plan)
+            np.testing.assert_array_equal(fast.world.pending(), full.world.pending())
+            # the fallback chain ran when the reason says a trajectory was missing
+            fell_back = expected.overridden and "trajectory" in expected.reason
+            first_tries += not fell_back
+            fallbacks += fell_back
+        _, _, terminated, truncated, _ = env.step(int(behaviour))
+        if terminated or truncated:
+            env.reset(seed=int(rng.integers(1000)))
+    assert first_tries > 50 and fallbacks > 0, (first_tries, fallbacks)  # both paths were taken

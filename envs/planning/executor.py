@@ -23,10 +23,11 @@ from numba import njit
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.jmt import straddle_run
+from envs.planning.pipeline import plan_goal
 from envs.planning.planner import Decision, Planner, PlanningState
 from envs.planning.safety import TrafficSnapshot, road_frame, snapshot_rows, traffic_arrays
 from envs.sim.scene import Scene, lane_conflicts
-from envs.sim.world import TickEvents, World
+from envs.sim.world import TickEvents, World, joined_path
 from envs.units import MPH
 
 DRIVEN_POINTS = 128
@@ -118,6 +119,35 @@ def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, 
     history[m:] = kept[:, :2]
     straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
     return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
+                goal, setup, rows_kept, loop_length):
+    """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
+    (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
+    (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
+    makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
+    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows)."""
+    history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
+                                               ego_s, reach)
+    snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
+    found, states, xy = plan_goal(start, snapshot, lead_time, goal, history, straddle, setup)
+    if found:
+        path = joined_path(kept, states[:, 0], states[:, 3], xy, loop_length)
+        if path is not None:
+            k = rows_kept.shape[0]
+            plan_rows = np.empty((k + states.shape[0], 6))
+            plan_rows[:k] = rows_kept
+            plan_rows[k:] = states
+            return True, path, plan_rows
+    return False, np.empty((0, 4)), np.empty((0, 6))
+
+
+NO_POINTS = np.empty((0, 2))
+NO_POINTS.flags.writeable = False
+NO_TRAFFIC = TrafficSnapshot(*np.empty((7, 0)))
+"""The empty arrays of a lane state (:meth:`Executor.lane_state`)."""
 
 
 def _least(a: float | None, b: float | None) -> float | None:
@@ -236,14 +266,46 @@ class Executor:
         return result
 
     def decide(self, behaviour: Behaviour, scene: Scene | None) -> Outcome:
-        """Plan a newly requested behaviour (the start of a decision period) and commit it."""
+        """Plan a newly requested behaviour (the start of a decision period) and commit it: the
+        planner's :meth:`~envs.planning.planner.Planner.decide`, its first try compiled with
+        the commit (:meth:`_commit_first_try`)."""
+        state, executed, goal, reason = self.planner.decision_goal(self.lane_state(), behaviour, scene)
+        if self._commit_first_try(state, executed, goal):
+            return Outcome(executed, reason is not None, reason)
         return self._apply(self.planner.decide(self.planning_state(), behaviour, scene))
 
     def replan(self) -> Outcome | None:
-        """Replan for the behaviour in force (None before the first plan)."""
+        """Replan for the behaviour in force (None before the first plan): the planner's
+        :meth:`~envs.planning.planner.Planner.replan`, its first try compiled with the commit."""
         if self.goal is None:
             return None
+        state, behaviour, goal = self.planner.replan_goal(self.lane_state(), self.goal)
+        if self._commit_first_try(state, behaviour, goal):
+            return Outcome(behaviour, False, None)
         return self._apply(self.planner.replan(self.planning_state(), self.goal))
+
+    def _commit_first_try(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> bool:
+        """Plan ``goal`` as the planner's first try would (``Planner.plan`` on
+        :meth:`planning_state`) and commit it as :meth:`_apply` would, in one compiled call;
+        False (nothing changed) when it has no safe, legal trajectory, and the planner's
+        fallback chain is the caller's to run."""
+        world = self.world
+        keep = self._kept()
+        now = world.ticks - self._tick0
+        ring, newest = world.executed_ring()
+        found, path, rows = _first_plan(
+            ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
+            0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range,
+            state.start, state.lead_time, self.planner.goal_spec(state, goal), self.planner.setup,
+            self._plan[now:now + keep + 1], self.road.length)
+        if not found:
+            return False
+        world.commit_path(path)
+        self.manoeuvre, self.home_lane = self.planner.manoeuvre_after(state, behaviour, goal), state.home_lane
+        self._plan, self._tick0, self._last_plan_tick = rows, world.ticks, world.ticks
+        self.plans += 1
+        self.goal = goal
+        return True
 
     def _stranded(self, result: PeriodResult) -> str:
         """Why the world has no committed point left to drive."""
@@ -270,27 +332,29 @@ class Executor:
         """Committed points the world executes while the planner thinks."""
         return min(self.latency, self.world.remaining)
 
+    def lane_state(self) -> PlanningState:
+        """The planning state's lane state alone: ``now``, ``start``, ``lead_time``, ``speed``,
+        ``home_lane`` and ``manoeuvre`` as :meth:`planning_state` has them, with no history,
+        traffic or committed points (what the planner's goal choices read, not enough to plan)."""
+        world = self.world
+        keep = self._kept()
+        now = world.ticks - self._tick0
+        return PlanningState(now=self._plan[now], start=self._plan[now + keep], lead_time=keep * self.dt,
+                             history_xy=NO_POINTS, straddle_ticks=0, speed=world.speed, home_lane=self.home_lane,
+                             manoeuvre=self.manoeuvre, traffic=NO_TRAFFIC)
+
     def planning_state(self) -> PlanningState:
         """The planner's view of the world now (see :class:`PlanningState`)."""
         world = self.world
         keep = self._kept()
-        # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
         ring, newest = world.executed_ring()
+        # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
         history, straddle, traffic = _planning_arrays(
             ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
             0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range)
         now = world.ticks - self._tick0
-        return PlanningState(
-            now=self._plan[now],
-            start=self._plan[now + keep],
-            lead_time=keep * self.dt,
-            history_xy=history,
-            straddle_ticks=straddle,
-            speed=world.speed,
-            home_lane=self.home_lane,
-            manoeuvre=self.manoeuvre,
-            traffic=TrafficSnapshot(*traffic),
-            committed=self._plan[now + keep + 1:])
+        return self.lane_state()._replace(history_xy=history, straddle_ticks=straddle,
+                                          traffic=TrafficSnapshot(*traffic), committed=self._plan[now + keep + 1:])
 
     def _apply(self, decision: Decision) -> Outcome:
         """Take the decision's lane state, and commit its plan after the kept points."""

@@ -220,6 +220,16 @@ class Planner:
         A lane change in progress is carried through (a different lane change request is
         overridden); a lane change towards a lane that does not exist becomes ACC.
         """
+        state, behaviour, goal, reason = self.decision_goal(state, behaviour, scene)
+        decision = self.with_fallback(state, behaviour, goal)
+        return decision if decision.reason is not None else decision._replace(reason=reason)
+
+    def decision_goal(self, state: PlanningState, behaviour: Behaviour,
+                      scene: Scene | None = None) -> tuple[PlanningState, Behaviour, Goal, str | None]:
+        """What :meth:`decide` plans before it plans: the state settled, the behaviour it carries
+        out (the lane change in progress, or ACC for a lane that is not there), its goal, and why
+        the request was not taken as it was (or None). Reads only the state's lane state
+        (``now``, ``speed``, ``home_lane``, ``manoeuvre``)."""
         state = self.settled(state)
         reason = None
         m = state.manoeuvre
@@ -231,29 +241,30 @@ class Planner:
             side = "left" if behaviour.lane_shift < 0 else "right"
             reason = f"no lane to the {side}"
             behaviour = Behaviour.ACC
-        decision = self.with_fallback(state, behaviour, self.goal_for(behaviour, state, scene))
-        return decision if decision.reason is not None else decision._replace(reason=reason)
+        return state, behaviour, self.goal_for(behaviour, state, scene), reason
 
     def replan(self, state: PlanningState, goal: Goal) -> Decision:
         """Replan inside a decision period for the behaviour in force: the lane change in
         progress, else ACC. ``goal`` (the one in force) stands if it is still that behaviour's
         goal (its target speed came from the scene at the decision)."""
+        return self.with_fallback(*self.replan_goal(state, goal))
+
+    def replan_goal(self, state: PlanningState, goal: Goal) -> tuple[PlanningState, Behaviour, Goal]:
+        """What :meth:`replan` plans: the state settled, the behaviour in force and its goal
+        (reads only the lane state, as :meth:`decision_goal`)."""
         state = self.settled(state)
         m = state.manoeuvre
         behaviour = m.behaviour if m is not None else Behaviour.ACC
         lane = m.to_lane if m is not None else state.home_lane + behaviour.lane_shift
         if goal.behaviour != behaviour or goal.lane != lane:
             goal = self.goal_for(behaviour, state)
-        return self.with_fallback(state, behaviour, goal)
+        return state, behaviour, goal
 
     def with_fallback(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Decision:
         """Plan ``goal`` for ``behaviour``, else fall back along the chain (module docstring)."""
         plan = self.plan(state, goal)
         if plan is not None:
-            m = state.manoeuvre
-            if behaviour.is_lane_change and m is None:
-                m = Manoeuvre(state.home_lane, goal.lane, behaviour)
-            return Decision(behaviour, None, plan, m, state.home_lane)
+            return Decision(behaviour, None, plan, self.manoeuvre_after(state, behaviour, goal), state.home_lane)
         name = behaviour.name
         if behaviour.is_lane_change:
             # abort the change (back to the lane it left) or refuse it (stay): ACC in the home lane
@@ -280,6 +291,14 @@ class Planner:
         return self._fallen_back(state, None, f"kept the previous path: no legal trajectory for {name}")
 
     @staticmethod
+    def manoeuvre_after(state: PlanningState, behaviour: Behaviour, goal: Goal) -> Manoeuvre | None:
+        """The lane change in progress once a plan for ``behaviour``'s ``goal`` is committed: the
+        one in progress, or the one this plan begins."""
+        if behaviour.is_lane_change and state.manoeuvre is None:
+            return Manoeuvre(state.home_lane, goal.lane, behaviour)
+        return state.manoeuvre
+
+    @staticmethod
     def _fallen_back(state: PlanningState, plan: Plan | None, reason: str) -> Decision:
         return Decision(Behaviour.ACC, reason, plan, state.manoeuvre, state.home_lane)
 
@@ -292,13 +311,17 @@ class Planner:
         (``tiv_min`` overrides the rule's time gap) and checked against the limits, and the first
         that passes is the plan (:func:`envs.planning.pipeline.plan_goal`, one compiled call).
         """
-        spec = (self.centre(goal.lane), float(goal.target_speed), bool(goal.keep_speed),  # a GoalSpec
+        found, states, xy = plan_goal(np.asarray(state.start, dtype=np.float64), tuple(state.traffic),
+                                      float(state.lead_time), self.goal_spec(state, goal, tiv_min),
+                                      jmt.history_points(state.history_xy), int(state.straddle_ticks), self.setup)
+        return Plan(states, xy, goal) if found else None
+
+    def goal_spec(self, state: PlanningState, goal: Goal, tiv_min: float | None = None) -> tuple:
+        """What :func:`envs.planning.pipeline.plan_goal` is asked for ``goal``, as a plain
+        :class:`envs.planning.pipeline.GoalSpec` tuple (reads only the state's lane state)."""
+        return (self.centre(goal.lane), float(goal.target_speed), bool(goal.keep_speed),
                 state.manoeuvre is None and goal.lane != state.home_lane,
                 self.rules.tiv_min if tiv_min is None else float(tiv_min))
-        found, states, xy = plan_goal(np.asarray(state.start, dtype=np.float64), tuple(state.traffic),
-                                      float(state.lead_time), spec, jmt.history_points(state.history_xy),
-                                      int(state.straddle_ticks), self.setup)
-        return Plan(states, xy, goal) if found else None
 
     def emergency_stop(self, state: PlanningState) -> Plan | None:
         """A jerk-limited stop in the home lane (legal, not vetted: the last resort)."""

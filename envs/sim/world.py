@@ -285,10 +285,11 @@ _advance_specialised = Specialised(_advance)
 
 
 @njit(cache=True, nogil=True)
-def _joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
-    """The committed path (k + n, 4): the ``kept`` rows, then x, y, s folded onto the loop
-    (``Road.wrap``'s bits) and d of the new points; None if an s or d is not finite. (One
-    compiled call: :meth:`World.commit` runs at every plan.)"""
+def joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
+    """The committed path (k + n, 4): the ``kept`` rows (of :meth:`World.pending`), then x, y,
+    s folded onto the loop (``Road.wrap``'s bits) and d of the new points; None if an s or d is
+    not finite. (Compiled: a commit runs at every plan; the executor calls it inside its own
+    compiled plan, and hands the path to :meth:`World.commit_path`.)"""
     k, n = kept.shape[0], s.shape[0]
     path = np.empty((k + n, 4))
     path[:k] = kept
@@ -426,9 +427,14 @@ class World:
             xy = np.asarray(xy, dtype=np.float64)
             if xy.shape != (len(s), 2):
                 raise ValueError(f"commit: xy must be the ({len(s)}, 2) map points of (s, d), got shape {xy.shape}")
-        path = None if xy is None else _joined_path(kept, s, d, xy, self.road.length)
+        path = None if xy is None else joined_path(kept, s, d, xy, self.road.length)
         if path is None:
             raise ValueError("committed points must be finite")
+        self.commit_path(path)
+
+    def commit_path(self, path: np.ndarray) -> None:
+        """Make ``path`` the committed points: a C-ordered float64 (n, 4) array of x, y, s, d that
+        :func:`joined_path` built from this world's pending points (not checked here)."""
         self._committed.next_index[0] = 0
         self._committed = self._committed._replace(path=path)
 
