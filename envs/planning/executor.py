@@ -128,7 +128,8 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
     (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
     (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
     makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
-    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows)."""
+    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows, and the
+    planning arrays: the planner's fallback chain plans on them when the first try found nothing)."""
     history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
                                                ego_s, reach)
     snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
@@ -140,8 +141,8 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
             plan_rows = np.empty((k + states.shape[0], 6))
             plan_rows[:k] = rows_kept
             plan_rows[k:] = states
-            return True, path, plan_rows
-    return False, np.empty((0, 4)), np.empty((0, 6))
+            return True, path, plan_rows, history, straddle, rows
+    return False, np.empty((0, 4)), np.empty((0, 6)), history, straddle, rows
 
 
 NO_POINTS = np.empty((0, 2))
@@ -270,9 +271,10 @@ class Executor:
         planner's :meth:`~envs.planning.planner.Planner.decide`, its first try compiled with
         the commit (:meth:`_commit_first_try`)."""
         state, executed, goal, reason = self.planner.decision_goal(self.lane_state(), behaviour, scene)
-        if self._commit_first_try(state, executed, goal):
+        full = self._commit_first_try(state, executed, goal)
+        if full is None:
             return Outcome(executed, reason is not None, reason)
-        return self._apply(self.planner.decide(self.planning_state(), behaviour, scene))
+        return self._apply(self.planner.fall_back(full, executed, goal))
 
     def replan(self) -> Outcome | None:
         """Replan for the behaviour in force (None before the first plan): the planner's
@@ -280,32 +282,34 @@ class Executor:
         if self.goal is None:
             return None
         state, behaviour, goal = self.planner.replan_goal(self.lane_state(), self.goal)
-        if self._commit_first_try(state, behaviour, goal):
+        full = self._commit_first_try(state, behaviour, goal)
+        if full is None:
             return Outcome(behaviour, False, None)
-        return self._apply(self.planner.replan(self.planning_state(), self.goal))
+        return self._apply(self.planner.fall_back(full, behaviour, goal))
 
-    def _commit_first_try(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> bool:
-        """Plan ``goal`` as the planner's first try would (``Planner.plan`` on
-        :meth:`planning_state`) and commit it as :meth:`_apply` would, in one compiled call;
-        False (nothing changed) when it has no safe, legal trajectory, and the planner's
-        fallback chain is the caller's to run."""
+    def _commit_first_try(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> PlanningState | None:
+        """Plan ``goal`` from the lane ``state`` as the planner's first try would (``Planner.plan``
+        on the :meth:`planning_state` with that lane state) and commit it as :meth:`_apply`
+        would, in one compiled call: None once committed; else (nothing changed) that full
+        planning state, for the planner's fallback chain."""
         world = self.world
         keep = self._kept()
         now = world.ticks - self._tick0
         ring, newest = world.executed_ring()
-        found, path, rows = _first_plan(
+        found, path, rows, history, straddle, traffic = _first_plan(
             ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
             0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range,
             state.start, state.lead_time, self.planner.goal_spec(state, goal), self.planner.setup,
             self._plan[now:now + keep + 1], self.road.length)
         if not found:
-            return False
+            return state._replace(history_xy=history, straddle_ticks=straddle, traffic=TrafficSnapshot(*traffic),
+                                  committed=self._plan[now + keep + 1:])
         world.commit_path(path)
         self.manoeuvre, self.home_lane = self.planner.manoeuvre_after(state, behaviour, goal), state.home_lane
         self._plan, self._tick0, self._last_plan_tick = rows, world.ticks, world.ticks
         self.plans += 1
         self.goal = goal
-        return True
+        return None
 
     def _stranded(self, result: PeriodResult) -> str:
         """Why the world has no committed point left to drive."""

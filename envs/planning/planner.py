@@ -265,6 +265,10 @@ class Planner:
         plan = self.plan(state, goal)
         if plan is not None:
             return Decision(behaviour, None, plan, self.manoeuvre_after(state, behaviour, goal), state.home_lane)
+        return self.fall_back(state, behaviour, goal)
+
+    def fall_back(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Decision:
+        """The chain of :meth:`with_fallback` once ``goal`` itself has no plan."""
         name = behaviour.name
         if behaviour.is_lane_change:
             # abort the change (back to the lane it left) or refuse it (stay): ACC in the home lane
