@@ -295,12 +295,9 @@ class Executor:
         world = self.world
         keep = self._kept()
         now = world.ticks - self._tick0
-        ring, newest = world.executed_ring()
         found, path, rows, history, straddle, traffic = _first_plan(
-            ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
-            0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range,
-            state.start, state.lead_time, self.planner.goal_spec(state, goal), self.planner.setup,
-            self._plan[now:now + keep + 1], self.road.length)
+            *self._planning_inputs(keep), state.start, state.lead_time, self.planner.goal_spec(state, goal),
+            self.planner.setup, self._plan[now:now + keep + 1], self.road.length)
         if not found:
             return state._replace(history_xy=history, straddle_ticks=straddle, traffic=TrafficSnapshot(*traffic),
                                   committed=self._plan[now + keep + 1:])
@@ -336,6 +333,13 @@ class Executor:
         """Committed points the world executes while the planner thinks."""
         return min(self.latency, self.world.remaining)
 
+    def _planning_inputs(self, keep: int) -> tuple:
+        """What :func:`_planning_arrays` reads of the world, with ``keep`` committed points kept."""
+        world = self.world
+        ring, newest = world.executed_ring()
+        return (ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
+                0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range)
+
     def lane_state(self) -> PlanningState:
         """The planning state's lane state alone: ``now``, ``start``, ``lead_time``, ``speed``,
         ``home_lane`` and ``manoeuvre`` as :meth:`planning_state` has them, with no history,
@@ -349,14 +353,10 @@ class Executor:
 
     def planning_state(self) -> PlanningState:
         """The planner's view of the world now (see :class:`PlanningState`)."""
-        world = self.world
         keep = self._kept()
-        ring, newest = world.executed_ring()
         # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
-        history, straddle, traffic = _planning_arrays(
-            ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
-            0.5 * world.ego_width, traffic_arrays(world.traffic), self._road_frame, world.s, self.traffic_range)
-        now = world.ticks - self._tick0
+        history, straddle, traffic = _planning_arrays(*self._planning_inputs(keep))
+        now = self.world.ticks - self._tick0
         return self.lane_state()._replace(history_xy=history, straddle_ticks=straddle,
                                           traffic=TrafficSnapshot(*traffic), committed=self._plan[now + keep + 1:])
 
