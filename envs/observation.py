@@ -18,8 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
-from envs.sim.primitives import CLOSING_EPS
-from envs.sim.scene import RELATIVE_LANES, Scene
+from envs.sim.scene import RELATIVE_LANES, Scene, time_or_nan
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 
@@ -51,9 +50,7 @@ class SceneObservation:
 def _capped_ratio(gap: float, rate: float, cap: float) -> float:
     """``finite(gap / rate, cap)`` of a TTC or TIV (``envs.sim.primitives.ttc`` / ``tiv``): the
     cap where the rate is not above their epsilon (None there), else max(gap, 0) / rate."""
-    if rate <= CLOSING_EPS:
-        return cap
-    t = (0.0 if 0.0 > gap else gap) / rate
+    t = time_or_nan(gap, rate)
     if not math.isfinite(t):
         return cap
     return cap if cap < t else t

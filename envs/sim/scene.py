@@ -276,16 +276,17 @@ def _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, loop_l
                                                    lane, reach)
     least_ttc = least_tiv = np.nan
     if lead >= 0:  # the ego behind its leader
-        least_ttc, least_tiv = _time_or_nan(lead_gap, ego_speed - v[lead]), _time_or_nan(lead_gap, ego_speed)
+        least_ttc, least_tiv = time_or_nan(lead_gap, ego_speed - v[lead]), time_or_nan(lead_gap, ego_speed)
     if follow >= 0:  # the follower behind the ego
-        least_ttc = _least_time(least_ttc, _time_or_nan(follow_gap, v[follow] - ego_speed))
-        least_tiv = _least_time(least_tiv, _time_or_nan(follow_gap, v[follow]))
+        least_ttc = _least_time(least_ttc, time_or_nan(follow_gap, v[follow] - ego_speed))
+        least_tiv = _least_time(least_tiv, time_or_nan(follow_gap, v[follow]))
     return least_ttc, least_tiv
 
 
 @njit(cache=True, inline="always")
-def _time_or_nan(gap: float, rate: float) -> float:
-    """``ttc`` / ``tiv``'s max(gap, 0) / rate (their rate is the closing speed / the rear speed), NaN for None."""
+def time_or_nan(gap: float, rate: float) -> float:
+    """``ttc`` / ``tiv``'s max(gap, 0) / rate (their rate is the closing speed / the rear speed), NaN for
+    None: their compiled form, for the compiled readings of a scene (here and ``envs.observation``)."""
     if rate <= CLOSING_EPS:
         return np.nan
     return (0.0 if 0.0 > gap else gap) / rate
