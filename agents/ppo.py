@@ -108,6 +108,12 @@ class PpoAgent:
             raise ConfigError(f"{self.name}: the model's action space is {self.model.action_space}, "
                               f"not Discrete({len(Behaviour)}) of HighwayLoop-v0")
         self._first_obs = True  # the first observation of an episode is checked against the model's space
+        # actor-critic policies are stepped without SB3's predict machinery (the same actions)
+        self._policy_step = None
+        if self.algo in ("maskable_ppo", "ppo", "a2c"):
+            from agents.policy_step import PolicyStep
+            self.model.policy.set_training_mode(False)
+            self._policy_step = PolicyStep(self.model.policy)
         if env is not None:
             self.check_env(env.observation_space, env.action_space, _env_name(env))
 
@@ -162,12 +168,16 @@ class PpoAgent:
                               f"{obs.shape}; evaluate it with the observation config it was trained on")
         if self._first_obs:
             self._check_first(obs)
-        if self.algo == "maskable_ppo":
-            mask = info.get("action_mask")
-            action, _ = self.model.predict(obs, deterministic=self.deterministic,
-                                           action_masks=None if mask is None else np.asarray(mask, bool))
-        else:
-            action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        if self._policy_step is not None:
+            import torch
+
+            mask = info.get("action_mask") if self.algo == "maskable_ppo" else None
+            with torch.no_grad():
+                action, _, _ = self._policy_step(torch.as_tensor(obs[None]),
+                                                 None if mask is None else np.asarray(mask, bool)[None],
+                                                 deterministic=self.deterministic)
+            return int(action[0])
+        action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return int(np.asarray(action).reshape(-1)[0])
 
     def _check_first(self, obs: np.ndarray) -> None:

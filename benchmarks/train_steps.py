@@ -63,7 +63,7 @@ def worker_cpu_seconds(pid: int) -> float:
 class UpdateClock(BaseCallback):
     """The wall time of the gradient updates: from the end of each rollout to the start of the
     next one (or the end of training); and the CPU time the trainer's process and the env
-    workers (of a SubprocVecEnv) spent in training, which the machine's load inflates far less
+    workers (of a SubprocVecEnv or SplitVecEnv) spent in training, which the machine's load inflates far less
     than the wall time."""
 
     def __init__(self) -> None:

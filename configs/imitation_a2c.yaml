@@ -9,7 +9,7 @@ training:
   timesteps: 100000       # environment steps (decisions of 1 s) of fine-tuning after the warm start: longer
                           # fine-tuning bought speed with refusals again (README, the warm-start recipe)
   n_envs: 2
-  vec_env: dummy          # the fastest on 2 cores (configs/maskable_ppo.yaml)
+  vec_env: split          # the fastest on 2 cores (configs/maskable_ppo.yaml)
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
                           # in [1e6, 2^31) from it (envs.mixture.EPISODE_SEEDS), apart from every evaluation's
   eval_freq: 25000        # timesteps between evaluations (the first, at 0, is the cloned policy's)

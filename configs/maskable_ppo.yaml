@@ -12,10 +12,12 @@ policy: MlpPolicy
 training:
   timesteps: 200000       # environment steps (decisions of 1 s) to train for
   n_envs: 2               # parallel envs
-  vec_env: dummy          # n_envs > 1: dummy (one after the other in the trainer's process), subproc (a
-                          # worker process per env) or thread (at once, in threads of the trainer's
-                          # process); the same policy whichever runs them. dummy trains fastest on 2
-                          # cores (benchmarks/train_steps.py --vec-envs subproc thread dummy)
+  vec_env: split          # n_envs > 1: split (this process steps half the envs while one worker process
+                          # steps the others, through shared memory: the fastest on 2 cores whose
+                          # cores are the training's), dummy (one after the other in this process: for
+                          # trials sharing the cores), subproc (a worker process per env) or thread
+                          # (threads of this process); the same policy whichever runs them
+                          # (benchmarks/train_steps.py --vec-envs split dummy subproc thread)
   seed: 0                 # seeds the policy and the training envs (env i starts from seed + i)
   eval_freq: 10000        # timesteps between evaluations of the current policy (0: none)
   eval_episodes: 3        # episodes per evaluation

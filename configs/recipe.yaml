@@ -9,7 +9,7 @@ policy: MlpPolicy
 training:
   timesteps: 1000000      # environment steps (decisions of 1 s): about 70 min on 2 shared cores at ~240 steps/s
   n_envs: 2
-  vec_env: dummy          # the fastest on 2 cores (configs/maskable_ppo.yaml)
+  vec_env: split          # the fastest on 2 cores (configs/maskable_ppo.yaml)
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
                           # in [1e6, 2^31) from it (envs.mixture.EPISODE_SEEDS), apart from every evaluation's
   eval_freq: 50000        # timesteps between evaluations

@@ -207,7 +207,7 @@ def test_every_hyperparameter_of_both_algorithms_has_a_spec():
     (["n_steps=1"], {"n_envs": 1}, r"hyperparameters.n_steps: n_steps \* n_envs must be >= 2, got 1 \* 1"),
     (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: checkpoint_freq"),
     ([], {"n_envs": 0}, "training.n_envs: must be an integer >= 1, got 0"),
-    (["vec_env=threads"], {}, "training.vec_env: must be one of 'subproc', 'thread', 'dummy', got 'threads'"),
+    (["vec_env=threads"], {}, "training.vec_env: must be one of 'split', 'subproc', 'thread', 'dummy', got 'threads'"),
     ([], {"timesteps": True}, "training.timesteps: must be an integer >= 1, got True"),
     (["eval_freq=-1"], {}, r"training.eval_freq: must be an integer >= 0, got -1 \(0: no evaluation\)"),
     (["deterministic_eval=yes please"], {}, "training.deterministic_eval: must be true or false"),
@@ -298,17 +298,24 @@ def test_masks_read_from_the_infos_are_the_envs_own():
     assert episode_ends >= 4 and len(seen) >= 2          # resets happened, and the masks did vary
 
 
-def test_thread_and_sequential_vec_envs_step_like_dummy_vec_env():
-    """Two envs stepped at once in threads, or one after the other with the infos copied dict by
-    dict, give DummyVecEnv's transitions, step by step and across episode ends: observations,
-    rewards, dones, the masks and terminal observations."""
+def test_split_thread_and_sequential_vec_envs_step_like_dummy_vec_env():
+    """Three envs stepped at once in threads, split between this process and a worker process,
+    or one after the other with the infos copied dict by dict, give DummyVecEnv's transitions,
+    step by step and across episode ends: observations, rewards, dones, the masks and terminal
+    observations."""
     from stable_baselines3.common.vec_env import DummyVecEnv
-    from training.train import EnvFactory
+    from training.split_vec_env import SplitVecEnv
+    from training.train import EnvFactory, subprocess_start_method
     from training.vec_envs import SequentialVecEnv, ThreadVecEnv
 
     config = resolve_config("maskable_ppo", env_sets=["time_limit=5", "traffic=heavy"])["env"]
-    kinds = (DummyVecEnv, SequentialVecEnv, ThreadVecEnv)
-    vecs = [kind([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(2)]) for kind in kinds]
+
+    def split(fns):
+        return SplitVecEnv(fns[:2], [EnvFactory(config, True, "HighwayLoop-v0")],
+                           start_method=subprocess_start_method())
+
+    kinds = (DummyVecEnv, SequentialVecEnv, ThreadVecEnv, split)
+    vecs = [kind([EnvFactory(config, False, "HighwayLoop-v0") for _ in range(3)]) for kind in kinds]
     for vec in vecs:
         vec.seed(11)
     first, *others = [vec.reset() for vec in vecs]
@@ -317,7 +324,7 @@ def test_thread_and_sequential_vec_envs_step_like_dummy_vec_env():
     rng = np.random.default_rng(3)
     episode_ends = 0
     for _ in range(24):
-        actions = rng.integers(0, 5, size=2)
+        actions = rng.integers(0, 5, size=3)
         (obs_a, rew_a, done_a, info_a), *rest = (vec.step(actions) for vec in vecs)
         for obs_b, rew_b, done_b, info_b in rest:
             np.testing.assert_array_equal(obs_a, obs_b)

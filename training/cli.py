@@ -102,7 +102,8 @@ def _add_train(sub) -> None:
                        help="a training config in place of configs/<algo>.yaml (e.g. a run's config.yaml)")
     train.add_argument("--timesteps", type=_positive_int, default=None, help="environment steps to train for")
     train.add_argument("--n-envs", type=_positive_int, default=None,
-                       help="parallel envs (run as the config's training.vec_env when > 1: dummy, subproc or thread)")
+                       help="parallel envs (run as the config's training.vec_env when > 1: dummy, split, subproc "
+                            "or thread)")
     train.add_argument("--seed", type=_count, default=None, help="seed of the policy and the training envs")
     train.add_argument("--eval-freq", type=_count, default=None, help="timesteps between evaluations (0: none)")
     train.add_argument("--eval-episodes", type=_positive_int, default=None, help="episodes per evaluation")

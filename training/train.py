@@ -75,7 +75,7 @@ from training.overrides import assign, parse_assignments, read_yaml_file
 ALGOS = ("ppo", "maskable_ppo", "dqn", "a2c")
 ON_POLICY = ("ppo", "maskable_ppo", "a2c")
 """The algorithms that learn from rollouts of ``n_steps`` per env (DQN learns from a replay buffer)."""
-VEC_ENVS = ("subproc", "thread", "dummy")
+VEC_ENVS = ("split", "subproc", "thread", "dummy")
 """How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), at the same time
 in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
 kernels release the GIL), or one after the other there (``training.vec_envs.SequentialVecEnv``,
@@ -231,7 +231,7 @@ def algorithm_class(algo: str):
     """The SB3 class of ``algo`` (one of :data:`ALGOS`)."""
     algo = RUN_SCHEMA["algo"].parse(algo, "--algo")
     if algo == "maskable_ppo":
-        from sb3_contrib import MaskablePPO
+        from training.rollouts import MaskablePPO   # sb3-contrib's, with a leaner rollout collection
         return MaskablePPO
     import stable_baselines3
     return getattr(stable_baselines3, {"ppo": "PPO", "dqn": "DQN", "a2c": "A2C"}[algo])
@@ -477,6 +477,12 @@ def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info:
     kind = TRAINING_SCHEMA["vec_env"].parse(vec_env, "training.vec_env")
     if n_envs == 1 or kind == "dummy":
         envs = SequentialVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
+    elif kind == "split":
+        from training.split_vec_env import SplitVecEnv
+        local = (n_envs + 1) // 2
+        envs = SplitVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(local)],
+                           [EnvFactory(env_config, True, env_id, mixture) for _ in range(n_envs - local)],
+                           start_method=subprocess_start_method())
     elif kind == "thread":
         from training.vec_envs import ThreadVecEnv
         envs = ThreadVecEnv([EnvFactory(env_config, False, env_id, mixture) for _ in range(n_envs)])
@@ -578,10 +584,18 @@ def evaluate_saved(path: str, plan: EvaluationPlan, deterministic: bool, env_id:
     return merge_evaluations(parts), time.perf_counter() - started
 
 
+EVALUATION_NICENESS = 19
+"""The evaluation process yields the cores to the training: it runs when the trainer's
+processes wait (their gradient updates leave the env worker idle), instead of slowing them."""
+
+
 def start_evaluation_process() -> None:
-    """The evaluation process's set-up: Ctrl-C is the trainer's to handle; one thread; no
-    torch.distributions checks (see :func:`distribution_checks_off`)."""
+    """The evaluation process's set-up: Ctrl-C is the trainer's to handle; the lowest CPU
+    priority (:data:`EVALUATION_NICENESS`); one thread; no torch.distributions checks (see
+    :func:`distribution_checks_off`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "nice"):
+        os.nice(EVALUATION_NICENESS)
     limit_threads()
     from torch.distributions import Distribution
     Distribution.set_default_validate_args(False)

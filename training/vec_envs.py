@@ -113,6 +113,12 @@ class SequentialVecEnv(DummyVecEnv):
         self.buf_infos[index] = info
         self._save_obs(index, obs)
 
+    def _obs_from_buf(self):
+        # DummyVecEnv deep-copies its dict of buffers (about 40 µs); one array's copy is the same
+        if self.keys == [None]:
+            return self.buf_obs[None].copy()
+        return super()._obs_from_buf()
+
     def _results(self):
         return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones),
                 [dict(info) for info in self.buf_infos])
