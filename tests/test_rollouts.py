@@ -266,49 +266,42 @@ def test_the_split_vec_env_answers_each_env_for_itself_in_order():
     vec.close()   # closing twice is harmless
 
 
-def test_messages_larger_than_the_shared_buffer_go_through_the_pipe():
+@pytest.fixture
+def pair():
+    """A split vector env of two envs, one in this process and one in the worker, reset."""
+    vec = _split(n_remote=1)
+    vec.reset()
+    yield vec
+    vec.close()
+
+
+def test_messages_larger_than_the_shared_buffer_go_through_the_pipe(pair):
     """A command and a reply of several MB each (more than the buffer holds) arrive whole, and
     the channel goes on working after them; asking whether the envs have a method does not ship
     the env."""
     from training.split_vec_env import BUFFER_BYTES
 
-    vec = _split(n_remote=1)
-    try:
-        vec.reset()
-        blob = np.arange(BUFFER_BYTES // 2, dtype=np.float64)      # 4 bytes more per entry than fits
-        vec.set_attr("blob", blob, indices=[1])
-        np.testing.assert_array_equal(vec.get_attr("blob", indices=[1])[0], blob)
-        assert vec.has_attr("action_masks") and not vec.has_attr("no_such_thing")
-        obs, *_ = vec.step(np.zeros(2, dtype=np.int64))
-        assert obs.shape == (2, *vec.observation_space.shape)
-    finally:
-        vec.close()
+    blob = np.arange(BUFFER_BYTES // 2, dtype=np.float64)      # 4 bytes more per entry than fits
+    pair.set_attr("blob", blob, indices=[1])
+    np.testing.assert_array_equal(pair.get_attr("blob", indices=[1])[0], blob)
+    assert pair.has_attr("action_masks") and not pair.has_attr("no_such_thing")
+    obs, *_ = pair.step(np.zeros(2, dtype=np.int64))
+    assert obs.shape == (2, *pair.observation_space.shape)
 
 
-def test_an_error_in_the_worker_comes_back_with_its_traceback():
-    vec = _split(n_remote=1)
-    try:
-        vec.reset()
-        with pytest.raises(RuntimeError, match="an env in the worker process failed:(.|\n)*no_such_method"):
-            vec.env_method("no_such_method", indices=[1])
-        # the worker goes on answering after an error
-        assert len(vec.env_method("action_masks")) == 2
-    finally:
-        vec.close()
+def test_an_error_in_the_worker_comes_back_with_its_traceback(pair):
+    with pytest.raises(RuntimeError, match="an env in the worker process failed:(.|\n)*no_such_method"):
+        pair.env_method("no_such_method", indices=[1])
+    assert len(pair.env_method("action_masks")) == 2          # the worker goes on answering
 
 
-def test_a_worker_that_dies_is_reported_with_its_exit_code():
+def test_a_worker_that_dies_is_reported_with_its_exit_code(pair):
     from training.split_vec_env import WorkerDied
 
-    vec = _split(n_remote=1)
-    try:
-        vec.reset()
-        os.kill(vec._worker.pid, signal.SIGKILL)
-        vec._worker.join(timeout=10)
-        with pytest.raises(WorkerDied, match=f"exit code {-signal.SIGKILL}"):
-            vec.step(np.zeros(2, dtype=np.int64))
-    finally:
-        vec.close()
+    os.kill(pair._worker.pid, signal.SIGKILL)
+    pair._worker.join(timeout=10)
+    with pytest.raises(WorkerDied, match=f"exit code {-signal.SIGKILL}"):
+        pair.step(np.zeros(2, dtype=np.int64))
 
 
 def test_a_split_needs_envs_on_both_sides():
