@@ -1,6 +1,6 @@
 """Benchmark: PPO training throughput, ``highway-loop train`` against SB3 PPO on CartPole-v1, in one run.
 
-    python benchmarks/train_steps.py [--steps 20000] [--n-envs 2] [--vec-envs subproc thread dummy]
+    python benchmarks/train_steps.py [--steps 20000] [--n-envs 2] [--vec-envs split subproc thread dummy]
                                      [--set KEY=VALUE ...] [--env-config KEY=VALUE ...]
 
 Trains, one after the other, each in a fresh process:
@@ -8,8 +8,8 @@ Trains, one after the other, each in a fresh process:
 * ``highway-loop train``'s default job, built by ``training.train`` as the command line builds it
   (``configs/maskable_ppo.yaml``: MaskablePPO on HighwayLoop-v0, medium traffic, its periodic
   evaluation, checkpoints and TensorBoard logs), ``--steps`` timesteps on ``--n-envs`` envs, once
-  per ``--vec-envs`` kind (``training.vec_env``: worker processes, threads, or one after the
-  other; default the config's);
+  per ``--vec-envs`` kind (``training.vec_env``: split between the trainer's process and a worker,
+  worker processes, threads, or one after the other; default the config's);
 * stable-baselines3's PPO on CartPole-v1 with the same hyper-parameters (n_steps, batch size,
   epochs, learning rate, policy network...), the same number of envs and steps, on the CPU, as
   SB3 builds it by default (``make_vec_env``: a DummyVecEnv), with torch at one thread as the
