@@ -304,6 +304,18 @@ def test_a_worker_that_dies_is_reported_with_its_exit_code(pair):
         pair.step(np.zeros(2, dtype=np.int64))
 
 
+def test_an_env_the_worker_cannot_build_is_named_by_the_error():
+    """A bad config in the worker's env factory: the split env raises the env's own error text
+    (with the worker's traceback), not a hang or a bare exit code."""
+    from training.split_vec_env import SplitVecEnv
+
+    config = resolve_config("maskable_ppo")["env"]
+    bad = dict(config, no_such_key=1)
+    with pytest.raises(RuntimeError, match="an env in the worker process failed:(.|\n)*no_such_key"):
+        SplitVecEnv([EnvFactory(config, False, "HighwayLoop-v0")], [EnvFactory(bad, True, "HighwayLoop-v0")],
+                    start_method=subprocess_start_method())
+
+
 def test_a_split_needs_envs_on_both_sides():
     from training.split_vec_env import SplitVecEnv
 

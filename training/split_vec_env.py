@@ -119,18 +119,24 @@ def _serve(handover: _Handover, env_fns: CloudpickleWrapper) -> None:
     """The worker: builds its envs, then answers commands until ``close``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the trainer's to handle
     parent = os.getppid()
-    envs = SequentialVecEnv(env_fns.var)
+    try:
+        envs, failure = SequentialVecEnv(env_fns.var), None
+    except BaseException:  # noqa: BLE001 - the trainer is told, in answer to its first command
+        envs, failure = None, traceback.format_exc()
     seen = 0
     while True:
         handover.wait(_COMMAND_SEQ, seen, lambda: os.getppid() == parent)
         seen += 1
         command, data = handover.take(_COMMAND_LEN, handover.commands, handover.worker_end)
-        try:
-            reply = ("ok", _answer(envs, command, data))
-        except BaseException:  # noqa: BLE001 - every error goes back to the trainer
-            reply = ("error", traceback.format_exc())
+        if failure is not None:
+            reply = ("error", failure)
+        else:
+            try:
+                reply = ("ok", _answer(envs, command, data))
+            except BaseException:  # noqa: BLE001 - every error goes back to the trainer
+                reply = ("error", traceback.format_exc())
         handover.post(_REPLY_SEQ, _REPLY_LEN, handover.replies, reply, handover.worker_end)
-        if command == "close":
+        if command == "close" or failure is not None:
             return
 
 
@@ -183,8 +189,12 @@ class SplitVecEnv(VecEnv):
         self._waiting = False
         self._closed = False
         self.split = len(local_fns)
-        self.local = SequentialVecEnv(local_fns)
-        remote_spaces = self._call("spaces", None)
+        try:
+            self.local = SequentialVecEnv(local_fns)
+            remote_spaces = self._call("spaces", None)
+        except BaseException:
+            self._worker.terminate()
+            raise
         if remote_spaces != (self.local.observation_space, self.local.action_space):
             self.close()
             raise ValueError(f"the worker's envs have other spaces than this process's: {remote_spaces}")
