@@ -255,7 +255,6 @@ def test_the_split_vec_env_answers_each_env_for_itself_in_order():
         masks = vec.env_method("action_masks", indices=[1, 0])
         assert all(m.shape == (5,) for m in masks)
         # the same seeds give the same first observations as three fresh envs
-        import gymnasium as gym
         config = resolve_config("maskable_ppo", env_sets=["time_limit=5"])["env"]
         for i in range(3):
             alone, _ = EnvFactory(config, False, "HighwayLoop-v0")().reset(seed=20 + i)
