@@ -7,8 +7,9 @@ two torch ``Categorical`` distributions (MaskablePPO's, before and after masking
 ``nn.Module.__call__`` for every layer, and ``predict`` also switches the policy to eval mode
 and back. :class:`PolicyStep` does the same tensor arithmetic in the same order, so the sampled
 behaviours (from the same torch random state), the most likely ones, the values and the
-log-probabilities are the policy's own (``tests/test_rollouts.py``). Used by the trainer's
-rollout collection (``training.rollouts``) and by :class:`agents.ppo.PpoAgent`. A policy it does
+log-probabilities are the policy's own (``tests/test_rollouts.py``). Used by
+:class:`agents.ppo.PpoAgent` (so by every evaluation), and by the trainer's rollout collection
+(``training.rollouts``) for a policy its numpy copy cannot take. A policy it does
 not know how to step (other features extractors or networks than an MLP of plain layers, other
 action spaces than Discrete) is stepped by its own ``forward``.
 """

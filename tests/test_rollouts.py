@@ -74,11 +74,20 @@ def test_the_policy_step_of_an_unmasked_ppo_policy_is_its_forward():
 
 
 def test_a_policy_it_cannot_step_is_stepped_by_its_own_forward():
-    """A features extractor other than Flatten: PolicyStep says so and defers to forward."""
+    """A features extractor other than Flatten: PolicyStep says so, and its answers are the
+    policy's forward's (the same draws for the same torch random state)."""
     policy = _policy("maskable_ppo")
-    policy.features_extractor = th.nn.Identity()   # not a FlattenExtractor
+    policy.features_extractor = th.nn.Identity()   # not a FlattenExtractor (the same features here)
     step = PolicyStep(policy)
     assert not step.supported
+    obs, masks = _batch(np.random.default_rng(4))
+    with th.no_grad():
+        th.manual_seed(2)
+        ours = step(obs, masks)
+        th.manual_seed(2)
+        theirs = policy(obs, action_masks=masks)
+    for a, b in zip(ours, theirs):
+        assert th.equal(a, b)
 
 
 ACTIVATIONS = [th.nn.Tanh, th.nn.ReLU, th.nn.ELU, th.nn.LeakyReLU]

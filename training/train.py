@@ -76,12 +76,15 @@ ALGOS = ("ppo", "maskable_ppo", "dqn", "a2c")
 ON_POLICY = ("ppo", "maskable_ppo", "a2c")
 """The algorithms that learn from rollouts of ``n_steps`` per env (DQN learns from a replay buffer)."""
 VEC_ENVS = ("split", "subproc", "thread", "dummy")
-"""How ``n_envs > 1`` training envs run: one worker process each (SubprocVecEnv), at the same time
-in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
+"""How ``n_envs > 1`` training envs run: half in the trainer's process and half in one worker
+process, both parts at once, handing over through shared memory
+(``training.split_vec_env.SplitVecEnv``), one worker process each (SubprocVecEnv), at the same
+time in threads of the trainer's process (``training.vec_envs.ThreadVecEnv``: the env's compiled
 kernels release the GIL), or one after the other there (``training.vec_envs.SequentialVecEnv``,
 SB3's DummyVecEnv without its deep copy of every info). One env always runs in the trainer's
-process. All give the same transitions, so the same policy. On 2 cores ``dummy`` trains fastest
-(``benchmarks/train_steps.py --vec-envs subproc thread dummy``): the configs' default."""
+process. All give the same transitions, so the same policy. On 2 cores ``split`` trains fastest
+(``benchmarks/train_steps.py --vec-envs split dummy subproc thread``): the configs' default;
+``dummy`` for trials that share the cores (``split`` spins while it waits)."""
 POLICIES = ("MlpPolicy",)
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 # keyword arguments of PPO that the trainer sets itself
@@ -464,9 +467,10 @@ def subprocess_start_method() -> str:
 
 def make_vec_env(env_config: dict, n_envs: int, env_id: str, *, masks_from_info: bool = False,
                  vec_env: str = "subproc", mixture: dict | None = None):
-    """``n_envs`` training envs: in worker processes (``vec_env="subproc"``, SubprocVecEnv), in
-    threads of this one (``"thread"``, ThreadVecEnv) or one after the other here (``"dummy"``,
-    SequentialVecEnv; always for one env). With ``masks_from_info``,
+    """``n_envs`` training envs: the first half (rounded up) here and the rest in one worker
+    process, at once (``vec_env="split"``, SplitVecEnv), in worker processes (``"subproc"``,
+    SubprocVecEnv), in threads of this one (``"thread"``, ThreadVecEnv) or one after the other
+    here (``"dummy"``, SequentialVecEnv; always for one env). With ``masks_from_info``,
     MaskablePPO's action masks come from the envs' infos rather than one more call into every
     env per step (``training.vec_envs.ActionMasksFromInfo``). With ``mixture``, each env draws a
     scenario per episode (:class:`EnvFactory`)."""
