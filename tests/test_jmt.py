@@ -294,7 +294,8 @@ def test_sampled_points_are_the_checked_points(road, mix):
         one = jmt.CandidateSet(cs, cd, T_s, T_d).take(slice(k, k + 1))
         f, first, v, a, j = jmt.check_candidates(one, n, DT, hist[k], pieces, no_limits)
         assert f[0] and first[0] == -1
-        assert v[0] == pytest.approx(np.linalg.norm(np.diff(pts, axis=0), axis=1)[2:].max() / DT, rel=1e-12)
+        # map coordinates reach ~1e3 m, whose rounding (~1e-13 m) over a 0.02 s tick is ~1e-11 m/s
+        assert v[0] == pytest.approx(np.linalg.norm(np.diff(pts, axis=0), axis=1)[2:].max() / DT, rel=1e-10)
         assert j[0] == pytest.approx(np.linalg.norm(np.diff(pts, 3, axis=0), axis=1).max() / DT ** 3,
                                      rel=1e-6)
 
