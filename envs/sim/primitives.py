@@ -26,11 +26,25 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
+def loop_wrap(s: float, loop_length: float) -> float:
+    """s folded onto [0, L), bit for bit as numpy's (Python's) modulo folds it, but without its
+    division for s within a loop of [0, L) either way: there the modulo is the exact s, s − L
+    (Sterbenz: exact) or the rounded s + L that the modulo itself returns."""
+    if 0.0 < s < loop_length:
+        return s
+    if loop_length <= s < 2.0 * loop_length:
+        return s - loop_length
+    if -loop_length < s < 0.0:
+        return s + loop_length
+    return s % loop_length  # far off, zero (+0.0 for −0.0, as the modulo gives), or not finite
+
+
+@njit(cache=True, inline="always")
 def locate(s: float, step: float, n: int) -> tuple[int, float]:
     """Index of the piece of length ``step`` holding s (wrapped onto the loop of ``n`` pieces)
     and the offset into it."""
     length = step * n
-    s = s % length
+    s = loop_wrap(s, length)  # the modulo's bits, without its division for s already on the loop
     i = int(s / step)
     if i >= n:  # s just below the period can round up
         i = n - 1

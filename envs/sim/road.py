@@ -46,7 +46,7 @@ from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
 from envs.config import ConfigError
-from envs.sim.primitives import horner, locate
+from envs.sim.primitives import horner, locate, loop_wrap
 
 DEFAULT_LENGTH = 6946.0  # m, the Udacity track's loop length
 
@@ -65,20 +65,6 @@ class RoadPieces(NamedTuple):
 
 
 # --- numba kernels: evaluation of the per-interval quintic polynomials ----------------------
-
-@njit(cache=True, inline="always")
-def loop_wrap(s: float, loop_length: float) -> float:
-    """s folded onto [0, L), bit for bit as numpy's (Python's) modulo folds it, but without its
-    division for s within a loop of [0, L) either way: there the modulo is the exact s, s − L
-    (Sterbenz: exact) or the rounded s + L that the modulo itself returns."""
-    if 0.0 < s < loop_length:
-        return s
-    if loop_length <= s < 2.0 * loop_length:
-        return s - loop_length
-    if -loop_length < s < 0.0:
-        return s + loop_length
-    return s % loop_length  # far off, zero (+0.0 for −0.0, as the modulo gives), or not finite
-
 
 @njit(cache=True, inline="always")
 def loop_ds(s_to: float, s_from: float, loop_length: float) -> float:

@@ -237,7 +237,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
                d_dot: np.ndarray) -> None:
     """Row r of the trace: the ego and the map pose of every car."""
     rows.ego[r, 0], rows.ego[r, 1], rows.ego[r, 2] = ego[TIME], ego[X], ego[Y]
-    rows.ego[r, 3], rows.ego[r, 4] = ego[YAW], ego[S] % pieces.length
+    rows.ego[r, 3], rows.ego[r, 4] = ego[YAW], loop_wrap(ego[S], pieces.length)
     rows.ego[r, 5], rows.ego[r, 6] = ego[D], ego[SPEED]
     others = rows.others
     for c in range(cars.d.shape[0]):
