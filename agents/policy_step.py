@@ -55,18 +55,20 @@ class PolicyStep:
                           and self.pi_layers is not None and self.vf_layers is not None)
         self.masked_logit = th.tensor(MASKED_LOGIT)
 
-    def __call__(self, obs: th.Tensor, masks: np.ndarray | None = None,
-                 deterministic: bool = False) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    def __call__(self, obs: th.Tensor, masks: np.ndarray | None = None, deterministic: bool = False,
+                 values: bool = True) -> tuple[th.Tensor, th.Tensor | None, th.Tensor]:
         """The behaviours (sampled, or the most likely with ``deterministic``), values and
         log-probabilities for ``obs`` (a batch), with the behaviours ``masks`` rules out
-        (one row per observation; None: all allowed) left out. Call it under ``torch.no_grad``."""
+        (one row per observation; None: all allowed) left out; with ``values=False`` the value
+        network is not run and the values are None (a driver needs only the behaviours). Call
+        it under ``torch.no_grad``."""
         policy = self.policy
         if not self.supported:
             if self.maskable:
                 return policy(obs, deterministic=deterministic, action_masks=masks)
             return policy(obs, deterministic=deterministic)
         features = policy.extract_features(obs)
-        values = policy.value_net.forward(_through(self.vf_layers, features))
+        state_values = policy.value_net.forward(_through(self.vf_layers, features)) if values else None
         logits = policy.action_net.forward(_through(self.pi_layers, features))
         logits = logits.view(-1, policy.action_space.n)
         # normalised as Categorical(logits=...) does, then masked and normalised again as
@@ -82,4 +84,4 @@ class PolicyStep:
         else:
             actions = th.multinomial(probs, 1, True).T.reshape(-1)   # Categorical.sample
         log_probs = logits.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
-        return actions, values, log_probs
+        return actions, state_values, log_probs

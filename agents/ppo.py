@@ -175,7 +175,7 @@ class PpoAgent:
             with torch.no_grad():
                 action, _, _ = self._policy_step(torch.as_tensor(obs[None]),
                                                  None if mask is None else np.asarray(mask, bool)[None],
-                                                 deterministic=self.deterministic)
+                                                 deterministic=self.deterministic, values=False)
             return int(action[0])
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return int(np.asarray(action).reshape(-1)[0])

@@ -52,9 +52,13 @@ def test_the_policy_step_samples_and_scores_what_the_masked_policy_forward_does(
             theirs = policy(obs, action_masks=masks)
             best_ours = step(obs, masks, deterministic=True)[0]
             best_theirs = policy(obs, deterministic=True, action_masks=masks)[0]
+            th.manual_seed(k)
+            without_values = step(obs, masks, values=False)   # what a driver asks: no value network
         for a, b in zip(ours, theirs):
             assert th.equal(a.reshape(b.shape), b)
         assert th.equal(best_ours, best_theirs)
+        assert without_values[1] is None
+        assert th.equal(without_values[0], ours[0]) and th.equal(without_values[2], ours[2])
         drawn.append(ours[0].numpy())
         assert masks[np.arange(len(masks)), ours[0].numpy()].all()
     assert len(np.unique(np.concatenate(drawn))) == 5       # every behaviour came up somewhere

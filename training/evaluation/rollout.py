@@ -12,6 +12,7 @@ from typing import Callable
 
 import gymnasium as gym
 import numpy as np
+from numba import njit
 
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs.units import MPH
@@ -79,6 +80,25 @@ def _passes(trace: dict, loop_length: float, near: float = 50.0) -> int:
     return int(np.sum(close & (before > 0) & (after <= 0)) - np.sum(close & (before <= 0) & (after > 0)))
 
 
+@njit(cache=True)
+def _followers(cars_s: np.ndarray, cars_d: np.ndarray, ego_s: np.ndarray, ego_d: np.ndarray, widths: np.ndarray,
+               ego_width: float, loop_length: float, reach: float) -> np.ndarray:
+    """:meth:`FollowerBraking.followers` on the (ticks, N) stations and offsets: per tick the
+    nearest car behind the ego within ``reach`` whose |Δd| is under half the two widths (the
+    first such car on a tie), −1 for none. One pass over the cars a tick instead of a handful
+    of (ticks, N) temporaries."""
+    half = 0.5 * loop_length
+    out = np.full(cars_s.shape[0], -1, dtype=np.int64)
+    for k in range(cars_s.shape[0]):
+        nearest = -np.inf
+        for c in range(cars_s.shape[1]):
+            behind = (cars_s[k, c] - ego_s[k] + half) % loop_length - half
+            if (abs(cars_d[k, c] - ego_d[k]) < 0.5 * (widths[c] + ego_width) and behind < 0.0 and behind > -reach
+                    and behind > nearest):
+                nearest, out[k] = behind, c
+    return out
+
+
 class FollowerBraking:
     """The hardest braking of the car right behind the ego, measured on the executed trace.
 
@@ -98,12 +118,9 @@ class FollowerBraking:
     def followers(self, trace: dict, ego_width: float, widths: np.ndarray) -> np.ndarray:
         """(n,) index of the car right behind the ego at each tick of one step's trace, −1 for none."""
         others = trace["others"]
-        half = 0.5 * self.loop
-        behind = np.mod(np.asarray(others["s"]) - np.asarray(trace["s"])[:, None] + half, self.loop) - half
-        in_path = np.abs(np.asarray(others["d"]) - np.asarray(trace["d"])[:, None]) < 0.5 * (widths + ego_width)
-        candidate = in_path & (behind < 0.0) & (behind > -self.reach)
-        nearest = np.argmax(np.where(candidate, behind, -np.inf), axis=1)
-        return np.where(candidate.any(axis=1), nearest, -1)
+        return _followers(np.asarray(others["s"], dtype=np.float64), np.asarray(others["d"], dtype=np.float64),
+                          np.asarray(trace["s"], dtype=np.float64), np.asarray(trace["d"], dtype=np.float64),
+                          np.asarray(widths, dtype=np.float64), float(ego_width), self.loop, self.reach)
 
     def feed(self, trace: dict, ego_width: float, widths: np.ndarray) -> None:
         others = trace["others"]
@@ -117,12 +134,15 @@ class FollowerBraking:
         else:  # the first step: its first tick has no point before it
             follower = follower[1:]
         self._points, self._follower = points[:, -2:], int(follower[-1])
-        speed = np.hypot(*np.diff(points, axis=1)) / self.dt        # (m-1, N), between ticks
-        accel = np.diff(speed, axis=0) / self.dt                     # (m-2, N), at the ticks between
-        who = follower[:accel.shape[0]]
+        who = follower[:max(points.shape[1] - 2, 0)]
         ticks = np.flatnonzero(who >= 0)
-        if ticks.size:
-            self.max_brake = max(self.max_brake, float(-np.min(accel[ticks, who[ticks]])))
+        if ticks.size:  # only the followers' points: the same differences as over every car, ~N times less work
+            car = who[ticks]
+            p0, p1, p2 = points[:, ticks, car], points[:, ticks + 1, car], points[:, ticks + 2, car]
+            speed_before = np.hypot(*(p1 - p0)) / self.dt   # between ticks
+            speed_after = np.hypot(*(p2 - p1)) / self.dt
+            accel = (speed_after - speed_before) / self.dt  # at the tick between
+            self.max_brake = max(self.max_brake, float(-np.min(accel)))
 
 
 def run_episode(agent, seed: int, config: dict | None = None, *,
