@@ -171,6 +171,32 @@ def test_follower_braking_is_the_hardest_deceleration_of_the_car_right_behind():
     assert far.max_brake == 0.0
 
 
+def test_the_follower_is_the_nearest_car_behind_in_the_egos_path_round_the_loop():
+    """The compiled follower search against its definition written as arrays: random cars on a
+    short loop (so that "behind" wraps round it), some in the ego's path, some tied in station."""
+    from training.evaluation.rollout import FollowerBraking
+
+    rng = np.random.default_rng(7)
+    loop, ticks, cars = 400.0, 60, 40
+    ego_s = np.mod(390.0 + np.cumsum(rng.uniform(0.2, 0.6, ticks)), loop)
+    ego_d = rng.choice([2.0, 6.0, 10.0], ticks)
+    cars_s = rng.uniform(0.0, loop, (ticks, cars))
+    cars_s[:, 5] = cars_s[:, 3]                        # a tie: the first of the two is the follower
+    cars_d = rng.choice([2.0, 6.0, 10.0, 7.5], (ticks, cars))
+    widths = rng.uniform(1.8, 2.6, cars)
+    trace = {"s": ego_s, "d": ego_d, "others": {"s": cars_s, "d": cars_d}}
+    found = FollowerBraking(0.02, loop, reach=60.0).followers(trace, 1.9, widths)
+
+    behind = np.mod(cars_s - ego_s[:, None] + 0.5 * loop, loop) - 0.5 * loop
+    in_path = np.abs(cars_d - ego_d[:, None]) < 0.5 * (widths + 1.9)
+    candidate = in_path & (behind < 0.0) & (behind > -60.0)
+    expected = np.where(candidate.any(axis=1), np.argmax(np.where(candidate, behind, -np.inf), axis=1), -1)
+    np.testing.assert_array_equal(found, expected)
+    k = np.flatnonzero(found >= 0)
+    assert k.size > ticks // 2
+    assert (cars_s[k, found[k]] > ego_s[k]).any()      # some followers are behind across the loop's seam
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_the_follower_braking_agrees_with_the_worlds_hard_brake_count(seed):
     """The world counts the ticks its follower's IDM braked harder than 4 m/s²; measured on the
