@@ -1,6 +1,6 @@
 """Benchmark: the env step of two checkouts of the project, timed in interleaved blocks.
 
-    python benchmarks/paired_steps.py BASE [OTHER] [--traffic medium] [--blocks 30] [--steps 150]
+    python benchmarks/paired_steps.py BASE [OTHER] [--traffic medium] [--record-trace] [--blocks 30] [--steps 150]
 
 On a shared or virtual machine the speed of the same code drifts by 10-50 % within minutes, so
 two runs of ``env_steps.py`` one after the other cannot tell a 5 % change. This runs one worker
@@ -9,7 +9,9 @@ process per checkout (``BASE`` and ``OTHER``, default this one: folders holding 
 who goes first, for ``--steps`` random behaviours at a time. Both see the same drift, so the
 per-block ratio OTHER ÷ BASE of the µs per step is steady where the absolute numbers are not.
 Prints the median and the quartiles of both and of the ratio; each checkout's numba cache is
-its own (a first run there compiles the kernels, before the timing starts).
+its own (a first run there compiles the kernels, before the timing starts). ``--record-trace``
+times the step as every evaluation runs it (``record_trace`` on: the map pose of every car at
+every tick, and ``info["trace"]``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ WORKER = """
 import sys, time
 import numpy as np, gymnasium as gym
 import envs  # registers HighwayLoop-v0 from this checkout
-env = gym.make("HighwayLoop-v0", config={"traffic": sys.argv[1]})
+env = gym.make("HighwayLoop-v0", config={"traffic": sys.argv[1], "record_trace": sys.argv[2] == "1"})
 rng = np.random.default_rng(0)
 env.reset(seed=0)
 episodes = 0
@@ -51,9 +53,9 @@ def checkout(path: str) -> Path:
     return folder
 
 
-def start_worker(folder: Path, traffic: str) -> subprocess.Popen:
+def start_worker(folder: Path, traffic: str, record_trace: bool) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(folder), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-c", WORKER, traffic], cwd=folder, env=env, text=True,
+    proc = subprocess.Popen([sys.executable, "-c", WORKER, traffic, "1" if record_trace else "0"], cwd=folder, env=env, text=True,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     loaded = proc.stdout.readline().strip()
     if not loaded.startswith(str(folder)):
@@ -73,13 +75,14 @@ def main() -> None:
     parser.add_argument("other", nargs="?", default=str(Path(__file__).resolve().parents[1]),
                         help="the checkout measured against it (default: this one)")
     parser.add_argument("--traffic", default="medium", choices=("light", "medium", "heavy"))
+    parser.add_argument("--record-trace", action="store_true", help="record the trace, as evaluations do")
     parser.add_argument("--blocks", type=int, default=30, help="blocks per checkout (default 30)")
     parser.add_argument("--steps", type=int, default=150, help="env steps per block (default 150)")
     args = parser.parse_args()
     if args.blocks < 2 or args.steps < 1:
         parser.error("--blocks must be >= 2 and --steps >= 1")
     folders = [checkout(args.base), checkout(args.other)]
-    workers = [start_worker(folder, args.traffic) for folder in folders]
+    workers = [start_worker(folder, args.traffic, args.record_trace) for folder in folders]
     times: list[list[float]] = [[], []]
     try:
         for block in range(args.blocks):
@@ -92,7 +95,9 @@ def main() -> None:
             worker.stdin.close()
             worker.wait()
     ratios = [b / a for a, b in zip(*times)]
-    print(f"HighwayLoop-v0 {args.traffic}, random behaviours, {args.blocks} interleaved blocks of {args.steps} steps\n")
+    traced = ", trace recorded" if args.record_trace else ""
+    print(f"HighwayLoop-v0 {args.traffic}{traced}, random behaviours, {args.blocks} interleaved blocks of {args.steps} "
+          "steps\n")
     print("| checkout | µs per step: median [quartiles] | steps/s at the median |")
     print("|---|---:|---:|")
     for folder, measured in zip(folders, times):
