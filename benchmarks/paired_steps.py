@@ -55,8 +55,8 @@ def checkout(path: str) -> Path:
 
 def start_worker(folder: Path, traffic: str, record_trace: bool) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(folder), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-c", WORKER, traffic, "1" if record_trace else "0"], cwd=folder, env=env, text=True,
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, "-c", WORKER, traffic, "1" if record_trace else "0"], cwd=folder,
+                            env=env, text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     loaded = proc.stdout.readline().strip()
     if not loaded.startswith(str(folder)):
         proc.kill()
