@@ -201,6 +201,9 @@ class LookaheadAgent:
         self._floor: tuple[float, float] | None = None  # the rollout driver's own outcome (confirm: driver)
         self._candidates: dict[tuple[int, int], Plan] = {}
         self._now = -1
+        self.first_periods: dict[int, dict] = {}
+        """At the last decision, every allowed behaviour -> the env's ``info`` after one decision period
+        of it (what the search drove on the copy anyway): whether the safety filter overrode it, for one."""
         if env is not None:
             self.bind(env)
 
@@ -219,7 +222,7 @@ class LookaheadAgent:
         self._plan, self._candidates = None, {}
 
     def reset(self, seed: int | None = None) -> None:
-        self._plan, self._candidates, self._now = None, {}, -1
+        self._plan, self._candidates, self._now, self.first_periods = None, {}, -1, {}
         self.driver.reset(seed)
 
     def act(self, obs: np.ndarray, info: dict) -> Behaviour:
@@ -297,6 +300,7 @@ class LookaheadAgent:
             else:
                 self._grow(candidate, horizon, to_beat)
             options.append(candidate)
+        self.first_periods = {p.actions[0]: p.infos[1], **{c.actions[0]: c.infos[1] for c in options}}
         ranked = sorted((c for c in options if self._complete(c, horizon)), key=lambda c: -self.score(c, horizon))
         any(self._consider(c, horizon) for c in ranked)  # the first that is taken ends it
 

@@ -14,7 +14,7 @@ import agents
 from envs.config import ConfigError
 from envs.env import HighwayLoopEnv
 from envs.config import env_config
-from training.imitation import Demonstrations, clone, record, resolve_imitation
+from training.imitation import Demonstrations, OverrideProbe, clone, record, resolve_imitation
 from training.train import _build_model, make_vec_env, resolve_config, train
 
 SHORT = {"time_limit": 8.0, "traffic": "heavy"}
@@ -39,6 +39,47 @@ def test_recorded_rows_are_the_teachers_choices_on_the_episode_it_drove():
             assert reward == demos.rewards[row]
     again = record("fsm", mixture=None, overrides=SHORT, episodes=2, first_seed=41, jobs=2)
     assert np.array_equal(again.obs, demos.obs) and np.array_equal(again.actions, demos.actions)
+
+
+def test_the_refusal_labels_say_what_the_filter_then_did():
+    """The label of the behaviour driven is what the env's own step then reported, over episodes
+    of random lane changes in heavy traffic (the filter refuses some of them)."""
+    env = HighwayLoopEnv(config=env_config({"time_limit": 30.0, "traffic": "heavy"}))
+    probe, rng = OverrideProbe(), np.random.default_rng(3)
+    labels, outcomes = [], []
+    for seed in (12, 13):
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            mask = info["action_mask"]
+            refused = probe(env, None, mask)
+            assert not refused[~mask].any()
+            changes = np.flatnonzero(mask[1:]) + 1
+            action = int(rng.choice(changes)) if len(changes) else 0
+            obs, _, terminated, truncated, info = env.step(action)
+            labels.append(bool(refused[action]))
+            outcomes.append(info["overridden"])
+            done = terminated or truncated
+    assert labels == outcomes and 3 <= sum(outcomes) < len(outcomes)
+
+
+def test_the_lookahead_teacher_labels_from_its_own_search_as_the_probe_does():
+    env = HighwayLoopEnv(config=env_config({"time_limit": 20.0, "traffic": "heavy"}))
+    teacher = agents.make("lookahead", env=env, horizon=8.0, depth=2, rollouts_per_decision=2, confirm="off")
+    probe = OverrideProbe()
+    obs, info = env.reset(seed=4)
+    teacher.reset(4)
+    done, refusals = False, 0
+    while not done:
+        action = int(teacher.act(obs, info))
+        mask = info["action_mask"]
+        assert set(teacher.first_periods) == set(np.flatnonzero(mask).tolist())
+        searched = probe(env, teacher, mask)
+        assert np.array_equal(searched, probe(env, None, mask))   # read off the search = driven on a copy
+        refusals += int(searched.sum())
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    assert refusals > 0
 
 
 def test_a_student_drives_its_share_of_a_dagger_round(tmp_path):
@@ -86,6 +127,39 @@ def test_cloning_learns_a_rule_under_the_mask_and_reports_agreement(tmp_path):
     assert float(probs[:, 3:].max()) == 0.0           # the mask holds in the cloned policy
 
 
+def test_the_refusal_loss_steers_the_student_off_what_the_filter_refuses(tmp_path):
+    """The teacher changes lane (2) at 75 % of the rows with obs[0] > 0, whatever obs[1] says; the
+    filter refused that change wherever obs[1] > 0. Cloning alone copies the change there; with
+    the refusal loss the student keeps its lane there and still changes where it is let through."""
+    cfg = resolve_config("maskable_ppo", sets=["n_steps=8", "eval_freq=0"], env_sets=[f"{k}={v}" for k, v in SHORT.items()])
+    venv = make_vec_env(cfg["env"], 1, cfg["env_id"], vec_env="dummy")
+    rng = np.random.default_rng(0)
+    n, dim = 4000, venv.observation_space.shape[0]
+    obs = np.zeros((n, dim), np.float32)
+    obs[:, :2] = rng.uniform(-1, 1, (n, 2))
+    masks = np.ones((n, 5), bool)
+    wants = obs[:, 0] > 0
+    actions = np.where(wants & (rng.random(n) < 0.75), 2, 0).astype(np.int64)
+    refused = np.zeros((n, 5), bool)
+    refused[:, 2] = (obs[:, 1] > 0) & (actions != 2)
+    demos = Demonstrations(obs=obs, masks=masks, actions=actions, rewards=np.ones(n), episode=np.arange(n) // 100,
+                           terminated=np.zeros(n // 100, bool), refused=refused)
+    chosen = {}
+    for weight in (0.0, 5.0):
+        model = _build_model(cfg, venv, tmp_path / str(weight))
+        history = clone(model, demos, epochs=30, batch_size=128, learning_rate=3e-3, gamma=0.9, seed=1,
+                        refusal_weight=weight)
+        with torch.no_grad():
+            dist = model.policy.get_distribution(torch.as_tensor(obs), action_masks=masks)
+            chosen[weight] = dist.distribution.logits.argmax(dim=1).numpy()
+        chosen[weight, "held"] = history[-1]["held_out_refused_choices"]
+    refused_zone, open_zone = wants & (obs[:, 1] > 0), wants & (obs[:, 1] <= 0)
+    assert (chosen[0.0][refused_zone] == 2).mean() > 0.8            # cloning alone: the refused change
+    assert (chosen[5.0][refused_zone] == 2).mean() < 0.2            # taught: kept the lane there
+    assert (chosen[5.0][open_zone] == 2).mean() > 0.8               # and still changes where it may
+    assert chosen[5.0, "held"] < 0.01 < 0.04 < chosen[0.0, "held"]  # as the held-out rows report it
+
+
 def test_the_imitation_section_is_checked():
     with pytest.raises(ConfigError, match="imitation.teachr"):
         resolve_imitation({"teachr": "fsm"})
@@ -110,6 +184,7 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
     run = tmp_path / "run"
     demos = Demonstrations.load(run / "demonstrations.npz")
     assert demos.episodes == 3 and metrics["imitation"]["decisions"] == len(demos)
+    assert demos.refused.shape == demos.masks.shape and not demos.refused[~demos.masks].any()
     assert (run / "warm_start.zip").is_file() and (run / "model.zip").is_file()
     assert json.loads((run / "metrics.json").read_text())["imitation"]["teacher"] == "fsm"
     # the saved demonstrations can start another run without recording
@@ -122,8 +197,7 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
     im = cfg["imitation"]
-    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 2
-    assert im["dagger_beta"] * im["dagger_beta_decay"] == pytest.approx(0.3)
+    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 0 and im["refusal_weight"] == 3.0
     assert cfg["env"]["reward"]["override"] == -3.0
     env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
     for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge"):

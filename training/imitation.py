@@ -10,6 +10,13 @@ teacher that knows how the traffic will move, a student that drives from its sen
 rounds (Ross et al., 2011) let the student drive and the teacher label the states the student
 reaches, so the student learns to recover from its own mistakes.
 
+A student copies the teacher's lane changes, and the states where they were safe, imperfectly:
+where it changes and the teacher did not, the safety filter often refuses the change. So every
+recorded decision also says which allowed behaviours the filter would have overridden there
+(:class:`OverrideProbe`; the lookahead teacher drove each of them on its copy already), and the
+fit can teach the student to avoid them (``refusal_weight``): it learns from its sensors where
+the filter would say no, and needs the filter less.
+
 A training config's ``imitation`` section (:data:`IMITATION_SCHEMA`) turns it on::
 
     imitation:
@@ -17,6 +24,7 @@ A training config's ``imitation`` section (:data:`IMITATION_SCHEMA`) turns it on
       episodes: 240             # teacher-driven training episodes of the mixture (or the env section)
       dagger_rounds: 2          # then rounds of episodes the student drives (teacher labels)
       demonstrations: null      # or a .npz of an earlier run (`demonstrations.npz`): added to (episodes: 0 to reuse it alone)
+      refusal_weight: 3.0       # weight of the loss on behaviours the filter refused (0: not taught)
 
 Episodes are the training envs' own (a mixture's, seeded from :data:`DEMONSTRATION_SEEDS`, apart
 from every evaluation's); the demonstrations are saved to the run folder as
@@ -25,6 +33,7 @@ from every evaluation's); the demonstrations are saved to the run folder as
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import tempfile
@@ -47,7 +56,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "teacher": "lookahead", "teacher_config": None, "episodes": 120, "demonstrations": None,
     "dagger_rounds": 0, "dagger_episodes": 60, "dagger_beta": 0.5, "dagger_beta_decay": 1.0, "jobs": 2,
     "epochs": 30, "batch_size": 256, "learning_rate": 1.0e-3, "value_coef": 0.5, "validation_share": 0.1,
-    "change_weight": 1.0,
+    "change_weight": 1.0, "refusal_weight": 0.0,
 }
 
 
@@ -72,6 +81,8 @@ IMITATION_SCHEMA: dict[str, Spec] = {
     "validation_share": number(ge=0, lt=1, why="share of the episodes held out to measure agreement"),
     "change_weight": number(gt=0, why="weight of a decision where the teacher leaves ACC (lane changes are rare: 3 % "
                                       "of the lookahead's decisions, and the ones that matter)"),
+    "refusal_weight": number(ge=0, why="weight of -log P(a behaviour the safety filter lets through), taught "
+                                       "from what the filter refused at each recorded decision (0: not taught)"),
 }
 """Every key of a training config's ``imitation`` section (:data:`IMITATION_DEFAULTS`)."""
 
@@ -101,6 +112,14 @@ class Demonstrations:
     terminated: np.ndarray   # (episodes,) bool: ended by a collision or leaving the road (no bootstrap)
     scenarios: list[str] = field(default_factory=list)   # per episode
     driven_by_teacher: np.ndarray | None = None           # (n,) bool
+    refused: np.ndarray | None = None                     # (n, actions) bool: allowed behaviours the safety
+    #                                                       filter would have overridden there (None: not known)
+
+    def __post_init__(self) -> None:
+        if self.driven_by_teacher is None:
+            self.driven_by_teacher = np.ones(len(self.actions), bool)
+        if self.refused is None:   # files of before the labels: nothing known to be refused
+            self.refused = np.zeros(self.masks.shape, bool)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -112,8 +131,7 @@ class Demonstrations:
     def save(self, path: str | os.PathLike) -> None:
         np.savez_compressed(path, obs=self.obs, masks=self.masks, actions=self.actions, rewards=self.rewards,
                             episode=self.episode, terminated=self.terminated, scenarios=np.array(self.scenarios),
-                            driven_by_teacher=self.driven_by_teacher if self.driven_by_teacher is not None
-                            else np.ones(len(self), bool))
+                            driven_by_teacher=self.driven_by_teacher, refused=self.refused)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Demonstrations":
@@ -122,7 +140,8 @@ class Demonstrations:
                 return cls(obs=data["obs"], masks=data["masks"].astype(bool), actions=data["actions"].astype(np.int64),
                            rewards=data["rewards"], episode=data["episode"].astype(np.int32),
                            terminated=data["terminated"].astype(bool), scenarios=[str(s) for s in data["scenarios"]],
-                           driven_by_teacher=data["driven_by_teacher"].astype(bool))
+                           driven_by_teacher=data["driven_by_teacher"].astype(bool),
+                           refused=data["refused"].astype(bool) if "refused" in data.files else None)
         except (OSError, KeyError, ValueError) as err:
             raise ConfigError(f"imitation.demonstrations: {str(path)!r} is not a demonstrations file ({err})") from None
 
@@ -135,7 +154,8 @@ class Demonstrations:
                    episode=np.concatenate([p.episode + o for p, o in zip(parts, offsets)]).astype(np.int32),
                    terminated=np.concatenate([p.terminated for p in parts]),
                    scenarios=[s for p in parts for s in p.scenarios],
-                   driven_by_teacher=np.concatenate([p.driven_by_teacher for p in parts]))
+                   driven_by_teacher=np.concatenate([p.driven_by_teacher for p in parts]),
+                   refused=np.concatenate([p.refused for p in parts]))
 
     def returns(self, gamma: float) -> np.ndarray:
         """Discounted returns-to-go of every row. An episode the time limit cut short is
@@ -188,6 +208,34 @@ def _student(path: str | None):
     return _WORKER["student"]
 
 
+class OverrideProbe:
+    """Which allowed behaviours the safety filter would override if one were requested now: each is
+    driven for one decision period on a copy of the env, restored from its snapshot (the traffic is
+    deterministic given it, so the copy's period is the one the env would drive). The lookahead
+    teacher has driven those periods in its search already (``first_periods``): its are read."""
+
+    def __init__(self) -> None:
+        self._copies: dict[int, Any] = {}   # id of the env copied -> its copy (a mixture has one env a variant)
+
+    def __call__(self, env, teacher, mask: np.ndarray) -> np.ndarray:
+        allowed = [int(b) for b in np.flatnonzero(mask)]
+        periods = getattr(teacher, "first_periods", {})
+        if all(b in periods for b in allowed):
+            return np.array([b in periods and bool(periods[b]["overridden"]) for b in range(len(mask))])
+        from envs.env import HighwayLoopEnv
+
+        inner = getattr(env, "env", env).unwrapped   # a mixture's variant of this episode
+        twin = self._copies.get(id(inner))
+        if twin is None or twin.config != inner.config:
+            twin = self._copies[id(inner)] = HighwayLoopEnv(copy.deepcopy(inner.config))
+        state, refused = inner.get_state(), np.zeros(len(mask), bool)
+        for b in allowed:
+            twin.set_state(state)
+            twin.world.recording = False   # a trace changes nothing and costs a third more
+            refused[b] = bool(twin.step(b)[4]["overridden"])
+        return refused
+
+
 def record_episode(job: Mapping[str, Any]) -> dict:
     """One episode: the teacher chooses at every decision; the student's choice (when there is a
     student) is driven instead with probability ``1 − beta``. Returns the rows as arrays."""
@@ -205,11 +253,13 @@ def record_episode(job: Mapping[str, Any]) -> dict:
     teacher.reset(job["seed"])
     if student is not None:
         student.reset(job["seed"])
-    rows: dict[str, list] = {"obs": [], "masks": [], "actions": [], "rewards": [], "teacher": []}
+    probe = _WORKER.setdefault("probe", OverrideProbe())
+    rows: dict[str, list] = {"obs": [], "masks": [], "actions": [], "rewards": [], "teacher": [], "refused": []}
     terminated = truncated = False
     while not (terminated or truncated):
         mask = np.asarray(info["action_mask"], bool)
         choice_ = int(teacher.act(obs, info))
+        rows["refused"].append(probe(env, teacher, mask))
         driven, by_teacher = choice_, True
         if student is not None and rng.random() >= job["beta"]:
             driven, by_teacher = int(student.act(obs, info)), False
@@ -221,7 +271,8 @@ def record_episode(job: Mapping[str, Any]) -> dict:
         rows["rewards"].append(float(reward))
     return {"obs": np.asarray(rows["obs"], np.float32), "masks": np.asarray(rows["masks"], bool),
             "actions": np.asarray(rows["actions"], np.int64), "rewards": np.asarray(rows["rewards"]),
-            "teacher": np.asarray(rows["teacher"], bool), "terminated": bool(terminated),
+            "teacher": np.asarray(rows["teacher"], bool), "refused": np.asarray(rows["refused"], bool),
+            "terminated": bool(terminated),
             "scenario": str(info.get("scenario", job["overrides"].get("traffic", "env")))}
 
 
@@ -262,18 +313,22 @@ def _demonstrations(results: Sequence[dict]) -> Demonstrations:
         actions=np.concatenate([r["actions"] for r in results]), rewards=np.concatenate([r["rewards"] for r in results]),
         episode=np.concatenate([np.full(len(r["actions"]), e, np.int32) for e, r in enumerate(results)]),
         terminated=np.array([r["terminated"] for r in results], bool), scenarios=[r["scenario"] for r in results],
-        driven_by_teacher=np.concatenate([r["teacher"] for r in results]))
+        driven_by_teacher=np.concatenate([r["teacher"] for r in results]),
+        refused=np.concatenate([r["refused"] for r in results]))
 
 
 # --- cloning ---------------------------------------------------------------------------------------
 
 def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learning_rate: float, gamma: float,
-          value_coef: float = 0.5, validation_share: float = 0.1, change_weight: float = 1.0, seed: int = 0,
-          progress: bool = False) -> list[dict]:
+          value_coef: float = 0.5, validation_share: float = 0.1, change_weight: float = 1.0,
+          refusal_weight: float = 0.0, seed: int = 0, progress: bool = False) -> list[dict]:
     """Fit ``model``'s policy to the teacher's choices (cross-entropy under the action mask) and
     its value head to the demonstrations' discounted returns; whole episodes are held out
-    (``validation_share``) to measure how often the student agrees with the teacher. Returns
-    one line per epoch (loss, agreement on the training and held-out rows)."""
+    (``validation_share``) to measure how often the student agrees with the teacher. With
+    ``refusal_weight``, the policy is also taught what the filter refuses: ``−log π(not refused | s)``,
+    the probability of every behaviour the filter would have let through there (``demos.refused``;
+    the teacher's choice counts as one, and so, for a policy without masks, does no behaviour the
+    mask forbids). Returns one line per epoch (loss, agreement on the training and held-out rows)."""
     import torch
     from tqdm import tqdm
 
@@ -290,6 +345,8 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     obs = torch.as_tensor(demos.obs)
     masks = torch.as_tensor(demos.masks)
     actions = torch.as_tensor(demos.actions)
+    refused = torch.as_tensor(demos.refused | ~demos.masks)   # the filter overrides what the mask forbids too
+    refused[torch.arange(len(actions)), actions] = False
     returns = torch.as_tensor(demos.returns(gamma), dtype=torch.float32)
     weights = torch.where(actions != KEEP, change_weight, 1.0).float()
     # the value loss in units of the returns' size, so that it weighs about as much as the policy's
@@ -303,9 +360,13 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
         total, n = 0.0, 0
         for start in range(0, len(perm), batch_size):
             rows = torch.as_tensor(perm[start:start + batch_size])
-            values, log_prob, _ = _evaluate(policy, masked, obs[rows], actions[rows], masks[rows])
+            log_probs, values = _forward(policy, masked, obs[rows], masks[rows])
+            log_prob = log_probs.gather(1, actions[rows, None]).squeeze(1)
             w = weights[rows]
             loss = -(w * log_prob).sum() / w.sum() + value_coef * (((values.flatten() - returns[rows]) / scale) ** 2).mean()
+            if refusal_weight:
+                let_through = log_probs.masked_fill(refused[rows], -math.inf).logsumexp(dim=1)
+                loss = loss - refusal_weight * let_through.mean()
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
@@ -313,8 +374,9 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
             total += loss.item() * len(rows)
             n += len(rows)
         line = {"epoch": epoch + 1, "loss": total / n,
-                **agreement(policy, masked, obs[train_rows], actions[train_rows], masks[train_rows]),
-                **agreement(policy, masked, obs[held_rows], actions[held_rows], masks[held_rows], "held_out_")}
+                **agreement(policy, masked, obs[train_rows], actions[train_rows], masks[train_rows], refused[train_rows]),
+                **agreement(policy, masked, obs[held_rows], actions[held_rows], masks[held_rows], refused[held_rows],
+                            "held_out_")}
         history.append(line)
         bar.set_postfix_str(f"agree {line['agreement']:.3f}, changes {line['change_recall']:.3f}", refresh=False)
     policy.set_training_mode(False)
@@ -327,17 +389,22 @@ def _evaluate_actions_params(policy) -> Sequence[str]:
     return list(inspect.signature(policy.evaluate_actions).parameters)
 
 
-def _evaluate(policy, masked: bool, obs, actions, masks):
-    if masked:
-        return policy.evaluate_actions(obs, actions, action_masks=masks)
-    return policy.evaluate_actions(obs, actions)
+def _forward(policy, masked: bool, obs, masks):
+    """The policy's log-probabilities of every behaviour (under the mask, for a masked policy) and
+    its values, in one pass of each network."""
+    import torch
+
+    dist = policy.get_distribution(obs, action_masks=masks) if masked else policy.get_distribution(obs)
+    return torch.log_softmax(dist.distribution.logits, dim=1), policy.predict_values(obs)
 
 
-def agreement(policy, masked: bool, obs, actions, masks, prefix: str = "") -> dict:
+def agreement(policy, masked: bool, obs, actions, masks, refused=None, prefix: str = "") -> dict:
     """How the policy's most likely allowed behaviour compares with the teacher's choice:
     ``agreement`` over the rows where there was a choice (more than one behaviour allowed),
     ``change_recall`` over the rows where the teacher left ACC (it did the same), and
-    ``false_changes`` over the rows where the teacher kept ACC (it did not)."""
+    ``false_changes`` over the rows where the teacher kept ACC (it did not); with ``refused`` (rows
+    × behaviours), ``refused_choices``, the share of the rows with a choice where it would choose
+    one the filter refuses."""
     import torch
 
     if not len(actions):
@@ -347,11 +414,15 @@ def agreement(policy, masked: bool, obs, actions, masks, prefix: str = "") -> di
         logits = dist.distribution.logits
         if not masked:   # an unmasked policy is judged on what it may do too: the filter would refuse the rest
             logits = logits.masked_fill(~masks, -math.inf)
-        same = logits.argmax(dim=1) == actions
+        chosen = logits.argmax(dim=1)
+        same = chosen == actions
     choice_rows, changes = masks.sum(dim=1) > 1, actions != KEEP
     share = lambda hit, rows: float(hit[rows].float().mean()) if bool(rows.any()) else math.nan  # noqa: E731
-    return {f"{prefix}agreement": share(same, choice_rows), f"{prefix}change_recall": share(same, changes),
-            f"{prefix}false_changes": share(~same, choice_rows & ~changes)}
+    out = {f"{prefix}agreement": share(same, choice_rows), f"{prefix}change_recall": share(same, changes),
+           f"{prefix}false_changes": share(~same, choice_rows & ~changes)}
+    if refused is not None:
+        out[f"{prefix}refused_choices"] = share(refused.gather(1, chosen[:, None]).squeeze(1), choice_rows)
+    return out
 
 
 # --- the warm start of a training run -------------------------------------------------------------
@@ -392,6 +463,6 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
 def _fit(model, demos: Demonstrations, im: Mapping[str, Any], gamma: float, seed: int, progress: bool) -> dict:
     history = clone(model, demos, epochs=im["epochs"], batch_size=im["batch_size"], learning_rate=im["learning_rate"],
                     gamma=gamma, value_coef=im["value_coef"], validation_share=im["validation_share"],
-                    change_weight=im["change_weight"], seed=seed,
+                    change_weight=im["change_weight"], refusal_weight=im["refusal_weight"], seed=seed,
                     progress=progress)
     return {"decisions": len(demos), "episodes": demos.episodes, **history[-1]}
