@@ -57,9 +57,9 @@ env:                      # merged over every scenario of the mixture
 imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
   episodes: 300           # teacher-driven episodes of the mixture (240 decisions each), 22 min on 2 cores
-  refusal_weight: 3.0     # the student is taught what the filter refused at every recorded decision: with it
-                          # the 300 episodes alone gave 0.67-0.84 overrides a lap after fine-tuning (README),
-                          # so the two DAgger rounds (another 10 min) were dropped
+  refusal_weight: 10.0    # the student is taught what the filter refused at every recorded decision: with it
+                          # the 300 episodes alone give 0.67 overrides a lap after fine-tuning (3: 0.67-1.18;
+                          # README), so the two DAgger rounds (another 10 min) were dropped
   dagger_rounds: 0        # rounds in which the student drives (the teacher's choice with probability dagger_beta)
   dagger_episodes: 80
   dagger_beta: 0.5        # round 1; round 2 0.3

@@ -197,7 +197,7 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
     im = cfg["imitation"]
-    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 0 and im["refusal_weight"] == 3.0
+    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 0 and im["refusal_weight"] == 10.0
     assert cfg["env"]["reward"]["override"] == -3.0
     env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
     for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge"):

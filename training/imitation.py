@@ -24,7 +24,7 @@ A training config's ``imitation`` section (:data:`IMITATION_SCHEMA`) turns it on
       episodes: 240             # teacher-driven training episodes of the mixture (or the env section)
       dagger_rounds: 2          # then rounds of episodes the student drives (teacher labels)
       demonstrations: null      # or a .npz of an earlier run (`demonstrations.npz`): added to (episodes: 0 to reuse it alone)
-      refusal_weight: 3.0       # weight of the loss on behaviours the filter refused (0: not taught)
+      refusal_weight: 10.0      # weight of the loss on behaviours the filter refused (0: not taught)
 
 Episodes are the training envs' own (a mixture's, seeded from :data:`DEMONSTRATION_SEEDS`, apart
 from every evaluation's); the demonstrations are saved to the run folder as
