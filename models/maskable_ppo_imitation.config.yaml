@@ -1,17 +1,18 @@
-# How this policy was made: the demonstrations were recorded in steps with configs/imitation.yaml's settings
-# (300 lookahead-driven episodes of the mixture, seeds 5000000+; DAgger round 1, 80 episodes, beta 0.5,
-# seeds 5100000+; round 2, 80 episodes, beta 0.3, seeds 5200000+; 110,400 decisions in all) and loaded
-# here (imitation.demonstrations); `highway-loop train --config configs/imitation.yaml` records them itself.
-# resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE
+# How this policy was made (2026-12-22): `highway-loop train --config configs/imitation.yaml --seed 0` recorded
+# the 300 teacher episodes (seeds 5000000+) with refusal weight 3; its recording was then fitted again with
+# refusal weight 10 (`--set imitation.demonstrations=RUN/demonstrations.npz --set imitation.episodes=0`).
+# Loading a recording gives a whole run's policies bit for bit (checked on this run at weight 3), so this is
+# the resolved config of the whole run with today's recipe, which gives this policy on the same machine and
+# packages. resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE
 algo: maskable_ppo
 env_id: HighwayLoop-v0
 policy: MlpPolicy
 training:
   timesteps: 100000
   n_envs: 2
-  vec_env: subproc
+  vec_env: split
   seed: 0
-  eval_freq: 50000
+  eval_freq: 25000
   eval_episodes: 9
   eval_seed: 10000
   deterministic_eval: true
@@ -55,11 +56,12 @@ mixture:
 imitation:
   teacher: lookahead
   teacher_config: null
-  episodes: 0
-  demonstrations: demonstrations.npz
+  episodes: 300
+  demonstrations: null
   dagger_rounds: 0
-  dagger_episodes: 100
+  dagger_episodes: 80
   dagger_beta: 0.5
+  dagger_beta_decay: 0.6
   jobs: 2
   epochs: 30
   batch_size: 256
@@ -67,3 +69,4 @@ imitation:
   value_coef: 0.5
   validation_share: 0.1
   change_weight: 10.0
+  refusal_weight: 10.0

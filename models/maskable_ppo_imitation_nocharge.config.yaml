@@ -1,7 +1,7 @@
-# How this policy was made: the demonstrations were recorded in steps with configs/imitation.yaml's settings
-# (300 lookahead-driven episodes of the mixture, seeds 5000000+; DAgger round 1, 80 episodes, beta 0.5,
-# seeds 5100000+; round 2, 80 episodes, beta 0.3, seeds 5200000+; 110,400 decisions in all) and loaded
-# here (imitation.demonstrations); `highway-loop train --config configs/imitation.yaml` records them itself.
+# How this policy was made (2026-12-22): the recipe of configs/imitation.yaml without the override charge
+# (reward.override 0), on the recording of the shipped policy's run (training seed 0, the 300 teacher episodes
+# with their refusal labels; `--set imitation.demonstrations=RUN/demonstrations.npz --set imitation.episodes=0`,
+# which gives a whole run's policies bit for bit). Refusal weight 10 as in the recipe: only the charge differs.
 # resolved by highway-loop train; re-run with: highway-loop train --config THIS_FILE
 algo: maskable_ppo
 env_id: HighwayLoop-v0
@@ -9,7 +9,7 @@ policy: MlpPolicy
 training:
   timesteps: 100000
   n_envs: 2
-  vec_env: subproc
+  vec_env: split
   seed: 0
   eval_freq: 25000
   eval_episodes: 9
@@ -55,11 +55,12 @@ mixture:
 imitation:
   teacher: lookahead
   teacher_config: null
-  episodes: 0
-  demonstrations: demonstrations.npz
+  episodes: 300
+  demonstrations: null
   dagger_rounds: 0
-  dagger_episodes: 100
+  dagger_episodes: 80
   dagger_beta: 0.5
+  dagger_beta_decay: 0.6
   jobs: 2
   epochs: 30
   batch_size: 256
@@ -67,3 +68,4 @@ imitation:
   value_coef: 0.5
   validation_share: 0.1
   change_weight: 10.0
+  refusal_weight: 10.0

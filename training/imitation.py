@@ -212,7 +212,7 @@ class OverrideProbe:
     """Which allowed behaviours the safety filter would override if one were requested now: each is
     driven for one decision period on a copy of the env, restored from its snapshot (the traffic is
     deterministic given it, so the copy's period is the one the env would drive). The lookahead
-    teacher has driven those periods in its search already (``first_periods``): its are read."""
+    teacher has driven those periods in its search already (``first_periods``): they are read off it."""
 
     def __init__(self) -> None:
         self._copies: dict[int, Any] = {}   # id of the env copied -> its copy (a mixture has one env a variant)
