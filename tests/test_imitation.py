@@ -169,6 +169,8 @@ def test_the_imitation_section_is_checked():
         resolve_imitation({"episodes": 0})
     with pytest.raises(ConfigError, match="imitation.demonstrations"):
         resolve_imitation({"demonstrations": "no/such/file.npz"})
+    with pytest.raises(ConfigError, match="imitation.refusal_weight"):
+        resolve_imitation({"refusal_weight": -1.0})
     with pytest.raises(ConfigError, match="dqn has none"):
         resolve_config("dqn", sets=["imitation.teacher=fsm"])
     assert resolve_config("maskable_ppo")["imitation"] is None
