@@ -575,3 +575,66 @@ def test_truck_keys_are_checked(drivers, key):
     from envs.config import ConfigError
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         resolve_traffic_config({"preset": "medium", "drivers": drivers}, None, LOOP, 3)
+
+
+def _leaders_from_lists(tr: Traffic) -> tuple[np.ndarray, np.ndarray]:
+    """Each car's leader in its lane's list and (changing) in the list of the lane it leaves."""
+    ego = tr.count
+    leader, leader_from = np.full(tr.count, -1), np.full(tr.count, -1)
+    lists, counts = tr.scratch.lists, tr.scratch.counts
+    for k in range(tr.lanes):
+        row = lists[k, :counts[k]]
+        for p, c in enumerate(row):
+            if c == ego:
+                continue
+            ahead = row[(p + 1) % len(row)] if len(row) > 1 else -1
+            if tr.lane[c] == k:
+                leader[c] = ahead
+            else:
+                leader_from[c] = ahead
+    return leader, leader_from
+
+
+def _idm_over_lane_lists(tr: Traffic) -> np.ndarray:
+    """The IDM phase as a pass over the lane lists: each car's least acceleration over the
+    leaders of the lanes it occupies, lane by lane (what the tick's per-car kernel must equal)."""
+    from envs.sim.traffic import _pair_accel
+    ego = tr.count
+    accel = np.full(tr.count, np.inf)
+    lists, counts, geo = tr.scratch.lists, tr.scratch.counts, tr.geometry
+    for k in range(tr.lanes):
+        row = lists[k, :counts[k]]
+        for p, c in enumerate(row):
+            if c == ego:
+                continue
+            ahead = row[(p + 1) % len(row)] if len(row) > 1 else -1
+            acc = _pair_accel(c, ahead, geo.centre[k], geo.total[k], tr.cars, tr.drivers, tr.model, tr.scratch)
+            accel[c] = acc if acc < accel[c] else accel[c]
+    return accel
+
+
+def test_kept_leaders_and_the_per_car_idm_match_the_lane_lists():
+    """The tick keeps each car's leader between ticks and runs IDM car by car: after every tick
+    of two heavy minutes (lane changes begun, the ego across lines) the leaders are those of the
+    lane lists, and the accelerations are bit for bit those of a pass over the lists."""
+    from envs.sim.traffic import _idm_accelerations
+    road = FakeRoad()
+    tr = make(road, "heavy", seed=8)
+    ego_s, changes, changing_ticks, checked = 124.8, 0, 0, 0
+    for k in range(int(120.0 / DT)):
+        ego_s = (ego_s + 14.0 * DT) % road.length
+        tr.step(DT, ego_s, 6.0 + 2.5 * math.sin(0.003 * k), 14.0, EGO_LENGTH, EGO_WIDTH)
+        changes += int(tr.began_change.sum())
+        changing_ticks += bool(tr.changing.any())
+        leader, leader_from = _leaders_from_lists(tr)
+        assert np.array_equal(tr.scratch.leader, leader), k
+        assert np.array_equal(tr.scratch.leader_from[tr.changing], leader_from[tr.changing]), k
+        # (the IDM phase runs before the lateral one: where a change ended in this tick, the
+        # lists still hold the car in both lanes, so compare on the ticks they are current)
+        lane_sets = (1 << tr.lane) | np.where(tr.changing, 1 << tr.lane_from, 0)
+        if (k % 50 == 0 or tr.began_change.any()) and np.array_equal(lane_sets, tr.scratch.lane_sets):
+            checked += 1
+            expected = _idm_over_lane_lists(tr)
+            _idm_accelerations(tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
+            assert np.array_equal(tr.a, expected), k
+    assert changes > 50 and changing_ticks > 1000 and checked > 100

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -171,3 +173,82 @@ def test_no_car_beyond_the_collision_reach_can_touch_the_ego(road):
                 assert np.all(np.hypot(cx - ex, cy - ey) > radii)
     # and a car right at the sum of the radii on a straight is caught
     assert rules.collision_reach >= radii
+
+
+def _watch_by_every_car(world, watch, ego):
+    """What the watch must see, by a pass over every car: (hit, triggered, follower)."""
+    from envs.sim.primitives import boxes_overlap
+    from envs.sim.world import S, D, X, Y, YAW, _pose
+    tr, rules, pieces = world.traffic, world.rules, world.road.pieces
+    n, length = tr.count, pieces.length
+    ds = tr.s - ego[S]
+    ds = np.where(ds > 0.5 * length, ds - length, ds)
+    ds = np.where(ds < -0.5 * length, ds + length, ds)
+    in_path = (ds < 0.0) & (np.abs(tr.d - ego[D]) < 0.5 * (tr.width + rules.ego_width))
+    follower = int(np.flatnonzero(in_path)[np.argmax(ds[in_path])]) if in_path.any() else -1
+    triggered = bool(np.any((tr.lane == watch.lane) & (np.abs(ds) < watch.within)
+                            & (tr.began_change | ((ds > 0.0) & (tr.a < -watch.brake_trigger)))))
+    d_dot = tr.scratch.d_dot
+    hit = False
+    for c in np.flatnonzero(np.abs(ds) <= rules.collision_reach):
+        px, py, heading = _pose(pieces, tr.s[c], tr.d[c])
+        yaw = heading - math.atan2(d_dot[c], tr.v[c])
+        hit |= boxes_overlap(ego[X], ego[Y], ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
+                             tr.cars.length[c], tr.width[c], 0.0)
+    return hit, triggered, follower
+
+
+@pytest.mark.parametrize("speed_up", [1.0, 3.0])
+def test_the_watch_near_the_ego_sees_what_a_pass_over_every_car_sees(road, speed_up):
+    """The world's watch walks the traffic's order of s out from the ego instead of looking at
+    every car. At every tick of a heavy run (and with every car three times as fast, so that a
+    tick moves cars past each other) it finds the same follower, trigger and collision as a pass
+    over all cars, also with the ego put onto a nearby car or across the lanes."""
+    from envs.sim.world import S, D, X, Y, YAW, Watch, _pose, _watch_cars
+    world = make_world(road, traffic="heavy", vehicles_count=None)
+    tr = world.traffic
+    tr.v[:] *= speed_up
+    rng = np.random.default_rng(3)
+    s, d = lane_path(world, 20.0, 1500)
+    world.commit(s, d)
+    hits = triggers = followers = 0
+    for k in range(1500):
+        world.tick()
+        watch = Watch(True, int(rng.integers(3)), 100.0, 0.02)  # a low trigger: it fires often
+        ego = world._ego.copy()
+        cases = [ego]
+        near = np.flatnonzero(np.abs((tr.s - ego[S] + 0.5 * road.length) % road.length - 0.5 * road.length) < 30.0)
+        if near.size:  # the ego onto a nearby car, off its centre: a hit to find
+            c = int(rng.choice(near))
+            on_car = ego.copy()
+            on_car[S], on_car[D] = tr.s[c] + rng.uniform(-2.0, 2.0), tr.d[c] + rng.uniform(-1.0, 1.0)
+            on_car[X], on_car[Y], on_car[YAW] = _pose(road.pieces, on_car[S], on_car[D])
+            cases.append(on_car)
+        for case in cases:
+            seen = _watch_cars(case, world.rules, watch, road.pieces, tr.cars, tr.scratch)
+            expected = _watch_by_every_car(world, watch, case)
+            assert tuple(seen) == expected, (k, seen, expected)
+            hits += expected[0]
+            triggers += expected[1]
+            followers += expected[2] >= 0
+    assert hits > 100 and triggers > 10 and followers > 1000
+
+
+def test_the_watch_finds_a_car_that_overtook_within_the_tick(road):
+    """The walk out from the ego trusts the order of the tick's start only as far as the tick
+    moved the cars: a car that came from behind two others to hit the ego in one tick is found,
+    as the follower and as a collision."""
+    world = make_world(road, traffic="heavy", vehicles_count=4)
+    tr, reach = world.traffic, world.rules.collision_reach
+    world.commit(*lane_path(world, 0.0, 5))  # the ego stands in lane 1
+    ego_s, lane_1, lane_0 = world.s, float(road.lane_center(1)), float(road.lane_center(0))
+    # F: the follower, Y: farther back in another lane, X: farther back still and very fast;
+    # A: a car well ahead (the walk ahead stops at it)
+    tr.s[:] = [ego_s - (reach + 0.5), ego_s - (reach + 1.0), ego_s - (reach + 1.5), ego_s + 50.0]
+    tr.d[:] = [lane_1, lane_0, lane_1, lane_1]
+    tr.lane[:] = tr.lane_from[:] = [1, 0, 1, 1]
+    tr.v[:] = [0.0, 0.0, 220.0, 0.0]  # X moves ~4.4 m in the tick: past F and Y, onto the ego
+    tr.next_decision[:] = 1e9
+    events = world.tick()
+    assert tr.s[2] > ego_s - 4.0  # it did overtake
+    assert events.collision

@@ -141,6 +141,13 @@ class Scratch(NamedTuple):
     lists_key: np.ndarray    # (3,) int64, ... and [filled yet (1), the ego's place in order, its lane set]
     two_root_ab: np.ndarray  # (N+1,) m/s², 2 √(a_max b) of each driver, for the IDM's interaction term ...
     root_of: np.ndarray      # (2, N+1) m/s², ... kept from the (a_max, b) here (renewed where they differ)
+    travel: np.ndarray       # (N,) m each car moved along s in the last tick: how far the tick may have
+    #                          unsorted ``order`` (the world's watch walks the order near the ego)
+    leader: np.ndarray       # (N,) int64, the vehicle ahead of each car in the list of its lane (-1: alone) ...
+    leader_from: np.ndarray  # (N,) int64, ... and, for a car changing lanes, in the list of the lane it leaves:
+    #                          both kept while the lists are (they derive from nothing else)
+    gap: np.ndarray          # (N,) m, bumper-to-bumper gap of each car to its leader this tick (inf: alone) ...
+    closing: np.ndarray      # (N,) m/s, ... and the speed at which it closes in
 
 
 # --- numba helpers: geometry along a lane ---------------------------------------------------------
@@ -235,6 +242,17 @@ def _quintic_rate(tau: float) -> float:
     """d/dtau of :func:`_quintic`."""
     u = tau * (1.0 - tau)
     return 30.0 * u * u
+
+
+# --- compiled without numba's runtime -----------------------------------------------------------
+#
+# The kernels that run ticks are compiled without numba's runtime (``_nrt=False``): they allocate
+# nothing, and with the runtime every array taken out of a named group at a use site costs a
+# reference-count increment and decrement (calls, with atomic updates) - measured, about a quarter
+# of a tick. Without it an allocation in such a kernel fails to compile, loudly.
+
+NO_RUNTIME = {"_nrt": False}
+"""numba options of a kernel that allocates nothing (no reference counting, see above)."""
 
 
 # --- the phases of one tick -----------------------------------------------------------------------
@@ -336,10 +354,10 @@ def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
-                     ego_width: float, order_moved: bool) -> None:
+                     ego_width: float, order_moved: bool) -> bool:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
     every lane its footprint overlaps (before the cars at its station or beyond). Rebuilt only
-    when they changed (``order_moved``: the sort moved a car)."""
+    when they changed (``order_moved``: the sort moved a car); whether they were."""
     n_cars = cars.d.shape[0]
     ego = n_cars
     order, lists, counts = scratch.order, scratch.lists, scratch.counts
@@ -350,7 +368,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
         if abs(ego_d - geometry.centre[k]) < half_reach:
             ego_lanes |= 1 << k
     if _lanes_kept(cars, scratch, order_moved, ego_at, ego_lanes):
-        return
+        return False
     for k in range(lists.shape[0]):
         counts[k] = 0
     _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
@@ -358,6 +376,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
         if ego_lanes >> k & 1:
             _add_to_lane(ego, k, lists, counts)
     _add_cars_to_lanes(ego_at, n_cars, cars, order, lists, counts)
+    return True
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -510,39 +529,76 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _brake_for(c: int, leader: int, lane_d: float, lane_total: float, cars: CarState, drivers: DriverParams,
-               model: ModelConstants, scratch: Scratch) -> None:
-    """Car c's acceleration: at most its IDM acceleration behind ``leader`` in one of its lanes."""
-    acc = _pair_accel(c, leader, lane_d, lane_total, cars, drivers, model, scratch)
-    if acc < cars.a[c]:
-        cars.a[c] = acc
+def _find_leaders(cars: CarState, scratch: Scratch) -> None:
+    """Each car's leader in the list of its lane and, changing lanes, of the lane it leaves
+    (-1 where it is alone there): the vehicle after it round the loop."""
+    ego = cars.d.shape[0]
+    lists, counts = scratch.lists, scratch.counts
+    for k in range(lists.shape[0]):
+        cnt = counts[k]
+        row = lists[k]
+        for p in range(cnt):
+            c = row[p]
+            if c == ego:
+                continue
+            ahead = _next_in_row(row, cnt, p)
+            if cars.lane[c] == k:
+                scratch.leader[c] = ahead
+            else:
+                scratch.leader_from[c] = ahead
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gap_to(c: int, ahead: int, k: int, cars: CarState, geometry: LaneGeometry, theta: np.ndarray) -> tuple[float, float]:
+    """Car c's gap to ``ahead`` in lane k and its closing speed (inf and 0: free road, as
+    :func:`_pair_accel` has it)."""
+    if ahead < 0 or ahead == c:
+        return np.inf, 0.0
+    return _gap(c, ahead, geometry.centre[k], geometry.total[k], cars, theta), cars.v[c] - cars.v[ahead]
+
+
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+def _idm_rows(accel, v, desired_speed, time_headway, min_gap, max_accel, two_root_ab, gap, closing, delta,
+              max_decel) -> None:
+    """IDM of every car behind the gap and closing speed given, into ``accel`` (inf stays for
+    a NaN, as a smallest-of over the leaders has it). Its own kernel, over plain arrays: so
+    compiled, the loop runs four cars at a time (inlined into the tick, it does not)."""
+    for c in range(accel.shape[0]):
+        acc = idm_accel_scaled(v[c], desired_speed[c], time_headway[c], min_gap[c], max_accel[c], two_root_ab[c],
+                               gap[c], closing[c], delta, max_decel)
+        accel[c] = acc if acc < np.inf else np.inf
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                        model: ModelConstants, scratch: Scratch) -> None:
-    """IDM for every car: the smallest acceleration over the leaders of the lanes it occupies."""
+    """IDM for every car: the smallest acceleration over the leaders of the lanes it occupies
+    (taken in the lanes' order, as a pass over the lane lists would take them)."""
     n_cars = cars.d.shape[0]
-    ego = n_cars
-    accel, lists, counts = cars.a, scratch.lists, scratch.counts
-    for i in range(n_cars):
-        accel[i] = np.inf
-    for k in range(lists.shape[0]):
-        cnt = counts[k]
-        if cnt == 0:
-            continue
-        dk, tk = geometry.centre[k], geometry.total[k]
-        row = lists[k]
-        for p in range(cnt - 1):  # each behind the next; the last one behind the first, round the loop
-            if row[p] != ego:
-                _brake_for(row[p], row[p + 1], dk, tk, cars, drivers, model, scratch)
-        if row[cnt - 1] != ego:
-            _brake_for(row[cnt - 1], _next_in_row(row, cnt, cnt - 1), dk, tk, cars, drivers, model, scratch)
+    theta, gap, closing = scratch.theta, scratch.gap, scratch.closing
+    for c in range(n_cars):
+        gap[c], closing[c] = _gap_to(c, scratch.leader[c], cars.lane[c], cars, geometry, theta)
+    _idm_rows(cars.a, cars.v, drivers.desired_speed, drivers.time_headway, drivers.min_gap, drivers.max_accel,
+              scratch.two_root_ab, gap, closing, model.delta, model.max_decel)
+    for c in range(n_cars):  # a car changing lanes also brakes for its leader in the lane it leaves
+        if cars.changing[c] and cars.lane_from[c] != cars.lane[c]:
+            k = cars.lane_from[c]
+            gap_from, closing_from = _gap_to(c, scratch.leader_from[c], k, cars, geometry, theta)
+            acc_from = idm_accel_scaled(cars.v[c], drivers.desired_speed[c], drivers.time_headway[c],
+                                        drivers.min_gap[c], drivers.max_accel[c], scratch.two_root_ab[c], gap_from,
+                                        closing_from, model.delta, model.max_decel)
+            acc = cars.a[c]
+            if k < cars.lane[c]:  # the lower lane first: the same bits as the smallest-of in lane order
+                acc, acc_from = (acc_from if acc_from < np.inf else np.inf), acc
+            if acc_from < acc:
+                acc = acc_from
+            cars.a[c] = acc
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
-    """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd)."""
+    """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd); the
+    moves into ``scratch.travel``."""
     s, v, d = cars.s, cars.v, cars.d
     loop_length = geometry.loop_length
     for c in range(d.shape[0]):
@@ -554,7 +610,9 @@ def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scrat
             v_new = 0.0
         else:
             dist = 0.5 * (vc + v_new) * dt
-        sc = s[c] + dist / (1.0 + scratch.kappa[c] * d[c])
+        travel = dist / (1.0 + scratch.kappa[c] * d[c])
+        scratch.travel[c] = travel  # (a store, not a running max: the loop stays vectorised)
+        sc = s[c] + travel
         if sc >= loop_length:
             sc -= loop_length
         s[c] = sc
@@ -613,15 +671,6 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
 
 
 # --- the tick kernel ------------------------------------------------------------------------------
-#
-# The kernels that run ticks are compiled without numba's runtime (``_nrt=False``): they allocate
-# nothing, and with the runtime every array taken out of a named group at a use site costs a
-# reference-count increment and decrement (calls, with atomic updates) - measured, about a quarter
-# of a tick. Without it an allocation in such a kernel fails to compile, loudly.
-
-NO_RUNTIME = {"_nrt": False}
-"""numba options of a kernel that allocates nothing (no reference counting, see above)."""
-
 
 @njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
@@ -642,8 +691,10 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     _keep_idm_roots(drivers, scratch)
     order_moved = _keep_order_sorted(scratch.order, cars.s)
     _look_up_curvature(cars, geometry, scratch)
-    _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width, order_moved)
+    rebuilt = _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width, order_moved)
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
+    if rebuilt or began > 0:  # the lists changed: so did the leaders
+        _find_leaders(cars, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
     _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
     _move_laterally(dt, cars, drivers, geometry, model, scratch.d_dot)
@@ -857,7 +908,9 @@ class Traffic:
                                counts=np.zeros(self.lanes, dtype=np.int64),
                                theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n),
                                lane_sets=np.zeros(n, dtype=np.int64), lists_key=np.zeros(3, dtype=np.int64),
-                               two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)))
+                               two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)),
+                               travel=np.zeros(n), leader=np.full(n, -1, dtype=np.int64),
+                               leader_from=np.full(n, -1, dtype=np.int64), gap=np.zeros(n), closing=np.zeros(n))
 
     # -- set-up ------------------------------------------------------------------------------------
 

@@ -25,7 +25,7 @@ from numba import njit
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces, loop_wrap
 from envs.sim.traffic import (NO_RUNTIME, CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic,
-                              tick)
+                              _bisect, tick)
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
@@ -167,47 +167,82 @@ def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
     return ds + loop_length if ds < -0.5 * loop_length else ds
 
 
+ORDER_SLACK = 1e-6
+"""m added to the tick's farthest move when the watch trusts the traffic's order of s: the
+rounding of the stations, not a distance anyone drives."""
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _touches_ego(ego: np.ndarray, rules: WorldRules, pieces: RoadPieces, cars: CarState,
-                 d_dot: np.ndarray) -> bool:
-    """Whether a car's box overlaps the ego's (the exact test only for cars within reach)."""
-    for c in range(cars.d.shape[0]):
-        if abs(_signed_ds(cars.s[c], ego[S], pieces.length)) <= rules.collision_reach:
-            px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
-            yaw = heading - math.atan2(d_dot[c], cars.v[c])
-            if boxes_overlap(ego[X], ego[Y], ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
-                             cars.length[c], cars.width[c], 0.0):
-                return True
-    return False
+def _largest(x: np.ndarray) -> float:
+    """The largest of the non-negative ``x`` (0 if empty), in four independent running maxima
+    (one would chain every comparison on the last)."""
+    m0 = m1 = m2 = m3 = 0.0
+    i, n = 0, x.shape[0]
+    while i + 4 <= n:
+        m0, m1, m2, m3 = max(m0, x[i]), max(m1, x[i + 1]), max(m2, x[i + 2]), max(m3, x[i + 3])
+        i += 4
+    while i < n:
+        m0 = max(m0, x[i])
+        i += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _watch_car(c: int, ds: float, ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces,
+               cars: CarState, d_dot: np.ndarray, seen: tuple[bool, bool, int, float]) -> tuple[bool, bool, int, float]:
+    """One car (``ds`` ahead of the ego along the loop) into what the watch has seen so far:
+    (hit, triggered, follower, the follower's ds)."""
+    hit, triggered, follower, follower_ds = seen
+    if ds < 0.0 and (ds > follower_ds or (ds == follower_ds and c < follower)) \
+            and abs(cars.d[c] - ego[D]) < 0.5 * (cars.width[c] + rules.ego_width):
+        follower, follower_ds = c, ds  # the car right behind the ego in its path (ties: the lowest index)
+    if cars.lane[c] == watch.lane and abs(ds) < watch.within:
+        # a car cutting into the ego's lane, or its leader braking harder than foreseen
+        if cars.began_change[c] or (ds > 0.0 and cars.a[c] < -watch.brake_trigger):
+            triggered = True
+    if not hit and abs(ds) <= rules.collision_reach:  # the exact test only for cars within reach
+        px, py, heading = _pose(pieces, cars.s[c], cars.d[c])
+        yaw = heading - math.atan2(d_dot[c], cars.v[c])
+        hit = boxes_overlap(ego[X], ego[Y], ego[YAW], rules.ego_length, rules.ego_width, px, py, yaw,
+                            cars.length[c], cars.width[c], 0.0)
+    return hit, triggered, follower, follower_ds
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces, cars: CarState,
-                d_dot: np.ndarray) -> tuple[bool, bool, int]:
+                scratch: Scratch) -> tuple[bool, bool, int]:
     """Whether a car's box overlaps the ego's, whether the watched lane triggered, and the car
     right behind the ego in its path (-1: none).
 
-    One tight pass over the cars finds the follower and the trigger and whether any car is
-    within collision reach; only then does a second pass run the exact box tests (inside the
-    first pass they made every car's iteration slower: measured, ~40 % for the whole pass).
+    Only the cars near the ego are looked at, walking the traffic's order of s out from the
+    ego's place in it. The order was sorted at the start of this tick, and no car moved farther
+    forward since than the largest of ``scratch.travel``, so once a car is farther than the watch's reach
+    plus that move, every car beyond it in the walk is out of reach too (and, walking back,
+    behind the follower found). The same cars as a pass over all of them, in a few dozen steps.
     """
     n_cars = cars.d.shape[0]
-    s, car_d, width = cars.s, cars.d, cars.width
-    ego_s, d = ego[S], ego[D]
-    triggered = False
-    near = False
-    follower, follower_ds = -1, -1e9  # none yet: any car behind is nearer than 1e9 m
-    for c in range(n_cars):
-        ds = _signed_ds(s[c], ego_s, pieces.length)
-        if ds < 0.0 and ds > follower_ds and abs(car_d[c] - d) < 0.5 * (width[c] + rules.ego_width):
-            follower, follower_ds = c, ds  # the car right behind the ego, in its path
-        near |= abs(ds) <= rules.collision_reach
-        if cars.lane[c] == watch.lane and abs(ds) < watch.within:
-            # a car cutting into the ego's lane, or its leader braking harder than foreseen
-            if cars.began_change[c] or (ds > 0.0 and cars.a[c] < -watch.brake_trigger):
-                triggered = True
-    hit = near and _touches_ego(ego, rules, pieces, cars, d_dot)
-    return hit, triggered, follower
+    order, s, loop_length = scratch.order, cars.s, pieces.length
+    slack = _largest(scratch.travel) + ORDER_SLACK
+    reach = max(rules.collision_reach, watch.within if watch.lane >= 0 else 0.0)
+    seen = (False, False, -1, -1e9)  # no follower yet: any car behind is nearer than 1e9 m
+    start = _bisect(order, n_cars, s, ego[S])
+    j = start if start < n_cars else 0
+    for _ in range(n_cars):  # ahead
+        c = order[j]
+        ds = _signed_ds(s[c], ego[S], loop_length)
+        if ds > reach + slack:
+            break
+        seen = _watch_car(c, ds, ego, rules, watch, pieces, cars, scratch.d_dot, seen)
+        j = j + 1 if j + 1 < n_cars else 0
+    j = start - 1 if start > 0 else n_cars - 1
+    for _ in range(n_cars):  # behind, until out of reach and behind the follower found
+        c = order[j]
+        ds = _signed_ds(s[c], ego[S], loop_length)
+        if ds < -(reach + slack) and seen[2] >= 0 and ds < seen[3] - slack:
+            break
+        seen = _watch_car(c, ds, ego, rules, watch, pieces, cars, scratch.d_dot, seen)
+        j = j - 1 if j > 0 else n_cars - 1
+    return seen[0], seen[1], seen[2]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -273,7 +308,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         # the traffic sees the ego as car index N
         tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
              scratch)
-        hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch.d_dot)
+        hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:
             _trace_row(events[EV_TICKS] - 1, ego, rows, pieces, cars, scratch.d_dot)
