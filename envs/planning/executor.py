@@ -26,6 +26,7 @@ from envs.planning.jmt import straddle_run
 from envs.planning.pipeline import plan_goal
 from envs.planning.planner import Decision, Planner, PlanningState
 from envs.planning.safety import TrafficSnapshot, road_frame, snapshot_rows, traffic_arrays
+from envs.sim.primitives import Specialised
 from envs.sim.scene import Scene, lane_conflicts
 from envs.sim.world import TickEvents, World, joined_path
 from envs.units import MPH
@@ -143,6 +144,12 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
             plan_rows[k:] = states
             return True, path, plan_rows, history, straddle, rows
     return False, np.empty((0, 4)), np.empty((0, 6)), history, straddle, rows
+
+
+first_plan = Specialised(_first_plan)
+""":func:`_first_plan` without numba's per-call type resolution (see ``Specialised``): its
+arguments' types are fixed by the executor and the planner (the planner's setup alone, a
+nested tuple, takes ~10 µs to type; a plan takes ~50 µs)."""
 
 
 NO_POINTS = np.empty((0, 2))
@@ -295,7 +302,7 @@ class Executor:
         world = self.world
         keep = self._kept()
         now = world.ticks - self._tick0
-        found, path, rows, history, straddle, traffic = _first_plan(
+        found, path, rows, history, straddle, traffic = first_plan(
             *self._planning_inputs(keep), state.start, state.lead_time, self.planner.goal_spec(state, goal),
             self.planner.setup, self._plan[now:now + keep + 1], self.road.length)
         if not found:
