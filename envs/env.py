@@ -21,6 +21,7 @@ from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.planning.executor import Executor, PeriodResult
 from envs.sim.road import load_road
 from envs.sim.scene import Scene, build_scene
+from envs.sim.traffic_config import resolve_traffic_config
 from envs.sim.world import World
 from envs.units import MPH
 from envs.vector import PerEnvDict
@@ -194,12 +195,16 @@ class HighwayLoopEnv(gym.Env):
         self.executor: Executor | None = None
         self._renderer = None
         self._seen: tuple[World, int, Scene] | None = None  # the last scene built, its world and tick
+        self._traffic_config: dict | None = None  # the resolved traffic config, at the first reset
 
     # --- gymnasium API ---------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.world = World(self.road, self.config, self.np_random)
+        if self.__dict__.get("_traffic_config") is None:  # fixed by the config: resolved once (ConfigError here, as before)
+            self._traffic_config = resolve_traffic_config(self.config["traffic"], self.config["vehicles_count"],
+                                                          self.road.length, self.road.lanes)
+        self.world = World(self.road, self.config, self.np_random, self._traffic_config)
         self.executor = Executor(self.world, self.config)
         scene = self._scene()
         result = PeriodResult.of_decision(Behaviour.ACC, self.executor.decide(Behaviour.ACC, scene))
@@ -257,10 +262,11 @@ class HighwayLoopEnv(gym.Env):
     CONFIGURATION = ("config", "render_mode", "road", "v_limit", "dt", "decision_period", "decision_ticks",
                      "goal_distance", "time_limit", "latency_ticks", "record_trace", "reward_weights",
                      "sensor_range", "flow_cars", "_scene_obs", "_kin_obs", "observation_space", "action_space",
-                     "spec", "_np_random", "_renderer", "_seen")
+                     "spec", "_np_random", "_renderer", "_seen", "_traffic_config")
     """Attributes fixed by the config (or, ``_np_random``, saved as its bit-generator state; the
     renderer is a window, not state; ``_seen``, the last scene, is built again for any other
-    world): every other attribute is the episode's, saved by :meth:`get_state`."""
+    world; ``_traffic_config`` is the config's traffic resolved): every other attribute is the
+    episode's, saved by :meth:`get_state`."""
 
     def get_state(self) -> EnvState:
         """A snapshot of everything that determines the future (see "Copies and snapshots")."""

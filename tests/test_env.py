@@ -232,3 +232,17 @@ def test_step_and_render_before_reset_say_to_reset():
         env.step(0)
     with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before render"):
         env.render()
+
+
+def test_the_traffic_config_is_resolved_once_per_env():
+    """A reset reuses the traffic config resolved at the first (it depends on the config alone),
+    and it is what resolving it afresh gives."""
+    from envs.sim.traffic_config import resolve_traffic_config
+    env = gym.make("HighwayLoop-v0", config={"traffic": "heavy"})
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    first = world.traffic_config
+    env.reset(seed=1)
+    assert env.unwrapped.world is not world and env.unwrapped.world.traffic_config is first
+    cfg, road = env.unwrapped.config, env.unwrapped.road
+    assert first == resolve_traffic_config(cfg["traffic"], cfg["vehicles_count"], road.length, road.lanes)

@@ -381,13 +381,14 @@ class World:
     accel = _ego_property(ACCEL, "m/s², |second difference| of the last three executed points")
     jerk = _ego_property(JERK, "m/s³, |third difference| of the last four executed points")
 
-    def __init__(self, road: Road, config: dict, rng: np.random.Generator) -> None:
+    def __init__(self, road: Road, config: dict, rng: np.random.Generator, traffic_config: dict | None = None) -> None:
         self.road = road
         self.config = config
         ego = config["ego"]
         limits = config["limits"]
-        self.traffic_config = resolve_traffic_config(config["traffic"], config["vehicles_count"],
-                                                     road.length, road.lanes)
+        # (an env passes the one it resolved at its first reset: resolving takes ~1.5 ms, most of a reset)
+        self.traffic_config = traffic_config if traffic_config is not None else resolve_traffic_config(
+            config["traffic"], config["vehicles_count"], road.length, road.lanes)
         s0 = float(road.wrap(ego["initial_s"]))
         d0 = float(road.lane_center(ego["initial_lane"]))
         self.traffic = Traffic(road, self.traffic_config, rng, s0, int(ego["initial_lane"]),
