@@ -35,9 +35,11 @@ bodies), ``drivers`` (:class:`DriverParams`), ``geometry`` (:class:`LaneGeometry
 (:class:`ModelConstants`) and ``scratch`` (:class:`Scratch`). A tick runs in phases, each a small
 inlined function: keep the drivers' 2 √(a b) and the order sorted, look up θ and κ, fill the lane
 lists (or keep the last tick's, when nothing they derive from changed - most ticks), MOBIL for
-the cars due, IDM accelerations, integrate, lateral motion (which leaves the lateral rates in the
-scratch). The world runs :func:`tick` inside its own compiled loop. A tick costs ~20 ns a car:
-what is left is the divisions of the model (about six a car) and one pass per phase.
+the cars due, each car's leaders (found again only when the lists changed), IDM accelerations
+(the gaps car by car, then the model itself in a kernel of its own over plain arrays, which the
+compiler runs four cars at a time), integrate, lateral motion (which leaves the lateral rates in
+the scratch). The world runs :func:`tick` inside its own compiled loop. A tick costs ~15-20 ns a
+car: what is left is the divisions of the model and one pass per phase.
 
 All randomness comes from the ``np.random.Generator`` passed in: same seed, same traffic, bit for
 bit. Every number of the model lives in ``configs/traffic.yaml``.
