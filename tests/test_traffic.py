@@ -577,21 +577,22 @@ def test_truck_keys_are_checked(drivers, key):
         resolve_traffic_config({"preset": "medium", "drivers": drivers}, None, LOOP, 3)
 
 
-def _leaders_from_lists(tr: Traffic) -> tuple[np.ndarray, np.ndarray]:
-    """Each car's leader in its lane's list and (changing) in the list of the lane it leaves."""
-    ego = tr.count
-    leader, leader_from = np.full(tr.count, -1), np.full(tr.count, -1)
+def _lane_list_pairs(tr: Traffic):
+    """(lane, car, the vehicle ahead of it in that lane's list or -1) for every car in every lane
+    list it is in (the ego is in them as a leader only)."""
     lists, counts = tr.scratch.lists, tr.scratch.counts
     for k in range(tr.lanes):
         row = lists[k, :counts[k]]
         for p, c in enumerate(row):
-            if c == ego:
-                continue
-            ahead = row[(p + 1) % len(row)] if len(row) > 1 else -1
-            if tr.lane[c] == k:
-                leader[c] = ahead
-            else:
-                leader_from[c] = ahead
+            if c != tr.count:
+                yield k, c, (row[(p + 1) % len(row)] if len(row) > 1 else -1)
+
+
+def _leaders_from_lists(tr: Traffic) -> tuple[np.ndarray, np.ndarray]:
+    """Each car's leader in its lane's list and (changing) in the list of the lane it leaves."""
+    leader, leader_from = np.full(tr.count, -1), np.full(tr.count, -1)
+    for k, c, ahead in _lane_list_pairs(tr):
+        (leader if tr.lane[c] == k else leader_from)[c] = ahead
     return leader, leader_from
 
 
@@ -599,17 +600,11 @@ def _idm_over_lane_lists(tr: Traffic) -> np.ndarray:
     """The IDM phase as a pass over the lane lists: each car's least acceleration over the
     leaders of the lanes it occupies, lane by lane (what the tick's per-car kernel must equal)."""
     from envs.sim.traffic import _pair_accel
-    ego = tr.count
     accel = np.full(tr.count, np.inf)
-    lists, counts, geo = tr.scratch.lists, tr.scratch.counts, tr.geometry
-    for k in range(tr.lanes):
-        row = lists[k, :counts[k]]
-        for p, c in enumerate(row):
-            if c == ego:
-                continue
-            ahead = row[(p + 1) % len(row)] if len(row) > 1 else -1
-            acc = _pair_accel(c, ahead, geo.centre[k], geo.total[k], tr.cars, tr.drivers, tr.model, tr.scratch)
-            accel[c] = acc if acc < accel[c] else accel[c]
+    geo = tr.geometry
+    for k, c, ahead in _lane_list_pairs(tr):
+        acc = _pair_accel(c, ahead, geo.centre[k], geo.total[k], tr.cars, tr.drivers, tr.model, tr.scratch)
+        accel[c] = acc if acc < accel[c] else accel[c]
     return accel
 
 
