@@ -471,8 +471,10 @@ class World:
     def commit_path(self, path: np.ndarray) -> None:
         """Make ``path`` the committed points: a C-ordered float64 (n, 4) array of x, y, s, d that
         :func:`joined_path` built from this world's pending points (not checked here)."""
-        self._committed.next_index[0] = 0
-        self._committed = self._committed._replace(path=path)
+        committed = self._committed
+        committed.next_index[0] = 0
+        # (built, not ``_replace``d: a plan commits twice a decision, and _replace costs ~1.5 µs)
+        self._committed = CommittedPath(path, committed.next_index, committed.history, committed.newest)
 
     def executed_ring(self) -> tuple[np.ndarray, int]:
         """The last 128 executed map points as the world keeps them, a ring (128, 2), and the row
