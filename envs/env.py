@@ -228,14 +228,11 @@ class HighwayLoopEnv(gym.Env):
 
     def action_masks(self) -> np.ndarray:
         """Behaviours that make sense now (sb3-contrib MaskablePPO convention)."""
-        mask = np.ones(len(Behaviour), dtype=bool)
         if self.executor is None:
-            return mask
+            return _MASKS[True, True].copy()
         free = not self.executor.in_manoeuvre
         left, right = free and self.executor.lane_available(-1), free and self.executor.lane_available(1)
-        mask[Behaviour.ACCEL_LANE_CHANGE_LEFT] = mask[Behaviour.LANE_CHANGE_LEFT] = left
-        mask[Behaviour.ACCEL_LANE_CHANGE_RIGHT] = mask[Behaviour.LANE_CHANGE_RIGHT] = right
-        return mask
+        return _MASKS[left, right].copy()  # (a copy: the caller may write it)
 
     def render(self):
         if self.world is None:
@@ -412,6 +409,17 @@ class HighwayLoopEnv(gym.Env):
             m = self.executor.manoeuvre
             return self._scene_obs(scene, self.world.accel, m.shift if m is not None else 0)
         return self._kin_obs(self.world)
+
+
+def _mask(left: bool, right: bool) -> np.ndarray:
+    mask = np.ones(len(Behaviour), dtype=bool)
+    mask[Behaviour.ACCEL_LANE_CHANGE_LEFT] = mask[Behaviour.LANE_CHANGE_LEFT] = left
+    mask[Behaviour.ACCEL_LANE_CHANGE_RIGHT] = mask[Behaviour.LANE_CHANGE_RIGHT] = right
+    return mask
+
+
+_MASKS = {(left, right): _mask(left, right) for left in (False, True) for right in (False, True)}
+"""The action masks by whether a change to the left / right is possible now."""
 
 
 def _share_fixed_parts(memo: dict, world: World | None) -> dict:

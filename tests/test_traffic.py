@@ -633,3 +633,17 @@ def test_kept_leaders_and_the_per_car_idm_match_the_lane_lists():
             _idm_accelerations(tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
             assert np.array_equal(tr.a, expected), k
     assert changes > 50 and changing_ticks > 1000 and checked > 100
+
+
+def test_the_arrays_a_copy_reads_are_its_own():
+    """``Traffic.arrays`` keeps its views of the groups; a deepcopy or a pickle reads its own
+    groups (a view of the original's would not move with the copy)."""
+    import copy
+    import pickle
+    tr = make(FakeRoad(), "medium", seed=2)
+    tr.arrays()  # the views kept on the original
+    for twin in (copy.deepcopy(tr), pickle.loads(pickle.dumps(tr))):
+        twin.step(DT, 124.8, 6.0, 15.0, EGO_LENGTH, EGO_WIDTH)
+        for name, view in zip(("s", "d", "v", "lane", "length", "width"), twin.arrays()):
+            assert np.array_equal(view, getattr(twin, name)) and np.shares_memory(view, getattr(twin, name)), name
+        assert not np.array_equal(twin.arrays()[0], tr.arrays()[0])  # the copy drove on, the original did not

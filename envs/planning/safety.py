@@ -104,7 +104,7 @@ def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficS
 
 def traffic_arrays(traffic) -> tuple:
     """What :func:`snapshot_rows` reads of a traffic: (s, d, v, lane, length, width, d_dot)."""
-    return traffic.s, traffic.d, traffic.v, traffic.lane, traffic.length, traffic.width, traffic.d_dot()
+    return *traffic.arrays(), traffic.d_dot()
 
 
 def road_frame(road) -> tuple:

@@ -304,7 +304,7 @@ def lane_conflicts(traffic, road, ego_s: float, ego_d: float, ego_speed: float, 
                    reach: float) -> tuple[float | None, float | None]:
     """The least TTC and TIV [s] between the ego and its leader and follower in its own lane
     (within ``reach`` metres; gaps bumper to bumper along s), each None when undefined."""
-    least_ttc, least_tiv = _conflict_times(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s,
-                                           ego_length, ego_speed, road.length, road.lane_width,
-                                           int(road.lane_of(ego_d)), reach)
+    s, d, v, _, length, width = traffic.arrays()
+    least_ttc, least_tiv = _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, road.length,
+                                           road.lane_width, int(road.lane_of(ego_d)), reach)
     return (None if least_ttc != least_ttc else least_ttc), (None if least_tiv != least_tiv else least_tiv)

@@ -1008,6 +1008,20 @@ class Traffic:
         """Lane changes begun since reset."""
         return int(self.cars.lane_changes[0])
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """(s, d, v, lane, length, width) of the N cars, the arrays the properties give, built
+        once for the groups the traffic holds (the planner reads them twice a decision)."""
+        views = self.__dict__.get("_views")
+        if views is None or views[0] is not self.cars:
+            cars = self.cars
+            views = self._views = (cars, (cars.s[:-1], cars.d, cars.v[:-1], cars.lane, cars.length[:-1], cars.width))
+        return views[1]
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_views", None)  # views of this traffic's arrays: a copy makes its own
+        return state
+
     def d_dot(self) -> np.ndarray:
         """Lateral velocity dd/dt [m/s] of every car (positive towards larger d, i.e. rightwards)."""
         out = np.empty(self.count)
