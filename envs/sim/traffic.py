@@ -129,9 +129,9 @@ class Scratch(NamedTuple):
     """Work space of the kernel, all of it derived from the state (zeros until the first tick, so
     that two copies compare equal). Some of it is kept between ticks while what it derives from
     is unchanged: ``order`` stays sorted by s (a warm start for the insertion sort), ``lists`` /
-    ``counts`` stay while the order and every lane set stay (``lane_sets``, ``lists_key``), and
-    ``two_root_ab`` stays while the drivers' a_max, b do (``root_of``). The rest is rewritten
-    every tick before it is read."""
+    ``counts`` stay while the order and every lane set stay (``lane_sets``, ``lists_key``),
+    ``leader`` / ``leader_from`` while the lists do, and ``two_root_ab`` while the drivers'
+    a_max, b do (``root_of``). The rest is rewritten every tick before it is read."""
 
     order: np.ndarray   # (N,) int64, car indices by increasing s
     lists: np.ndarray   # (lanes, N+1) int64, s-sorted occupants of each lane
@@ -599,8 +599,8 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
-    """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd); the
-    moves into ``scratch.travel``."""
+    """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd); each
+    car's move along s into ``scratch.travel``."""
     s, v, d = cars.s, cars.v, cars.d
     loop_length = geometry.loop_length
     for c in range(d.shape[0]):
