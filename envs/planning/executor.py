@@ -19,16 +19,14 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
-from envs.planning.jmt import straddle_run
-from envs.planning.pipeline import plan_goal
+from envs.planning.period import (B_MIN_TIV, B_MIN_TTC, B_TICKS, BOOKS, DECISION_FALLS_BACK, FALL_BACK, LANE,
+                                  STRANDED, PeriodConstants, _planning_arrays, first_plan, run_ticks_specialised)
 from envs.planning.planner import Decision, Planner, PlanningState
-from envs.planning.safety import TrafficSnapshot, road_frame, snapshot_rows, traffic_arrays
-from envs.sim.primitives import Specialised
-from envs.sim.scene import Scene, lane_conflicts
-from envs.sim.world import TickEvents, World, joined_path
+from envs.planning.safety import TrafficSnapshot, road_frame, traffic_arrays
+from envs.sim.scene import Scene
+from envs.sim.world import World
 from envs.units import MPH
 
 DRIVEN_POINTS = 128
@@ -84,19 +82,15 @@ class PeriodResult:
         """The override reasons joined, or None."""
         return "; ".join(self.reasons) or None
 
-    def add_ticks(self, events: TickEvents, max_accel: float, max_jerk: float) -> None:
-        """Count one :meth:`World.advance` call (and its executed maxima) in."""
-        self.ticks += events.ticks
-        self.max_accel = max(self.max_accel, max_accel)
-        self.max_jerk = max(self.max_jerk, max_jerk)
-        self.collision |= events.collision
-        self.off_road |= events.off_road
-        self.follower_hard_brakes += events.follower_hard_brakes
-
-    def add_conflicts(self, ttc: float | None, tiv: float | None) -> None:
-        """Keep the least TTC and TIV seen."""
-        self.min_ttc = _least(self.min_ttc, ttc)
-        self.min_tiv = _least(self.min_tiv, tiv)
+    def add_books(self, books: np.ndarray) -> None:
+        """Take the books of the period's ticks (:data:`envs.planning.period.BOOKS`: ticks,
+        collision, off road, the follower's hard brakes, the executed maxima, the least TTC/TIV
+        with NaN for none)."""
+        ticks, collision, off_road, hard_brakes, self.max_accel, self.max_jerk, min_ttc, min_tiv = books.tolist()
+        self.ticks, self.follower_hard_brakes = int(ticks), int(hard_brakes)
+        self.collision, self.off_road = collision > 0, off_road > 0
+        self.min_ttc = None if min_ttc != min_ttc else min_ttc
+        self.min_tiv = None if min_tiv != min_tiv else min_tiv
 
     def add_replan(self, outcome: Outcome | None) -> None:
         """Count a replan inside the period in (an override is reported with its reason)."""
@@ -105,63 +99,13 @@ class PeriodResult:
             self.add_reason(outcome.reason)
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
-    """The arrays of a :class:`PlanningState`: the map points driven and kept (the executed
-    ones, oldest first, read from the world's ring of them (``World.executed_ring``), then the
-    kept rows' x, y), the ticks across a lane line at the start
-    (:func:`envs.planning.planner.straddle_ticks_at_start`), and the traffic snapshot's rows
-    (:func:`envs.planning.safety.snapshot_rows`)."""
-    m, k = ring.shape[0], kept.shape[0]
-    history = np.empty((m + k, 2))
-    for i in range(m):
-        row = (newest + 1 + i) % m  # the oldest follows the newest
-        history[i, 0], history[i, 1] = ring[row, 0], ring[row, 1]
-    history[m:] = kept[:, :2]
-    straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
-    return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
-                goal, setup, rows_kept, loop_length):
-    """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
-    (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
-    (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
-    makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
-    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows, and the
-    planning arrays: the planner's fallback chain plans on them when the first try found nothing)."""
-    history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
-                                               ego_s, reach)
-    snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
-    found, states, xy = plan_goal(start, snapshot, lead_time, goal, history, straddle, setup)
-    if found:
-        path = joined_path(kept, states[:, 0], states[:, 3], xy, loop_length)
-        if path is not None:
-            k = rows_kept.shape[0]
-            plan_rows = np.empty((k + states.shape[0], 6))
-            plan_rows[:k] = rows_kept
-            plan_rows[k:] = states
-            return True, path, plan_rows, history, straddle, rows
-    return False, np.empty((0, 4)), np.empty((0, 6)), history, straddle, rows
-
-
-first_plan = Specialised(_first_plan)
-""":func:`_first_plan` without numba's per-call type resolution (see ``Specialised``): its
-arguments' types are fixed by the executor and the planner (the planner's setup alone, a
-nested tuple, takes ~10 µs to type; a plan takes ~50 µs)."""
-
+NO_DECISION = (-1, 0, 0.0, False, np.zeros(LANE, dtype=np.int64))
+"""The decision of a :func:`envs.planning.period.run_ticks` call that plans none."""
 
 NO_POINTS = np.empty((0, 2))
 NO_POINTS.flags.writeable = False
 NO_TRAFFIC = TrafficSnapshot(*np.empty((7, 0)))
 """The empty arrays of a lane state (:meth:`Executor.lane_state`)."""
-
-
-def _least(a: float | None, b: float | None) -> float | None:
-    if a is None:
-        return b
-    return a if b is None else min(a, b)
 
 
 class Executor:
@@ -187,6 +131,12 @@ class Executor:
         self.conflict_range = float(ex["conflict_range"])
         self.traffic_range = float(config["safety"]["range"])
         self._road_frame = road_frame(self.road)  # fixed with the road, read at every plan
+        sf = config["safety"]
+        self._constants = PeriodConstants(
+            self.dt, self.v_limit, self.replan_ticks, self.latency, self.watch_range, self.brake_trigger,
+            self.conflict_range, self.traffic_range, float(self.road.length), float(self.road.lane_width),
+            int(self.road.lanes), 0.5 * world.ego_width, world.ego_length, float(ex["lane_done"]),
+            float(ex["lane_done_rate"]), float(sf["tiv_min"]))
 
         # Frenet kinematics of the committed points: row i is executed at world tick tick0 + i.
         # Row 0 is the point the ego is on now (the initial state at reset).
@@ -247,37 +197,82 @@ class Executor:
                    goal_distance: float = math.inf) -> PeriodResult:
         """Plan ``behaviour`` with the ``scene`` the agent saw, then run up to ``ticks`` ticks,
         replanning on schedule and on events; stop after a collision, off road, or once the ego's
-        progress reaches ``goal_distance`` metres (ticked one by one near it, to stop on it)."""
+        progress reaches ``goal_distance`` metres (ticked one by one near it, to stop on it).
+
+        The decision's goal is chosen here (:meth:`decide`'s); its first try, the ticks and the
+        routine replans run in one compiled call (:mod:`envs.planning.period`), which hands back
+        whenever the planner's fallback chain is needed."""
         world = self.world
         was_changing = self.manoeuvre is not None
-        result = PeriodResult.of_decision(behaviour, self.decide(behaviour, scene))
-        result.lane_change_began = not was_changing and self.manoeuvre is not None
+        state, executed, goal, reason = self.planner.decision_goal(self.lane_state(), behaviour, scene)
         progress0 = world.progress
-        while result.ticks < ticks:
-            if world.remaining == 0:
-                result.no_legal_trajectory = self._stranded(result)
-                break
-            chunk = min(self._ticks_to_replan(), ticks - result.ticks)
-            if world.progress + chunk * self.v_limit * self.dt >= goal_distance:
-                chunk = 1  # near the finish line: tick by tick, to stop on it
-            events = world.advance(chunk, watch_lane=self.goal_lane, watch_range=self.watch_range,
-                                   brake_trigger=self.brake_trigger)
-            result.add_ticks(events, world.max_accel_seen, world.max_jerk_seen)
-            if events.collision or events.off_road or world.progress >= goal_distance:
-                break
-            if result.ticks < ticks and self._wants_replan(events):
-                self._watch_conflicts(result)
-                result.add_replan(self.replan())
-        self._watch_conflicts(result)
+        books = np.zeros(BOOKS)
+        books[B_MIN_TTC] = books[B_MIN_TIV] = np.nan  # none seen yet
+        status = self._run_ticks(ticks, goal_distance, books, (state, executed, goal))
+        if status == DECISION_FALLS_BACK:
+            outcome = self._decided(state, executed, goal, reason)
+            began = not was_changing and self.manoeuvre is not None
+            status = self._run_ticks(ticks, goal_distance, books)
+        else:  # the first try was committed (Planner.manoeuvre_after: a lane change begins if none was on)
+            outcome = Outcome(executed, reason is not None, reason)
+            began = not was_changing and executed.is_lane_change
+        result = PeriodResult.of_decision(behaviour, outcome)
+        result.lane_change_began = began
+        while status == FALL_BACK:  # a replan's first try found nothing: the planner's fallback chain
+            result.add_replan(self.replan())
+            status = self._run_ticks(ticks, goal_distance, books)
+        result.add_books(books)
+        if status == STRANDED:
+            result.no_legal_trajectory = self._stranded(result)
         result.progress = world.progress - progress0
         result.finished = world.progress >= goal_distance
         return result
+
+    def _run_ticks(self, ticks: int, goal_distance: float, books: np.ndarray,
+                   decision: tuple[PlanningState, Behaviour, Goal] | None = None) -> int:
+        """One call of :func:`envs.planning.period.run_ticks`: the first try of the ``decision``
+        (the settled lane state, the behaviour executed, its goal) if given, then the period's
+        ticks and routine replans, until the period ends or the fallback chain is needed; what
+        ended the call."""
+        world, goal, m = self.world, self.goal, self.manoeuvre
+        lane = np.array([self.home_lane, m.from_lane if m else 0, m.to_lane if m else 0, m.behaviour if m else -1,
+                         goal.behaviour if goal else -1, goal.lane if goal else 0, goal.keep_speed if goal else 0,
+                         self.plans, world.ticks, self._tick0, self._last_plan_tick], dtype=np.int64)
+        if decision is None:
+            wanted = NO_DECISION
+        else:
+            state, executed, wanted_goal = decision
+            sm = state.manoeuvre
+            settled = np.array([state.home_lane, sm.from_lane if sm else 0, sm.to_lane if sm else 0,
+                                sm.behaviour if sm else -1] + [0] * (LANE - 4), dtype=np.int64)
+            wanted = (int(executed), int(wanted_goal.lane), float(wanted_goal.target_speed),
+                      bool(wanted_goal.keep_speed), settled)
+        rows = world.trace_rows(ticks - int(books[B_TICKS]))
+        status, path, self._plan, goal_speed, done = run_ticks_specialised(
+            int(ticks), float(goal_distance), self._constants, wanted, lane, goal.target_speed if goal else 0.0, books,
+            self._plan, rows, *world.kernel_groups(), (self._road_frame, self.planner.setup))
+        world.commit_path(path, driven=True)
+        world.ran(done, rows)
+        home, from_lane, to_lane, behaviour, goal_behaviour, goal_lane, keep_speed, self.plans, _, self._tick0, \
+            self._last_plan_tick = lane.tolist()
+        self.home_lane = home
+        if behaviour < 0:
+            self.manoeuvre = None
+        elif m is None or (m.from_lane, m.to_lane, m.behaviour) != (from_lane, to_lane, behaviour):
+            self.manoeuvre = Manoeuvre(from_lane, to_lane, Behaviour(behaviour))
+        if goal_behaviour >= 0 and (goal is None or (goal.behaviour, goal.lane, goal.target_speed, goal.keep_speed)
+                                    != (goal_behaviour, goal_lane, goal_speed, bool(keep_speed))):
+            self.goal = Goal(Behaviour(goal_behaviour), goal_lane, goal_speed, bool(keep_speed))
+        return status
 
     def decide(self, behaviour: Behaviour, scene: Scene | None) -> Outcome:
         """Plan a newly requested behaviour (the start of a decision period) and commit it: the
         planner's :meth:`~envs.planning.planner.Planner.decide`, its first try compiled with
         the commit (:meth:`_commit_first_try`)."""
-        state, executed, goal, reason = self.planner.decision_goal(self.lane_state(), behaviour, scene)
+        return self._decided(*self.planner.decision_goal(self.lane_state(), behaviour, scene))
+
+    def _decided(self, state: PlanningState, executed: Behaviour, goal: Goal, reason: str | None) -> Outcome:
+        """:meth:`decide` once the goal is chosen: the first try, else the fallback chain."""
         full = self._commit_first_try(state, executed, goal)
         if full is None:
             return Outcome(executed, reason is not None, reason)
@@ -321,18 +316,6 @@ class Executor:
         last = f" (the last plan: {result.reasons[-1]})" if result.reasons else ""
         return (f"no committed point left to drive at t = {w.time:.2f} s (s = {w.s:.1f} m, d = {w.d:.2f} m, "
                 f"{w.speed:.2f} m/s), and no trajectory from there passes the limit checks{last}")
-
-    def _ticks_to_replan(self) -> int:
-        return max(self.replan_ticks - (self.world.ticks - self._last_plan_tick), 1)
-
-    def _wants_replan(self, events: TickEvents) -> bool:
-        """On schedule, or at once when a car cuts in or the leader brakes hard."""
-        return events.triggered or self.world.ticks - self._last_plan_tick >= self.replan_ticks
-
-    def _watch_conflicts(self, result: PeriodResult) -> None:
-        w = self.world
-        result.add_conflicts(*lane_conflicts(w.traffic, self.road, w.s, w.d, w.speed, w.ego_length,
-                                             self.conflict_range))
 
     # --- the planning state and the commit ------------------------------------------------------
 

@@ -294,7 +294,7 @@ def time_or_nan(gap: float, rate: float) -> float:
 
 @njit(cache=True, inline="always")
 def _least_time(first: float, then: float) -> float:
-    """:func:`_least` with NaN for None."""
+    """The lesser of two times, NaN for None (a time seen first wins a tie)."""
     if first != first:
         return then
     return first if then != then or not then < first else then

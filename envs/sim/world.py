@@ -286,8 +286,9 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
 @njit(cache=True, error_model="numpy", nogil=True, **NO_RUNTIME)
 def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
-             geometry: LaneGeometry, model: ModelConstants, scratch: Scratch) -> None:
-    """Run up to ``n_ticks`` ticks: ego to its next point, traffic IDM/MOBIL, the books.
+             geometry: LaneGeometry, model: ModelConstants, scratch: Scratch, first_row: int) -> None:
+    """Run up to ``n_ticks`` ticks: ego to its next point, traffic IDM/MOBIL, the books (the
+    trace from row ``first_row`` of ``rows`` on).
 
     Stops early (after the tick) on a collision or leaving the road, and, with
     ``watch.stop_on_trigger``, when a car within ``watch.within`` begins a lane change into
@@ -311,7 +312,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:
-            _trace_row(events[EV_TICKS] - 1, ego, rows, pieces, cars, scratch.d_dot)
+            _trace_row(first_row + events[EV_TICKS] - 1, ego, rows, pieces, cars, scratch.d_dot)
         if hit or off_road or (watch.stop_on_trigger and triggered):
             break
 
@@ -322,18 +323,18 @@ _advance_specialised = Specialised(_advance)
 @njit(cache=True, nogil=True)
 def joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
     """The committed path (k + n, 4): the ``kept`` rows (of :meth:`World.pending`), then x, y,
-    s folded onto the loop (``Road.wrap``'s bits) and d of the new points; None if an s or d is
-    not finite. (Compiled: a commit runs at every plan; the executor calls it inside its own
+    s folded onto the loop (``Road.wrap``'s bits) and d of the new points, after whether every
+    s and d is finite (if not, the path is unfinished). (Compiled: a commit runs at every plan; the executor calls it inside its own
     compiled plan, and hands the path to :meth:`World.commit_path`.)"""
     k, n = kept.shape[0], s.shape[0]
     path = np.empty((k + n, 4))
     path[:k] = kept
     for i in range(n):
         if not (math.isfinite(s[i]) and math.isfinite(d[i])):
-            return None
+            return False, path
         path[k + i, 0], path[k + i, 1] = xy[i, 0], xy[i, 1]
         path[k + i, 2], path[k + i, 3] = loop_wrap(s[i], loop_length), d[i]
-    return path
+    return True, path
 
 
 @dataclass
@@ -463,16 +464,19 @@ class World:
             xy = np.asarray(xy, dtype=np.float64)
             if xy.shape != (len(s), 2):
                 raise ValueError(f"commit: xy must be the ({len(s)}, 2) map points of (s, d), got shape {xy.shape}")
-        path = None if xy is None else joined_path(kept, s, d, xy, self.road.length)
-        if path is None:
+        finite, path = (False, None) if xy is None else joined_path(kept, s, d, xy, self.road.length)
+        if not finite:
             raise ValueError("committed points must be finite")
         self.commit_path(path)
 
-    def commit_path(self, path: np.ndarray) -> None:
+    def commit_path(self, path: np.ndarray, driven: bool = False) -> None:
         """Make ``path`` the committed points: a C-ordered float64 (n, 4) array of x, y, s, d that
-        :func:`joined_path` built from this world's pending points (not checked here)."""
+        :func:`joined_path` built from this world's pending points (not checked here); with
+        ``driven``, one that a compiled caller committed and drove on already (its next index
+        stands)."""
         committed = self._committed
-        committed.next_index[0] = 0
+        if not driven:
+            committed.next_index[0] = 0
         # (built, not ``_replace``d: a plan commits twice a decision, and _replace costs ~1.5 µs)
         self._committed = CommittedPath(path, committed.next_index, committed.history, committed.newest)
 
@@ -501,19 +505,35 @@ class World:
         n_ticks = min(int(n_ticks), remaining)
         tr = self.traffic
         events = self._events  # zeroed by the kernel
-        if self.recording:
-            rows = TraceRows(True, np.empty((n_ticks, 7)), np.empty((5, n_ticks, tr.count)))
-        else:
-            rows = self._no_trace
+        rows = self.trace_rows(n_ticks)
         watch = Watch(watch_lane >= 0, int(watch_lane), float(watch_range), float(brake_trigger))
         _advance_specialised(n_ticks, self._ego, self._committed, self.rules, watch, events, rows, self.road.pieces,
-                             tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
+                             tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch, 0)
         done, collision, off_road, straddle, triggered, hard_brakes = events.tolist()
+        self.ran(done, rows)
+        return TickEvents(ticks=done, collision=collision > 0, off_road=off_road > 0, straddle_exceeded=straddle > 0,
+                          triggered=triggered > 0, follower_hard_brakes=hard_brakes)
+
+    def trace_rows(self, n_ticks: int) -> TraceRows:
+        """Where the kernel records ``n_ticks`` ticks (nothing unless the world records a trace)."""
+        if self.recording:
+            return TraceRows(True, np.empty((n_ticks, 7)), np.empty((5, n_ticks, self.traffic.count)))
+        return self._no_trace
+
+    def kernel_groups(self) -> tuple:
+        """What :func:`_advance` reads and updates besides the call's own watch and trace rows:
+        (ego, committed path, rules, events, road pieces, and the traffic's cars, drivers,
+        geometry, model, scratch), for a compiled caller that runs ticks itself (and then reports
+        them: :meth:`commit_path`, :meth:`ran`)."""
+        tr = self.traffic
+        return (self._ego, self._committed, self.rules, self._events, self.road.pieces, tr.cars, tr.drivers,
+                tr.geometry, tr.model, tr.scratch)
+
+    def ran(self, done: int, rows: TraceRows) -> None:
+        """Count in ``done`` ticks that a kernel ran, and their trace rows."""
         self.ticks += done
         if self.recording:
             self._trace_chunks.append((rows.ego[:done], rows.others[:, :done]))
-        return TickEvents(ticks=done, collision=collision > 0, off_road=off_road > 0, straddle_exceeded=straddle > 0,
-                          triggered=triggered > 0, follower_hard_brakes=hard_brakes)
 
     def tick(self) -> TickEvents:
         """Move the ego to its next committed point and the traffic by one tick."""

@@ -1,0 +1,250 @@
+"""A decision period's ticks and its routine replans in one compiled call.
+
+:meth:`envs.planning.executor.Executor.run_period` plans the agent's behaviour (in Python: the
+behaviour's goal reads the scene, and a refused request falls back along the planner's chain),
+then hands the period's ticks to :func:`run_ticks`. That kernel does what the executor's Python
+loop did, in the same order and with the same arithmetic, so an episode keeps its bits:
+
+- run the world's ticks up to the next replan (:func:`envs.sim.world._advance`), watching the
+  goal lane for cut-ins and hard braking; stop on a collision, off road, or the finish line
+  (tick by tick near it);
+- at a replan (on schedule or on a trigger): read the least TTC/TIV to the ego's leader and
+  follower, settle a lane change that is complete, take the goal in force (or the behaviour in
+  force's own goal), plan it as the planner's first try does (``executor._first_plan``) and
+  commit the plan: the world's committed path and the executor's Frenet rows.
+
+A replan whose first try finds nothing hands back (:data:`FALL_BACK`) before anything changes:
+the executor then replans in Python, with the planner's fallback chain and its reasons, and
+calls the kernel again for the rest of the period. The books of the period (:data:`BOOKS`) and
+the executor's lane state (:data:`LANE`) travel as small arrays the kernel updates in place.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from envs.planning.jmt import straddle_run
+from envs.planning.pipeline import plan_goal
+from envs.planning.safety import snapshot_rows
+from envs.sim.primitives import Specialised
+from envs.sim.scene import _conflict_times, _least_time
+from envs.sim.traffic import lateral_rates
+from envs.sim.world import EV_COLLISION, EV_HARD_BRAKE, EV_OFF_ROAD, EV_TICKS, EV_TRIGGER, MAX_ACCEL, MAX_JERK, \
+    PROGRESS, D, S, SPEED, STRADDLE, CommittedPath, Watch, _advance, joined_path
+
+# what the kernel returns
+DONE, FALL_BACK, STRANDED, DECISION_FALLS_BACK = 0, 1, 2, 3
+
+# layout of the period's books (float64), as PeriodResult keeps them
+B_TICKS, B_COLLISION, B_OFF_ROAD, B_HARD_BRAKES, B_MAX_ACCEL, B_MAX_JERK, B_MIN_TTC, B_MIN_TIV = range(8)
+BOOKS = 8
+
+# layout of the executor's lane state (int64): the home lane, the manoeuvre (-1: none), the goal in
+# force (-1: none; its target speed travels beside it), the plans made, and the world's clock
+L_HOME, L_FROM, L_TO, L_MANOEUVRE, L_GOAL, L_GOAL_LANE, L_KEEP_SPEED, L_PLANS, L_WORLD_TICKS, L_TICK0, L_LAST_PLAN = \
+    range(11)
+LANE = 11
+
+ACC = 0
+_LANE_SHIFT = np.array((0, -1, 1, -1, 1), dtype=np.int64)  # Behaviour.lane_shift by action number
+
+
+class PeriodConstants(NamedTuple):
+    """What the executor fixes once for its periods (from the env config and the road)."""
+
+    dt: float               # s, one tick
+    v_limit: float          # m/s
+    replan_ticks: int       # ticks between scheduled replans
+    latency: int            # committed points kept while the planner thinks
+    watch_range: float      # m, |Δs| of the cars watched for a trigger
+    brake_trigger: float    # m/s²
+    conflict_range: float   # m, the reach of the TTC/TIV reads
+    traffic_range: float    # m, the reach of the planner's traffic snapshot
+    loop_length: float      # m, the road's length (Road.length)
+    lane_width: float       # m
+    lanes: int
+    half_width: float       # m, half the ego's width
+    ego_length: float       # m
+    lane_done: float        # m, a lane change is complete within this of the target lane's centre ...
+    lane_done_rate: float   # m/s, ... moving sideways slower than this
+    tiv_min: float          # s, the safety rules' time gap
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
+    """The arrays of a :class:`PlanningState`: the map points driven and kept (the executed
+    ones, oldest first, read from the world's ring of them (``World.executed_ring``), then the
+    kept rows' x, y), the ticks across a lane line at the start
+    (:func:`envs.planning.planner.straddle_ticks_at_start`), and the traffic snapshot's rows
+    (:func:`envs.planning.safety.snapshot_rows`)."""
+    m, k = ring.shape[0], kept.shape[0]
+    history = np.empty((m + k, 2))
+    for i in range(m):
+        row = (newest + 1 + i) % m  # the oldest follows the newest
+        history[i, 0], history[i, 1] = ring[row, 0], ring[row, 1]
+    history[m:] = kept[:, :2]
+    straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
+    return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
+                goal, setup, rows_kept, loop_length):
+    """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
+    (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
+    (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
+    makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
+    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows, and the
+    planning arrays: the planner's fallback chain plans on them when the first try found nothing)."""
+    history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
+                                               ego_s, reach)
+    snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
+    found, states, xy = plan_goal(start, snapshot, lead_time, goal, history, straddle, setup)
+    if found:
+        finite, path = joined_path(kept, states[:, 0], states[:, 3], xy, loop_length)
+        if finite:
+            k = rows_kept.shape[0]
+            plan_rows = np.empty((k + states.shape[0], 6))
+            plan_rows[:k] = rows_kept
+            plan_rows[k:] = states
+            return True, path, plan_rows, history, straddle, rows
+    return False, np.empty((0, 4)), np.empty((0, 6)), history, straddle, rows
+
+
+first_plan = Specialised(_first_plan)
+""":func:`_first_plan` without numba's per-call type resolution (see ``Specialised``): its
+arguments' types are fixed by the executor and the planner (the planner's setup alone, a
+nested tuple, takes ~10 µs to type; a plan takes ~50 µs)."""
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_conflicts(books, ego, constants, cars):
+    """The least TTC and TIV to the ego's leader and follower in its lane, into the books
+    (``Executor._watch_conflicts``; NaN for None)."""
+    lane = min(max(int(ego[D] // constants.lane_width), 0), constants.lanes - 1)  # Road.lane_of
+    n = cars.d.shape[0]
+    ttc, tiv = _conflict_times(cars.s[:n], cars.d, cars.length[:n], cars.width, cars.v[:n], ego[S],
+                               constants.ego_length, ego[SPEED], constants.loop_length, constants.lane_width, lane,
+                               constants.conflict_range)
+    books[B_MIN_TTC] = _least_time(books[B_MIN_TTC], ttc)
+    books[B_MIN_TIV] = _least_time(books[B_MIN_TIV], tiv)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _replan_goal(lane, goal_speed, now, speed, constants):
+    """``Planner.replan_goal`` on the lane state: the manoeuvre settled once complete (in
+    ``lane``), and the goal to plan (behaviour, lane, target speed, keep speed)."""
+    if lane[L_MANOEUVRE] >= 0:
+        offset = abs(now[3] - (lane[L_TO] + 0.5) * constants.lane_width)  # Planner.settled
+        if offset < constants.lane_done and abs(now[4]) < constants.lane_done_rate:
+            lane[L_HOME], lane[L_MANOEUVRE] = lane[L_TO], -1
+    behaviour = lane[L_MANOEUVRE] if lane[L_MANOEUVRE] >= 0 else ACC
+    target = lane[L_TO] if lane[L_MANOEUVRE] >= 0 else lane[L_HOME]
+    if lane[L_GOAL] == behaviour and lane[L_GOAL_LANE] == target:
+        return behaviour, target, goal_speed, lane[L_KEEP_SPEED] != 0
+    if behaviour == ACC or behaviour == 1 or behaviour == 2:  # Planner.goal_for without a scene
+        return behaviour, target, constants.v_limit, False
+    return behaviour, target, speed, True  # a plain lane change holds the speed
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego, committed, cars, drivers, geometry,
+               model, constants, frame, setup):
+    """Plan the goal (behaviour, lane, target speed, keep speed) from the ``settled`` lane state as
+    the planner's first try does (``Executor._commit_first_try``), and commit it: the world's
+    path, the executor's rows and its lane state (``lane``). (found, committed path, rows)."""
+    c = constants
+    path = committed.path
+    first = committed.next_index[0]
+    keep = min(c.latency, path.shape[0] - first)  # Executor._kept
+    now = lane[L_WORLD_TICKS] - lane[L_TICK0]
+    begins_change = settled[L_MANOEUVRE] < 0 and goal_lane != settled[L_HOME]
+    spec = ((goal_lane + 0.5) * c.lane_width, speed, keep_speed, begins_change, c.tiv_min)  # Planner.goal_spec
+    n = cars.d.shape[0]
+    d_dot = np.empty(n)
+    lateral_rates(cars, drivers, geometry, model, d_dot)
+    traffic = (cars.s[:n], cars.d, cars.v[:n], cars.lane, cars.length[:n], cars.width, d_dot)  # traffic_arrays
+    found, new_path, new_rows, _, _, _ = _first_plan(
+        committed.history, committed.newest[0], path[first:first + keep], int(round(ego[STRADDLE] / c.dt)), c.lanes,
+        c.half_width, traffic, frame, ego[S], c.traffic_range, plan[now + keep], keep * c.dt, spec, setup,
+        plan[now:now + keep + 1], c.loop_length)
+    if not found:
+        return False, committed, plan
+    committed.next_index[0] = 0
+    for j in range(L_GOAL):
+        lane[j] = settled[j]
+    if _LANE_SHIFT[behaviour] != 0 and settled[L_MANOEUVRE] < 0:  # Planner.manoeuvre_after: one begins
+        lane[L_FROM], lane[L_TO], lane[L_MANOEUVRE] = settled[L_HOME], goal_lane, behaviour
+    lane[L_GOAL], lane[L_GOAL_LANE], lane[L_KEEP_SPEED] = behaviour, goal_lane, 1 if keep_speed else 0
+    lane[L_PLANS] += 1
+    lane[L_TICK0] = lane[L_LAST_PLAN] = lane[L_WORLD_TICKS]
+    return True, CommittedPath(new_path, committed.next_index, committed.history, committed.newest), new_rows
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books, plan, rows, ego, committed, rules,
+              events, pieces, cars, drivers, geometry, model, scratch, planner):
+    """The decision's first try (``decision``: behaviour, goal lane, target speed, keep speed,
+    and the lane state settled as :data:`LANE`; behaviour -1: none), then up to ``ticks`` ticks
+    of the period (the module docstring), planning with ``planner`` (the road frame of
+    ``safety.road_frame``, the planner's setup): (what ended the call, the committed path, the
+    executor's Frenet rows, the goal in force's target speed, the ticks run in this call)."""
+    c = constants
+    frame, setup = planner
+    done = 0
+    if decision[0] >= 0:
+        found, committed, plan = _first_try(decision[4], decision[0], decision[1], decision[2], decision[3], lane,
+                                            plan, ego, committed, cars, drivers, geometry, model, c, frame, setup)
+        if not found:
+            return DECISION_FALLS_BACK, committed.path, plan, goal_speed, done
+        goal_speed = decision[2]
+    status = DONE
+    while books[B_TICKS] < ticks:
+        remaining = committed.path.shape[0] - committed.next_index[0]
+        if remaining == 0:
+            status = STRANDED
+            break
+        since_plan = lane[L_WORLD_TICKS] - lane[L_LAST_PLAN]
+        chunk = min(max(c.replan_ticks - since_plan, 1), ticks - int(books[B_TICKS]))
+        if ego[PROGRESS] + chunk * c.v_limit * c.dt >= goal_distance:
+            chunk = 1  # near the finish line: tick by tick, to stop on it
+        chunk = min(chunk, remaining)
+        watched = lane[L_GOAL_LANE] if lane[L_GOAL] >= 0 else lane[L_HOME]  # Executor.goal_lane
+        watch = Watch(True, watched, c.watch_range, c.brake_trigger)
+        _advance(chunk, ego, committed, rules, watch, events, rows, pieces, cars, drivers, geometry, model, scratch,
+                 done)
+        n = events[EV_TICKS]
+        done += n
+        lane[L_WORLD_TICKS] += n
+        books[B_TICKS] += n
+        books[B_MAX_ACCEL] = max(books[B_MAX_ACCEL], ego[MAX_ACCEL])
+        books[B_MAX_JERK] = max(books[B_MAX_JERK], ego[MAX_JERK])
+        books[B_COLLISION] = 1.0 if events[EV_COLLISION] > 0 or books[B_COLLISION] > 0 else 0.0
+        books[B_OFF_ROAD] = 1.0 if events[EV_OFF_ROAD] > 0 or books[B_OFF_ROAD] > 0 else 0.0
+        books[B_HARD_BRAKES] += events[EV_HARD_BRAKE]
+        if events[EV_COLLISION] > 0 or events[EV_OFF_ROAD] > 0 or ego[PROGRESS] >= goal_distance:
+            break
+        since_plan = lane[L_WORLD_TICKS] - lane[L_LAST_PLAN]
+        if books[B_TICKS] < ticks and (events[EV_TRIGGER] > 0 or since_plan >= c.replan_ticks):
+            _add_conflicts(books, ego, c, cars)
+            if lane[L_GOAL] < 0:
+                continue  # nothing planned yet: nothing to replan
+            now = lane[L_WORLD_TICKS] - lane[L_TICK0]
+            replan_state = lane.copy()
+            behaviour, goal_lane, speed, keep_speed = _replan_goal(replan_state, goal_speed, plan[now], ego[SPEED], c)
+            found, committed, plan = _first_try(replan_state, behaviour, goal_lane, speed, keep_speed, lane, plan, ego,
+                                                committed, cars, drivers, geometry, model, c, frame, setup)
+            if not found:
+                status = FALL_BACK  # the executor replans with the fallback chain, then calls again
+                break
+            goal_speed = speed
+    if status != FALL_BACK:
+        _add_conflicts(books, ego, c, cars)
+    return status, committed.path, plan, goal_speed, done
+
+
+run_ticks_specialised = Specialised(run_ticks)
+""":func:`run_ticks` through its one compiled specialisation (the groups' types are fixed: see ``Specialised``)."""
