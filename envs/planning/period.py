@@ -1,22 +1,26 @@
-"""A decision period's ticks and its routine replans in one compiled call.
+"""The executor's compiled parts: a plan's first try with its commit, and a decision period's
+ticks and routine replans in one call.
 
-:meth:`envs.planning.executor.Executor.run_period` plans the agent's behaviour (in Python: the
-behaviour's goal reads the scene, and a refused request falls back along the planner's chain),
-then hands the period's ticks to :func:`run_ticks`. That kernel does what the executor's Python
-loop did, in the same order and with the same arithmetic, so an episode keeps its bits:
+:meth:`envs.planning.executor.Executor.run_period` chooses the goal of the agent's behaviour in
+Python (it reads the scene the agent saw) and hands the rest of the period to :func:`run_ticks`.
+That kernel does what the executor's Python loop did, in the same order and with the same
+arithmetic, so an episode keeps its bits (``tests/test_period.py`` runs that loop beside it):
 
-- run the world's ticks up to the next replan (:func:`envs.sim.world._advance`), watching the
-  goal lane for cut-ins and hard braking; stop on a collision, off road, or the finish line
-  (tick by tick near it);
+- the decision's first try (:func:`_first_plan`, the planner's first try of the goal) and its
+  commit: the world's committed path, the executor's Frenet rows and lane state;
+- the world's ticks up to the next replan (:func:`envs.sim.world._advance`), watching the goal
+  lane for cut-ins and hard braking; stop on a collision, off road, or the finish line (tick
+  by tick near it);
 - at a replan (on schedule or on a trigger): read the least TTC/TIV to the ego's leader and
   follower, settle a lane change that is complete, take the goal in force (or the behaviour in
-  force's own goal), plan it as the planner's first try does (``executor._first_plan``) and
-  commit the plan: the world's committed path and the executor's Frenet rows.
+  force's own goal), and plan and commit it as at the decision.
 
-A replan whose first try finds nothing hands back (:data:`FALL_BACK`) before anything changes:
-the executor then replans in Python, with the planner's fallback chain and its reasons, and
-calls the kernel again for the rest of the period. The books of the period (:data:`BOOKS`) and
-the executor's lane state (:data:`LANE`) travel as small arrays the kernel updates in place.
+A first try that finds nothing hands back before anything changes (:data:`DECISION_FALLS_BACK`,
+:data:`FALL_BACK`): the executor then plans in Python, along the planner's fallback chain with
+its reasons, and calls the kernel again for the rest of the period. The books of the period
+(:data:`BOOKS`) and the executor's lane state (:data:`LANE`) travel as small arrays the kernel
+updates in place. Per step of medium traffic this leaves about a quarter of the time in Python
+(the goal, the scene, the observation, ``info``), down from about a third.
 """
 
 from __future__ import annotations
@@ -122,8 +126,8 @@ nested tuple, takes ~10 µs to type; a plan takes ~50 µs)."""
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _add_conflicts(books, ego, constants, cars):
-    """The least TTC and TIV to the ego's leader and follower in its lane, into the books
-    (``Executor._watch_conflicts``; NaN for None)."""
+    """The least TTC and TIV to the ego's leader and follower in its lane
+    (:func:`envs.sim.scene.lane_conflicts`), into the books (NaN for None)."""
     lane = min(max(int(ego[D] // constants.lane_width), 0), constants.lanes - 1)  # Road.lane_of
     n = cars.d.shape[0]
     ttc, tiv = _conflict_times(cars.s[:n], cars.d, cars.length[:n], cars.width, cars.v[:n], ego[S],
