@@ -14,7 +14,7 @@ import pytest
 
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs.sim.primitives import tiv, ttc
-from envs.sim.scene import Scene, lane_conflicts, lane_pair
+from envs.sim.scene import Scene, build_scene, lane_conflicts, lane_pair, lane_table
 from envs.vector import PerEnvDict
 
 
@@ -98,6 +98,27 @@ def test_a_scene_given_by_its_neighbours_observes_as_the_sensed_one():
         assert given == sensed
         m = u.executor.manoeuvre
         assert np.array_equal(u._scene_obs(given, u.world.accel, m.shift if m is not None else 0), obs)
+
+
+@pytest.mark.parametrize("traffic, seed", [("medium", 6), ("heavy", 7)])
+def test_the_sensed_table_is_the_lane_table_at_the_roads_lane_and_curvature(traffic, seed):
+    """build_scene's one compiled call gives the table of its parts called from Python, and a
+    scene's single leader read is the one of its whole neighbours."""
+    leaders = 0
+    for env, _ in driven(traffic, seed, 60):
+        w, road = env.unwrapped.world, env.unwrapped.road
+        for ego_d in (w.d, 0.3, 3.999, 4.0, 6.0, 11.7):  # lane lines and the road's edges included
+            tr = w.traffic
+            lane = int(road.lane_of(ego_d))
+            table = lane_table(tr.s, tr.d, tr.length, tr.width, tr.v, w.s, w.ego_length, road.length, road.lane_width,
+                               road.lanes, 150.0, 3, lane, float(road.curvature(w.s)))
+            scene = build_scene(tr, road, w.s, ego_d, w.speed, w.ego_length, 150.0, 3)
+            assert scene.lane == lane and np.array_equal(scene.table, table)
+            fresh = build_scene(tr, road, w.s, ego_d, w.speed, w.ego_length, 150.0, 3)
+            for rel in (-2, -1, 0, 1, 2):
+                assert fresh.leader_in(rel) == scene.leader.get(rel)
+                leaders += scene.leader.get(rel) is not None
+    assert leaders > 50
 
 
 @pytest.mark.parametrize("traffic, seed", [("medium", 4), ("heavy", 5)])

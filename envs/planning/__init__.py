@@ -5,6 +5,7 @@ drives a World with it one decision period at a time.
 Where to look: ``behaviour`` (the action space, goals, the manoeuvre), ``jmt`` (polynomials and
 the Cartesian limit check), ``candidates`` (perturbed goals and the Werling cost), ``safety``
 (every safety rule, the traffic snapshot and its prediction), ``planner`` (``Planner``,
-``PlanningState``, ``Plan``, ``Decision``: the fallback chain), ``executor`` (``Executor``,
-``run_period``, ``PeriodResult``).
+``PlanningState``, ``Plan``, ``Decision``: the fallback chain), ``pipeline`` (one goal's plan
+compiled), ``executor`` (``Executor``, ``run_period``, ``PeriodResult``) and ``period`` (the
+executor's compiled parts: a first try with its commit, a period's ticks and replans).
 """

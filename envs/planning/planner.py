@@ -205,7 +205,7 @@ class Planner:
         target = state.home_lane + behaviour.lane_shift if m is None else m.to_lane
         if not behaviour.accelerating:
             return Goal(behaviour, target, state.speed, keep_speed=True)
-        leader = scene.leader.get(behaviour.lane_shift) if scene is not None else None
+        leader = scene.leader_in(behaviour.lane_shift) if scene is not None else None
         speed = self.v_limit
         if leader is not None and leader.gap < self.accel_leader_gap + self.accel_leader_headway * state.speed:
             # the design's acceleration lane change: end at the target lane leader's speed, or the limit

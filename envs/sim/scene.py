@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from envs.sim.primitives import CLOSING_EPS, tiv, ttc
-from envs.sim.road import loop_ds
+from envs.sim.road import curvature_at, loop_ds
 
 
 @njit(cache=True, inline="always")
@@ -135,6 +135,16 @@ class Scene:
     @property
     def leader(self) -> dict[int, Neighbour | None]:
         return self._lanes()[0]
+
+    def leader_in(self, rel: int) -> Neighbour | None:
+        """``leader.get(rel)``, read from the table without building the other neighbours (a
+        goal that reads one leader need not pay for the whole scene's)."""
+        if self._neighbours is not None or rel not in RELATIVE_LANES:
+            return self._lanes()[0].get(rel)
+        present, gap, speed, s, d, length = self._table[rel + 1, 0].tolist()
+        if not present:
+            return None
+        return Neighbour(gap, speed, ttc(gap, self.ego_speed, speed), tiv(gap, self.ego_speed), s, d, length)
 
     @property
     def follower(self) -> dict[int, Neighbour | None]:
@@ -262,11 +272,22 @@ def lane_table(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarr
 def build_scene(traffic, road, ego_s: float, ego_d: float, ego_speed: float, ego_length: float,
                 sensor_range: float = 150.0, ahead_count: int = 3) -> Scene:
     """The scene the ego sees now (relative lane −1 is to its left, towards the yellow line)."""
-    lane = int(road.lane_of(ego_d))
-    table = lane_table(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s, ego_length,
-                       road.length, road.lane_width, road.lanes, sensor_range, ahead_count, lane,
-                       float(road.curvature(ego_s)))
+    p = road.pieces
+    table, lane = _sensed_table(traffic.s, traffic.d, traffic.length, traffic.width, traffic.v, ego_s, ego_d,
+                                ego_length, road.length, road.lane_width, road.lanes, sensor_range, ahead_count, p.cx,
+                                p.cy, p.step)
     return Scene.sensed(table, ego_s, ego_d, ego_speed, ego_length, lane, road.lanes)
+
+
+@njit(cache=True, nogil=True)
+def _sensed_table(s, d, length, width, v, ego_s, ego_d, ego_length, loop_length, lane_width, lanes, sensor_range,
+                  ahead_count, cx, cy, step):
+    """:func:`build_scene`'s lane (``Road.lane_of``) and :func:`lane_table` at the reference
+    line's curvature under the ego (``Road.curvature``), in one compiled call."""
+    lane = min(max(int(ego_d // lane_width), 0), lanes - 1)
+    table = lane_table(s, d, length, width, v, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
+                       ahead_count, lane, curvature_at(cx, cy, step, ego_s))
+    return table, lane
 
 
 @njit(cache=True, nogil=True)
