@@ -6,7 +6,9 @@ with the goal lane watched, :meth:`Executor.replan` on schedule and on a trigger
 reads of :func:`envs.sim.scene.lane_conflicts` before each replan and at the end. Two envs on
 one seed, one stepping through the compiled period and one through this loop, must agree bit for
 bit at every step: what the step returned, the period's result, the executor's lane state and
-rows, and every array of the world (ego, committed path, traffic, trace).
+rows, and every array of the world (ego, committed path, traffic, trace). (``decide`` and
+``replan`` plan through the kernel too, with no ticks: what the loop checks is the period around
+them, its chunks of ticks, its triggers, its conflict reads and its ends.)
 """
 
 from __future__ import annotations
@@ -72,19 +74,19 @@ class PythonPeriodEnv(HighwayLoopEnv):
 
 class CompiledPeriodEnv(HighwayLoopEnv):
     """HighwayLoop-v0 as it is, keeping each period's result to compare, and counting the replans
-    that the kernel handed back for the fallback chain (the executor's Python ``replan``)."""
+    that the kernel handed back for the fallback chain."""
 
     handed_back = 0
 
     def _simulate(self, behaviour):
-        replan = self.executor.replan
+        falls_back = self.executor._replan_falls_back
 
         def counted():
             self.handed_back += 1
-            return replan()
-        self.executor.replan = counted
+            return falls_back()
+        self.executor._replan_falls_back = counted
         self.last_result = super()._simulate(behaviour)
-        del self.executor.replan
+        del self.executor._replan_falls_back
         return self.last_result
 
 

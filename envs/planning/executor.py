@@ -4,7 +4,9 @@
 :class:`envs.planning.planner.Planner` and its fallback chain), runs the world's ticks, replans
 inside the period (every ``executor.replan_period``, and at once when a car near the ego cuts
 into its lane or brakes hard ahead of it), stops on the finish line, watches the least TTC/TIV
-to the ego's leader and follower, and reports what happened as a :class:`PeriodResult`.
+to the ego's leader and follower, and reports what happened as a :class:`PeriodResult`. Past the
+choice of the decision's goal, the period runs in one compiled call (:mod:`envs.planning.period`)
+that hands back to Python only for the planner's fallback chain.
 
 The executor is the planner's World user: it keeps the Frenet states of the points it has
 committed (row i is executed at world tick ``tick0 + i``), builds the :class:`PlanningState`
@@ -22,7 +24,7 @@ import numpy as np
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.period import (B_MIN_TIV, B_MIN_TTC, B_TICKS, BOOKS, DECISION_FALLS_BACK, FALL_BACK, LANE,
-                                  STRANDED, PeriodConstants, _planning_arrays, first_plan, run_ticks_specialised)
+                                  STRANDED, PeriodConstants, _planning_arrays, run_ticks_specialised)
 from envs.planning.planner import Decision, Planner, PlanningState
 from envs.planning.safety import TrafficSnapshot, road_frame, traffic_arrays
 from envs.sim.scene import Scene
@@ -131,12 +133,12 @@ class Executor:
         self.conflict_range = float(ex["conflict_range"])
         self.traffic_range = float(config["safety"]["range"])
         self._road_frame = road_frame(self.road)  # fixed with the road, read at every plan
-        sf = config["safety"]
+        p = self.planner  # the lane-change rule and the time gap its own Python reads
         self._constants = PeriodConstants(
             self.dt, self.v_limit, self.replan_ticks, self.latency, self.watch_range, self.brake_trigger,
             self.conflict_range, self.traffic_range, float(self.road.length), float(self.road.lane_width),
-            int(self.road.lanes), 0.5 * world.ego_width, world.ego_length, float(ex["lane_done"]),
-            float(ex["lane_done_rate"]), float(sf["tiv_min"]))
+            int(self.road.lanes), 0.5 * world.ego_width, world.ego_length, p.lane_done, p.lane_done_rate,
+            p.rules.tiv_min)
 
         # Frenet kinematics of the committed points: row i is executed at world tick tick0 + i.
         # Row 0 is the point the ego is on now (the initial state at reset).
@@ -210,7 +212,7 @@ class Executor:
         books[B_MIN_TTC] = books[B_MIN_TIV] = np.nan  # none seen yet
         status = self._run_ticks(ticks, goal_distance, books, (state, executed, goal))
         if status == DECISION_FALLS_BACK:
-            outcome = self._decided(state, executed, goal, reason)
+            outcome = self._fall_back(state, executed, goal)
             began = not was_changing and self.manoeuvre is not None
             status = self._run_ticks(ticks, goal_distance, books)
         else:  # the first try was committed (Planner.manoeuvre_after: a lane change begins if none was on)
@@ -219,7 +221,7 @@ class Executor:
         result = PeriodResult.of_decision(behaviour, outcome)
         result.lane_change_began = began
         while status == FALL_BACK:  # a replan's first try found nothing: the planner's fallback chain
-            result.add_replan(self.replan())
+            result.add_replan(self._replan_falls_back())
             status = self._run_ticks(ticks, goal_distance, books)
         result.add_books(books)
         if status == STRANDED:
@@ -252,7 +254,8 @@ class Executor:
             int(ticks), float(goal_distance), self._constants, wanted, lane, goal.target_speed if goal else 0.0, books,
             self._plan, rows, *world.kernel_groups(), (self._road_frame, self.planner.setup))
         world.commit_path(path, driven=True)
-        world.ran(done, rows)
+        if done:
+            world.ran(done, rows)
         home, from_lane, to_lane, behaviour, goal_behaviour, goal_lane, keep_speed, self.plans, _, self._tick0, \
             self._last_plan_tick = lane.tolist()
         self.home_lane = home
@@ -268,15 +271,11 @@ class Executor:
     def decide(self, behaviour: Behaviour, scene: Scene | None) -> Outcome:
         """Plan a newly requested behaviour (the start of a decision period) and commit it: the
         planner's :meth:`~envs.planning.planner.Planner.decide`, its first try compiled with
-        the commit (:meth:`_commit_first_try`)."""
-        return self._decided(*self.planner.decision_goal(self.lane_state(), behaviour, scene))
-
-    def _decided(self, state: PlanningState, executed: Behaviour, goal: Goal, reason: str | None) -> Outcome:
-        """:meth:`decide` once the goal is chosen: the first try, else the fallback chain."""
-        full = self._commit_first_try(state, executed, goal)
-        if full is None:
-            return Outcome(executed, reason is not None, reason)
-        return self._apply(self.planner.fall_back(full, executed, goal))
+        the commit (a :func:`envs.planning.period.run_ticks` call of no ticks)."""
+        state, executed, goal, reason = self.planner.decision_goal(self.lane_state(), behaviour, scene)
+        if self._run_ticks(0, math.inf, np.zeros(BOOKS), (state, executed, goal)) == DECISION_FALLS_BACK:
+            return self._fall_back(state, executed, goal)
+        return Outcome(executed, reason is not None, reason)
 
     def replan(self) -> Outcome | None:
         """Replan for the behaviour in force (None before the first plan): the planner's
@@ -284,31 +283,18 @@ class Executor:
         if self.goal is None:
             return None
         state, behaviour, goal = self.planner.replan_goal(self.lane_state(), self.goal)
-        full = self._commit_first_try(state, behaviour, goal)
-        if full is None:
-            return Outcome(behaviour, False, None)
-        return self._apply(self.planner.fall_back(full, behaviour, goal))
+        if self._run_ticks(0, math.inf, np.zeros(BOOKS), (state, behaviour, goal)) == DECISION_FALLS_BACK:
+            return self._fall_back(state, behaviour, goal)
+        return Outcome(behaviour, False, None)
 
-    def _commit_first_try(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> PlanningState | None:
-        """Plan ``goal`` from the lane ``state`` as the planner's first try would (``Planner.plan``
-        on the :meth:`planning_state` with that lane state) and commit it as :meth:`_apply`
-        would, in one compiled call: None once committed; else (nothing changed) that full
-        planning state, for the planner's fallback chain."""
-        world = self.world
-        keep = self._kept()
-        now = world.ticks - self._tick0
-        found, path, rows, history, straddle, traffic = first_plan(
-            *self._planning_inputs(keep), state.start, state.lead_time, self.planner.goal_spec(state, goal),
-            self.planner.setup, self._plan[now:now + keep + 1], self.road.length)
-        if not found:
-            return state._replace(history_xy=history, straddle_ticks=straddle, traffic=TrafficSnapshot(*traffic),
-                                  committed=self._plan[now + keep + 1:])
-        world.commit_path(path)
-        self.manoeuvre, self.home_lane = self.planner.manoeuvre_after(state, behaviour, goal), state.home_lane
-        self._plan, self._tick0, self._last_plan_tick = rows, world.ticks, world.ticks
-        self.plans += 1
-        self.goal = goal
-        return None
+    def _replan_falls_back(self) -> Outcome:
+        """:meth:`replan` once the kernel found its first try finds nothing (and changed nothing)."""
+        return self._fall_back(*self.planner.replan_goal(self.lane_state(), self.goal))
+
+    def _fall_back(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Outcome:
+        """The planner's fallback chain for ``goal`` from the lane ``state``, whose first try
+        found nothing, on the full planning state; its plan committed."""
+        return self._apply(self.planner.fall_back(self._full(state), behaviour, goal))
 
     def _stranded(self, result: PeriodResult) -> str:
         """Why the world has no committed point left to drive."""
@@ -343,12 +329,17 @@ class Executor:
 
     def planning_state(self) -> PlanningState:
         """The planner's view of the world now (see :class:`PlanningState`)."""
+        return self._full(self.lane_state())
+
+    def _full(self, state: PlanningState) -> PlanningState:
+        """The lane ``state`` (the executor's, or one the planner settled) with the planning
+        arrays of the world now: one compiled call for the stitch (history, lane-line run) and
+        the traffic snapshot."""
         keep = self._kept()
-        # one compiled call for the stitch (history, lane-line run) and the traffic snapshot
         history, straddle, traffic = _planning_arrays(*self._planning_inputs(keep))
         now = self.world.ticks - self._tick0
-        return self.lane_state()._replace(history_xy=history, straddle_ticks=straddle,
-                                          traffic=TrafficSnapshot(*traffic), committed=self._plan[now + keep + 1:])
+        return state._replace(history_xy=history, straddle_ticks=straddle, traffic=TrafficSnapshot(*traffic),
+                              committed=self._plan[now + keep + 1:])
 
     def _apply(self, decision: Decision) -> Outcome:
         """Take the decision's lane state, and commit its plan after the kept points."""

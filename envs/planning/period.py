@@ -101,8 +101,7 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
     (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
     (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
     makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
-    Frenet rows (``rows_kept``, now to the start, then the plan's). (found, path, rows, and the
-    planning arrays: the planner's fallback chain plans on them when the first try found nothing)."""
+    Frenet rows (``rows_kept``, now to the start, then the plan's): (found, path, rows)."""
     history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
                                                ego_s, reach)
     snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
@@ -114,14 +113,8 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
             plan_rows = np.empty((k + states.shape[0], 6))
             plan_rows[:k] = rows_kept
             plan_rows[k:] = states
-            return True, path, plan_rows, history, straddle, rows
-    return False, np.empty((0, 4)), np.empty((0, 6)), history, straddle, rows
-
-
-first_plan = Specialised(_first_plan)
-""":func:`_first_plan` without numba's per-call type resolution (see ``Specialised``): its
-arguments' types are fixed by the executor and the planner (the planner's setup alone, a
-nested tuple, takes ~10 µs to type; a plan takes ~50 µs)."""
+            return True, path, plan_rows
+    return False, np.empty((0, 4)), np.empty((0, 6))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -158,7 +151,7 @@ def _replan_goal(lane, goal_speed, now, speed, constants):
 def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego, committed, cars, drivers, geometry,
                model, constants, frame, setup):
     """Plan the goal (behaviour, lane, target speed, keep speed) from the ``settled`` lane state as
-    the planner's first try does (``Executor._commit_first_try``), and commit it: the world's
+    ``Planner.plan`` would plan it on the full planning state, and commit it: the world's
     path, the executor's rows and its lane state (``lane``). (found, committed path, rows)."""
     c = constants
     path = committed.path
@@ -171,7 +164,7 @@ def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego
     d_dot = np.empty(n)
     lateral_rates(cars, drivers, geometry, model, d_dot)
     traffic = (cars.s[:n], cars.d, cars.v[:n], cars.lane, cars.length[:n], cars.width, d_dot)  # traffic_arrays
-    found, new_path, new_rows, _, _, _ = _first_plan(
+    found, new_path, new_rows = _first_plan(
         committed.history, committed.newest[0], path[first:first + keep], int(round(ego[STRADDLE] / c.dt)), c.lanes,
         c.half_width, traffic, frame, ego[S], c.traffic_range, plan[now + keep], keep * c.dt, spec, setup,
         plan[now:now + keep + 1], c.loop_length)
