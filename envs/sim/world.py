@@ -322,10 +322,11 @@ _advance_specialised = Specialised(_advance)
 
 @njit(cache=True, nogil=True)
 def joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, loop_length: float):
-    """The committed path (k + n, 4): the ``kept`` rows (of :meth:`World.pending`), then x, y,
-    s folded onto the loop (``Road.wrap``'s bits) and d of the new points, after whether every
-    s and d is finite (if not, the path is unfinished). (Compiled: a commit runs at every plan; the executor calls it inside its own
-    compiled plan, and hands the path to :meth:`World.commit_path`.)"""
+    """(finite, path): whether every new s and d is finite (if not, the path is left unfinished),
+    and the committed path (k + n, 4): the ``kept`` rows (of :meth:`World.pending`), then x, y, s
+    folded onto the loop (``Road.wrap``'s bits) and d of the new points. (Compiled: a commit runs
+    at every plan; the executor calls it inside its own compiled plan, and hands the path to
+    :meth:`World.commit_path`.)"""
     k, n = kept.shape[0], s.shape[0]
     path = np.empty((k + n, 4))
     path[:k] = kept
