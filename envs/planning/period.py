@@ -191,7 +191,7 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
     executor's Frenet rows, the goal in force's target speed, the ticks run in this call)."""
     c = constants
     frame, setup = planner
-    done = 0
+    done = np.int64(0)  # (a plain 0 would also type _advance for a literal first row: a second compile)
     if decision[0] >= 0:
         found, committed, plan = _first_try(decision[4], decision[0], decision[1], decision[2], decision[3], lane,
                                             plan, ego, committed, cars, drivers, geometry, model, c, frame, setup)
