@@ -19,7 +19,8 @@ A first try that finds nothing hands back before anything changes (:data:`DECISI
 :data:`FALL_BACK`): the executor then plans in Python, along the planner's fallback chain with
 its reasons, and calls the kernel again for the rest of the period. The books of the period
 (:data:`BOOKS`) and the executor's lane state (:data:`LANE`) travel as small arrays the kernel
-updates in place. Per step of medium traffic this leaves about a quarter of the time in Python
+updates in place. ``Executor.decide`` and ``Executor.replan`` are the same call with no ticks.
+Per step of medium traffic this leaves about a quarter of the time in Python
 (the goal, the scene, the observation, ``info``), down from about a third.
 """
 
@@ -52,7 +53,7 @@ L_HOME, L_FROM, L_TO, L_MANOEUVRE, L_GOAL, L_GOAL_LANE, L_KEEP_SPEED, L_PLANS, L
     range(11)
 LANE = 11
 
-ACC = 0
+ACC, ACCEL_LANE_CHANGE_LEFT, ACCEL_LANE_CHANGE_RIGHT = 0, 1, 2  # Behaviour's numbers (the contract's)
 _LANE_SHIFT = np.array((0, -1, 1, -1, 1), dtype=np.int64)  # Behaviour.lane_shift by action number
 
 
@@ -142,7 +143,8 @@ def _replan_goal(lane, goal_speed, now, speed, constants):
     target = lane[L_TO] if lane[L_MANOEUVRE] >= 0 else lane[L_HOME]
     if lane[L_GOAL] == behaviour and lane[L_GOAL_LANE] == target:
         return behaviour, target, goal_speed, lane[L_KEEP_SPEED] != 0
-    if behaviour == ACC or behaviour == 1 or behaviour == 2:  # Planner.goal_for without a scene
+    if behaviour == ACC or behaviour == ACCEL_LANE_CHANGE_LEFT or behaviour == ACCEL_LANE_CHANGE_RIGHT:
+        # Planner.goal_for without a scene: the limit
         return behaviour, target, constants.v_limit, False
     return behaviour, target, speed, True  # a plain lane change holds the speed
 
