@@ -82,7 +82,7 @@ from typing import Any, Callable, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from agents.base import RuleBasedAgent
-from agents.perception import Car, Lane, Perception, perceive
+from agents.perception import Car, Lane, Perception, TaskSeen, perceive
 from envs.planning.behaviour import Behaviour, lane_change
 from envs.config import flag, load_yaml, number, resolve
 from envs.sim.primitives import CLOSING_EPS, tiv, ttc
@@ -230,6 +230,72 @@ FREE = Change("free", lambda b, v: True, keep_ego_speed, accelerating=False)
 """No car reported in the target lane: a normal lane change."""
 
 
+# --- the task's rows (a route's exit, lane closures) ---------------------------------------------
+# Before the design's cases, a task may make a lane change *mandatory* (leave a closed lane, head
+# for the exit lane) or forbid one (into a closed lane, away from the exit lane). A mandatory
+# change passes the design's safety gates (B alongside, B far behind, the new leader's TIV during
+# the manoeuvre) but not its preferences (a slower B ahead is followed, not a reason to stay).
+
+@dataclass(frozen=True)
+class TaskRow:
+    """A row of the task's table: when it applies, and the sides it changes to, in order of
+    preference (none: hold the lane with ACC)."""
+
+    case: str
+    applies: Callable[[TaskSeen, Perception, Mapping[str, Any]], bool]
+    sides: Callable[[TaskSeen, Perception, Mapping[str, Any]], tuple[int, ...]]
+    why: str
+
+
+def route_reach(lanes: int, speed: float, cfg: Mapping[str, Any]) -> float:
+    """Metres before the exit's zone at which the changes towards the exit lane begin, for
+    ``lanes`` lane changes at ``speed``: ``base_distance + lanes × (lane_distance + lane_time × v)``."""
+    r = cfg["route"]
+    return r["base_distance"] + abs(lanes) * (r["lane_distance"] + r["lane_time"] * speed)
+
+
+def closure_reach(speed: float, cfg: Mapping[str, Any]) -> float:
+    """Metres ahead within which a closure of the own lane makes leaving it mandatory."""
+    c = cfg["closure"]
+    return c["leave_distance"] + c["leave_time"] * speed
+
+
+def _closure_ahead(task: TaskSeen, seen: Perception, cfg: Mapping[str, Any]) -> bool:
+    return task.closed_within(0, closure_reach(seen.speed, cfg))
+
+
+def _exit_due(task: TaskSeen, seen: Perception, cfg: Mapping[str, Any]) -> bool:
+    return task.to_zone is not None and task.lanes_to_go != 0 \
+        and task.to_zone <= route_reach(task.lanes_to_go, seen.speed, cfg)
+
+
+def _exit_lane_held(task: TaskSeen, seen: Perception, cfg: Mapping[str, Any]) -> bool:
+    return task.to_zone is not None and task.lanes_to_go == 0 and task.to_zone <= route_reach(1, seen.speed, cfg)
+
+
+def _open_sides(task: TaskSeen, seen: Perception, cfg: Mapping[str, Any]) -> tuple[int, ...]:
+    """The adjacent lanes not closed ahead: towards the exit lane first, then left before right."""
+    avoid = cfg["closure"]["avoid_distance"]
+    first = (1, -1) if task.lanes_to_go > 0 else (-1, 1)
+    return tuple(rel for rel in first if seen.lanes[rel].exists and not task.closed_within(rel, avoid))
+
+
+def _towards_exit(task: TaskSeen, seen: Perception, cfg: Mapping[str, Any]) -> tuple[int, ...]:
+    rel = 1 if task.lanes_to_go > 0 else -1
+    return () if task.closed_within(rel, cfg["closure"]["avoid_distance"]) else (rel,)
+
+
+TASK_ROWS: tuple[TaskRow, ...] = (
+    TaskRow("closure-leave", _closure_ahead, _open_sides, "the own lane is closed ahead: leave it"),
+    TaskRow("exit-approach", _exit_due, _towards_exit, "the exit comes: head for its lane"),
+    TaskRow("exit-hold", _exit_lane_held, lambda task, seen, cfg: (), "in the exit lane before the exit: keep it"),
+)
+"""The task's rows, first match wins: leave a closed lane, head for the exit lane, keep it. The
+design's own decision then passes two vetoes (:meth:`FsmAgent._task_veto`): no change into a lane
+closed within ``closure.avoid_distance`` (case ``closure-avoid``), and none away from the exit lane
+once the exit is within the reach of one more lane change than it needs (``exit-keep``)."""
+
+
 def case_row(rows: Sequence[Change | Wait], b: Car, v: Speeds) -> Change | Wait:
     """The row of ``rows`` that applies to vehicle B."""
     return next(row for row in rows if row.applies(b, v))
@@ -261,6 +327,7 @@ FSM_SCHEMA = {
     "min_gain": number(ge=0), "right_gain_over_left": number(ge=0),
     "leader_relevance_distance": number(ge=0), "leader_relevance_time": number(ge=0),
     "keep_left.enabled": flag(), "keep_left.tolerance": number(ge=0),
+    "route.*": number(ge=0), "closure.*": number(ge=0),
 }
 """Every key of ``configs/fsm.yaml`` and what it allows."""
 
@@ -287,10 +354,63 @@ class FsmAgent(RuleBasedAgent):
             return Decision(Behaviour.ACC, v_des, "in-manoeuvre",
                             "a lane change is under way: carry it through (no abort decision)")
         a = seen.own.leader
+        if seen.task is not None:
+            row = next((r for r in TASK_ROWS if r.applies(seen.task, seen, self.config)), None)
+            if row is not None:
+                speeds = Speeds(seen.speed, a.speed if a is not None else v_des, v_des, seen.speed_limit)
+                return self._task_row(row, seen, speeds)
         p_own = self._prospect(seen.own, v_des)
         if not self._a_is_constraint(a, seen.speed, v_des, p_own):
-            return self._cruise(seen, a, v_des, p_own)
-        return self._pass_a(seen, Speeds(seen.speed, a.speed, v_des, seen.speed_limit), p_own)
+            decision = self._cruise(seen, a, v_des, p_own)
+        else:
+            decision = self._pass_a(seen, Speeds(seen.speed, a.speed, v_des, seen.speed_limit), p_own)
+        return decision if seen.task is None else self._task_veto(decision, seen, v_des)
+
+    # --- the task's rows ------------------------------------------------------------------------
+
+    def _task_row(self, row: TaskRow, seen: Perception, v: Speeds) -> Decision:
+        """A mandatory change to the first of the row's sides whose gates pass, else ACC (wait)."""
+        refusals = []
+        for rel in row.sides(seen.task, seen, self.config):
+            decision = self._mandatory_side(rel, seen.lanes[rel], v)
+            if decision.behaviour != Behaviour.ACC:
+                return Decision(decision.behaviour, decision.target_speed, f"{row.case}/{decision.case}",
+                                f"{row.why}: {decision.reason}")
+            refusals.append(decision.reason)
+        case = row.case if not refusals else f"{row.case}-wait"
+        reason = row.why if not refusals else f"{row.why}, but wait: {'; '.join(refusals)}"
+        return Decision(Behaviour.ACC, v.follow, case, reason)
+
+    def _mandatory_side(self, rel: int, lane: Lane, v: Speeds) -> Decision:
+        """The design's safety gates for a change to side ``rel``; its preferences do not refuse
+        a mandatory change (a slower B ahead is followed at its speed)."""
+        side = "left" if rel < 0 else "right"
+        refusal = self._b_alongside(lane, v) or self._b_far_behind_too_close(lane, v)
+        if refusal is None:
+            row, b = self._manoeuvre_row(lane, v)
+            if isinstance(row, Wait):
+                behaviour, target, case = lane_change(rel, True), b.speed, f"mandatory-{row.case}"
+            else:
+                (behaviour, target), case = self._manoeuvre(rel, row, b, v), row.case
+            refusal = self._during_manoeuvre(case, lane, v, target)
+            if refusal is None:
+                return Decision(behaviour, target, case, f"{side}: mandatory lane change, target {target:.1f} m/s")
+        return Decision(Behaviour.ACC, v.follow, refusal.case, f"{side}: {refusal.why}")
+
+    def _task_veto(self, decision: Decision, seen: Perception, v_des: float) -> Decision:
+        """The design's decision unless it changes into a lane closed ahead, or away from the
+        exit lane when the exit is near."""
+        rel = decision.behaviour.lane_shift
+        if rel == 0:
+            return decision
+        task, cfg = seen.task, self.config
+        if task.closed_within(rel, cfg["closure"]["avoid_distance"]):
+            return Decision(Behaviour.ACC, v_des, "closure-avoid",
+                            f"{decision.case} refused: that lane is closed ahead")
+        away = task.to_zone is not None and abs(task.lanes_to_go - rel) > abs(task.lanes_to_go)
+        if away and task.to_zone <= route_reach(abs(task.lanes_to_go) + 1, seen.speed, cfg):
+            return Decision(Behaviour.ACC, v_des, "exit-keep", f"{decision.case} refused: it leads away from the exit")
+        return decision
 
     # --- step 2: is vehicle A a constraint? ----------------------------------------------------
 

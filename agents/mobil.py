@@ -59,6 +59,7 @@ MOBIL_SCHEMA = {
     "politeness": number(ge=0), "threshold": number(), "left_bias": number(),
     "safe_decel": number(gt=0),
     "accelerating": flag(), "predict_to_reuse_time": flag(),
+    "task.*": number(ge=0),
 }
 """Every key of ``configs/mobil.yaml`` and what it allows."""
 
@@ -122,11 +123,28 @@ class MobilAgent(RuleBasedAgent):
             incentive, note = self._incentive(rel, lane, seen, v0, a_c, old_term)
             notes.append(f"{'left' if rel < 0 else 'right'}: {note}")
             if incentive is not None:
-                incentives[rel] = incentive
+                incentives[rel] = incentive + self._mandatory(rel, seen)
         best = max(incentives, key=lambda r: (incentives[r], -r), default=None)
         if best is None or incentives[best] <= cfg["threshold"]:
             return MobilDecision(Behaviour.ACC, incentives, "; ".join(notes) or "no adjacent lane")
         return MobilDecision(lane_change(best, bool(cfg["accelerating"])), incentives, "; ".join(notes))
+
+    def _mandatory(self, rel: int, seen: Perception) -> float:
+        """The standard mandatory-change bias of a task (m/s², 0 without one): ``route_bias``
+        towards the exit lane once the exit's zone is within ``route_distance`` per lane to
+        cross (taken off a change away from it), and ``closure_bias`` for leaving a lane closed
+        within ``closure_distance`` (taken off entering one)."""
+        task = seen.task
+        if task is None:
+            return 0.0
+        cfg = self.config["task"]
+        bias = 0.0
+        if task.to_zone is not None and task.to_zone <= cfg["route_distance"] * max(abs(task.lanes_to_go), 1):
+            closer = abs(task.lanes_to_go - rel) < abs(task.lanes_to_go)
+            bias += cfg["route_bias"] if closer else -cfg["route_bias"]
+        reach = cfg["closure_distance"]
+        bias += cfg["closure_bias"] * (task.closed_within(0, reach) - task.closed_within(rel, reach))
+        return bias
 
     def _old_follower_gain(self, seen: Perception, v0: float) -> float:
         """ã_o − a_o: the old follower's acceleration behind A once the ego has left, less its

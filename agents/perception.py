@@ -2,8 +2,9 @@
 
 The FSM and MOBIL decide from the same things: ``info["scene"]`` (per relative lane −1 left,
 0 own, +1 right: its leader, follower and flow ahead, gaps bumper to bumper), the ego's
-``speed``, ``vehicle_size``, ``speed_limit``, ``in_manoeuvre`` and ``reuse_time``. This module
-reads them once, into a :class:`Perception`, for both.
+``speed``, ``vehicle_size``, ``speed_limit``, ``in_manoeuvre`` and ``reuse_time``, and where a
+scenario has a task its road signs (``info["task"]``: the route's next exit, the lane closures
+announced ahead). This module reads them once, into a :class:`Perception`, for both.
 
 *Prediction to the reuse time* (``seed/path-planning-design.md`` §6 step 1): a new trajectory
 can only start ``reuse_time`` seconds from now (the points already sent are driven first), so
@@ -102,6 +103,7 @@ class Perception:
     in_manoeuvre: bool       # a lane change is under way
     prediction_time: float   # s, how far ahead the cars were moved (the reuse time, or 0)
     lanes: dict[int, Lane]   # by relative lane: −1 left, 0 own, +1 right
+    task: "TaskSeen | None" = None  # the route's exit and the closures announced (None: no task)
 
     @property
     def own(self) -> Lane:
@@ -120,4 +122,35 @@ def perceive(info: Mapping[str, Any], predict_to_reuse_time: bool = True) -> Per
     tau = float(info["reuse_time"]) if predict_to_reuse_time else 0.0
     scene = info["scene"]
     lanes = {rel: predict_lane(scene[rel], v_ego, ego_length, tau) for rel in RELATIVE_LANES}
-    return Perception(v_ego, ego_length, float(info["speed_limit"]), bool(info["in_manoeuvre"]), tau, lanes)
+    return Perception(v_ego, ego_length, float(info["speed_limit"]), bool(info["in_manoeuvre"]), tau, lanes,
+                      read_task(info.get("task")))
+
+
+@dataclass(frozen=True)
+class TaskSeen:
+    """What the road signs and the route tell the driver (``info["task"]``, :mod:`envs.task`)."""
+
+    exit_distance: float | None   # m to the next exit point of the route (None: no route)
+    exit_zone: float              # m before it in which the ego must keep to the exit lane
+    lanes_to_go: int              # lane changes to the exit lane (negative: leftwards)
+    closures: tuple[Mapping[str, Any], ...]  # announced: relative_lane, distance (0 alongside), end [m]
+
+    @property
+    def to_zone(self) -> float | None:
+        """m to where the exit's zone begins (None: no route)."""
+        return None if self.exit_distance is None else self.exit_distance - self.exit_zone
+
+    def closed_within(self, rel: int, reach: float) -> bool:
+        """Whether the lane on side ``rel`` is closed within ``reach`` metres ahead (or alongside)."""
+        return any(c["relative_lane"] == rel and c["distance"] <= reach for c in self.closures)
+
+
+def read_task(task: Mapping[str, Any] | None) -> TaskSeen | None:
+    """``info["task"]`` as a :class:`TaskSeen` (None: the scenario has no task)."""
+    if task is None:
+        return None
+    exit_view = task.get("exit")
+    if exit_view is None:
+        return TaskSeen(None, 0.0, 0, tuple(task.get("closures", ())))
+    return TaskSeen(float(exit_view["distance"]), float(exit_view["zone"]), int(exit_view["lanes_to_go"]),
+                    tuple(task.get("closures", ())))

@@ -6,7 +6,9 @@ file (``agents.make("maskable_ppo", path=...)``, ``"dqn"``, ``"a2c"`` insist on 
 MaskablePPO policy is given the env's ``info["action_mask"]`` at every decision. The model must have been trained on an
 env with the same spaces: ``env=`` (or :meth:`PpoAgent.check_env`) compares the spaces in full,
 shape, dtype and bounds, and says what differs; without it the first observation of every
-episode is checked against the model's bounds. Actions
+episode is checked against the model's bounds. A model trained on the scene observation before it
+carried the task (45 entries, ``observation.task_features: false``) reads the first 45 entries of
+today's 55 (the task's 10 come last), so it still drives, blind to the task. Actions
 are the policy's most likely behaviour (``deterministic=True``) unless asked otherwise. The torch
 and SB3 imports happen when a model is loaded, so ``import agents`` stays light.
 
@@ -27,6 +29,7 @@ import numpy as np
 
 from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour
+from envs.task import TASK_FEATURES
 
 ALGORITHMS = ("ppo", "maskable_ppo", "dqn", "a2c")
 CLASS_NAMES = {"PPO": "ppo", "MaskablePPO": "maskable_ppo", "DQN": "dqn", "A2C": "a2c"}
@@ -143,6 +146,8 @@ class PpoAgent:
         own_obs, own_act = self.model.observation_space, self.model.action_space
         if own_obs == observation_space and own_act == action_space:
             return
+        if own_act == action_space and _without_task(own_obs, observation_space):
+            return  # a model from before the task features: it reads the scene's entries
         differs = "; ".join(d for d in (space_difference("observations", own_obs, observation_space),
                                         space_difference("actions", own_act, action_space)) if d)
         what = self.path or "the model"
@@ -163,6 +168,9 @@ class PpoAgent:
         """The policy's action as a plain integer: a behaviour on HighwayLoop-v0, a meta-action
         (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER) for a policy trained on highway-env."""
         obs = np.asarray(obs)
+        if obs.shape != self._shape and obs.ndim == 1 and obs.shape[0] == self._shape[0] + TASK_FEATURES \
+                and _without_task(self.model.observation_space, None):
+            obs = obs[:self._shape[0]]  # the scene's entries: the model was trained before the task's
         if obs.shape != self._shape:
             raise ConfigError(f"{self.name}: the model expects observations of shape {self._shape}, got "
                               f"{obs.shape}; evaluate it with the observation config it was trained on")
@@ -225,6 +233,19 @@ class A2cAgent(PpoAgent):
     def __init__(self, path: str | os.PathLike | None = None, *, model: Any = None, deterministic: bool = True,
                  device: str = "cpu", env: Any = None) -> None:
         super().__init__(path, model=model, algo="a2c", deterministic=deterministic, device=device, env=env)
+
+
+def _without_task(model_space: Any, env_space: Any) -> bool:
+    """Whether a model of ``model_space`` is a scene model from before the task features, and
+    ``env_space`` (None: any) the same scene with them."""
+    from gymnasium import spaces
+    if not (isinstance(model_space, spaces.Box) and len(model_space.shape) == 1
+            and np.all(model_space.low == -1.0) and np.all(model_space.high == 1.0)):
+        return False
+    if env_space is None:
+        return True
+    n = model_space.shape[0] + TASK_FEATURES
+    return env_space == spaces.Box(-1.0, 1.0, (n,), model_space.dtype)
 
 
 def _env_name(env: Any) -> str:

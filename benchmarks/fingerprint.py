@@ -19,9 +19,10 @@ import agents
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 
 
-def fingerprint(driver: str, traffic: str, seed: int, steps: int) -> str:
+def fingerprint(driver: str, traffic: str, seed: int, steps: int, task_features: bool = True) -> str:
     """SHA-256 of one seeded episode's executed ticks, rewards and executed behaviours."""
-    env = gym.make("HighwayLoop-v0", config={"traffic": traffic, "record_trace": True})
+    env = gym.make("HighwayLoop-v0", config={"traffic": traffic, "record_trace": True,
+                                             "observation": {"task_features": task_features}})
     agent = agents.make(driver, seed=seed) if driver == "random" else agents.make(driver)
     agent.reset(seed)
     obs, info = env.reset(seed=seed)
@@ -48,11 +49,13 @@ def main() -> None:
     parser.add_argument("--traffic", nargs="+", default=["medium", "heavy"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     parser.add_argument("--steps", type=int, default=120, help="decision steps per episode")
+    parser.add_argument("--without-task-features", action="store_true",
+                        help="observe without the task's entries (to compare with code from before them)")
     args = parser.parse_args()
     for driver in args.drivers:
         for traffic in args.traffic:
             for seed in args.seeds:
-                print(f"{driver:8s} {traffic:7s} seed {seed:3d}  {fingerprint(driver, traffic, seed, args.steps)}",
+                print(f"{driver:8s} {traffic:7s} seed {seed:3d}  {fingerprint(driver, traffic, seed, args.steps, not args.without_task_features)}",
                       flush=True)
 
 

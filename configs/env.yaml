@@ -18,6 +18,12 @@ latency_ticks: 10         # ticks of the previous path the world executes while 
 safety_filter: true
 record_trace: false
 
+task: null                # a route (exits) and lane closures (envs/task.py); null = none. Keys:
+                          #   exits: [{s: m, side: right|left, zone: 150 m}], max_misses: 2,
+                          #   start: {distance: [low, high] m before exits[0], lanes: [..] or null},
+                          #   closures: [{lane, s: [start, end] m, taper: 40 m, announce: 600 m}],
+                          #   block_length: 12 m, block_clearance: 0.4 m (each side of a block)
+
 traffic: medium           # a preset of configs/traffic.yaml (light, medium, heavy) or a dict
 vehicles_count: null      # cars; overrides the preset's density when set
 
@@ -91,6 +97,10 @@ observation:
   max_ttc: 10.0           # s, TTC/TIV above this (or no conflict) read as this
   max_tiv: 5.0            # s
   max_lateral_speed: 2.0  # m/s, a car's lateral speed that reads as +-1 in the kinematics observation
+  task_features: true     # the scene vector ends with the task's 10 entries (the next exit, closures per lane;
+                          # "none" where a scenario has no task); false: the 45 entries of a model trained before them
+  exit_range: 3000.0      # m: an exit this far or farther reads as +1
+  closure_range: 1000.0   # m: a closure's start or end this far or farther reads as +1
 
 reward:                   # per decision step; any finite numbers
   progress: 1.0           # per decision period at the speed limit
@@ -98,3 +108,6 @@ reward:                   # per decision step; any finite numbers
   off_road: -10.0         # once, on the step the ego leaves the road
   override: -0.05         # the safety filter had to change the behaviour
   lane_change: -0.02      # per lane change begun
+  exit_taken: 10.0        # once, on the step the route's exit is taken (the episode ends a success)
+  missed_exit: -5.0       # per exit of the route passed outside its lane
+  closure: -10.0          # once, on the step the ego enters a closed lane (the episode ends)

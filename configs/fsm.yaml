@@ -39,3 +39,13 @@ leader_relevance_time: 2.0       # than this is "vehicle B ahead" and sets the c
 keep_left:                 # with no constraint ahead, drift one lane left when that lane is as good
   enabled: true            # (lane 0 is the inner lane of the default counter-clockwise loop: the
   tolerance: 0.0           # shortest lap); m/s the left lane's prospect may fall short of the own lane's
+
+# --- the task layer (agents/fsm.py TASK_ROWS): a route's exit and lane closures -------------
+route:                     # the changes towards the exit lane begin base_distance + lanes x (lane_distance
+  base_distance: 200.0     # + lane_time x V_E) before the exit's zone (m, m, s): e.g. 2 lanes at 22 m/s,
+  lane_distance: 250.0     # 1,140 m; the FSM then holds the exit lane
+  lane_time: 10.0
+closure:
+  leave_distance: 200.0    # m (+ leave_time x V_E): the own lane closed within this ahead must be left
+  leave_time: 8.0          # s
+  avoid_distance: 600.0    # m: no change into a lane closed within this ahead (or alongside)

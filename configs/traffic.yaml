@@ -53,6 +53,15 @@ mobil:
   min_speed: 3.0                    # m/s, slower cars do not start a change (no sideways creep in a jam)
   max_straddle_time: 3.0            # s, longest a footprint may cross a lane line (env limits.straddle_time)
 
+# Lane closures (a task's work zones, envs/task.py): MOBIL's mandatory incentive, after Treiber's
+# treatment of lane ends. A car whose own lane is closed within `lookahead` adds `bias` to the
+# incentive of leaving it (and may start the change below mobil.min_speed: a queue at the taper
+# merges like a zipper); a move into a lane closed within `lookahead` has `bias` taken off. A car
+# leaving a closed lane steers round the taper: it no longer brakes for the blocks it leaves.
+closure:
+  bias: 2.0                         # m/s^2
+  lookahead: 250.0                  # m
+
 # The driver the traffic assumes the ego to be when it judges a cut-in in front of it or its
 # effect on the ego (MOBIL's politeness term): a standard, careful IDM driver.
 ego_model:

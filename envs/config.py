@@ -48,15 +48,9 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import yaml
 
+from envs.errors import ConfigError, require  # noqa: F401 (re-exported: every layer raises them)
+from envs.task import task_settings
 from envs.units import MPH
-
-
-class ConfigError(ValueError):
-    """A configuration value, file or argument that the project refuses; the message names it.
-
-    A subclass of ``ValueError`` (the public contract: bad config raises ``ValueError``); the CLI
-    prints these as one line and lets every other exception show its traceback.
-    """
 
 
 @functools.lru_cache(maxsize=None)
@@ -70,12 +64,6 @@ def load_yaml(name: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"configs/{name} must hold a mapping at the top level")
     return copy.deepcopy(data)
-
-
-def require(condition: bool, key: str, message: str) -> None:
-    """Raise :class:`ConfigError` ``"<key>: <message>"`` unless ``condition`` holds."""
-    if not condition:
-        raise ConfigError(f"{key}: {message}")
 
 
 # --- specs -------------------------------------------------------------------------------------
@@ -613,6 +601,11 @@ def _traffic_entry(value: Any, cfg: Mapping[str, Any]) -> str | None:
     return None
 
 
+def _task_entry(value: Any, cfg: Mapping[str, Any]) -> str | None:
+    task_settings(value, cfg["road"]["lanes"])  # raises ConfigError naming the task key (the loop's checks: TaskSpec)
+    return None
+
+
 def _covers_lane_change(value: float, cfg: Mapping[str, Any]) -> str | None:
     need = max(max(cfg["executor"]["change_times"]), cfg["decision_period"])
     if value >= need:
@@ -636,6 +629,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "safety_filter": flag(),
     "record_trace": flag(),
     "traffic": free(check=_traffic_entry),
+    "task": free(check=_task_entry),
     "vehicles_count": integer(ge=0, null=True),
 
     "ego.length": number(gt=0),
@@ -711,6 +705,9 @@ ENV_SCHEMA: dict[str, Spec] = {
     "observation.max_ttc": number(gt=0),
     "observation.max_tiv": number(gt=0),
     "observation.max_lateral_speed": number(gt=0),
+    "observation.task_features": flag(),
+    "observation.exit_range": number(gt=0),
+    "observation.closure_range": number(gt=0),
 
     "reward.*": number(),
 }

@@ -9,6 +9,7 @@ simulate → ``_rewards`` → ``_is_terminated`` / ``_is_truncated`` → ``_info
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -21,12 +22,27 @@ from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.planning.executor import Executor, PeriodResult
 from envs.sim.road import load_road
 from envs.sim.scene import Scene, build_scene
+from envs.sim.traffic import Closures
 from envs.sim.traffic_config import resolve_traffic_config
 from envs.sim.world import World
+from envs.task import RouteBook, TaskSpec
 from envs.units import MPH
 from envs.vector import PerEnvDict
 
-REWARD_PARTS = ("progress", "collision", "off_road", "override", "lane_change")
+REWARD_PARTS = ("progress", "collision", "off_road", "override", "lane_change", "exit_taken", "missed_exit",
+                "closure")
+TASK_REWARDS = ("exit_taken", "missed_exit", "closure")
+"""The reward's parts that only a task can earn (0 without one)."""
+
+
+class TaskOutcome(NamedTuple):
+    """What a decision period did for the task: an exit taken, exits missed, a closed lane
+    entered, and whether the ego touched a car (not a closure's block)."""
+
+    exit_taken: bool
+    missed_exits: int
+    closure_incursion: bool
+    collision: bool
 
 
 class EnvState(NamedTuple):
@@ -98,7 +114,9 @@ class HighwayLoopEnv(gym.Env):
     | 18, 31, 44 | its speed − ego speed, / v_lim (none: 0) | −1 | 1 |
 
     (45 = 6 + 3 × 13 with ``observation.flow_cars: 3``; each further flow car adds two entries
-    per lane.) ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
+    per lane.) With ``observation.task_features`` (default) 10 entries follow: the next exit and
+    the closures per lane (:func:`envs.task.task_features`; "none" where there is no task), so
+    every scenario has the same space, ``Box(-1, 1, (55,), float32)``. ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
     its nearest cars, one row each: presence, Δs / R, Δd / road width, Δv / v_lim, lateral speed
     / ``max_lateral_speed`` (the ego's row: 1, 0, 2·d/width − 1, 2·v/v_lim − 1, 0; absent cars 0).
 
@@ -107,7 +125,10 @@ class HighwayLoopEnv(gym.Env):
     The sum of ``info["rewards"]``, weights in ``reward.*``: ``progress`` × the metres driven
     along the road over those of a decision period at the speed limit (so about 1.0 per step at
     the limit); ``collision`` (−10) and ``off_road`` (−10) when they happen; ``override``
-    (−0.05) when the safety filter changed the behaviour; ``lane_change`` (see :meth:`_rewards`).
+    (−0.05) when the safety filter changed the behaviour; ``lane_change`` (see :meth:`_rewards`);
+    with a task (``task``, :mod:`envs.task`): ``exit_taken`` (+10) once when the route's exit is
+    taken, ``missed_exit`` (−5) for each exit passed outside its lane, ``closure`` (−10) when the
+    ego enters a closed lane.
 
     ## Episode End
 
@@ -119,6 +140,15 @@ class HighwayLoopEnv(gym.Env):
     episode ``info["termination_reason"]`` says why it ended: ``"collision"``, ``"off_road"``,
     ``"laps complete"``, ``"time limit"`` (the truncation) or ``"no legal trajectory: ..."``
     (where, and the planner's last reason); on every other step it is None.
+
+    With a route (``task.exits``) the laps do not end the episode: taking the exit does
+    (``"exit taken"``, a success), and so do ``task.max_misses`` exits missed (``"missed exits"``).
+    Entering a closed lane ends it too (``"closure incursion"``; ``info["collision"]`` stays for
+    cars). ``info["task"]`` reports the next exit and the closures announced ahead
+    (:meth:`envs.task.TaskSpec.closures_near`), ``info["task_success"]`` on the last step whether
+    the task was done (the route's first exit taken on its first pass; without a route, the laps
+    completed without a closure incursion; None without a task), ``info["missed_exits"]``,
+    ``info["time_to_goal"]`` (s, once the exit is taken) and ``info["closure_incursion"]``.
 
     ## Arguments
 
@@ -179,7 +209,12 @@ class HighwayLoopEnv(gym.Env):
         self.dt = float(cfg["dt"])
         self.decision_period = float(cfg["decision_period"])
         self.decision_ticks = int(round(cfg["decision_period"] / self.dt))
-        self.goal_distance = cfg["laps"] * self.road.length
+        self.task = TaskSpec.from_config(cfg, self.road)  # ConfigError naming the task key, before any work
+        self._closures = _closures_of(self.task, self.road.lane_width)
+        if self.task is not None and self.task.start is None:
+            self.task.check_ego_start(float(self.road.wrap(cfg["ego"]["initial_s"])), int(cfg["ego"]["initial_lane"]))
+        # a route ends at its exit (or its misses), never at the laps
+        self.goal_distance = math.inf if self.task is not None and self.task.has_route else cfg["laps"] * self.road.length
         self.time_limit = float(cfg["time_limit"])
         self.latency_ticks = int(cfg["latency_ticks"])
         self.record_trace = bool(cfg["record_trace"])
@@ -204,27 +239,34 @@ class HighwayLoopEnv(gym.Env):
         if self.__dict__.get("_traffic_config") is None:  # fixed by the config: resolved once (ConfigError here, as before)
             self._traffic_config = resolve_traffic_config(self.config["traffic"], self.config["vehicles_count"],
                                                           self.road.length, self.road.lanes)
-        self.world = World(self.road, self.config, self.np_random, self._traffic_config)
+        start = self.task.draw_start(self.np_random) if self.task is not None else None
+        self.world = World(self.road, self.config, self.np_random, self._traffic_config, ego_start=start,
+                           closures=self._closures)
+        self.route = RouteBook(self.task, self.world.s) if self.task is not None and self.task.has_route else None
+        self.closure_incursions = 0
         self.executor = Executor(self.world, self.config)
         scene = self._scene()
         result = PeriodResult.of_decision(Behaviour.ACC, self.executor.decide(Behaviour.ACC, scene))
-        info = self._info(result, scene, dict.fromkeys(REWARD_PARTS, 0.0))
+        task = self.task_view()
+        info = self._info(result, _NOTHING_DONE, scene, task, dict.fromkeys(REWARD_PARTS, 0.0))
         if self.record_trace:
             self.world.take_trace()  # nothing driven yet
-        return self._observe(scene), info
+        return self._observe(scene, task), info
 
     def step(self, action):
         if self.world is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         result = self._simulate(as_behaviour(action))
-        rewards = self._rewards(result)
-        terminated = self._is_terminated(result)
+        outcome = self._task_outcome(result)
+        rewards = self._rewards(result, outcome)
+        terminated = self._is_terminated(result, outcome)
         truncated = self._is_truncated(terminated)
         scene = self._scene()
-        info = self._info(result, scene, rewards, self._termination_reason(result, truncated))
+        task = self.task_view()
+        info = self._info(result, outcome, scene, task, rewards, self._termination_reason(result, outcome, truncated))
         if self.render_mode == "human":
             self.render()
-        return self._observe(scene), self._reward(rewards), terminated, truncated, info
+        return self._observe(scene, task), self._reward(rewards), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
         """Behaviours that make sense now (sb3-contrib MaskablePPO convention)."""
@@ -257,6 +299,7 @@ class HighwayLoopEnv(gym.Env):
     # --- copies and snapshots -------------------------------------------------------------------
 
     CONFIGURATION = ("config", "render_mode", "road", "v_limit", "dt", "decision_period", "decision_ticks",
+                     "task", "_closures",
                      "goal_distance", "time_limit", "latency_ticks", "record_trace", "reward_weights",
                      "sensor_range", "flow_cars", "_scene_obs", "_kin_obs", "observation_space", "action_space",
                      "spec", "_np_random", "_renderer", "_seen", "_traffic_config")
@@ -316,45 +359,94 @@ class HighwayLoopEnv(gym.Env):
         return self.executor.run_period(behaviour, self._scene(), self.decision_ticks,
                                         goal_distance=self.goal_distance)
 
-    def _rewards(self, result: PeriodResult) -> dict[str, float]:
+    def _task_outcome(self, result: PeriodResult) -> TaskOutcome:
+        """What the period did for the task: a touch of a closure's block is an incursion, not a
+        collision; the route's book of exits is kept at every decision."""
+        if self.task is None:
+            return TaskOutcome(False, 0, False, bool(result.collision))
+        w = self.world
+        incursion, collision = False, bool(result.collision)
+        if collision and self.task.closures:
+            touched = w.touching()
+            blocks = touched >= w.traffic.first_block
+            incursion = bool(blocks.any())
+            collision = bool((~blocks).any()) or not touched.size
+            self.closure_incursions += incursion
+        taken, missed = False, 0
+        if self.route is not None and not (collision or incursion):
+            taken, missed = self.route.update(w.progress, int(self.road.lane_of(w.d)), w.time)
+        return TaskOutcome(taken, missed, incursion, collision)
+
+    def _rewards(self, result: PeriodResult, outcome: TaskOutcome) -> dict[str, float]:
         """The reward's parts (``info["rewards"]``): each weight times what happened."""
         w = self.reward_weights
         return {
             "progress": w["progress"] * result.progress / (self.v_limit * self.decision_period),
-            "collision": w["collision"] * result.collision,
+            "collision": w["collision"] * outcome.collision,
             "off_road": w["off_road"] * result.off_road,
             "override": w["override"] * result.overridden,
             "lane_change": w["lane_change"] * result.lane_change_began,
+            "exit_taken": w["exit_taken"] * outcome.exit_taken,
+            "missed_exit": w["missed_exit"] * outcome.missed_exits,
+            "closure": w["closure"] * outcome.closure_incursion,
         }
 
-    @staticmethod
-    def _reward(parts: dict[str, float]) -> float:
-        # summed in the grouping the reward has always had, so that it is the same float
-        return float(parts["progress"] + (parts["collision"] + parts["off_road"])
-                     + (parts["override"] + parts["lane_change"]))
+    def _reward(self, parts: dict[str, float]) -> float:
+        # summed in the grouping the reward has always had, so that it is the same float (the
+        # task's parts only with a task)
+        total = parts["progress"] + (parts["collision"] + parts["off_road"]) + (parts["override"] + parts["lane_change"])
+        if self.task is not None:
+            total += parts["exit_taken"] + parts["missed_exit"] + parts["closure"]
+        return float(total)
 
-    @staticmethod
-    def _is_terminated(result: PeriodResult) -> bool:
-        return bool(result.collision or result.off_road or result.finished or result.no_legal_trajectory)
+    def _is_terminated(self, result: PeriodResult, outcome: TaskOutcome) -> bool:
+        route_over = self.route is not None and (outcome.exit_taken or self.route.failed)
+        return bool(outcome.collision or outcome.closure_incursion or result.off_road or result.finished
+                    or result.no_legal_trajectory or route_over)
 
-    @staticmethod
-    def _termination_reason(result: PeriodResult, truncated: bool) -> str | None:
+    def _termination_reason(self, result: PeriodResult, outcome: TaskOutcome, truncated: bool) -> str | None:
         """Why the episode ended on this step (``info["termination_reason"]``), or None."""
-        if result.collision:
+        if outcome.collision:
             return "collision"
+        if outcome.closure_incursion:
+            return "closure incursion"
         if result.off_road:
             return "off_road"
         if result.no_legal_trajectory:
             return f"no legal trajectory: {result.no_legal_trajectory}"
+        if outcome.exit_taken:
+            return "exit taken"
+        if self.route is not None and self.route.failed:
+            return "missed exits"
         if result.finished:
             return "laps complete"
         return "time limit" if truncated else None
 
+    def _task_success(self, reason: str | None) -> bool | None:
+        """Whether the task was done, on the last step (None before it, and without a task): the
+        route's first exit taken on its first pass; without a route, the laps completed without
+        entering a closure."""
+        if self.task is None or reason is None:
+            return None
+        if self.route is not None:
+            return self.route.taken is not None and self.route.misses == 0
+        return reason == "laps complete" and self.closure_incursions == 0
+
+    def task_view(self) -> dict | None:
+        """``info["task"]``: the next exit of the route (:meth:`envs.task.RouteBook.view`, None
+        without one) and the closures announced to the ego now; None without a task."""
+        if self.task is None:
+            return None
+        w = self.world
+        lane = int(self.road.lane_of(w.d))
+        return {"exit": self.route.view(w.progress, lane) if self.route is not None else None,
+                "closures": self.task.closures_near(w.s, lane)}
+
     def _is_truncated(self, terminated: bool) -> bool:
         return bool(not terminated and self.world.time >= self.time_limit - 1e-9)
 
-    def _info(self, result: PeriodResult, scene: Scene, rewards: dict[str, float],
-              termination_reason: str | None = None) -> dict[str, Any]:
+    def _info(self, result: PeriodResult, outcome: TaskOutcome, scene: Scene, task: dict | None,
+              rewards: dict[str, float], termination_reason: str | None = None) -> dict[str, Any]:
         w = self.world
         info = {
             "behaviour_requested": Behaviour(result.requested),
@@ -362,7 +454,8 @@ class HighwayLoopEnv(gym.Env):
             "overridden": bool(result.overridden),
             "override_reason": result.reason,
             "action_mask": self.action_masks(),
-            "scene": PerEnvDict.later(scene.as_dict),  # kept whole per env by vector envs; built when read
+            # kept whole per env by vector envs; built when read (with a task, its view under "task")
+            "scene": PerEnvDict.later(scene.as_dict if task is None else lambda: {**scene.as_dict(), "task": task}),
             "speed": w.speed,
             "lane": int(self.road.lane_of(w.d)),
             "s": w.s,
@@ -372,7 +465,7 @@ class HighwayLoopEnv(gym.Env):
             "time": w.time,
             "lap_complete": bool(result.finished),
             "laps": int(w.progress // self.road.length),
-            "collision": bool(result.collision),
+            "collision": outcome.collision,
             "off_road": bool(result.off_road),
             "max_accel": float(result.max_accel),
             "max_jerk": float(result.max_jerk),
@@ -386,10 +479,17 @@ class HighwayLoopEnv(gym.Env):
             "speed_limit": self.v_limit,
             "rewards": rewards,
             "termination_reason": termination_reason,
+            "task": PerEnvDict(task) if task is not None else None,
+            "task_success": self._task_success(termination_reason),
+            "exit_taken": outcome.exit_taken,
+            "missed_exits": self.route.misses if self.route is not None else 0,
+            "time_to_goal": self.route.time_to_goal if self.route is not None else None,
+            "closure_incursion": outcome.closure_incursion,
         }
         if self.record_trace:
             info["trace"] = PerEnvDict(w.take_trace())  # 50 ticks, fewer at the end, 0 at reset
             info["others_size"] = (w.traffic.length.copy(), w.traffic.width.copy())
+            info["others_static"] = w.traffic.is_block  # a closure's blocks: touching one is an incursion
         return info
 
     # --- pieces -------------------------------------------------------------------------------
@@ -404,11 +504,26 @@ class HighwayLoopEnv(gym.Env):
         self._seen = (w, w.ticks, scene)
         return scene
 
-    def _observe(self, scene: Scene) -> np.ndarray:
+    def _observe(self, scene: Scene, task: dict | None) -> np.ndarray:
         if self._scene_obs is not None:
             m = self.executor.manoeuvre
-            return self._scene_obs(scene, self.world.accel, m.shift if m is not None else 0)
+            return self._scene_obs(scene, self.world.accel, m.shift if m is not None else 0, task)
         return self._kin_obs(self.world)
+
+
+_NOTHING_DONE = TaskOutcome(False, 0, False, False)
+"""The task's outcome of a reset: nothing driven yet."""
+
+
+def _closures_of(task: TaskSpec | None, lane_width: float) -> Closures | None:
+    """The traffic's closed stretches and blocks of a task (None without closures)."""
+    if task is None or not task.closures:
+        return None
+    block_s, block_lane, block_length, block_width = task.blocks(lane_width)
+    return Closures(lane=np.array([c.lane for c in task.closures], dtype=np.int64),
+                    start=np.array([c.start for c in task.closures]),
+                    length=np.array([c.length for c in task.closures]),
+                    block_s=block_s, block_lane=block_lane, block_length=block_length, block_width=block_width)
 
 
 def _mask(left: bool, right: bool) -> np.ndarray:

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from numba import njit
 
 from envs.sim.scene import RELATIVE_LANES, Scene, time_or_nan
+from envs.task import TASK_FEATURES, task_features
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 
@@ -36,14 +37,22 @@ class SceneObservation:
         self.lane_width = float(config["road"]["lane_width"])
         self.lanes = int(config["road"]["lanes"])
         per_lane = 1 + 4 + 4 + 2 * (self.flow_cars - 1)
-        self.size = 6 + 3 * per_lane
-        self.space = spaces.Box(-1.0, 1.0, (self.size,), np.float32)
+        self.size = 6 + 3 * per_lane  # the scene's entries; the task's follow them
+        self.task_features = bool(obs["task_features"])
+        self.exit_range, self.closure_range = float(obs["exit_range"]), float(obs["closure_range"])
+        self.space = spaces.Box(-1.0, 1.0, (self.size + TASK_FEATURES * self.task_features,), np.float32)
+        self._no_task = task_features(None, self.lanes, self.exit_range, self.closure_range).astype(np.float32)
 
-    def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int) -> np.ndarray:
+    def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int, task: dict | None = None) -> np.ndarray:
         exists = np.array([scene.lane_exists[rel] for rel in RELATIVE_LANES])
-        return scene_vector(scene.table, exists, scene.ego_speed, scene.ego_d, accel, scene.lane, self.lanes,
-                            int(manoeuvre_shift), self.lane_width, self.range, self.v_limit, self.max_ttc,
-                            self.max_tiv, self.max_accel, self.flow_cars, self.size)
+        vector = scene_vector(scene.table, exists, scene.ego_speed, scene.ego_d, accel, scene.lane, self.lanes,
+                              int(manoeuvre_shift), self.lane_width, self.range, self.v_limit, self.max_ttc,
+                              self.max_tiv, self.max_accel, self.flow_cars, self.size)
+        if not self.task_features:
+            return vector
+        extra = self._no_task if task is None else \
+            task_features(task, self.lanes, self.exit_range, self.closure_range).astype(np.float32)
+        return np.concatenate([vector, extra])
 
 
 @njit(cache=True, inline="always")

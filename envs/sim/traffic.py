@@ -75,6 +75,9 @@ class LaneGeometry(NamedTuple):
     grid_step: float          # m, spacing of the node tables (the loop holds M of them exactly)
     kappa_nodes: np.ndarray   # (M+1,) 1/m, reference-line curvature at s = i·grid_step (node M = node 0)
     theta_nodes: np.ndarray   # (M+1,) rad, heading change θ(s) = ∫κ ds from s = 0 at the nodes
+    closed_lane: np.ndarray   # (m,) int64, the lane of each closed stretch (a task's closures; m = 0: none) ...
+    closed_start: np.ndarray  # (m,) m, ... where it starts, in [0, L) ...
+    closed_length: np.ndarray  # (m,) m, ... and its length along the reference line
 
 
 class CarState(NamedTuple):
@@ -123,6 +126,9 @@ class ModelConstants(NamedTuple):
     cooldown: float           # s after a change before the next
     min_speed: float          # m/s, slower cars start no change
     max_lateral_slope: float  # tan of the largest yaw of a change: lateral rate <= speed x this
+    first_block: int          # index of the first stationary block of a closure (N: none); blocks never move
+    closure_bias: float       # m/s², MOBIL's mandatory incentive to leave a lane closed within ...
+    closure_lookahead: float  # m ahead
 
 
 class Scratch(NamedTuple):
@@ -252,6 +258,28 @@ def _quintic_rate(tau: float) -> float:
 # nothing, and with the runtime every array taken out of a named group at a use site costs a
 # reference-count increment and decrement (calls, with atomic updates) - measured, about a quarter
 # of a tick. Without it an allocation in such a kernel fails to compile, loudly.
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _closure_gap(s: float, k: int, geometry: LaneGeometry) -> float:
+    """Metres along the reference line from station s to the nearest closed stretch of lane k
+    ahead (0 on one; inf: lane k has none)."""
+    best = np.inf
+    L = geometry.loop_length
+    for j in range(geometry.closed_lane.shape[0]):
+        if geometry.closed_lane[j] == k:
+            ahead = geometry.closed_start[j] - s
+            ahead = ahead + L if ahead < 0.0 else ahead
+            if ahead > L - geometry.closed_length[j]:
+                ahead = 0.0  # on it: its start is behind and its end ahead
+            best = min(best, ahead)
+    return best
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _closed_ahead(s: float, k: int, geometry: LaneGeometry, model: ModelConstants) -> bool:
+    """Whether lane k is closed within ``closure_lookahead`` ahead of station s."""
+    return _closure_gap(s, k, geometry) <= model.closure_lookahead
+
 
 NO_RUNTIME = {"_nrt": False}
 """numba options of a kernel that allocates nothing (no reference counting, see above)."""
@@ -461,6 +489,16 @@ def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: S
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _mandatory(i: int, cur: int, k: int, cars: CarState, geometry: LaneGeometry, model: ModelConstants) -> float:
+    """MOBIL's mandatory term of car i's move from lane ``cur`` to k: ``closure_bias`` for leaving a
+    lane closed ahead, less as much for entering one."""
+    s = cars.s[i]
+    leaving = 1.0 if _closed_ahead(s, cur, geometry, model) else 0.0
+    entering = 1.0 if _closed_ahead(s, k, geometry, model) else 0.0
+    return model.closure_bias * (leaving - entering)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                     model: ModelConstants, scratch: Scratch) -> bool:
     """MOBIL for car i (due, free to change): begin a change to the better adjacent lane if its
@@ -486,12 +524,17 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     best_gain = model.threshold
     best_lane = -1
     best_pos = -1
+    closures = geometry.closed_lane.shape[0] > 0  # (without, the incentives are the same bits as ever)
     if left_safe:
         gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower) - bias
+        if closures:
+            gain += _mandatory(i, cur, left, cars, geometry, model)
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, left, left_pos
     if right_safe:
         gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower) + bias
+        if closures:
+            gain += _mandatory(i, cur, right, cars, geometry, model)
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, right, right_pos
     if best_lane < 0:
@@ -526,6 +569,9 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
         next_decision[i] += model.decision_interval
         if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):
             began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
+        elif not (cars.changing[i] or cars.cooldown_left[i] > 0.0) and geometry.closed_lane.shape[0] > 0 \
+                and _closed_ahead(cars.s[i], cars.lane[i], geometry, model):
+            began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)  # a queue at a closure merges
         i = _next_due(next_decision, i + 1)
     return began_count
 
@@ -582,9 +628,14 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
         gap[c], closing[c] = _gap_to(c, scratch.leader[c], cars.lane[c], cars, geometry, theta)
     _idm_rows(cars.a, cars.v, drivers.desired_speed, drivers.time_headway, drivers.min_gap, drivers.max_accel,
               scratch.two_root_ab, gap, closing, model.delta, model.max_decel)
+    for c in range(model.first_block, n_cars):
+        cars.a[c] = 0.0  # a closure's blocks stand still
+    closures = geometry.closed_lane.shape[0] > 0
     for c in range(n_cars):  # a car changing lanes also brakes for its leader in the lane it leaves
         if cars.changing[c] and cars.lane_from[c] != cars.lane[c]:
             k = cars.lane_from[c]
+            if closures and _closed_ahead(cars.s[c], k, geometry, model):
+                continue  # leaving a closed lane, it steers round the taper
             gap_from, closing_from = _gap_to(c, scratch.leader_from[c], k, cars, geometry, theta)
             acc_from = idm_accel_scaled(cars.v[c], drivers.desired_speed[c], drivers.time_headway[c],
                                         drivers.min_gap[c], drivers.max_accel[c], scratch.two_root_ab[c], gap_from,
@@ -791,8 +842,26 @@ def _start_speeds(gap: np.ndarray, leader: np.ndarray, ego_speed: float, v0: np.
     return v
 
 
-def _lane_geometry(road, lanes: int, lane_width: float) -> LaneGeometry:
-    """Curvature and heading change θ = ∫κ ds at the grid nodes, node M closing the loop."""
+class Closures(NamedTuple):
+    """Closed stretches of lanes (a task's work zones, ``envs.task``) and the stationary blocks
+    that close them."""
+
+    lane: np.ndarray          # (m,) int64, the lane of each closed stretch
+    start: np.ndarray         # (m,) m, its start in [0, L)
+    length: np.ndarray        # (m,) m along the reference line
+    block_s: np.ndarray       # (b,) m, the centre of each block
+    block_lane: np.ndarray    # (b,) int64
+    block_length: np.ndarray  # (b,) m
+    block_width: np.ndarray   # (b,) m
+
+
+NO_CLOSURES = Closures(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0),
+                       np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+
+
+def _lane_geometry(road, lanes: int, lane_width: float, closures: Closures = NO_CLOSURES) -> LaneGeometry:
+    """Curvature and heading change θ = ∫κ ds at the grid nodes, node M closing the loop; the
+    closed stretches."""
     loop_length = float(road.length)
     kappa = np.asarray(road.kappa_grid, dtype=np.float64)
     m = kappa.shape[0]
@@ -806,7 +875,10 @@ def _lane_geometry(road, lanes: int, lane_width: float) -> LaneGeometry:
             "a lane centre lies beyond a centre of curvature (1 + kappa*d <= 0)")
     return LaneGeometry(loop_length=loop_length, lane_width=lane_width, centre=centres,
                         total=loop_length + centres * theta_nodes[-1], grid_step=grid_step,
-                        kappa_nodes=kappa_nodes, theta_nodes=theta_nodes)
+                        kappa_nodes=kappa_nodes, theta_nodes=theta_nodes,
+                        closed_lane=np.asarray(closures.lane, dtype=np.int64),
+                        closed_start=np.asarray(closures.start, dtype=np.float64),
+                        closed_length=np.asarray(closures.length, dtype=np.float64))
 
 
 def _state_view(group: str, field: str, doc: str, ego_slot: bool = False) -> property:
@@ -866,7 +938,8 @@ class Traffic:
     lane_centres = _state_view("geometry", "centre", "m, d of each lane's centre")
 
     def __init__(self, road, config: dict, rng: np.random.Generator, ego_s: float, ego_lane: int,
-                 clear_behind: float = 120.0, clear_ahead: float = 30.0, ego_speed: float = 0.0):
+                 clear_behind: float = 120.0, clear_ahead: float = 30.0, ego_speed: float = 0.0,
+                 closures: Closures | None = None):
         self.road = road
         self.config = config
         self.loop_length = float(road.length)
@@ -886,12 +959,15 @@ class Traffic:
                 f"a {mob['duration'][1]} s change keeps a {drv['width'][1]} m car across the line "
                 f"{straddle:.2f} s, above mobil.max_straddle_time")
 
-        self.geometry = _lane_geometry(road, self.lanes, self.lane_width)
+        closures = NO_CLOSURES if closures is None else closures
+        self.geometry = _lane_geometry(road, self.lanes, self.lane_width, closures)
         self.model = ModelConstants(
             delta=float(idm["delta"]), max_decel=float(idm["max_decel"]), threshold=float(mob["threshold"]),
             safe_decel=float(mob["safe_decel"]), ego_safe_decel=float(mob["ego_safe_decel"]),
             decision_interval=float(mob["decision_interval"]), cooldown=float(mob["cooldown"]),
-            min_speed=float(mob["min_speed"]), max_lateral_slope=float(np.tan(np.radians(mob["max_yaw_deg"]))))
+            min_speed=float(mob["min_speed"]), max_lateral_slope=float(np.tan(np.radians(mob["max_yaw_deg"]))),
+            first_block=n, closure_bias=float(config["closure"]["bias"]),
+            closure_lookahead=float(config["closure"]["lookahead"]))
         zones, room = self._lane_rooms(int(ego_lane), float(clear_behind), float(clear_ahead))
         lane_of_car = np.repeat(np.arange(self.lanes), _cars_per_lane(n, room))  # placement fills lanes in order
         self.assertive, self.truck, self.drivers, length, width = _draw_drivers(config, rng, n, lane_of_car,
@@ -905,6 +981,9 @@ class Traffic:
             width=width, lane_changes=np.zeros(1, dtype=np.int64))
         self._place(rng, float(ego_s) % self.loop_length, int(ego_lane), float(clear_behind),
                     float(clear_ahead), float(ego_speed))
+        if closures.block_s.size:
+            self._close_lanes(closures)
+            n = self.count
         self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
                                lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
                                counts=np.zeros(self.lanes, dtype=np.int64),
@@ -972,6 +1051,58 @@ class Traffic:
                                             idm["delta"], idm["max_decel"], place["start_decel"])
         self.lane_from[:] = self.lane
         self.d[:] = self.lane_centres[self.lane]
+
+    def _close_lanes(self, closures: Closures) -> None:
+        """Add a closure's blocks as the last cars, stationary: the cars placed on a closed stretch
+        (or right behind it) are taken off, and the cars behind one in its lane start no faster
+        than they can stop before it at their comfortable braking."""
+        geometry = self.geometry
+        s, lane, length = self.s, self.lane, self.length
+        to_start = np.full(s.shape, np.inf)
+        for k, start, span in zip(closures.lane, closures.start, closures.length):
+            ahead = np.mod(start - s, self.loop_length)
+            on = ahead > self.loop_length - span - 0.5 * length  # on the stretch (or touching its end)
+            ahead = np.where(on, 0.0, ahead)
+            to_start = np.where(lane == k, np.minimum(to_start, ahead), to_start)
+        room = to_start - 0.5 * length - self.config["placement"]["min_gap"]
+        keep = room > 0.0
+        v_cap = np.sqrt(2.0 * self.comfort_decel * np.maximum(room - self.min_gap, 0.0))
+        self.v[:] = np.where(np.isfinite(to_start), np.minimum(self.v, v_cap), self.v)
+        b = closures.block_s.size
+        cars, drivers = self.cars, self.drivers
+
+        def joined(values: np.ndarray, block_values, ego_slot: bool = False) -> np.ndarray:
+            body = values[:-1] if ego_slot else values
+            parts = [body[keep], np.broadcast_to(block_values, (b,)).astype(values.dtype)]
+            return np.concatenate(parts + ([values[-1:]] if ego_slot else []))
+
+        block_d = geometry.centre[closures.block_lane]
+        self.cars = CarState(
+            s=joined(cars.s, closures.block_s, True), v=joined(cars.v, 0.0, True),
+            length=joined(cars.length, closures.block_length, True), d=joined(cars.d, block_d),
+            a=joined(cars.a, 0.0), lane=joined(cars.lane, closures.block_lane),
+            lane_from=joined(cars.lane_from, closures.block_lane), changing=joined(cars.changing, False),
+            began_change=joined(cars.began_change, False), lane_change_time=joined(cars.lane_change_time, 0.0),
+            cooldown_left=joined(cars.cooldown_left, 0.0), next_decision=joined(cars.next_decision, np.inf),
+            width=joined(cars.width, closures.block_width), lane_changes=cars.lane_changes)
+        self.drivers = DriverParams(
+            desired_speed=joined(drivers.desired_speed, 1.0, True), time_headway=joined(drivers.time_headway, 1.0, True),
+            min_gap=joined(drivers.min_gap, 1.0, True), max_accel=joined(drivers.max_accel, 1.0, True),
+            comfort_decel=joined(drivers.comfort_decel, 1.0, True), politeness=joined(drivers.politeness, 0.0),
+            lane_change_duration=joined(drivers.lane_change_duration, 3.0),
+            lowest_lane=joined(drivers.lowest_lane, 0), keep_right_bias=joined(drivers.keep_right_bias, 0.0))
+        self.assertive, self.truck = joined(self.assertive, False), joined(self.truck, False)
+        self.model = self.model._replace(first_block=int(keep.sum()))
+
+    @property
+    def first_block(self) -> int:
+        """Index of the first of the closures' blocks (the count N when there are none)."""
+        return int(self.model.first_block)
+
+    @property
+    def is_block(self) -> np.ndarray:
+        """(N,) bool: which entries are a closure's stationary blocks rather than cars."""
+        return np.arange(self.count) >= self.model.first_block
 
     def _lane_rooms(self, ego_lane: int, clear_behind: float, clear_ahead: float) -> tuple[np.ndarray, np.ndarray]:
         """Each lane's zone kept free around the ego (behind, ahead) [m] and the room left round

@@ -55,6 +55,8 @@ TRAFFIC_SCHEMA: dict[str, Spec] = {
     "mobil.max_yaw_deg": number(gt=0, le=45),
     "mobil.min_speed": number(ge=0),
     "mobil.max_straddle_time": number(gt=0),
+    "closure.bias": number(ge=0),
+    "closure.lookahead": number(ge=0),
 
     "ego_model.desired_speed_mph": number(gt=0),
     "ego_model.time_headway": number(gt=0),

@@ -24,8 +24,8 @@ from numba import njit
 
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces, loop_wrap
-from envs.sim.traffic import (NO_RUNTIME, CarState, DriverParams, LaneGeometry, ModelConstants, Scratch, Traffic,
-                              _bisect, tick)
+from envs.sim.traffic import (NO_RUNTIME, CarState, Closures, DriverParams, LaneGeometry, ModelConstants, Scratch,
+                              Traffic, _bisect, tick)
 from envs.sim.traffic_config import resolve_traffic_config
 
 # layout of the ego state vector the kernel updates in place
@@ -383,7 +383,8 @@ class World:
     accel = _ego_property(ACCEL, "m/s², |second difference| of the last three executed points")
     jerk = _ego_property(JERK, "m/s³, |third difference| of the last four executed points")
 
-    def __init__(self, road: Road, config: dict, rng: np.random.Generator, traffic_config: dict | None = None) -> None:
+    def __init__(self, road: Road, config: dict, rng: np.random.Generator, traffic_config: dict | None = None, *,
+                 ego_start: tuple[float, int] | None = None, closures: Closures | None = None) -> None:
         self.road = road
         self.config = config
         ego = config["ego"]
@@ -391,15 +392,19 @@ class World:
         # (an env passes the one it resolved at its first reset: resolving takes ~1.5 ms, most of a reset)
         self.traffic_config = traffic_config if traffic_config is not None else resolve_traffic_config(
             config["traffic"], config["vehicles_count"], road.length, road.lanes)
-        s0 = float(road.wrap(ego["initial_s"]))
-        d0 = float(road.lane_center(ego["initial_lane"]))
-        self.traffic = Traffic(road, self.traffic_config, rng, s0, int(ego["initial_lane"]),
+        # (a task may draw the ego's start: ``ego_start`` = (s, lane))
+        start_s, start_lane = (ego["initial_s"], ego["initial_lane"]) if ego_start is None else ego_start
+        s0 = float(road.wrap(start_s))
+        d0 = float(road.lane_center(start_lane))
+        self.traffic = Traffic(road, self.traffic_config, rng, s0, int(start_lane),
                                clear_behind=float(ego["clear_zone_behind"]),
-                               clear_ahead=float(ego["clear_zone_ahead"]))
+                               clear_ahead=float(ego["clear_zone_ahead"]), closures=closures)
         drivers = self.traffic_config["drivers"]
         ego_length, ego_width = float(ego["length"]), float(ego["width"])
-        reach = collision_reach(0.5 * math.hypot(ego_length, ego_width),
-                                0.5 * math.hypot(drivers["length"][1], drivers["width"][1]),
+        # the longest body on the road bounds the reach: trucks and a closure's blocks outgrow the cars
+        longest = max(drivers["length"][1], float(self.traffic.length.max(initial=0.0)))
+        widest = max(drivers["width"][1], float(self.traffic.width.max(initial=0.0)))
+        reach = collision_reach(0.5 * math.hypot(ego_length, ego_width), 0.5 * math.hypot(longest, widest),
                                 CURVATURE_MARGIN * road.max_curvature, road.width)
         self.rules = WorldRules(
             dt=float(config["dt"]), ego_length=ego_length, ego_width=ego_width,
@@ -539,6 +544,17 @@ class World:
     def tick(self) -> TickEvents:
         """Move the ego to its next committed point and the traffic by one tick."""
         return self.advance(1)
+
+    def touching(self) -> np.ndarray:
+        """Indices of the traffic entries (cars and blocks) whose box overlaps the ego's now."""
+        tr = self.traffic
+        near = np.flatnonzero(np.abs(self.road.ds(tr.s, self.s)) <= self.rules.collision_reach)
+        if near.size == 0:
+            return near
+        x, y, yaw = self.traffic_poses(near)
+        hit = [boxes_overlap(self.x, self.y, self.yaw, self.ego_length, self.ego_width, float(x[j]), float(y[j]),
+                             float(yaw[j]), float(tr.length[c]), float(tr.width[c]), 0.0) for j, c in enumerate(near)]
+        return near[np.asarray(hit, dtype=bool)]
 
     def traffic_poses(self, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Map position and yaw of the traffic cars (all, or those in ``index``)."""
