@@ -16,6 +16,10 @@ collected (``penalties.*``: collisions, off road, no legal trajectory, safety-fi
 lane changes begun, hard brakes imposed on the follower) and the speed, at every decision. Its
 *score* at decision k is ``distance − penalties + terminal_time × speed`` there; its *outcome*,
 once driven to the end of the episode, is its mean speed (and that less the penalties per second).
+On a route the task counts: a plan that takes the exit has finished (like one that completes its
+laps), a missed exit costs ``penalties.missed_exit`` metres and entering a closed lane
+``penalties.closure``, and the outcome's speed is that of reaching the exit (:meth:`Plan.outcome`),
+so the ratchet below never trades a success for a failure nor a sooner exit for a later one.
 
 1. *Start from the rollout driver* (``rollout_driver``, the FSM by default): the first plan is the
    FSM driving the copy to the end of the episode — exactly the episode the FSM would drive.
@@ -138,11 +142,18 @@ class Plan:
         """The decision index of the last node."""
         return self.start + len(self.actions)
 
-    def outcome(self) -> tuple[float, float]:
+    def outcome(self, goal: float | None = None) -> tuple[float, float]:
         """Of a plan driven to the end of the episode: its mean speed and its mean speed less the
-        penalties spread over its time (m/s)."""
+        penalties spread over its time (m/s). On a route (``goal``: the metres from the
+        episode's start to the first pass of its exit) the speed is that of reaching the goal,
+        ``goal / time_to_goal``, and 0 if the exit was never taken: a success beats a failure,
+        a sooner one a later one (a lap more to take the exit on its second pass is slower)."""
         time = max(float(self.infos[-1]["time"]), 1e-9)
-        return self.distance[-1] / time, (self.distance[-1] - self.penalty[-1]) / time
+        if goal is None:
+            return self.distance[-1] / time, (self.distance[-1] - self.penalty[-1]) / time
+        reached = self.infos[-1].get("time_to_goal")
+        speed = goal / max(float(reached), 1e-9) if reached is not None else 0.0
+        return speed, speed - self.penalty[-1] / time
 
     def branch(self, j: int) -> "Plan":
         """A plan that starts at node j of this one (nothing driven yet)."""
@@ -266,7 +277,7 @@ class LookaheadAgent:
         self._candidates = {}
         confirmed = self.config["confirm"] != "off"
         self._grow(self._plan, END if confirmed else horizon)
-        self._floor = self._plan.outcome() if confirmed else None
+        self._floor = self._plan.outcome(self._goal()) if confirmed else None
 
     # --- the search --------------------------------------------------------------------------------
 
@@ -342,15 +353,20 @@ class LookaheadAgent:
         with the penalties off)? If not, it is marked refused: the answer never changes, since
         the plan's outcome only rises and the driver's is fixed."""
         self._grow(candidate, END)
-        speed, value = candidate.outcome()
+        speed, value = candidate.outcome(self._goal())
         if self.config["confirm"] == "plan":
-            bar_speed, bar_value = self._plan.outcome()
+            bar_speed, bar_value = self._plan.outcome(self._goal())
             candidate.refused = not (value > bar_value and speed >= bar_speed)
         else:
             bar_speed, bar_value = self._floor
             candidate.refused = not (value >= bar_value and speed >= bar_speed)
         self.stats["refused"] += candidate.refused
         return not candidate.refused
+
+    def _goal(self) -> float | None:
+        """The route's goal for :meth:`Plan.outcome` (None without a route)."""
+        route = getattr(self._env, "route", None)
+        return None if route is None else route.first_pass
 
     def score(self, p: Plan, at: int) -> float:
         """``distance − penalties + terminal_time × speed`` of ``p`` at decision ``at``; past the end
@@ -413,7 +429,9 @@ class LookaheadAgent:
         p.distance.append(float(info["distance"]))
         p.penalty.append(p.penalty[-1] + self._penalty(info, p.infos[-2]))
         p.speed.append(float(info["speed"]))
-        p.finished, p.ended = bool(info["lap_complete"]), bool(terminated or truncated)
+        # an exit taken ends the episode as completed laps do: as if driven on at the limit
+        p.finished = bool(info["lap_complete"] or info.get("exit_taken", False))
+        p.ended = bool(terminated or truncated)
 
     def _penalty(self, info: Mapping[str, Any], before: Mapping[str, Any]) -> float:
         """Metres off the score for what happened in one decision period (``before``: the info
@@ -424,7 +442,9 @@ class LookaheadAgent:
         return (pen["collision"] * bool(info["collision"]) + pen["off_road"] * bool(info["off_road"])
                 + pen["no_legal_trajectory"] * reason.startswith("no legal trajectory")
                 + pen["override"] * bool(info["overridden"]) + pen["lane_change"] * began_change
-                + pen["follower_hard_brake"] * int(info["follower_hard_brakes"]))
+                + pen["follower_hard_brake"] * int(info["follower_hard_brakes"])
+                + pen["closure"] * bool(info.get("closure_incursion", False))
+                + pen["missed_exit"] * (int(info.get("missed_exits", 0)) - int(before.get("missed_exits", 0))))
 
     def _state_at(self, p: Plan, j: int) -> EnvState:
         """The snapshot of node j of ``p``, replayed (and kept) from the nearest kept one before it."""

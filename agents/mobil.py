@@ -120,6 +120,9 @@ class MobilAgent(RuleBasedAgent):
             lane = seen.lanes[rel]
             if not lane.exists:
                 continue
+            if seen.task is not None and seen.task.closed_within(rel, cfg["task"]["closure_distance"]):
+                notes.append(f"{'left' if rel < 0 else 'right'}: closed ahead")
+                continue  # a lane that ends ahead is no lane to change into
             incentive, note = self._incentive(rel, lane, seen, v0, a_c, old_term)
             notes.append(f"{'left' if rel < 0 else 'right'}: {note}")
             if incentive is not None:
@@ -133,7 +136,7 @@ class MobilAgent(RuleBasedAgent):
         """The standard mandatory-change bias of a task (m/s², 0 without one): ``route_bias``
         towards the exit lane once the exit's zone is within ``route_distance`` per lane to
         cross (taken off a change away from it), and ``closure_bias`` for leaving a lane closed
-        within ``closure_distance`` (taken off entering one)."""
+        within ``closure_distance`` (a change into such a lane is never made: :meth:`decide`)."""
         task = seen.task
         if task is None:
             return 0.0
@@ -142,8 +145,8 @@ class MobilAgent(RuleBasedAgent):
         if task.to_zone is not None and task.to_zone <= cfg["route_distance"] * max(abs(task.lanes_to_go), 1):
             closer = abs(task.lanes_to_go - rel) < abs(task.lanes_to_go)
             bias += cfg["route_bias"] if closer else -cfg["route_bias"]
-        reach = cfg["closure_distance"]
-        bias += cfg["closure_bias"] * (task.closed_within(0, reach) - task.closed_within(rel, reach))
+        if task.closed_within(0, cfg["closure_distance"]):
+            bias += cfg["closure_bias"]
         return bias
 
     def _old_follower_gain(self, seen: Perception, v0: float) -> float:

@@ -22,4 +22,6 @@ penalties:                 # m off a plan's score
   no_legal_trajectory: 1000.0
   override: 5.0            # per decision at which the safety filter changed the behaviour
   lane_change: 2.0         # per lane change begun (a change that gains less is not worth making)
+  missed_exit: 2000.0      # per exit of the route passed outside its lane (a lap more: worse than any detour)
+  closure: 1000.0          # entering a closed lane ends the episode, like a collision
   follower_hard_brake: 1.0 # per tick at which the ego makes its follower brake harder than limits.follower_hard_brake

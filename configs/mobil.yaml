@@ -23,5 +23,5 @@ predict_to_reuse_time: true  # judge the scene where it will be when the new tra
 task:                      # the standard mandatory-lane-change bias of a task (a route's exit, closures)
   route_bias: 1.0          # m/s^2 added to a change towards the exit lane (taken off one away from it) ...
   route_distance: 700.0    # m ... once the exit's zone is within this per lane to cross
-  closure_bias: 2.0        # m/s^2 added to leaving a lane closed within closure_distance (taken off entering one)
-  closure_distance: 400.0  # m
+  closure_bias: 2.0        # m/s^2 added to leaving a lane closed within closure_distance ...
+  closure_distance: 400.0  # m (and no change into a lane closed within it)

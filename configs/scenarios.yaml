@@ -13,6 +13,7 @@ version: 0
 suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
   presets: [light, medium, heavy]
   decisions: [slow, long-vehicles, trucks, cut-ins, latency, bends]
+  tasks: [exit-heavy, exit-deadline, work-zone, closure-exit]
 
 scoring:                  # the normalised scores of `evaluate --suite` (training/evaluation/scores.py)
   min_gap_mph: 1.0        # mph: a scenario enters the suite's IQM only when the reference's gain over idm is
@@ -93,6 +94,67 @@ scenarios:
     config:
       map: maps/bends.txt             # 182 rows 'x y s dx dy', written by envs.scenarios.write_bends_map
       traffic: *slow
+
+  # --- tasks (envs/task.py): where the decisions decide the outcome ----------------------------
+  # The default loop's long straight runs from s = 3690 to 4480 m; every exit here is on it.
+  exit-heavy:
+    version: 0
+    description: >-
+      take the right exit at s = 4400 m, starting 1-3 km before it in one of the two left lanes, in heavy
+      traffic; hard because the right lanes are the slow, dense ones and a gap to merge into must be found
+      in time; a miss costs a lap
+    config:
+      traffic: heavy
+      time_limit: 900.0
+      task:
+        exits: [{s: 4400.0, side: right, zone: 150.0}]
+        start: {distance: [1000.0, 3000.0], lanes: [0, 1]}
+        max_misses: 2
+  exit-deadline:
+    version: 0
+    description: >-
+      take the right exit at s = 4400 m, starting 300-800 m before it in the left lane (two lane changes
+      to make) at 10 vehicles per km per lane; hard because there is no time to wait for a gap
+    config:
+      traffic: {preset: medium, density: 10.0}
+      time_limit: 240.0
+      task:
+        exits: [{s: 4400.0, side: right, zone: 150.0}]
+        start: {distance: [300.0, 800.0], lanes: [0]}
+        max_misses: 1
+  work-zone:
+    version: 0
+    description: >-
+      a work zone closes the right lane (s = 2250-2700 m) and then the middle one (2550-3000 m), leaving only
+      the left lane for 150 m, then the right exit at 4400 m; start 2.5-3.5 km before the exit in one of the
+      two right lanes, medium traffic; hard because the traffic merges left at the zone and the exit asks
+      for two changes back to the right after it
+    config:
+      traffic: medium
+      time_limit: 400.0
+      task:
+        exits: [{s: 4400.0, side: right, zone: 150.0}]
+        start: {distance: [2500.0, 3500.0], lanes: [1, 2]}
+        max_misses: 1
+        closures:
+          - {lane: 2, s: [2250.0, 2700.0], taper: 60.0, announce: 800.0}
+          - {lane: 1, s: [2550.0, 3000.0], taper: 60.0, announce: 800.0}
+  closure-exit:
+    version: 0
+    description: >-
+      the right lane is closed at s = 3700-4100 m, just before the right exit at 4400 m (its zone begins 150 m
+      after the closure); start 1.2-2.5 km before the exit in one of the two right lanes, 12 vehicles per km
+      per lane; hard because the ego must leave the exit lane, pass the zipper merge beside the closure and
+      get back into the exit lane within 150 m
+    config:
+      traffic: {preset: heavy, density: 12.0}
+      time_limit: 300.0
+      task:
+        exits: [{s: 4400.0, side: right, zone: 150.0}]
+        start: {distance: [1200.0, 2500.0], lanes: [1, 2]}
+        max_misses: 1
+        closures:
+          - {lane: 2, s: [3700.0, 4100.0], taper: 60.0, announce: 800.0}
 
 # How the decision scenarios were tuned (IDM vs the best of FSM and MOBIL, paired mean lap speed,
 # 6 laps on seeds 30000-30005; the reported figures use other seeds): slow with the preset's

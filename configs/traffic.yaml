@@ -55,9 +55,9 @@ mobil:
 
 # Lane closures (a task's work zones, envs/task.py): MOBIL's mandatory incentive, after Treiber's
 # treatment of lane ends. A car whose own lane is closed within `lookahead` adds `bias` to the
-# incentive of leaving it (and may start the change below mobil.min_speed: a queue at the taper
-# merges like a zipper); a move into a lane closed within `lookahead` has `bias` taken off. A car
-# leaving a closed lane steers round the taper: it no longer brakes for the blocks it leaves.
+# incentive of leaving it (and the head of a queue at the taper may start the change below
+# mobil.min_speed: it merges like a zipper); nobody moves into a lane closed within `lookahead`. A
+# car leaving a closed lane steers round the taper: it no longer brakes for the blocks it leaves.
 closure:
   bias: 2.0                         # m/s^2
   lookahead: 250.0                  # m

@@ -283,6 +283,7 @@ class RouteBook:
         L = spec.loop_length
         first = np.array([(e.s - start_s) % L for e in spec.exits])
         self.next_pass = np.where(first <= 0.0, L, first)
+        self.first_pass = float(self.next_pass.min()) if len(first) else math.inf  # m to the first exit met
         self.kept_lane = np.ones(len(spec.exits), dtype=bool)
         self.misses = 0
         self.taken: int | None = None     # the exit taken (index into spec.exits)

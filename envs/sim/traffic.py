@@ -489,13 +489,17 @@ def _begin_change(i: int, cur: int, k: int, pos: int, cars: CarState, scratch: S
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _mandatory(i: int, cur: int, k: int, cars: CarState, geometry: LaneGeometry, model: ModelConstants) -> float:
-    """MOBIL's mandatory term of car i's move from lane ``cur`` to k: ``closure_bias`` for leaving a
-    lane closed ahead, less as much for entering one."""
-    s = cars.s[i]
-    leaving = 1.0 if _closed_ahead(s, cur, geometry, model) else 0.0
-    entering = 1.0 if _closed_ahead(s, k, geometry, model) else 0.0
-    return model.closure_bias * (leaving - entering)
+def _lane_leader(i: int, k: int, cars: CarState, scratch: Scratch) -> int:
+    """The vehicle ahead of car i in lane k's list (i in it; -1: alone)."""
+    row, cnt = scratch.lists[k], scratch.counts[k]
+    return _next_in_row(row, cnt, _find(row, cnt, cars.s, i))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mandatory(i: int, cur: int, cars: CarState, geometry: LaneGeometry, model: ModelConstants) -> float:
+    """MOBIL's mandatory term of car i's move out of lane ``cur``: ``closure_bias`` when that lane
+    is closed ahead (a move into a lane closed ahead is never made)."""
+    return model.closure_bias if _closed_ahead(cars.s[i], cur, geometry, model) else 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -516,6 +520,9 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     if 0 <= right < lanes:
         right_safe, right_self, right_follower, right_pos = _lane_offer(i, right, cars, drivers, geometry,
                                                                         model, scratch)
+    if geometry.closed_lane.shape[0] > 0:  # nobody changes into a lane closed ahead
+        left_safe = left_safe and not _closed_ahead(cars.s[i], left, geometry, model)
+        right_safe = right_safe and not _closed_ahead(cars.s[i], right, geometry, model)
     if not (left_safe or right_safe):
         return False
     a_self_old, gain_old_follower = _what_leaving_costs(i, cars, drivers, geometry, model, scratch)
@@ -528,13 +535,13 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     if left_safe:
         gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower) - bias
         if closures:
-            gain += _mandatory(i, cur, left, cars, geometry, model)
+            gain += _mandatory(i, cur, cars, geometry, model)
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, left, left_pos
     if right_safe:
         gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower) + bias
         if closures:
-            gain += _mandatory(i, cur, right, cars, geometry, model)
+            gain += _mandatory(i, cur, cars, geometry, model)
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, right, right_pos
     if best_lane < 0:
@@ -570,8 +577,9 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
         if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):
             began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
         elif not (cars.changing[i] or cars.cooldown_left[i] > 0.0) and geometry.closed_lane.shape[0] > 0 \
-                and _closed_ahead(cars.s[i], cars.lane[i], geometry, model):
-            began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)  # a queue at a closure merges
+                and model.first_block <= _lane_leader(i, cars.lane[i], cars, scratch) < n_cars:
+            # the head of a queue at a closure merges from a standstill
+            began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
         i = _next_due(next_decision, i + 1)
     return began_count
 
@@ -630,12 +638,11 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
               scratch.two_root_ab, gap, closing, model.delta, model.max_decel)
     for c in range(model.first_block, n_cars):
         cars.a[c] = 0.0  # a closure's blocks stand still
-    closures = geometry.closed_lane.shape[0] > 0
     for c in range(n_cars):  # a car changing lanes also brakes for its leader in the lane it leaves
         if cars.changing[c] and cars.lane_from[c] != cars.lane[c]:
             k = cars.lane_from[c]
-            if closures and _closed_ahead(cars.s[c], k, geometry, model):
-                continue  # leaving a closed lane, it steers round the taper
+            if model.first_block <= scratch.leader_from[c] < n_cars:
+                continue  # leaving a closed lane, it steers round the taper's blocks
             gap_from, closing_from = _gap_to(c, scratch.leader_from[c], k, cars, geometry, theta)
             acc_from = idm_accel_scaled(cars.v[c], drivers.desired_speed[c], drivers.time_headway[c],
                                         drivers.min_gap[c], drivers.max_accel[c], scratch.two_root_ab[c], gap_from,
