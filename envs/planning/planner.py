@@ -23,7 +23,8 @@ The planning state is what the design's algorithm flow needs:
    takes to fail it.
 5. *Fall back* when the requested behaviour has no safe, legal candidate: a lane change is
    refused (or aborted, back to the lane it left) for ACC; then ACC vetted for collisions only
-   (below the time gap); then a jerk-limited emergency stop; then the last resort, which drives
+   (below the time gap); then, when the plan in force brings the car to rest already, that plan
+   kept ("stop kept"); then a jerk-limited emergency stop; then the last resort, which drives
    on along the points already committed (``committed``, checked legal when they were planned)
    and after them slows to rest as gently as the limits allow, in the lane they end in; else
    (not even that passes the limit checks) the previous path is kept, and once its points run
@@ -284,6 +285,14 @@ class Planner:
             return self._fallen_back(state, plan, f"ACC below the {self.rules.tiv_min} s time gap: "
                                                   f"no safe trajectory for {name}")
         state = self.abandoned(state)
+        if len(state.committed) and state.committed[-1, 1] <= 0.0:
+            # the plan in force brings the car to rest already: keep to it (it was vetted when planned);
+            # a new stop from its stitch point would inherit its acceleration and, planned again at
+            # every replan, could speed the car up towards what it stops for
+            plan = self.last_resort(state)
+            if plan is not None:
+                return self._fallen_back(state._replace(home_lane=plan.goal.lane), plan,
+                                         f"stop kept: no safe trajectory for {name}")
         plan = self.emergency_stop(state)
         if plan is not None:
             return self._fallen_back(state, plan, f"emergency stop: no safe trajectory for {name}")
