@@ -312,7 +312,7 @@ class HighwayLoopEnv(gym.Env):
         """A snapshot of everything that determines the future (see "Copies and snapshots")."""
         if self.world is None:
             raise gym.error.ResetNeeded("call reset() before get_state()")
-        memo = _share_fixed_parts({id(self.config): self.config}, self.world)
+        memo = _share_fixed_parts({id(self.config): self.config, id(self.task): self.task}, self.world)
         episode = {key: copy.deepcopy(value, memo) for key, value in self.__dict__.items()
                    if key not in self.CONFIGURATION}
         return EnvState(self.config, self.road.recipe_key, episode, self.np_random.bit_generator.state,
@@ -331,7 +331,8 @@ class HighwayLoopEnv(gym.Env):
         if state.road_key != self.road.recipe_key:
             raise ValueError(f"set_state: the state comes from another road than {self.road.name!r} (its map "
                              "file was rewritten in between?); restore a state only into an env on its road")
-        memo = _share_fixed_parts({id(state.config): self.config}, state.episode.get("world"))
+        memo = _share_fixed_parts({id(state.config): self.config, id(self.task): self.task},
+                                  state.episode.get("world"))
         for key in [k for k in self.__dict__ if k not in self.CONFIGURATION and k not in state.episode]:
             del self.__dict__[key]  # begun after the state was taken
         self.__dict__.update(copy.deepcopy(state.episode, memo))

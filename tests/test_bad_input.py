@@ -200,12 +200,12 @@ def test_drive_refuses_a_model_of_other_bounds_before_driving(other_bounds, ring
     import training.evaluation.rollout as rollout
     monkeypatch.setattr(rollout, "run_episode", _no_work)
     err = _exit_message(["drive", "--agent", "ppo", "--model", str(other_bounds), "--map", str(ring)], capsys)
-    assert "the low bound differs at 45 of 45 entries, e.g. entry 0: -1 in the env, 0 in the model" in err
+    assert "the low bound differs at 55 of 55 entries, e.g. entry 0: -1 in the env, 0 in the model" in err
 
 
 def test_make_checks_the_model_against_the_env_it_is_given(other_bounds):
     env = gym.make("HighwayLoop-v0")
-    with pytest.raises(ConfigError, match=r"observations: the low bound differs at 45 of 45 entries"):
+    with pytest.raises(ConfigError, match=r"observations: the low bound differs at 55 of 55 entries"):
         agents.make("ppo", path=other_bounds, env=env)
     agents.make("maskable_ppo", path=SHIPPED, env=env)   # the shipped policy's spaces are the env's
 
@@ -219,7 +219,7 @@ def test_a_model_of_other_bounds_is_refused_at_its_first_observation(other_bound
     agent.reset(0)
     assert obs.min() < 0.0
     with pytest.raises(ConfigError, match=r"observation entry \d+ is -?[\d.e-]+, outside the model's bounds "
-                                          r"\[0, 1\] \(\d+ of 45 entries are\)"):
+                                          r"\[0, 1\] \(\d+ of 55 entries are\)"):
         agent.act(obs, info)
 
 

@@ -185,7 +185,9 @@ def test_info_rewards_are_the_parts_of_the_reward():
     for action in [0, 0, 3, 0, 4, 1, 0, 2]:
         _, reward, term, trunc, info = env.step(action)
         parts = info["rewards"]
-        assert set(parts) == {"progress", "collision", "off_road", "override", "lane_change"}
+        assert set(parts) == {"progress", "collision", "off_road", "override", "lane_change",
+                              "exit_taken", "missed_exit", "closure"}  # the last three only a task earns
+        assert parts["exit_taken"] == parts["missed_exit"] == parts["closure"] == 0.0
         assert reward == pytest.approx(sum(parts.values()), abs=1e-12)
         assert parts["override"] == (-0.05 if info["overridden"] else 0.0)
         if term or trunc:
@@ -199,7 +201,7 @@ def test_scene_observation_entries_are_the_documented_ones():
     for _ in range(6):
         obs, _, _, _, info = env.step(Behaviour.ACC)
     base = env.unwrapped
-    assert obs.shape == (45,)
+    assert obs.shape == (55,)  # the scene's 45, then the task's 10
     assert obs[0] == pytest.approx(2.0 * info["speed"] / base.v_limit - 1.0, abs=1e-6)
     assert obs[1] == pytest.approx(base.world.accel / 10.0, abs=1e-6)
     assert obs[2] == -1.0 and obs[4] == -1.0 and obs[5] == 0.0  # lane 0, no lane change

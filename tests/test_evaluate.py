@@ -51,11 +51,16 @@ def test_two_episodes_write_every_artefact_on_paired_seeds(tmp_path, capsys):
     assert [strip(r) for r in by_agent["idm"]] != [strip(r) for r in by_agent["random"]]
     for col in ("incidents", "collisions", "limit_violations", "off_road", "straddle_incidents", "laps_completed",
                 "mean_speed_mph", "lap_time", "lane_changes_per_km", "overtakes", "overrides", "min_ttc", "min_tiv",
-                "rms_jerk", "follower_hard_brakes"):
+                "rms_jerk", "follower_hard_brakes", "task_success", "missed_exits", "time_to_goal", "closure_incidents"):
         assert col in rows[0], col
+    # no task here: the task's columns say so, and the summary has no task section
+    assert {(r["task_success"], r["missed_exits"], r["time_to_goal"], r["closure_incidents"]) for r in rows} == \
+        {("", "0", "", "0")}
+    assert "## Task" not in printed
 
     data = json.loads((out / "summary.json").read_text())
     assert data["config"]["seeds"] == [7, 8] and data["interrupted"] is False
+    assert data["task"] == {}                                          # no task, no success rates
     idm = data["groups"]["idm"]["metrics"]
     # idm never changes lane: a constant column, whose interval has zero width
     lc = idm["lane_changes_per_km"]

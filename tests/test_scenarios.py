@@ -80,11 +80,16 @@ def test_every_scenario_builds_and_drives_a_slice_cleanly(name):
         assert base.config == scenario_config(name, {"record_trace": True})
         assert base.latency_ticks == base.config["latency_ticks"]
         assert base.world.traffic.count == base.config["vehicles_count"] or base.config["vehicles_count"] is None
-        for _ in range(30):
+        steps = 0
+        for steps in range(1, 31):
             obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
             assert np.all(np.isfinite(obs)) and np.isfinite(reward)
-            assert not info["collision"] and not info["off_road"] and not terminated, info["termination_reason"]
-        assert info["distance"] > 30 * 5.0   # it drove (over 5 m/s on average)
+            route_over = info["termination_reason"] in ("exit taken", "missed exits")  # a route may end this soon
+            assert not info["collision"] and not info["off_road"] and (not terminated or route_over), \
+                info["termination_reason"]
+            if terminated:
+                break
+        assert info["distance"] > steps * 5.0   # it drove (over 5 m/s on average)
     finally:
         env.close()
 
@@ -97,7 +102,10 @@ def test_every_scenario_is_a_lap_the_fsm_drives_cleanly(name):
     from training.evaluation.rollout import run_episode
 
     result = run_episode(agents.make("fsm"), 30007, scenario_config(name))
-    assert result.lap_complete and result.laps_completed == 1
+    if name in SUITE.suites["tasks"]:  # a route ends at its exit: taken here, on its first pass
+        assert result.task_success == 1 and result.missed_exits == 0 and result.time_to_goal > 0.0
+    else:
+        assert result.lap_complete and result.laps_completed == 1
     assert result.incidents == 0 and result.collisions == 0 and result.limit_violations == 0
     assert 25.0 < result.mean_speed_mph <= 50.0
 

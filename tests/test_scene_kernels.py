@@ -42,6 +42,7 @@ def observation_by_hand(env, scene: Scene, accel: float, shift: int) -> np.ndarr
         flow = scene.flow[rel]
         for j in range(1, o.flow_cars):
             out += [flow[j].gap / o.range, (flow[j].speed - v) / o.v_limit] if j < len(flow) else [1.0, 0.0]
+    out += [-1.0, 1.0, 0.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0]  # the task's entries: no task (envs.task)
     return np.clip(np.array(out), -1.0, 1.0).astype(np.float32)
 
 

@@ -239,3 +239,22 @@ def test_a_model_trained_before_the_task_features_still_drives():
     assert isinstance(agent.act(obs, info), Behaviour)
     with pytest.raises(ConfigError, match="shape"):
         agent.act(obs[:50], info)
+
+
+def test_a_stop_in_force_is_kept_rather_than_planned_again_towards_a_closure():
+    """An ego waiting in a closed lane behind its taper, with cars coming up behind it that no
+    stopping plan can be vetted against: its fallback stops were planned again at every replan
+    from an accelerating stitch point, each a little faster, until it rolled into the blocks
+    (this seed did so at 59 s). The stop in force is kept instead."""
+    from envs.scenarios import scenario_config
+    env = HighwayLoopEnv(scenario_config("closure-exit"))
+    env.reset(seed=50011)
+    reasons = []
+    for _ in range(100):
+        _, _, terminated, truncated, info = env.step(Behaviour.ACC)
+        reasons.append(info["override_reason"] or "")
+        assert not info["closure_incursion"] and not info["collision"]
+        if terminated or truncated:
+            break
+    assert any(r.startswith("stop kept") for r in reasons)
+    assert info["speed"] < 0.5 and 3600.0 < info["s"] < 3700.0  # waiting before the taper at 3700 m

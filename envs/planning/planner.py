@@ -295,7 +295,8 @@ class Planner:
                                          f"stop kept: no safe trajectory for {name}")
         plan = self.emergency_stop(state)
         if plan is not None:
-            return self._fallen_back(state, plan, f"emergency stop: no safe trajectory for {name}")
+            return self._fallen_back(state._replace(home_lane=plan.goal.lane), plan,
+                                     f"emergency stop: no safe trajectory for {name}")
         plan = self.last_resort(state)
         if plan is not None:
             return self._fallen_back(state._replace(home_lane=plan.goal.lane), plan,
@@ -337,15 +338,17 @@ class Planner:
                 self.rules.tiv_min if tiv_min is None else float(tiv_min))
 
     def emergency_stop(self, state: PlanningState) -> Plan | None:
-        """A jerk-limited stop in the home lane (legal, not vetted: the last resort)."""
+        """A jerk-limited stop in the lane the car is in at the start (legal, not vetted: the last
+        resort; so it never steers across a lane line, back to a lane it was leaving)."""
         start = state.start
         T = self.emergency_times
         n = len(T)
         cs = jmt.quartic(np.tile(start[:3], (n, 1)), np.zeros(n), np.zeros(n), T)
-        d_goal = float(self.road.lane_center(state.home_lane))
+        lane = int(self.road.lane_of(float(start[3])))
+        d_goal = float(self.road.lane_center(lane))
         T_d = np.full(n, self.keep_times[-1])
         cd = jmt.quintic(np.tile(start[3:], (n, 1)), np.tile([d_goal, 0.0, 0.0], (n, 1)), T_d)
-        return self._first_legal(CandidateSet(cs, cd, T, T_d), state, Goal(Behaviour.ACC, state.home_lane, 0.0))
+        return self._first_legal(CandidateSet(cs, cd, T, T_d), state, Goal(Behaviour.ACC, lane, 0.0))
 
     def last_resort(self, state: PlanningState) -> Plan | None:
         """The committed points after the start (``state.committed``), then the gentlest stop the

@@ -6,9 +6,12 @@ over the cores, and writes to ``--out``:
 
 ======================  =======================================================================
 ``episodes.csv``        one row per agent and episode: every metric of ``EpisodeResult``, plus
-                        lane changes per km and straddles over the limit
+                        lane changes per km and straddles over the limit; the task's columns
+                        ``task_success`` (1/0, empty without a task), ``missed_exits``,
+                        ``time_to_goal`` (empty until the exit is taken), ``closure_incidents``
 ``summary.md``          the tables printed to the terminal: means with 95 % Student-t intervals,
-                        and the interquartile mean with stratified-bootstrap intervals
+                        the task's success rate with its Wilson interval (with a task), and the
+                        interquartile mean with stratified-bootstrap intervals
 ``summary.json``        the same for machines, with the config and the rows
 ``speed.png``           mean speed per agent, with intervals; ``lap_time.png`` likewise
 ``speed_over_distance.png``  the speed along one lap per agent (the first episode)
@@ -38,8 +41,9 @@ one preset, every agent on the same seeds in every scenario, all in one pool wit
 bar, and writes one summary: ``episodes.csv`` with a leading ``scenario`` column, ``summary.md``
 and ``summary.json`` (per scenario the means and intervals, the spread of the best driver over
 IDM, the normalised scores of ``training.evaluation.scores`` with their IQM over the suite, and
-the raw safety, comfort and courtesy tables), ``suite_speed.png`` (per-scenario bars with
-intervals) and ``normalised_scores.png`` (the score profile). Runs without them are unchanged.
+the raw safety, comfort and courtesy tables; the task's success rates for the scenarios with a
+task), ``suite_speed.png`` (per-scenario bars with intervals) and ``normalised_scores.png`` (the
+score profile). Runs without them are unchanged.
 
 ``--backend ray [--address ADDR]`` runs the same tasks as Ray tasks, on a local Ray instance or a
 cluster (``training.evaluation.ray_backend``): the same rows for the same seeds, into the same files.
@@ -292,6 +296,32 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
     return out
 
 
+TASK_METRICS = ("time_to_goal", "missed_exits", "closure_incidents")
+"""The task's columns averaged per agent besides its success rate (``time_to_goal`` over the
+episodes that reached the goal)."""
+
+
+def task_summary(rows: Sequence[dict], confidence: float = 0.95) -> dict[str, dict]:
+    """Per group, over its episodes with a task (``task_success`` 1 or 0; none without a task):
+    the success rate with its Wilson score interval (every episode of the group's models pooled),
+    and the mean and t-interval of each of ``TASK_METRICS``. Empty without a task."""
+    from training.evaluation.stats import mean_ci, wilson_ci
+
+    out: dict[str, dict] = {}
+    for group in dict.fromkeys(r["agent"] for r in rows):
+        mine = [r for r in rows if r["agent"] == group and r.get("task_success") is not None]
+        if not mine:
+            continue
+        successes = sum(int(r["task_success"]) for r in mine)
+        rate, low, high = wilson_ci(successes, len(mine), confidence)
+        out[group] = {"episodes": len(mine), "successes": successes,
+                      "success_rate": {"rate": rate, "ci_low": low, "ci_high": high, "interval": "wilson"}}
+        for key in TASK_METRICS:
+            mean, lo, hi, n = mean_ci([_value(r, key) for r in mine], confidence)
+            out[group][key] = {"mean": mean, "ci_low": lo, "ci_high": hi, "n": n}
+    return out
+
+
 # --- the harness ----------------------------------------------------------------------------------
 
 def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
@@ -449,14 +479,15 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
     confidence = header["confidence"]
     summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=header["bootstrap_reps"],
                         seed=bootstrap_seed, metrics_spec=adapter.metrics, iqm_keys=adapter.iqm_metrics)
+    task_stats = task_summary(rows, confidence)
     report.write_csv(rows, out_path / "episodes.csv")
     markdown = report.summary_markdown(summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics,
-                                       title=adapter.title(env_cfg), note=adapter.note)
+                                       title=adapter.title(env_cfg), note=adapter.note, task_stats=task_stats)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted, "failed": list(failed),
             "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
                                   for i, s in enumerate(specs) if any(r[0] == i for r in results)},
-            "groups": summary, "episodes": rows}
+            "groups": summary, "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots:
         adapter.write_plots(summary, traces, env_cfg, out_path, confidence)
@@ -567,12 +598,14 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
     rows = [r[2] for r in results]
     metrics = {**adapter.metrics, **SUITE_METRICS}
     confidence, reps = header["confidence"], header["bootstrap_reps"]
-    per_scenario = {}
+    per_scenario, task_stats = {}, {}
     for sc in scenarios:
         mine = [r for r in results if r[2]["scenario"] == sc.name]
         per_scenario[sc.name] = summarise([r[2] for r in mine], specs, sorted({r[1] for r in mine}),
                                           metrics_spec=metrics, iqm_keys=("mean_speed_mph",), confidence=confidence,
                                           reps=reps, seed=bootstrap_seed)
+        task_stats[sc.name] = task_summary([r[2] for r in mine], confidence)
+    task_stats = {name: stats for name, stats in task_stats.items() if stats}   # the scenarios with a task
     groups = list(dict.fromkeys(s.group for s in specs))
     scores = suite_scores(rows, [sc.name for sc in scenarios], groups, low=_group_of_kind(specs, LOW) or LOW,
                           high=_group_of_kind(specs, HIGH) or HIGH, min_gap=header["min_gap_mph"], reps=reps,
@@ -582,10 +615,11 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
         report.write_csv(rows, out_path / "episodes.csv")
     markdown = report.suite_markdown(per_scenario, scores, header, metrics, SUITE_TABLES,
                                      safety_filter=all(c["safety_filter"] for c in env_cfgs.values()),
-                                     laps=sorted({c["laps"] for c in env_cfgs.values()}))
+                                     laps=sorted({c["laps"] for c in env_cfgs.values()}), task_stats=task_stats)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": header, "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
-            "interrupted": interrupted, "failed": list(failed), "scenarios": per_scenario, "scores": scores, "episodes": rows}
+            "interrupted": interrupted, "failed": list(failed), "scenarios": per_scenario, "scores": scores,
+            "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots and rows:
         report.plot_suite_bars(per_scenario, "mean_speed_mph", "mean speed [mph]", out_path / "suite_speed.png",

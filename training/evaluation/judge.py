@@ -6,6 +6,10 @@ differences of the executed map points; the smoothed forms follow the simulator 
 over 0.2 s → tangential acceleration, plus v²·curvature of the driven path; jerk from 1 s
 averages of that); collisions are overlaps of oriented rectangles; off-road and straddling come
 from the executed d.
+
+A closure's stationary blocks are in the traffic too (``info["others_static"]`` marks them): an
+overlap with one is a *closure incursion*, counted apart from the collisions with cars (once per
+entry, however many ticks it lasts), an incident of its own kind.
 """
 
 from __future__ import annotations
@@ -34,18 +38,21 @@ class Verdict:
     jerk_violations: int
     smoothed_accel_violations: int
     smoothed_jerk_violations: int
-    collisions: int             # ticks with an overlap
+    collisions: int             # ticks with an overlap of another car
     off_road: int               # ticks outside (d_min, d_max)
     longest_straddle: float     # s
 
     @property
     def incidents(self) -> int:
-        """Incidents of every kind (a straddle over the limit counts once)."""
+        """Incidents of every kind (a straddle over the limit counts once, a closure incursion
+        once per entry)."""
         return (self.speed_violations + self.accel_violations + self.jerk_violations
                 + self.smoothed_accel_violations + self.smoothed_jerk_violations
-                + self.collisions + self.off_road + int(self.longest_straddle > self.straddle_limit))
+                + self.collisions + self.off_road + int(self.longest_straddle > self.straddle_limit)
+                + self.closures)
 
     straddle_limit: float = 3.0
+    closures: int = 0           # closure incursions: entries into an overlap with a closure's static block
 
 
 def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
@@ -57,40 +64,83 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _overlapping_ticks(x, y, yaw, length, width, ox, oy, oyaw, ol, ow) -> int:
-    count = 0
+def _overlap_flags(x, y, yaw, length, width, ox, oy, oyaw, ol, ow) -> np.ndarray:
+    """(ticks,) bool: whether the ego's box overlaps any of the others' at each tick."""
+    flags = np.zeros(x.shape[0], dtype=np.bool_)
     for k in range(x.shape[0]):
         for c in range(ox.shape[1]):
             if boxes_overlap(x[k], y[k], yaw[k], length, width, ox[k, c], oy[k, c], oyaw[k, c], ol[c], ow[c], 0.0):
-                count += 1
+                flags[k] = True
                 break
-    return count
+    return flags
 
 
-def count_collisions(trace: dict, vehicle_size: tuple[float, float],
-                     others_size: tuple[np.ndarray, np.ndarray] | None = None) -> int:
-    """Ticks at which the ego's rectangle overlaps any other car's."""
+def overlap_ticks(trace: dict, vehicle_size: tuple[float, float],
+                  others_size: tuple[np.ndarray, np.ndarray] | None = None,
+                  among: np.ndarray | None = None) -> np.ndarray:
+    """(ticks,) bool: whether the ego's rectangle overlaps that of any of the others ``among``
+    selects (a bool (N,) mask; None: all of them) at each tick of ``trace``. Others without a
+    size (``others_size`` None) are the ego's size."""
     others = trace["others"]
     x, y, yaw = (np.ascontiguousarray(trace[k], dtype=float) for k in ("x", "y", "yaw"))
-    ox, oy, oyaw = (np.ascontiguousarray(others[k], dtype=float) for k in ("x", "y", "yaw"))
+    columns = slice(None) if among is None or np.all(among) else np.asarray(among, dtype=bool)
+    ox, oy, oyaw = (np.ascontiguousarray(np.asarray(others[k], dtype=float)[:, columns]) for k in ("x", "y", "yaw"))
     if ox.size == 0:
-        return 0
+        return np.zeros(len(x), dtype=bool)
     if others_size is None:
         ol = np.full(ox.shape[1], float(vehicle_size[0]))
         ow = np.full(ox.shape[1], float(vehicle_size[1]))
     else:
-        ol, ow = (np.ascontiguousarray(a, dtype=float) for a in others_size)
-    return int(_overlapping_ticks(x, y, yaw, float(vehicle_size[0]), float(vehicle_size[1]), ox, oy, oyaw, ol, ow))
+        ol, ow = (np.ascontiguousarray(np.asarray(a, dtype=float)[columns]) for a in others_size)
+    return _overlap_flags(x, y, yaw, float(vehicle_size[0]), float(vehicle_size[1]), ox, oy, oyaw, ol, ow)
+
+
+def static_mask(trace: dict, others_static: np.ndarray | None) -> np.ndarray:
+    """(N,) bool: which of the trace's others are a closure's static blocks (None: none, all cars)."""
+    count = np.shape(trace["others"]["x"])[1]
+    if others_static is None:
+        return np.zeros(count, dtype=bool)
+    return np.asarray(others_static, dtype=bool).reshape(count)
+
+
+def count_collisions(trace: dict, vehicle_size: tuple[float, float],
+                     others_size: tuple[np.ndarray, np.ndarray] | None = None,
+                     others_static: np.ndarray | None = None) -> int:
+    """Ticks at which the ego's rectangle overlaps any other car's (a closure's static blocks,
+    marked by ``others_static``, are not cars: see :func:`count_closure_incursions`)."""
+    cars = ~static_mask(trace, others_static)
+    return int(overlap_ticks(trace, vehicle_size, others_size, cars).sum())
+
+
+def entries(flags: np.ndarray, inside_before: bool = False) -> int:
+    """The runs of True in ``flags`` (ticks), a run that goes on from before (``inside_before``)
+    not counted again."""
+    flags = np.asarray(flags, dtype=bool)
+    if flags.size == 0:
+        return 0
+    before = np.concatenate([[inside_before], flags[:-1]])
+    return int(np.sum(flags & ~before))
+
+
+def count_closure_incursions(trace: dict, vehicle_size: tuple[float, float],
+                             others_size: tuple[np.ndarray, np.ndarray] | None = None,
+                             others_static: np.ndarray | None = None) -> int:
+    """Closure incursions: the entries of the ego's rectangle into an overlap with a closure's
+    static block (``others_static``; none without it)."""
+    blocks = static_mask(trace, others_static)
+    return entries(overlap_ticks(trace, vehicle_size, others_size, blocks)) if blocks.any() else 0
 
 
 class StreamJudge:
     """Judges an episode step by step from ``info["trace"]``: keeps the ego's points (small),
-    counts collisions chunk by chunk and drops the traffic's (large)."""
+    counts collisions and closure incursions chunk by chunk and drops the traffic's (large)."""
 
     def __init__(self, **limits) -> None:
         self.limits = limits
         self._ego: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "x", "y", "yaw", "s", "d", "speed")}
         self.collisions = 0
+        self.closures = 0
+        self._in_closure = False  # the last tick fed overlapped a block (an incursion going on)
         self.vehicle_size: tuple[float, float] | None = None
 
     def feed(self, info: dict) -> None:
@@ -98,14 +148,20 @@ class StreamJudge:
         self.vehicle_size = info["vehicle_size"]
         for key in self._ego:
             self._ego[key].append(np.asarray(trace[key], float))
-        self.collisions += count_collisions(trace, info["vehicle_size"], info.get("others_size"))
+        size, static = info.get("others_size"), info.get("others_static")
+        self.collisions += count_collisions(trace, self.vehicle_size, size, static)
+        blocks = static_mask(trace, static)
+        if blocks.any():
+            inside = overlap_ticks(trace, self.vehicle_size, size, blocks)
+            self.closures += entries(inside, self._in_closure)
+            self._in_closure = bool(inside[-1]) if inside.size else self._in_closure
 
     def ego_trace(self) -> dict:
         return {k: np.concatenate(v) if v else np.zeros(0) for k, v in self._ego.items()}
 
     def verdict(self) -> "Verdict":
         v = judge(self.ego_trace(), self.vehicle_size, **self.limits)
-        v.collisions = self.collisions
+        v.collisions, v.closures = self.collisions, self.closures
         return v
 
 
@@ -113,8 +169,10 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
           speed_limit: float = 50 * MPH, max_accel: float = 10.0, max_jerk: float = 50.0,
           smoothed_accel: float = 10.0, smoothed_jerk: float = 10.0, d_min: float = 0.8,
           d_max: float = 11.2, lane_width: float = 4.0, lanes: int = 3, straddle_limit: float = 3.0,
-          others_size: tuple[np.ndarray, np.ndarray] | None = None) -> Verdict:
-    """Judge one continuous trace (``t, x, y, yaw, s, d, speed`` and ``others``)."""
+          others_size: tuple[np.ndarray, np.ndarray] | None = None,
+          others_static: np.ndarray | None = None) -> Verdict:
+    """Judge one continuous trace (``t, x, y, yaw, s, d, speed`` and ``others``, of which
+    ``others_static`` marks a closure's blocks)."""
     x, y = np.asarray(trace["x"], float), np.asarray(trace["y"], float)
     n = len(x)
     p = np.column_stack([x, y])
@@ -139,7 +197,9 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
     a_avg = _moving_average(a_smooth, w_long)
     j_smooth = np.abs(a_avg[w_long:] - a_avg[:-w_long]) / (w_long * dt) if len(a_avg) > w_long else np.zeros(0)
 
-    collisions = count_collisions(trace, vehicle_size, others_size) if trace.get("others") is not None else 0
+    has_others = trace.get("others") is not None
+    collisions = count_collisions(trace, vehicle_size, others_size, others_static) if has_others else 0
+    closures = count_closure_incursions(trace, vehicle_size, others_size, others_static) if has_others else 0
 
     d = np.asarray(trace["d"], float)
     lines = lane_width * np.arange(1, lanes)
@@ -162,7 +222,7 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
         smoothed_accel_violations=int(np.sum(a_smooth >= smoothed_accel)),
         smoothed_jerk_violations=int(np.sum(j_smooth >= smoothed_jerk)),
         collisions=collisions, off_road=int(np.sum((d <= d_min) | (d >= d_max))),
-        longest_straddle=longest * dt, straddle_limit=straddle_limit)
+        longest_straddle=longest * dt, straddle_limit=straddle_limit, closures=closures)
 
 
 def limits_from_config(config: dict) -> dict:

@@ -73,11 +73,47 @@ def format_interval(stat: Mapping[str, Any], fmt: str) -> str:
     return f"{stat['iqm']:{fmt}} [{stat['ci_low']:{fmt}}, {stat['ci_high']:{fmt}}]"
 
 
+def format_rate(stat: Mapping[str, Any], successes: int, trials: int, fmt: str = ".2f") -> str:
+    """``rate [low, high] (k/n)`` of a success rate and its interval; ``-`` for none."""
+    if not _finite(stat.get("rate")):
+        return "-"
+    return f"{stat['rate']:{fmt}} [{stat['ci_low']:{fmt}}, {stat['ci_high']:{fmt}}] ({successes}/{trials})"
+
+
+TASK_COLUMNS = (("time_to_goal", "time to goal [s]", ".1f"), ("missed_exits", "missed exits", ".2f"),
+                ("closure_incidents", "closure incidents", ".2f"))
+"""The task table's columns after the success rate: (key, label, format)."""
+
+
+def task_lines(task_stats: Mapping[str, Mapping[str, Mapping]], conf: int) -> list[str]:
+    """The task section: per scenario (the keys; ``""`` for a run of one) and agent the success
+    rate with its Wilson interval and the task's means (``evaluate.task_summary``); no lines when
+    no scenario has a task."""
+    if not any(task_stats.values()):
+        return []
+    lead = ["scenario"] if any(task_stats) else []
+    rows = []
+    for scenario, per_agent in task_stats.items():
+        for agent, t in per_agent.items():
+            n = t["episodes"]
+            cells = [agent, str(n), format_rate(t["success_rate"], t["successes"], n)]
+            cells += [format_ci(t[key], fmt, n) for key, _, fmt in TASK_COLUMNS]
+            rows.append(([scenario] if lead else []) + cells)
+    headers = [*lead, "agent", "episodes", f"success [{conf} % Wilson]", *[label for _, label, _ in TASK_COLUMNS]]
+    return ["## Task", "",
+            f"Success: the share of episodes whose task was done (a route: its exit taken on the first pass; "
+            f"closures only: the laps driven without a closure incursion), with its {conf} % Wilson score interval "
+            "(the episodes of a group's models pooled). Time to goal: over the episodes that took the exit (n); "
+            "the other cells: mean ± half-width of the Student-t interval.", "",
+            markdown_table(headers, rows), ""]
+
+
 def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], metrics: Mapping[str, tuple],
                      tables: Sequence[tuple[str, Sequence[str]]], iqm_keys: Sequence[str], *, title: str,
-                     note: str) -> str:
+                     note: str, task_stats: Mapping[str, Mapping] | None = None) -> str:
     """The benchmark's tables: one per ``(heading, metric keys)`` of ``tables`` (safety, driving...),
-    and the IQM aggregate of ``iqm_keys``, under ``title``; ``note`` says what the cells mean."""
+    the task's (``task_stats``, per agent, when the scenario has a task) and the IQM aggregate of
+    ``iqm_keys``, under ``title``; ``note`` says what the cells mean."""
     conf = round(100 * float(header["confidence"]))
     seeds = header["seeds"]
     seed_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
@@ -100,6 +136,7 @@ def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], 
             total = len(g["members"]) if len(g["members"]) > 1 else g["episodes"]
             rows.append([name, runs_text(g)] + [format_ci(g["metrics"][k], metrics[k][1], total) for k in keys])
         lines += [f"## {heading}", "", markdown_table(headers, rows), ""]
+    lines += task_lines({"": task_stats or {}}, conf)
     headers = ["agent", "runs", "episodes"] + [f"IQM {metrics[k][0]}" for k in iqm_keys]
     rows = []
     for name, g in summary.items():
@@ -282,9 +319,11 @@ def _score_lines(scores: Mapping[str, Any], names: Sequence[str], groups: Sequen
 
 def suite_markdown(per_scenario: Mapping[str, Mapping[str, Mapping]], scores: Mapping[str, Any],
                    header: Mapping[str, Any], metrics: Mapping[str, tuple], tables: Sequence[tuple[str, Sequence[str]]],
-                   *, safety_filter: bool, laps: Sequence[int]) -> str:
+                   *, safety_filter: bool, laps: Sequence[int],
+                   task_stats: Mapping[str, Mapping[str, Mapping]] | None = None) -> str:
     """The summary of a suite run: the scenarios, mean speed per scenario with the spread over
-    IDM, the normalised scores with their aggregate, and the raw ``tables`` (scenario × agent rows)."""
+    IDM, the normalised scores with their aggregate, the task's success rates (``task_stats``,
+    per scenario with a task and agent), and the raw ``tables`` (scenario × agent rows)."""
     conf = round(100 * float(header["confidence"]))
     seeds = header["seeds"]
     names = list(per_scenario)
@@ -308,6 +347,7 @@ def suite_markdown(per_scenario: Mapping[str, Mapping[str, Mapping]], scores: Ma
     lines += [markdown_table(["agent", *names], speed), "",
               f"Spread: the paired difference of the fastest driver other than {low} and {low}, over the seeds.", ""]
     lines += _score_lines(scores, names, groups, conf)
+    lines += task_lines(task_stats or {}, conf)
     for heading, keys in tables:
         rows = [[n, g] + [format_ci(per_scenario[n][g]["metrics"][k], metrics[k][1]) for k in keys]
                 for n in names for g in per_scenario[n]]

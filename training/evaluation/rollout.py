@@ -53,9 +53,39 @@ class EpisodeResult:
     terminated: bool
     truncated: bool
     max_follower_brake: float = 0.0  # m/s², the hardest braking of the car right behind the ego (from the trace)
+    task_success: int | None = None  # 1/0: the scenario's task done (info["task_success"]); None without a task
+    missed_exits: int = 0            # exits of the route passed outside their lane (0 without a route)
+    time_to_goal: float | None = None  # s, when the route's exit was taken
+    closure_incidents: int = 0       # closure incursions (judged from the trace: overlaps with a static block)
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass
+class TaskTally:
+    """The task's numbers of one episode, read from the env's ``info`` step by step: whether it
+    was done (the last step's ``task_success``), the exits missed, the time to the goal, and the
+    steps that entered a closure (``closure_incursion``, for an episode without a trace)."""
+
+    success: bool | None = None
+    missed_exits: int = 0
+    time_to_goal: float | None = None
+    incursions: int = 0
+
+    def feed(self, info: dict) -> None:
+        self.success = info.get("task_success")
+        self.missed_exits = int(info.get("missed_exits") or 0)
+        self.time_to_goal = info.get("time_to_goal")
+        self.incursions += bool(info.get("closure_incursion"))
+
+    def fields(self, judged_incursions: int | None) -> dict:
+        """The ``EpisodeResult`` fields of the task; the closure incidents are the judge's count
+        when it judged a trace (``judged_incursions``), else the env's."""
+        return {"task_success": None if self.success is None else int(bool(self.success)),
+                "missed_exits": self.missed_exits,
+                "time_to_goal": None if self.time_to_goal is None else float(self.time_to_goal),
+                "closure_incidents": self.incursions if judged_incursions is None else int(judged_incursions)}
 
 
 def _min(a: float | None, b: float | None) -> float | None:
@@ -66,8 +96,9 @@ def _min(a: float | None, b: float | None) -> float | None:
     return min(a, b)
 
 
-def _passes(trace: dict, loop_length: float, near: float = 50.0) -> int:
-    """Cars the ego passed during one step, net of the cars that passed it."""
+def _passes(trace: dict, loop_length: float, near: float = 50.0, cars: np.ndarray | None = None) -> int:
+    """Cars the ego passed during one step, net of the cars that passed it (``cars``: a bool (N,)
+    mask of the others that are cars, not a closure's blocks; None: all)."""
     if len(trace["s"]) < 2:
         return 0
     half = 0.5 * loop_length
@@ -77,21 +108,25 @@ def _passes(trace: dict, loop_length: float, near: float = 50.0) -> int:
 
     before, after = ahead(0), ahead(-1)
     close = np.abs(before) < near
+    if cars is not None:
+        close &= cars
     return int(np.sum(close & (before > 0) & (after <= 0)) - np.sum(close & (before <= 0) & (after > 0)))
 
 
 @njit(cache=True)
 def _followers(cars_s: np.ndarray, cars_d: np.ndarray, ego_s: np.ndarray, ego_d: np.ndarray, widths: np.ndarray,
-               ego_width: float, loop_length: float, reach: float) -> np.ndarray:
+               ego_width: float, loop_length: float, reach: float, cars: np.ndarray) -> np.ndarray:
     """:meth:`FollowerBraking.followers` on the (ticks, N) stations and offsets: per tick the
-    nearest car behind the ego within ``reach`` whose |Δd| is under half the two widths (the
-    first such car on a tie), −1 for none. One pass over the cars a tick instead of a handful
-    of (ticks, N) temporaries."""
+    nearest car (``cars``: (N,) bool, not a closure's block) behind the ego within ``reach``
+    whose |Δd| is under half the two widths (the first such car on a tie), −1 for none. One pass
+    over the cars a tick instead of a handful of (ticks, N) temporaries."""
     half = 0.5 * loop_length
     out = np.full(cars_s.shape[0], -1, dtype=np.int64)
     for k in range(cars_s.shape[0]):
         nearest = -np.inf
         for c in range(cars_s.shape[1]):
+            if not cars[c]:
+                continue
             behind = (cars_s[k, c] - ego_s[k] + half) % loop_length - half
             if (abs(cars_d[k, c] - ego_d[k]) < 0.5 * (widths[c] + ego_width) and behind < 0.0 and behind > -reach
                     and behind > nearest):
@@ -115,19 +150,23 @@ class FollowerBraking:
         self._points: np.ndarray | None = None   # (2, 2, N): the previous step's last two ticks' x, y
         self._follower = -1            # the follower at the last of them
 
-    def followers(self, trace: dict, ego_width: float, widths: np.ndarray) -> np.ndarray:
-        """(n,) index of the car right behind the ego at each tick of one step's trace, −1 for none."""
+    def followers(self, trace: dict, ego_width: float, widths: np.ndarray,
+                  cars: np.ndarray | None = None) -> np.ndarray:
+        """(n,) index of the car right behind the ego at each tick of one step's trace, −1 for none
+        (``cars``: a bool (N,) mask of the others that are cars, not a closure's blocks; None: all)."""
         others = trace["others"]
+        widths = np.asarray(widths, dtype=np.float64)
+        cars = np.ones(widths.shape, dtype=np.bool_) if cars is None else np.asarray(cars, dtype=np.bool_)
         return _followers(np.asarray(others["s"], dtype=np.float64), np.asarray(others["d"], dtype=np.float64),
                           np.asarray(trace["s"], dtype=np.float64), np.asarray(trace["d"], dtype=np.float64),
-                          np.asarray(widths, dtype=np.float64), float(ego_width), self.loop, self.reach)
+                          widths, float(ego_width), self.loop, self.reach, cars)
 
-    def feed(self, trace: dict, ego_width: float, widths: np.ndarray) -> None:
+    def feed(self, trace: dict, ego_width: float, widths: np.ndarray, cars: np.ndarray | None = None) -> None:
         others = trace["others"]
         points = np.stack([np.asarray(others["x"]), np.asarray(others["y"])])   # (2, n, N)
         if points.shape[1] == 0:
             return
-        follower = self.followers(trace, ego_width, np.asarray(widths))
+        follower = self.followers(trace, ego_width, np.asarray(widths), cars)
         if self._points is not None and self._points.shape[2] == points.shape[2]:
             points = np.concatenate([self._points, points], axis=1)
             follower = np.concatenate([[self._follower], follower])
@@ -145,6 +184,12 @@ class FollowerBraking:
             self.max_brake = max(self.max_brake, float(-np.min(accel)))
 
 
+def _cars(info: dict) -> np.ndarray | None:
+    """(N,) bool: which of the trace's others are cars, not a closure's static blocks (None: all)."""
+    static = info.get("others_static")
+    return None if static is None else ~np.asarray(static, dtype=bool)
+
+
 def run_episode(agent, seed: int, config: dict | None = None, *,
                 on_step: Callable[[gym.Env, dict], None] | None = None, env: gym.Env | None = None) -> EpisodeResult:
     """Drive one episode of HighwayLoop-v0 with ``agent`` and judge it from its trace."""
@@ -159,6 +204,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     judge = StreamJudge(**limits_from_config(base.config))
+    task = TaskTally()
     braking = FollowerBraking(base.dt, base.road.length, base.config["executor"]["conflict_range"])
     lane_changes = overrides = steps = overtakes = hard_brakes = 0
     loop = base.road.length
@@ -171,10 +217,12 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         judge.feed(info)
-        braking.feed(info["trace"], info["vehicle_size"][1], info["others_size"][1])
+        task.feed(info)
+        cars = _cars(info)
+        braking.feed(info["trace"], info["vehicle_size"][1], info["others_size"][1], cars)
         overrides += info["overridden"]
         hard_brakes += info["follower_hard_brakes"]
-        overtakes += _passes(info["trace"], loop)
+        overtakes += _passes(info["trace"], loop, cars=cars)
         changing = info["in_manoeuvre"]
         lane_changes += changing and not was_changing
         was_changing = changing
@@ -201,7 +249,8 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         max_accel=float(verdict.max_accel), max_jerk=float(verdict.max_jerk),
         max_smoothed_accel=float(verdict.max_smoothed_accel), max_smoothed_jerk=float(verdict.max_smoothed_jerk),
         rms_jerk=float(math.sqrt(np.mean(jerk**2))), min_ttc=min_ttc, min_tiv=min_tiv, steps=steps,
-        terminated=bool(terminated), truncated=bool(truncated), max_follower_brake=max(braking.max_brake, 0.0))
+        terminated=bool(terminated), truncated=bool(truncated), max_follower_brake=max(braking.max_brake, 0.0),
+        **task.fields(verdict.closures))
     if own_env:
         env.close()
     return result

@@ -7,6 +7,7 @@ training runs (Agarwal et al., 2021, "Deep RL at the edge of the statistical pre
 scores form a ``(runs, tasks)`` matrix; the IQM is the mean of the middle 50 % of all its entries;
 its interval resamples the runs with replacement *within each task* (column) independently, and
 takes the percentiles of the IQMs of the resampled matrices. Implemented here in numpy.
+``wilson_ci`` is for a rate (a task's successes out of its episodes).
 """
 
 from __future__ import annotations
@@ -44,6 +45,33 @@ def mean_ci(values, confidence: float = 0.95) -> tuple[float, float, float, int]
         return mean, mean, mean, n
     half = float(_st.t.ppf(0.5 + confidence / 2.0, n - 1)) * sd / math.sqrt(n)
     return mean, mean - half, mean + half, n
+
+
+def wilson_ci(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float, float]:
+    """A success rate and its Wilson score interval: ``(rate, low, high)``.
+
+    With p̂ = k/n and z the normal quantile at 1 − (1 − confidence)/2, the interval is
+
+        (p̂ + z²/2n ± z·√(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n),
+
+    the rates whose score test does not reject k of n (Wilson, 1927). Unlike p̂ ± z·√(p̂(1 − p̂)/n),
+    it stays inside [0, 1] and has width at 0 or n successes (0/10 gives [0, 0.278]). 8 of 10 at
+    95 %: 0.8 [0.490, 0.943]. No trials: NaN for all three.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes must be in [0, trials], got {successes} of {trials}")
+    if trials == 0:
+        return math.nan, math.nan, math.nan
+    n, rate = float(trials), successes / trials
+    z = float(_st.norm.ppf(0.5 + confidence / 2.0))
+    scale = 1.0 + z * z / n
+    centre = (rate + z * z / (2.0 * n)) / scale
+    half = z * math.sqrt(rate * (1.0 - rate) / n + z * z / (4.0 * n * n)) / scale
+    low = 0.0 if successes == 0 else max(centre - half, 0.0)       # exactly 0 and 1 at the ends
+    high = 1.0 if successes == trials else min(centre + half, 1.0)
+    return rate, low, high
 
 
 def iqm(scores, axis: int | None = None) -> np.ndarray | float:
