@@ -100,7 +100,7 @@ scenarios:
   exit-heavy:
     version: 0
     description: >-
-      take the right exit at s = 4400 m, starting 1-3 km before it in one of the two left lanes, in heavy
+      take the right exit at s = 4400 m, starting 0.6-1.5 km before it in one of the two left lanes, in heavy
       traffic; hard because the right lanes are the slow, dense ones and a gap to merge into must be found
       in time; a miss costs a lap
     config:
@@ -108,19 +108,19 @@ scenarios:
       time_limit: 900.0
       task:
         exits: [{s: 4400.0, side: right, zone: 150.0}]
-        start: {distance: [1000.0, 3000.0], lanes: [0, 1]}
+        start: {distance: [600.0, 1500.0], lanes: [0, 1]}
         max_misses: 2
   exit-deadline:
     version: 0
     description: >-
-      take the right exit at s = 4400 m, starting 300-800 m before it in the left lane (two lane changes
-      to make) at 10 vehicles per km per lane; hard because there is no time to wait for a gap
+      take the right exit at s = 4400 m, starting 250-700 m before it in the left lane (two lane changes
+      to make) at 12 vehicles per km per lane; hard because there is no time to wait for a gap
     config:
-      traffic: {preset: medium, density: 10.0}
+      traffic: {preset: heavy, density: 12.0}
       time_limit: 240.0
       task:
         exits: [{s: 4400.0, side: right, zone: 150.0}]
-        start: {distance: [300.0, 800.0], lanes: [0]}
+        start: {distance: [250.0, 700.0], lanes: [0]}
         max_misses: 1
   work-zone:
     version: 0
@@ -155,6 +155,13 @@ scenarios:
         max_misses: 1
         closures:
           - {lane: 2, s: [3700.0, 4100.0], taper: 60.0, announce: 800.0}
+
+# How the task scenarios were tuned (success rates over seeds 50000-50029; the reported figures use
+# other seeds): exit-heavy with a start 1-3 km before the exit, FSM 0.90 and lookahead 1.00 (too
+# close), 0.6-1.5 km FSM 0.85 and lookahead 1.00 over 20 seeds (kept); exit-deadline at 10 vehicles
+# per km per lane and 300-800 m, FSM 0.83 and lookahead 1.00, at 12 and 250-700 m FSM 0.67 and
+# lookahead 0.83 (kept); work-zone FSM 0.97, closure-exit FSM 1.00, lookahead 1.00 on both. idm
+# takes no exit in any of them (it keeps its lane).
 
 # How the decision scenarios were tuned (IDM vs the best of FSM and MOBIL, paired mean lap speed,
 # 6 laps on seeds 30000-30005; the reported figures use other seeds): slow with the preset's
