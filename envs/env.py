@@ -116,7 +116,8 @@ class HighwayLoopEnv(gym.Env):
     (45 = 6 + 3 × 13 with ``observation.flow_cars: 3``; each further flow car adds two entries
     per lane.) With ``observation.task_features`` (default) 10 entries follow: the next exit and
     the closures per lane (:func:`envs.task.task_features`; "none" where there is no task), so
-    every scenario has the same space, ``Box(-1, 1, (55,), float32)``. ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
+    every scenario has the same space, ``Box(-1, 1, (55,), float32)``.
+    ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
     its nearest cars, one row each: presence, Δs / R, Δd / road width, Δv / v_lim, lateral speed
     / ``max_lateral_speed`` (the ego's row: 1, 0, 2·d/width − 1, 2·v/v_lim − 1, 0; absent cars 0).
 
@@ -397,7 +398,7 @@ class HighwayLoopEnv(gym.Env):
         # task's parts only with a task)
         total = parts["progress"] + (parts["collision"] + parts["off_road"]) + (parts["override"] + parts["lane_change"])
         if self.task is not None:
-            total += parts["exit_taken"] + parts["missed_exit"] + parts["closure"]
+            total += sum(parts[part] for part in TASK_REWARDS)
         return float(total)
 
     def _is_terminated(self, result: PeriodResult, outcome: TaskOutcome) -> bool:
