@@ -36,7 +36,7 @@ from envs.planning.pipeline import plan_goal
 from envs.planning.safety import snapshot_rows
 from envs.sim.primitives import Specialised
 from envs.sim.scene import _conflict_times, _least_time
-from envs.sim.traffic import lateral_rates
+from envs.sim.traffic import signalled_rates
 from envs.sim.world import EV_COLLISION, EV_HARD_BRAKE, EV_OFF_ROAD, EV_TICKS, EV_TRIGGER, MAX_ACCEL, MAX_JERK, \
     PROGRESS, D, S, SPEED, STRADDLE, CommittedPath, Watch, _advance, joined_path
 
@@ -164,7 +164,7 @@ def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego
     spec = ((goal_lane + 0.5) * c.lane_width, speed, keep_speed, begins_change, c.tiv_min)  # Planner.goal_spec
     n = cars.d.shape[0]
     d_dot = np.empty(n)
-    lateral_rates(cars, drivers, geometry, model, d_dot)
+    signalled_rates(cars, drivers, geometry, model, d_dot)
     traffic = (cars.s[:n], cars.d, cars.v[:n], cars.lane, cars.length[:n], cars.width, d_dot)  # traffic_arrays
     found, new_path, new_rows = _first_plan(
         committed.history, committed.newest[0], path[first:first + keep], int(round(ego[STRADDLE] / c.dt)), c.lanes,

@@ -103,8 +103,9 @@ def snapshot_from_traffic(traffic, road, ego_s: float, reach: float) -> TrafficS
 
 
 def traffic_arrays(traffic) -> tuple:
-    """What :func:`snapshot_rows` reads of a traffic: (s, d, v, lane, length, width, d_dot)."""
-    return *traffic.arrays(), traffic.d_dot()
+    """What :func:`snapshot_rows` reads of a traffic: (s, d, v, lane, length, width, d_dot), the
+    lateral rates as the other drivers read them (``Traffic.signalled_d_dot``)."""
+    return *traffic.arrays(), traffic.signalled_d_dot()
 
 
 def road_frame(road) -> tuple:

@@ -783,6 +783,32 @@ lateral_rates_specialised = Specialised(lateral_rates)
 """:func:`lateral_rates` without numba's per-call type resolution of the groups."""
 
 
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+def signalled_rates(cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
+                    out: np.ndarray) -> None:
+    """:func:`lateral_rates` as the other drivers read them: a car merging out of a lane closed
+    ahead slower than its full pace (from a queue at the taper, where its speed holds its
+    sideways motion back) shows its intent, like an indicator: the mean rate that would take it
+    to its target lane in the nominal time its change has left. A planner predicting it at this
+    rate expects it in the target lane in time. The same rates as :func:`lateral_rates` without
+    closures."""
+    lateral_rates(cars, drivers, geometry, model, out)
+    if geometry.closed_lane.shape[0] == 0:
+        return
+    for c in range(out.shape[0]):
+        if cars.changing[c] and _closed_ahead(cars.s[c], cars.lane_from[c], geometry, model):
+            _, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
+            if pace < 1.0:
+                left = max(duration - cars.lane_change_time[c], MIN_SIGNAL_TIME)
+                out[c] = (geometry.centre[cars.lane[c]] - cars.d[c]) / left
+
+
+MIN_SIGNAL_TIME = 0.5
+"""s: the least time over which :func:`signalled_rates` spreads what a merge has left."""
+
+signalled_rates_specialised = Specialised(signalled_rates)
+
+
 # --- the traffic ----------------------------------------------------------------------------------
 
 def _straddle_fraction(car_width: float, lane_shift: float) -> float:
@@ -1164,6 +1190,13 @@ class Traffic:
         """Lateral velocity dd/dt [m/s] of every car (positive towards larger d, i.e. rightwards)."""
         out = np.empty(self.count)
         lateral_rates_specialised(self.cars, self.drivers, self.geometry, self.model, out)
+        return out
+
+    def signalled_d_dot(self) -> np.ndarray:
+        """:meth:`d_dot` as the other drivers read it (:func:`signalled_rates`: a merge out of a
+        closed lane shows its intent); equal to it without closures."""
+        out = np.empty(self.count)
+        signalled_rates_specialised(self.cars, self.drivers, self.geometry, self.model, out)
         return out
 
     def heading_offset(self) -> np.ndarray:
