@@ -4,6 +4,7 @@ exits passed, the traffic's blocks and merging, the env's episode end, reward an
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,7 +234,8 @@ def test_a_closure_ahead_reads_in_the_own_lane_entries():
 def test_a_model_trained_before_the_task_features_still_drives():
     import agents
     env = HighwayLoopEnv({"traffic": "light"})
-    agent = agents.make("maskable_ppo", path="models/maskable_ppo_medium.zip", env=env)  # a 45-entry model
+    model = Path(__file__).resolve().parents[1] / "models" / "maskable_ppo_medium.zip"  # a 45-entry model
+    agent = agents.make("maskable_ppo", path=str(model), env=env)
     obs, info = env.reset(seed=0)
     assert obs.shape == (55,)
     assert isinstance(agent.act(obs, info), Behaviour)
