@@ -53,6 +53,8 @@ RUNS = {
                        "HighwayLoop-work-zone-v0", {}, "HighwayLoop-v0 work-zone"),
     "task-exit-heavy": ("HighwayLoop-exit-heavy-v0 (a route in heavy traffic), filter on", "HighwayLoop-exit-heavy-v0",
                         {}, "HighwayLoop-v0 exit-heavy"),
+    "task-ramp-exit": ("HighwayLoop-ramp-exit-v0 (a route past two on-ramps and an off-ramp), filter on",
+                       "HighwayLoop-ramp-exit-v0", {}, "HighwayLoop-v0 ramp-exit"),
     "highway-50": ("highway-v0, 50 cars", "highway-v0", {"vehicles_count": 50}, "highway-v0 50 cars"),
     "highway-20": ("highway-v0, 20 cars", "highway-v0", {"vehicles_count": 20}, "highway-v0 20 cars"),
     "highway-fast-20": ("highway-fast-v0, 20 cars", "highway-fast-v0", {"vehicles_count": 20},

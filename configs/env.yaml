@@ -18,10 +18,13 @@ latency_ticks: 10         # ticks of the previous path the world executes while 
 safety_filter: true
 record_trace: false
 
-task: null                # a route (exits) and lane closures (envs/task.py); null = none. Keys:
+task: null                # a route (exits), lane closures and ramps (envs/task.py); null = none. Keys:
                           #   exits: [{s: m, side: right|left, zone: 150 m}], max_misses: 2,
                           #   start: {distance: [low, high] m before exits[0], lanes: [..] or null},
                           #   closures: [{lane, s: [start, end] m, taper: 40 m, announce: 600 m}],
+                          #   on_ramps: [{s: m, length: 250 m, taper: 40 m, rate: 600 veh/h, speed_mph: 30,
+                          #               queue: 4 cars}], off_ramps: [{s: m, length: 200 m, share: 0.25,
+                          #               approach: 800 m}] (right edge; see envs/task.py),
                           #   block_length: 12 m, block_clearance: 0.4 m (each side of a block)
 
 traffic: medium           # a preset of configs/traffic.yaml (light, medium, heavy) or a dict

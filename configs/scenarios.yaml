@@ -13,7 +13,7 @@ version: 0
 suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
   presets: [light, medium, heavy]
   decisions: [slow, long-vehicles, trucks, cut-ins, latency, bends]
-  tasks: [exit-heavy, exit-deadline, work-zone, closure-exit]
+  tasks: [exit-heavy, exit-deadline, work-zone, closure-exit, ramp-exit]
 
 scoring:                  # the normalised scores of `evaluate --suite` (training/evaluation/scores.py)
   min_gap_mph: 1.0        # mph: a scenario enters the suite's IQM only when the reference's gain over idm is
@@ -155,6 +155,26 @@ scenarios:
         max_misses: 1
         closures:
           - {lane: 2, s: [3700.0, 4100.0], taper: 60.0, announce: 800.0}
+  ramp-exit:
+    version: 0
+    description: >-
+      two on-ramps merge slow traffic (30 mph, up to 900 vehicles per hour each) into the right lane at
+      s = 3750 and 4100 m, fed by an off-ramp at 3300 m that a quarter of the traffic wants to take; the
+      ego's exit is on the right at 4400 m, just past the second merge; start 1.0-2.5 km before it in one
+      of the two left lanes, 12 vehicles per km per lane; hard because the right lane fills with merging
+      and exiting cars where the ego must enter it
+    config:
+      traffic: {preset: heavy, density: 12.0}
+      time_limit: 300.0
+      task:
+        exits: [{s: 4400.0, side: right, zone: 150.0}]
+        start: {distance: [1000.0, 2500.0], lanes: [0, 1]}
+        max_misses: 1
+        on_ramps:
+          - {s: 3750.0, length: 250.0, taper: 40.0, rate: 900.0, speed_mph: 30.0, queue: 6}
+          - {s: 4100.0, length: 200.0, taper: 40.0, rate: 900.0, speed_mph: 30.0, queue: 6}
+        off_ramps:
+          - {s: 3300.0, length: 200.0, share: 0.25, approach: 800.0}
 
 # How the task scenarios were tuned (success rates over seeds 50000-50029; the reported figures use
 # other seeds): exit-heavy with a start 1-3 km before the exit, FSM 0.90 and lookahead 1.00 (too

@@ -492,6 +492,7 @@ class HighwayLoopEnv(gym.Env):
             info["trace"] = PerEnvDict(w.take_trace())  # 50 ticks, fewer at the end, 0 at reset
             info["others_size"] = (w.traffic.length.copy(), w.traffic.width.copy())
             info["others_static"] = w.traffic.is_block  # a closure's blocks: touching one is an incursion
+            info["others_parked"] = w.traffic.parked  # off the road, waiting for an on-ramp (ramps only)
         return info
 
     # --- pieces -------------------------------------------------------------------------------
@@ -518,14 +519,29 @@ _NOTHING_DONE = TaskOutcome(False, 0, False, False)
 
 
 def _closures_of(task: TaskSpec | None, lane_width: float) -> Closures | None:
-    """The traffic's closed stretches and blocks of a task (None without closures)."""
-    if task is None or not task.closures:
+    """The traffic's closed stretches, blocks and ramps of a task (None without closures or ramps).
+    With ramps, the ramp lane (the road's lane count) is closed but along them, and blocks end
+    each acceleration lane over its taper."""
+    if task is None or not (task.closures or task.on_ramps or task.off_ramps):
         return None
-    block_s, block_lane, block_length, block_width = task.blocks(lane_width)
-    return Closures(lane=np.array([c.lane for c in task.closures], dtype=np.int64),
-                    start=np.array([c.start for c in task.closures]),
-                    length=np.array([c.length for c in task.closures]),
-                    block_s=block_s, block_lane=block_lane, block_length=block_length, block_width=block_width)
+    ramp_lane = task.ramp_lane_closures(task.lanes) if task.on_ramps or task.off_ramps else []
+    closed = list(task.closures) + ramp_lane
+    tapers = tuple(c._replace(length=c.taper) for c in ramp_lane if c.taper > 0.0)
+    blocks = [np.concatenate(parts) for parts in zip(task.blocks(lane_width), task.blocks(lane_width, tapers))]
+    on, off = task.on_ramps, task.off_ramps
+
+    def floats(values) -> np.ndarray:
+        return np.array(values, dtype=np.float64)
+
+    return Closures(lane=np.array([c.lane for c in closed], dtype=np.int64), start=floats([c.start for c in closed]),
+                    length=floats([c.length for c in closed]), block_s=blocks[0],
+                    block_lane=blocks[1].astype(np.int64), block_length=blocks[2], block_width=blocks[3],
+                    on_s=floats([r.s for r in on]), on_length=floats([r.length for r in on]),
+                    on_speed=floats([r.speed for r in on]),
+                    on_interval=floats([3600.0 / r.rate if r.rate > 0.0 else np.inf for r in on]),
+                    on_queue=np.array([r.queue for r in on], dtype=np.int64), off_s=floats([r.s for r in off]),
+                    off_length=floats([r.length for r in off]), off_share=floats([r.share for r in off]),
+                    off_approach=floats([r.approach for r in off]))
 
 
 def _mask(left: bool, right: bool) -> np.ndarray:

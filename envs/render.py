@@ -83,7 +83,9 @@ class TopDownRenderer:
         x, y, yaw = world.traffic_poses()
         ego = {"x": world.x, "y": world.y, "yaw": world.yaw, "s": world.s,
                "length": world.ego_length, "width": world.ego_width}
-        others = {"x": x, "y": y, "yaw": yaw, "length": tr.length, "width": tr.width}
+        on_road = ~tr.parked  # the cars waiting for an on-ramp are off the map
+        others = {"x": x[on_road], "y": y[on_road], "yaw": yaw[on_road], "length": tr.length[on_road],
+                  "width": tr.width[on_road]}
         text = f"t {world.time:6.1f} s   {world.speed / MPH:5.1f} mph   lane {int(world.road.lane_of(world.d))}"
         return self.draw_snapshot(ego, others, world.pending()[:, :2], text)
 

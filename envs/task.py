@@ -18,6 +18,16 @@ driving fast:
   *closure incursion*: an incident of its own kind that ends the episode. Each closure is
   announced ``announce`` metres ahead (``info["task"]``, the observation), beyond the sensors.
 
+* **Ramps** (``task.on_ramps``, ``task.off_ramps``), along the right edge. An on-ramp's
+  acceleration lane runs beside the edge lane from ``s`` for ``length`` metres and then ends in a
+  ``taper``; cars enter it at ``speed_mph`` at ``rate`` vehicles per hour and merge into the edge
+  lane (MOBIL with the mandatory incentive, as out of a closure). Of the cars that pass an
+  off-ramp's approach point (``approach`` metres before it), a ``share`` want to leave there: they
+  move towards the edge lane and, alongside its deceleration lane (the ``length`` metres before
+  ``s``), into it, and leave the road at ``s``. The cars that left wait off the road until an
+  on-ramp lets them in again (``queue`` cars of the traffic wait at each on-ramp at reset), so the
+  number of cars stays the traffic's.
+
 This module validates the ``task`` entry (:func:`task_settings`, :class:`TaskSpec` once the road is
 known), builds the blocks (:meth:`TaskSpec.blocks`) and keeps an episode's book of exits passed
 (:class:`RouteBook`). It depends on no other layer of the env.
@@ -31,12 +41,15 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from envs.errors import ConfigError, require
+from envs.units import MPH
 
 EXIT_SIDES = ("right", "left")
 EXIT_DEFAULTS = {"side": "right", "zone": 150.0}
 CLOSURE_DEFAULTS = {"taper": 40.0, "announce": 600.0}
-TASK_DEFAULTS = {"exits": [], "max_misses": 2, "start": None, "closures": [], "block_length": 12.0,
-                 "block_clearance": 0.4}
+ON_RAMP_DEFAULTS = {"length": 250.0, "taper": 40.0, "rate": 600.0, "speed_mph": 30.0, "queue": 4}
+OFF_RAMP_DEFAULTS = {"length": 200.0, "share": 0.25, "approach": 800.0}
+TASK_DEFAULTS = {"exits": [], "max_misses": 2, "start": None, "closures": [], "on_ramps": [], "off_ramps": [],
+                 "block_length": 12.0, "block_clearance": 0.4}
 """The keys of ``task`` and their defaults; every exit and closure entry gets its own defaults."""
 
 TASK_FEATURES = 10
@@ -56,6 +69,22 @@ class Closure(NamedTuple):
     length: float    # m along the reference line
     taper: float     # m at the start over which the blocks widen to the full lane
     announce: float  # m ahead at which the closure is announced
+
+
+class OnRamp(NamedTuple):
+    s: float          # m, where its acceleration lane begins
+    length: float     # m of acceleration lane ...
+    taper: float      # m, ... and of the taper that ends it
+    rate: float       # vehicles per hour let in
+    speed: float      # m/s at which they enter
+    queue: int        # cars of the traffic waiting for it at reset
+
+
+class OffRamp(NamedTuple):
+    s: float          # m, where it leaves the road (its deceleration lane's end)
+    length: float     # m of deceleration lane before s
+    share: float      # of the cars passing the approach point, the share that want to leave here
+    approach: float   # m, that point's distance before s
 
 
 def _number(value: Any, key: str, *, gt: float | None = None, ge: float | None = None) -> float:
@@ -92,7 +121,7 @@ def task_settings(value: Any, lanes: int) -> dict | None:
         return None
     cfg = _entry(value, "task", TASK_DEFAULTS, ())
     require(lanes >= 2 or not cfg["exits"], "task.exits", f"a route needs a road of 2 lanes or more, got {lanes}")
-    for name in ("exits", "closures"):
+    for name in ("exits", "closures", "on_ramps", "off_ramps"):
         require(isinstance(cfg[name], (list, tuple)), f"task.{name}", f"must be a list, got {cfg[name]!r}")
     exits = []
     for i, raw in enumerate(cfg["exits"]):
@@ -113,6 +142,31 @@ def task_settings(value: Any, lanes: int) -> dict | None:
         require(taper < end - start, f"{key}.taper", f"must be shorter than the closure ({end - start:g} m), got {taper!r}")
         closures.append({"lane": _integer(c["lane"], f"{key}.lane", lanes), "s": [start, end], "taper": taper,
                          "announce": _number(c["announce"], f"{key}.announce", ge=0.0)})
+    on_ramps = []
+    for i, raw in enumerate(cfg["on_ramps"]):
+        key = f"task.on_ramps[{i}]"
+        r = _entry(raw, key, ON_RAMP_DEFAULTS, ("s",))
+        queue = r["queue"]
+        require(isinstance(queue, (int, np.integer)) and not isinstance(queue, bool) and queue >= 0, f"{key}.queue",
+                f"must be an integer >= 0 (cars), got {queue!r}")
+        on_ramps.append({"s": _number(r["s"], f"{key}.s", ge=0.0), "length": _number(r["length"], f"{key}.length", gt=0.0),
+                         "taper": _number(r["taper"], f"{key}.taper", gt=0.0),
+                         "rate": _number(r["rate"], f"{key}.rate", ge=0.0),
+                         "speed_mph": _number(r["speed_mph"], f"{key}.speed_mph", gt=0.0), "queue": int(queue)})
+    off_ramps = []
+    for i, raw in enumerate(cfg["off_ramps"]):
+        key = f"task.off_ramps[{i}]"
+        r = _entry(raw, key, OFF_RAMP_DEFAULTS, ("s",))
+        share = _number(r["share"], f"{key}.share", ge=0.0)
+        require(share <= 1.0, f"{key}.share", f"must be a share in [0, 1], got {share!r}")
+        length = _number(r["length"], f"{key}.length", gt=0.0)
+        approach = _number(r["approach"], f"{key}.approach", gt=0.0)
+        require(approach >= length, f"{key}.approach",
+                f"the approach point must lie before the deceleration lane ({length:g} m), got {approach!r}")
+        off_ramps.append({"s": _number(r["s"], f"{key}.s", ge=0.0), "length": length, "share": share,
+                          "approach": approach})
+    require(not on_ramps or off_ramps or any(r["queue"] > 0 for r in on_ramps), "task.on_ramps",
+            "no car would ever enter: give an on-ramp a queue > 0 or add an off-ramp")
     max_misses = cfg["max_misses"]
     require(isinstance(max_misses, (int, np.integer)) and not isinstance(max_misses, bool) and max_misses >= 1,
             "task.max_misses", f"must be an integer >= 1, got {max_misses!r}")
@@ -132,6 +186,7 @@ def task_settings(value: Any, lanes: int) -> dict | None:
             start_lanes = [_integer(k, "task.start.lanes", lanes) for k in start_lanes]
         start = {"distance": [low, high], "lanes": start_lanes}
     return {"exits": exits, "max_misses": int(max_misses), "start": start, "closures": closures,
+            "on_ramps": on_ramps, "off_ramps": off_ramps,
             "block_length": _number(cfg["block_length"], "task.block_length", gt=0.0),
             "block_clearance": _number(cfg["block_clearance"], "task.block_clearance", ge=0.0)}
 
@@ -155,9 +210,14 @@ class TaskSpec:
             require(c.start < L, f"task.closures[{i}].s", f"must start on the loop, in [0, {L:.1f}) m, got {c.start!r}")
             require(c.length < L, f"task.closures[{i}].s",
                     f"a closure must be shorter than the loop ({L:.1f} m), got {c.length:g} m")
+        self.on_ramps = tuple(OnRamp(r["s"], r["length"], r["taper"], r["rate"], r["speed_mph"] * MPH, r["queue"])
+                              for r in settings.get("on_ramps", ()))
+        self.off_ramps = tuple(OffRamp(r["s"], r["length"], r["share"], r["approach"])
+                               for r in settings.get("off_ramps", ()))
         self.max_misses = int(settings["max_misses"])
         self.start = settings["start"]
         self._check_open_lane()
+        self._check_ramps()
         self._check_exits_reachable()
 
     @classmethod
@@ -191,6 +251,46 @@ class TaskSpec:
             where = float(grid[np.argmax(shut)])
             raise ConfigError(f"task.closures: every lane is closed at s = {where:.0f} m; leave one lane open "
                               "everywhere")
+
+    def ramp_sections(self) -> list[tuple[float, float, str]]:
+        """The stretches along the edge the ramps take: (start, length, the key that sets it) of each
+        acceleration lane with its taper and each deceleration lane."""
+        return ([(r.s, r.length + r.taper, f"task.on_ramps[{i}]") for i, r in enumerate(self.on_ramps)]
+                + [((r.s - r.length) % self.loop_length, r.length, f"task.off_ramps[{i}]")
+                   for i, r in enumerate(self.off_ramps)])
+
+    def _check_ramps(self) -> None:
+        L, edge = self.loop_length, self.lanes - 1
+        for i, r in enumerate(self.on_ramps):
+            require(r.s < L, f"task.on_ramps[{i}].s", f"must lie on the loop, in [0, {L:.1f}) m, got {r.s!r}")
+        for i, r in enumerate(self.off_ramps):
+            require(r.s < L, f"task.off_ramps[{i}].s", f"must lie on the loop, in [0, {L:.1f}) m, got {r.s!r}")
+            require(r.approach < L, f"task.off_ramps[{i}].approach",
+                    f"must be shorter than the loop ({L:.1f} m), got {r.approach!r}")
+        sections = self.ramp_sections()
+        for a, (start, length, key) in enumerate(sections):
+            require(length < L, key, f"its lanes ({length:g} m) must be shorter than the loop ({L:.1f} m)")
+            along = np.mod(start + np.arange(0.0, length + 1.0, 1.0), L)
+            require(not self.closed(edge, along).any(), key,
+                    f"its lanes ({start:g} m on for {length:g} m) lie beside a closure of the edge lane {edge}")
+            for other_start, other_length, other_key in sections[a + 1:]:
+                into = np.mod(along - other_start, L)
+                require(not (into <= other_length).any(), key, f"its lanes overlap those of {other_key}")
+
+    def ramp_lane_closures(self, ramp_lane: int) -> list[Closure]:
+        """The ramp lane as closures: closed everywhere but along the ramps' acceleration and
+        deceleration lanes, each acceleration lane's closed stretch beginning with its taper (whose
+        blocks end it; nobody drives on beyond a deceleration lane, so no blocks there)."""
+        L = self.loop_length
+        open_lanes = sorted([(r.s, r.length, r.taper) for r in self.on_ramps]
+                            + [((r.s - r.length) % L, r.length, 0.0) for r in self.off_ramps])
+        out = []
+        for j, (start, length, taper) in enumerate(open_lanes):
+            end = start + length
+            next_start = open_lanes[(j + 1) % len(open_lanes)][0]
+            span = (next_start - end) % L or L - length  # one ramp alone: closed round the rest of the loop
+            out.append(Closure(ramp_lane, end % L, span, taper, 0.0))
+        return out
 
     def _check_exits_reachable(self) -> None:
         for i, e in enumerate(self.exits):
@@ -231,14 +331,15 @@ class TaskSpec:
 
     # --- the blocks ------------------------------------------------------------------------------------
 
-    def blocks(self, lane_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The stationary blocks that close the lanes: (s, lane, length, width) arrays, ``block_length``
-        apart along each closure; each block is a little longer than its share (so neighbours
-        overlap on curves) and ``block_clearance`` narrower than the lane on either side, the
-        taper's widening from a third of that to all of it."""
+    def blocks(self, lane_width: float, closures: tuple[Closure, ...] | None = None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The stationary blocks that close the lanes (the task's closures, or those given): (s, lane,
+        length, width) arrays, ``block_length`` apart along each closure; each block is a little
+        longer than its share (so neighbours overlap on curves) and ``block_clearance`` narrower
+        than the lane on either side, the taper's widening from a third of that to all of it."""
         s, lane, length, width = [], [], [], []
         full = lane_width - 2.0 * float(self.settings["block_clearance"])
-        for c in self.closures:
+        for c in self.closures if closures is None else closures:
             n = max(int(math.ceil(c.length / self.settings["block_length"])), 1)
             share = c.length / n
             centre = c.start + (np.arange(n) + 0.5) * share

@@ -44,7 +44,7 @@ def make_env(task: dict, **config) -> HighwayLoopEnv:
     ({"exits": [{"s": 900.0}], "start": {"distance": [800.0, 300.0]}}, "task.start.distance"),
     ({"exits": [{"s": 900.0}], "start": {"distance": [300.0, 800.0], "lanes": [5]}}, "task.start.lanes"),
     ({"exits": "right"}, "task.exits"),
-    ({"ramps": []}, "task.ramps"),
+    ({"ramp": []}, "task.ramp"),
 ])
 def test_a_bad_task_is_refused_by_name_before_any_work(task, key):
     with pytest.raises(ConfigError, match="^" + re.escape(key)):

@@ -78,6 +78,16 @@ class LaneGeometry(NamedTuple):
     closed_lane: np.ndarray   # (m,) int64, the lane of each closed stretch (a task's closures; m = 0: none) ...
     closed_start: np.ndarray  # (m,) m, ... where it starts, in [0, L) ...
     closed_length: np.ndarray  # (m,) m, ... and its length along the reference line
+    ramp_lane: int            # index of the ramp lane beside the right edge (the road's lane count; -1: no
+    #                           ramps); the lane after it holds the cars parked off the road
+    on_s: np.ndarray          # (r,) m, where each on-ramp's acceleration lane begins ...
+    on_length: np.ndarray     # (r,) m, ... its length ...
+    on_speed: np.ndarray      # (r,) m/s, ... the speed at which a car enters it ...
+    on_interval: np.ndarray   # (r,) s, ... and the time between two entries (inf: none)
+    off_s: np.ndarray         # (q,) m, where each off-ramp leaves the road (its deceleration lane's end) ...
+    off_length: np.ndarray    # (q,) m, ... the deceleration lane's length ...
+    off_share: np.ndarray     # (q,) the share of the cars passing its approach point that want to leave ...
+    off_approach: np.ndarray  # (q,) m, ... that point's distance before the ramp
 
 
 class CarState(NamedTuple):
@@ -98,6 +108,9 @@ class CarState(NamedTuple):
     next_decision: np.ndarray     # (N,) s, until the car next considers a change
     width: np.ndarray             # (N,) m
     lane_changes: np.ndarray      # (1,) int64, lane changes begun since reset
+    exit_wish: np.ndarray         # (N,) int64, the off-ramp a car wants to leave by (-1: none)
+    ramp_clock: np.ndarray        # (r,) s until each on-ramp lets its next car in
+    ramp_seed: np.ndarray         # (1,) uint64, state of the ramps' random draws (the exit wishes)
 
 
 class DriverParams(NamedTuple):
@@ -279,6 +292,56 @@ def _closure_gap(s: float, k: int, geometry: LaneGeometry) -> float:
 def _closed_ahead(s: float, k: int, geometry: LaneGeometry, model: ModelConstants) -> bool:
     """Whether lane k is closed within ``closure_lookahead`` ahead of station s."""
     return _closure_gap(s, k, geometry) <= model.closure_lookahead
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ahead(s: float, x: float, loop_length: float) -> float:
+    """Metres along the reference line from station s forward to station x, in [0, L)."""
+    ahead = x - s
+    return ahead - loop_length * math.floor(ahead / loop_length)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _uniform(seed: np.ndarray) -> float:
+    """A draw in [0, 1) from the ramps' generator (splitmix64 on ``seed[0]``): part of the state, so
+    a copy of the traffic draws what the original draws."""
+    z = seed[0] + np.uint64(0x9E3779B97F4A7C15)
+    seed[0] = z
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _on_deceleration_lane(i: int, cars: CarState, geometry: LaneGeometry) -> bool:
+    """Whether car i wants to leave by an off-ramp and is alongside its deceleration lane."""
+    j = cars.exit_wish[i]
+    return j >= 0 and _ahead(cars.s[i], geometry.off_s[j], geometry.loop_length) <= geometry.off_length[j]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ramp_moves(i: int, cur: int, left_open: bool, right_open: bool, cars: CarState,
+                geometry: LaneGeometry) -> tuple[bool, bool]:
+    """Which of the adjacent lanes car i may move into where there are ramps: out of the ramp lane
+    only leftwards, by the merge (a car in it that wants to leave stays); into it only a car that
+    leaves by an off-ramp, alongside its deceleration lane."""
+    ramp = geometry.ramp_lane
+    if cur == ramp:
+        return left_open and cars.exit_wish[i] < 0, False
+    if cur + 1 == ramp:
+        return left_open, _on_deceleration_lane(i, cars, geometry)
+    return left_open, right_open
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _exit_pull(i: int, cars: CarState, geometry: LaneGeometry, model: ModelConstants) -> float:
+    """MOBIL's mandatory incentive [m/s²] of car i to move rightwards, towards the off-ramp it wants
+    to leave by (``closure_bias`` from the ramp's approach point on; 0 without a wish)."""
+    j = cars.exit_wish[i]
+    if j < 0 or _ahead(cars.s[i], geometry.off_s[j], geometry.loop_length) > geometry.off_approach[j]:
+        return 0.0
+    return model.closure_bias
 
 
 NO_RUNTIME = {"_nrt": False}
@@ -520,9 +583,13 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     if 0 <= right < lanes:
         right_safe, right_self, right_follower, right_pos = _lane_offer(i, right, cars, drivers, geometry,
                                                                         model, scratch)
-    if geometry.closed_lane.shape[0] > 0:  # nobody changes into a lane closed ahead
-        left_safe = left_safe and not _closed_ahead(cars.s[i], left, geometry, model)
-        right_safe = right_safe and not _closed_ahead(cars.s[i], right, geometry, model)
+    closures = geometry.closed_lane.shape[0] > 0  # (without, the incentives are the same bits as ever)
+    if closures:  # nobody changes into a lane closed ahead
+        left_open = not _closed_ahead(cars.s[i], left, geometry, model)
+        right_open = not _closed_ahead(cars.s[i], right, geometry, model)
+        if geometry.ramp_lane >= 0:
+            left_open, right_open = _ramp_moves(i, cur, left_open, right_open, cars, geometry)
+        left_safe, right_safe = left_safe and left_open, right_safe and right_open
     if not (left_safe or right_safe):
         return False
     a_self_old, gain_old_follower = _what_leaving_costs(i, cars, drivers, geometry, model, scratch)
@@ -531,17 +598,21 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
     best_gain = model.threshold
     best_lane = -1
     best_pos = -1
-    closures = geometry.closed_lane.shape[0] > 0  # (without, the incentives are the same bits as ever)
+    mandatory, pull = 0.0, 0.0
+    if closures:
+        mandatory = _mandatory(i, cur, cars, geometry, model)
+        if geometry.ramp_lane >= 0:
+            pull = _exit_pull(i, cars, geometry, model)
     if left_safe:
         gain = left_self - a_self_old + politeness * (left_follower + gain_old_follower) - bias
         if closures:
-            gain += _mandatory(i, cur, cars, geometry, model)
+            gain += mandatory - pull
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, left, left_pos
     if right_safe:
         gain = right_self - a_self_old + politeness * (right_follower + gain_old_follower) + bias
         if closures:
-            gain += _mandatory(i, cur, cars, geometry, model)
+            gain += mandatory + pull
         if gain > best_gain:
             best_gain, best_lane, best_pos = gain, right, right_pos
     if best_lane < 0:
@@ -551,9 +622,8 @@ def _mobil_decision(i: int, cars: CarState, drivers: DriverParams, geometry: Lan
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _next_due(next_decision: np.ndarray, i: int) -> int:
-    """The first car from index i on whose decision clock has run out (len if none)."""
-    n = next_decision.shape[0]
+def _next_due(next_decision: np.ndarray, i: int, n: int) -> int:
+    """The first car from index i on (below n) whose decision clock has run out (n if none)."""
     while i < n and next_decision[i] > 0.0:
         i += 1
     return i
@@ -567,12 +637,12 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
     scan finds the due cars."""
     n_cars = cars.d.shape[0]
     next_decision = cars.next_decision
-    for i in range(n_cars):
+    for i in range(model.first_block):  # (the blocks after the cars never decide)
         cars.began_change[i] = False
         next_decision[i] -= dt
     began_count = 0
-    i = _next_due(next_decision, 0)
-    while i < n_cars:
+    i = _next_due(next_decision, 0, model.first_block)
+    while i < model.first_block:
         next_decision[i] += model.decision_interval
         if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):
             began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
@@ -580,7 +650,7 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
                 and model.first_block <= _lane_leader(i, cars.lane[i], cars, scratch) < n_cars:
             # the head of a queue at a closure merges from a standstill
             began_count += _mobil_decision(i, cars, drivers, geometry, model, scratch)
-        i = _next_due(next_decision, i + 1)
+        i = _next_due(next_decision, i + 1, model.first_block)
     return began_count
 
 
@@ -632,12 +702,17 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
     (taken in the lanes' order, as a pass over the lane lists would take them)."""
     n_cars = cars.d.shape[0]
     theta, gap, closing = scratch.theta, scratch.gap, scratch.closing
-    for c in range(n_cars):
+    for c in range(model.first_block):  # (the blocks' accelerations are set to 0 below)
         gap[c], closing[c] = _gap_to(c, scratch.leader[c], cars.lane[c], cars, geometry, theta)
     _idm_rows(cars.a, cars.v, drivers.desired_speed, drivers.time_headway, drivers.min_gap, drivers.max_accel,
               scratch.two_root_ab, gap, closing, model.delta, model.max_decel)
     for c in range(model.first_block, n_cars):
         cars.a[c] = 0.0  # a closure's blocks stand still
+    if geometry.ramp_lane >= 0:
+        parked = geometry.ramp_lane + 1
+        for c in range(model.first_block):
+            if cars.lane[c] == parked:
+                cars.a[c] = 0.0  # off the road, waiting for an on-ramp
     for c in range(n_cars):  # a car changing lanes also brakes for its leader in the lane it leaves
         if cars.changing[c] and cars.lane_from[c] != cars.lane[c]:
             k = cars.lane_from[c]
@@ -656,12 +731,12 @@ def _idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeom
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
+def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch, moving: int) -> None:
     """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd); each
     car's move along s into ``scratch.travel``."""
     s, v, d = cars.s, cars.v, cars.d
     loop_length = geometry.loop_length
-    for c in range(d.shape[0]):
+    for c in range(moving):  # (the blocks after them stand still: their travel stays 0)
         a = cars.a[c]
         vc = v[c]
         v_new = vc + a * dt
@@ -709,7 +784,7 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
     """The lane changes' quintic in d(t) at their speed-bounded pace, ending in the new lane's
     centre and a cooldown; ``d_dot`` gets the lateral rates after the move (:func:`lateral_rates`)."""
     d, lane, lane_from, lane_d = cars.d, cars.lane, cars.lane_from, geometry.centre
-    for c in range(d.shape[0]):
+    for c in range(model.first_block):  # (a block never changes lanes: its rate stays 0)
         rate = 0.0
         if cars.changing[c]:
             shift, duration, pace = _lane_change_pace(c, cars, drivers, geometry, model)
@@ -728,6 +803,78 @@ def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: 
         elif cars.cooldown_left[c] > 0.0:
             cars.cooldown_left[c] -= dt
         d_dot[c] = rate
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _park(c: int, cars: CarState, geometry: LaneGeometry) -> None:
+    """Car c leaves the road by an off-ramp: it waits, stopped, in the parking lane beside the ramp
+    lane (nobody's leader or follower on the road) until an on-ramp lets it in."""
+    parked = geometry.ramp_lane + 1
+    cars.lane[c] = cars.lane_from[c] = parked
+    cars.d[c] = geometry.centre[parked]
+    cars.v[c] = cars.a[c] = 0.0
+    cars.changing[c] = False
+    cars.lane_change_time[c] = cars.cooldown_left[c] = 0.0
+    cars.next_decision[c] = np.inf
+    cars.exit_wish[c] = -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _let_in(j: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants) -> bool:
+    """On-ramp j lets a parked car (the lowest index) into the start of its acceleration lane at the
+    ramp's speed, if the ramp lane is free there; whether it did."""
+    ramp, loop_length = geometry.ramp_lane, geometry.loop_length
+    entry = -1
+    for c in range(model.first_block):
+        k = cars.lane[c]
+        if k == ramp + 1:
+            if entry < 0:
+                entry = c
+        elif k == ramp or cars.lane_from[c] == ramp:
+            ahead = _ahead(geometry.on_s[j], cars.s[c], loop_length)
+            if ahead < RAMP_ENTRY_CLEAR[1] or ahead > loop_length - RAMP_ENTRY_CLEAR[0]:
+                return False
+    if entry < 0:
+        return False
+    cars.s[entry] = geometry.on_s[j]
+    cars.d[entry] = geometry.centre[ramp]
+    cars.lane[entry] = cars.lane_from[entry] = ramp
+    cars.v[entry] = min(geometry.on_speed[j], drivers.desired_speed[entry])
+    cars.next_decision[entry] = model.decision_interval
+    return True
+
+
+RAMP_ENTRY_CLEAR = (10.0, 30.0)
+"""m behind and ahead of an on-ramp's start that must be free of cars in the ramp lane to let one in."""
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ramp_events(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+                 model: ModelConstants, scratch: Scratch) -> None:
+    """The ramps after the move: a car passing an off-ramp's approach point draws whether it wants
+    to leave there; one in the ramp lane at the off-ramp leaves the road (:func:`_park`); each
+    on-ramp's clock lets a car in every ``on_interval`` seconds (one waits for room, and for a
+    parked car). Cars jump here only in the ramp and parking lanes, beside the road: the order
+    is sorted again at the next tick, before anyone looks."""
+    ramp, loop_length = geometry.ramp_lane, geometry.loop_length
+    for c in range(model.first_block):
+        travel = scratch.travel[c]
+        if cars.lane[c] == ramp + 1 or travel <= 0.0:
+            continue
+        before = cars.s[c] - travel
+        for j in range(geometry.off_s.shape[0]):
+            if 0.0 < _ahead(before, geometry.off_s[j] - geometry.off_approach[j], loop_length) <= travel:
+                cars.exit_wish[c] = j if _uniform(cars.ramp_seed) < geometry.off_share[j] else -1
+            if 0.0 < _ahead(before, geometry.off_s[j], loop_length) <= travel:
+                if cars.lane[c] == ramp:
+                    _park(c, cars, geometry)
+                    break
+                if cars.exit_wish[c] == j:
+                    cars.exit_wish[c] = -1  # missed its ramp: drives on
+    for j in range(geometry.on_s.shape[0]):
+        cars.ramp_clock[j] -= dt
+        if cars.ramp_clock[j] <= 0.0 and _let_in(j, cars, drivers, geometry, model):
+            cars.ramp_clock[j] = max(cars.ramp_clock[j], 0.0) + geometry.on_interval[j]
 
 
 # --- the tick kernel ------------------------------------------------------------------------------
@@ -756,8 +903,10 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     if rebuilt or began > 0:  # the lists changed: so did the leaders
         _find_leaders(cars, scratch)
     _idm_accelerations(cars, drivers, geometry, model, scratch)
-    _integrate(dt, cars, geometry, scratch)  # the station uses d from before this tick's lateral move
+    _integrate(dt, cars, geometry, scratch, model.first_block)  # with d from before this tick's lateral move
     _move_laterally(dt, cars, drivers, geometry, model, scratch.d_dot)
+    if geometry.ramp_lane >= 0:
+        _ramp_events(dt, cars, drivers, geometry, model, scratch)
     cars.lane_changes[0] += began
     return began
 
@@ -875,9 +1024,16 @@ def _start_speeds(gap: np.ndarray, leader: np.ndarray, ego_speed: float, v0: np.
     return v
 
 
+_NONE = np.zeros(0)
+_NO_LANES = np.zeros(0, dtype=np.int64)
+
+
 class Closures(NamedTuple):
-    """Closed stretches of lanes (a task's work zones, ``envs.task``) and the stationary blocks
-    that close them."""
+    """What a task (``envs.task``) changes of the road as the traffic sees it: closed stretches of
+    lanes and the stationary blocks that close them, and the ramps. With ramps the traffic has
+    two lanes beyond the right edge: the ramp lane (closed but along the ramps' acceleration and
+    deceleration lanes, its closed stretches given here too) and the parking lane, where the cars
+    that left by an off-ramp wait for an on-ramp."""
 
     lane: np.ndarray          # (m,) int64, the lane of each closed stretch
     start: np.ndarray         # (m,) m, its start in [0, L)
@@ -886,10 +1042,22 @@ class Closures(NamedTuple):
     block_lane: np.ndarray    # (b,) int64
     block_length: np.ndarray  # (b,) m
     block_width: np.ndarray   # (b,) m
+    on_s: np.ndarray = _NONE           # (r,) m, each on-ramp's start (LaneGeometry has the meanings)
+    on_length: np.ndarray = _NONE      # (r,) m
+    on_speed: np.ndarray = _NONE       # (r,) m/s
+    on_interval: np.ndarray = _NONE    # (r,) s
+    on_queue: np.ndarray = _NO_LANES   # (r,) int64, the cars of N that wait for it at reset
+    off_s: np.ndarray = _NONE          # (q,) m
+    off_length: np.ndarray = _NONE     # (q,) m
+    off_share: np.ndarray = _NONE      # (q,)
+    off_approach: np.ndarray = _NONE   # (q,) m
+
+    @property
+    def has_ramps(self) -> bool:
+        return bool(self.on_s.size or self.off_s.size)
 
 
-NO_CLOSURES = Closures(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0),
-                       np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+NO_CLOSURES = Closures(_NO_LANES, _NONE, _NONE, _NONE, _NO_LANES, _NONE, _NONE)
 
 
 def _lane_geometry(road, lanes: int, lane_width: float, closures: Closures = NO_CLOSURES) -> LaneGeometry:
@@ -903,15 +1071,24 @@ def _lane_geometry(road, lanes: int, lane_width: float, closures: Closures = NO_
             f"kappa_grid of {m} samples at {road.grid_step} m does not cover {loop_length} m")
     kappa_nodes = np.append(kappa, kappa[0])
     theta_nodes = np.concatenate([[0.0], np.cumsum(0.5 * (kappa_nodes[1:] + kappa_nodes[:-1]) * grid_step)])
-    centres = (np.arange(lanes) + 0.5) * lane_width
+    ramps = closures.has_ramps
+    centres = (np.arange(lanes + 2 * ramps) + 0.5) * lane_width  # the ramp and parking lanes beyond the edge
     require(bool(np.all(1.0 + np.outer(centres, kappa) > 0.0)), "road",
             "a lane centre lies beyond a centre of curvature (1 + kappa*d <= 0)")
+
+    def floats(values) -> np.ndarray:
+        return np.asarray(values, dtype=np.float64)
+
     return LaneGeometry(loop_length=loop_length, lane_width=lane_width, centre=centres,
                         total=loop_length + centres * theta_nodes[-1], grid_step=grid_step,
                         kappa_nodes=kappa_nodes, theta_nodes=theta_nodes,
                         closed_lane=np.asarray(closures.lane, dtype=np.int64),
-                        closed_start=np.asarray(closures.start, dtype=np.float64),
-                        closed_length=np.asarray(closures.length, dtype=np.float64))
+                        closed_start=floats(closures.start), closed_length=floats(closures.length),
+                        ramp_lane=lanes if ramps else -1, on_s=floats(closures.on_s),
+                        on_length=floats(closures.on_length), on_speed=floats(closures.on_speed),
+                        on_interval=floats(closures.on_interval), off_s=floats(closures.off_s),
+                        off_length=floats(closures.off_length), off_share=floats(closures.off_share),
+                        off_approach=floats(closures.off_approach))
 
 
 def _state_view(group: str, field: str, doc: str, ego_slot: bool = False) -> property:
@@ -1011,15 +1188,19 @@ class Traffic:
             changing=np.zeros(n, dtype=bool), began_change=np.zeros(n, dtype=bool),
             lane_change_time=np.zeros(n), cooldown_left=np.zeros(n),
             next_decision=rng.uniform(0.0, mob["decision_interval"], n),  # staggered decisions
-            width=width, lane_changes=np.zeros(1, dtype=np.int64))
+            width=width, lane_changes=np.zeros(1, dtype=np.int64), exit_wish=np.full(n, -1, dtype=np.int64),
+            ramp_clock=np.zeros(closures.on_s.size), ramp_seed=np.zeros(1, dtype=np.uint64))
         self._place(rng, float(ego_s) % self.loop_length, int(ego_lane), float(clear_behind),
                     float(clear_ahead), float(ego_speed))
+        if closures.has_ramps:
+            self._open_ramps(closures, rng)
         if closures.block_s.size:
             self._close_lanes(closures)
             n = self.count
+        kernel_lanes = self.geometry.centre.size
         self.scratch = Scratch(order=np.argsort(self.s, kind="stable").astype(np.int64),
-                               lists=np.zeros((self.lanes, n + 1), dtype=np.int64),
-                               counts=np.zeros(self.lanes, dtype=np.int64),
+                               lists=np.zeros((kernel_lanes, n + 1), dtype=np.int64),
+                               counts=np.zeros(kernel_lanes, dtype=np.int64),
                                theta=np.zeros(n + 1), kappa=np.zeros(n), d_dot=np.zeros(n),
                                lane_sets=np.zeros(n, dtype=np.int64), lists_key=np.zeros(3, dtype=np.int64),
                                two_root_ab=np.zeros(n + 1), root_of=np.zeros((2, n + 1)),
@@ -1085,6 +1266,20 @@ class Traffic:
         self.lane_from[:] = self.lane
         self.d[:] = self.lane_centres[self.lane]
 
+    def _open_ramps(self, closures: Closures, rng: np.random.Generator) -> None:
+        """The ramps' state at reset: each on-ramp's clock drawn over its interval, the generator of
+        the exit wishes seeded, and ``on_queue`` cars of the edge lane (spread along it) parked."""
+        cars = self.cars
+        cars.ramp_clock[:] = rng.uniform(0.0, 1.0, closures.on_s.size) * np.where(
+            np.isfinite(closures.on_interval), closures.on_interval, 0.0)
+        cars.ramp_seed[0] = np.uint64(rng.integers(0, 2 ** 63))
+        queue = int(np.sum(closures.on_queue))
+        edge = np.flatnonzero(self.lane == self.lanes - 1)
+        require(queue <= edge.size, "task.on_ramps.queue",
+                f"{queue} cars to wait at the on-ramps, but only {edge.size} start in the edge lane")
+        for c in edge[np.round(np.linspace(0, edge.size - 1, queue)).astype(np.int64)] if queue else ():
+            _park(int(c), cars, self.geometry)
+
     def _close_lanes(self, closures: Closures) -> None:
         """Add a closure's blocks as the last cars, stationary: the cars placed on a closed stretch
         (or right behind it) are taken off, and the cars behind one in its lane start no faster
@@ -1117,7 +1312,8 @@ class Traffic:
             lane_from=joined(cars.lane_from, closures.block_lane), changing=joined(cars.changing, False),
             began_change=joined(cars.began_change, False), lane_change_time=joined(cars.lane_change_time, 0.0),
             cooldown_left=joined(cars.cooldown_left, 0.0), next_decision=joined(cars.next_decision, np.inf),
-            width=joined(cars.width, closures.block_width), lane_changes=cars.lane_changes)
+            width=joined(cars.width, closures.block_width), lane_changes=cars.lane_changes,
+            exit_wish=joined(cars.exit_wish, -1), ramp_clock=cars.ramp_clock, ramp_seed=cars.ramp_seed)
         self.drivers = DriverParams(
             desired_speed=joined(drivers.desired_speed, 1.0, True), time_headway=joined(drivers.time_headway, 1.0, True),
             min_gap=joined(drivers.min_gap, 1.0, True), max_accel=joined(drivers.max_accel, 1.0, True),
@@ -1133,6 +1329,12 @@ class Traffic:
         return int(self.model.first_block)
 
     @property
+    def parked(self) -> np.ndarray:
+        """(N,) bool: the cars off the road, waiting for an on-ramp (none without ramps)."""
+        ramp = self.geometry.ramp_lane
+        return self.cars.lane == ramp + 1 if ramp >= 0 else np.zeros(self.count, dtype=bool)
+
+    @property
     def is_block(self) -> np.ndarray:
         """(N,) bool: which entries are a closure's stationary blocks rather than cars."""
         return np.arange(self.count) >= self.model.first_block
@@ -1143,7 +1345,7 @@ class Traffic:
         adjacent = self.config["placement"]["adjacent_clear"]
         zones = np.array([(clear_behind, clear_ahead) if k == ego_lane else (adjacent, adjacent)
                           for k in range(self.lanes)])
-        room = self.geometry.total - zones.sum(axis=1)
+        room = self.geometry.total[:self.lanes] - zones.sum(axis=1)
         require(bool(np.all(room > 0.0)), "clear_zone", "the ego's clear zone is longer than the loop")
         return zones, room
 

@@ -185,9 +185,12 @@ class FollowerBraking:
 
 
 def _cars(info: dict) -> np.ndarray | None:
-    """(N,) bool: which of the trace's others are cars, not a closure's static blocks (None: all)."""
-    static = info.get("others_static")
-    return None if static is None else ~np.asarray(static, dtype=bool)
+    """(N,) bool: which of the trace's others are cars on the road, not a closure's static blocks
+    nor cars parked off it by the ramps (None: all)."""
+    static, parked = info.get("others_static"), info.get("others_parked")
+    if static is None:
+        return None
+    return ~np.asarray(static, dtype=bool) & ~np.asarray(parked if parked is not None else False, dtype=bool)
 
 
 def run_episode(agent, seed: int, config: dict | None = None, *,
