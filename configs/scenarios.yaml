@@ -8,7 +8,17 @@
 # `version` is bumped whenever its meaning changes (its numbers are then not comparable with the
 # old ones; the id changes with it); the file's `version` is the suite's, bumped with any of them.
 # A relative `map` is relative to this folder. SI units except where a key says mph.
-version: 0
+#
+# Each scenario's `splits` are its seeds, inclusive ranges that never overlap: training draws only
+# from `train` (a scenario mixture's episode seeds, the demonstrations' and the training envs' own
+# all lie there), the periodic evaluation and any tuning use `validation`, and the reports use
+# `test` (`highway-loop evaluate --split test`). A scenario without `splits` takes the file's.
+version: 1
+
+splits: &splits
+  train: [1000000, 2147483646]
+  validation: [10000, 59999]
+  test: [60000, 99999]
 
 suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
   presets: [light, medium, heavy]
@@ -22,21 +32,25 @@ scoring:                  # the normalised scores of `evaluate --suite` (trainin
 scenarios:
   light:
     version: 0
+    splits: *splits
     description: today's light preset, 4 vehicles per km per lane, desired speeds 40-60 mph
     config:
       traffic: light
   medium:
     version: 0
+    splits: *splits
     description: today's medium preset, 8 vehicles per km per lane (HighwayLoop-v0's default)
     config:
       traffic: medium
   heavy:
     version: 0
+    splits: *splits
     description: today's heavy preset, 14 vehicles per km per lane
     config:
       traffic: heavy
   slow:
     version: 0
+    splits: *splits
     description: slow traffic, desired speeds 30-50 mph, medium density, traffic that changes lanes only for a clear gain
     config:
       traffic: &slow
@@ -47,6 +61,7 @@ scenarios:
           threshold: 0.4              # m/s^2 (preset 0.2): slow cars hold their lanes longer (tuned: see the end)
   long-vehicles:
     version: 0
+    splits: *splits
     description: a wide speed spread with long vehicles (up to 14 m) that seldom change lanes
     config:
       traffic:
@@ -58,6 +73,7 @@ scenarios:
           threshold: 0.6              # m/s^2: slow cars stay in their lane, fast ones overtake seldom
   trucks:
     version: 0
+    splits: *splits
     description: medium density, 30 % of the cars trucks (12-18 m, 28-38 mph) that keep to the two right lanes
     config:
       traffic:
@@ -68,6 +84,7 @@ scenarios:
             keep_right_bias: 0.1      # m/s^2 (traffic.yaml 0.3): more trucks stay in the middle lane (tuned: see the end)
   cut-ins:
     version: 0
+    splits: *splits
     description: an aggressive mix, most drivers assertive, many cut-ins
     config:
       traffic:
@@ -84,12 +101,14 @@ scenarios:
           cooldown: 3.0
   latency:
     version: 0
+    splits: *splits
     description: the slow scenario with a slow planner, 25 ticks (0.5 s) of latency
     config:
       latency_ticks: 25               # ticks (preset 10) of the old path driven while the planner thinks
       traffic: *slow
   bends:
     version: 0
+    splits: *splits
     description: the slow scenario on a Udacity-format map, a 6.98 km loop with three right-hand bends down to 160 m radius
     config:
       map: maps/bends.txt             # 182 rows 'x y s dx dy', written by envs.scenarios.write_bends_map
@@ -99,6 +118,7 @@ scenarios:
   # The default loop's long straight runs from s = 3690 to 4480 m; every exit here is on it.
   exit-heavy:
     version: 0
+    splits: *splits
     description: >-
       take the right exit at s = 4400 m, starting 0.6-1.5 km before it in one of the two left lanes, in heavy
       traffic; hard because the right lanes are the slow, dense ones and a gap to merge into must be found
@@ -112,6 +132,7 @@ scenarios:
         max_misses: 2
   exit-deadline:
     version: 0
+    splits: *splits
     description: >-
       take the right exit at s = 4400 m, starting 250-700 m before it in the left lane (two lane changes
       to make) at 12 vehicles per km per lane; hard because there is no time to wait for a gap
@@ -124,6 +145,7 @@ scenarios:
         max_misses: 1
   work-zone:
     version: 0
+    splits: *splits
     description: >-
       a work zone closes the right lane (s = 2250-2700 m) and then the middle one (2550-3000 m), leaving only
       the left lane for 150 m, then the right exit at 4400 m; start 2.5-3.5 km before the exit in one of the
@@ -141,6 +163,7 @@ scenarios:
           - {lane: 1, s: [2550.0, 3000.0], taper: 60.0, announce: 800.0}
   closure-exit:
     version: 0
+    splits: *splits
     description: >-
       the right lane is closed at s = 3700-4100 m, just before the right exit at 4400 m (its zone begins 150 m
       after the closure); start 1.2-2.5 km before the exit in one of the two right lanes, 12 vehicles per km
@@ -157,6 +180,7 @@ scenarios:
           - {lane: 2, s: [3700.0, 4100.0], taper: 60.0, announce: 800.0}
   ramp-exit:
     version: 0
+    splits: *splits
     description: >-
       two on-ramps merge slow traffic (30 mph, up to 900 vehicles per hour each) into the right lane at
       s = 3750 and 4100 m, fed by an off-ramp at 3300 m that a quarter of the traffic wants to take; the
@@ -180,8 +204,11 @@ scenarios:
 # other seeds): exit-heavy with a start 1-3 km before the exit, FSM 0.90 and lookahead 1.00 (too
 # close), 0.6-1.5 km FSM 0.85 and lookahead 1.00 over 20 seeds (kept); exit-deadline at 10 vehicles
 # per km per lane and 300-800 m, FSM 0.83 and lookahead 1.00, at 12 and 250-700 m FSM 0.67 and
-# lookahead 0.83 (kept); work-zone FSM 0.97, closure-exit FSM 1.00, lookahead 1.00 on both. idm
-# takes no exit in any of them (it keeps its lane).
+# lookahead 0.83 (kept); work-zone FSM 0.97, closure-exit FSM 1.00, lookahead 1.00 on both;
+# ramp-exit as written FSM 0.83, lookahead 0.93 (kept), with a start 0.6-1.5 km the same, 0.35-0.9
+# km FSM 0.97 and lookahead 1.00, 1.5-3 km both 1.00, at 14 vehicles per km per lane and 1200 per
+# hour per ramp FSM 0.93 and lookahead 1.00 (the FSM's misses: a car alongside in the exit lane that
+# it does not drop back behind). idm takes no exit in any of them (it keeps its lane).
 
 # How the decision scenarios were tuned (IDM vs the best of FSM and MOBIL, paired mean lap speed,
 # 6 laps on seeds 30000-30005; the reported figures use other seeds): slow with the preset's

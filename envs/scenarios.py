@@ -58,11 +58,58 @@ ENV_ID = "HighwayLoop-{name}-v{version}"
 
 _NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")  # fits a Gymnasium id and a file name
 
-_FILE_DEFAULTS = {"version": 0, "suites": {}, "scoring": {"min_gap_mph": 1.0}, "scenarios": {}}
+SPLITS = ("train", "validation", "test")
+"""The seed splits of every scenario: training draws only from ``train``, the periodic evaluation
+uses ``validation`` (and tuning does), the reports ``test``."""
+
+DEFAULT_SPLITS = {"train": [1_000_000, 2_147_483_646], "validation": [10_000, 59_999], "test": [60_000, 99_999]}
+"""The splits of a scenario that names none (inclusive seed ranges): ``train`` holds the seeds a
+scenario mixture draws for its episodes (``envs.mixture.EPISODE_SEEDS``) and the demonstrations'."""
+
+_FILE_DEFAULTS = {"version": 0, "suites": {}, "scoring": {"min_gap_mph": 1.0}, "splits": DEFAULT_SPLITS,
+                  "scenarios": {}}
 _FILE_SCHEMA = {"version": integer(ge=0), "suites": mapping(), "scoring.min_gap_mph": number(ge=0),
-                "scenarios": mapping()}
-_ENTRY_DEFAULTS = {"version": 0, "description": "", "config": {}}
-_ENTRY_SCHEMA = {"version": integer(ge=0), "description": text(), "config": mapping()}
+                "splits": mapping(), "scenarios": mapping()}
+_ENTRY_DEFAULTS = {"version": 0, "description": "", "config": {}, "splits": None}
+_ENTRY_SCHEMA = {"version": integer(ge=0), "description": text(), "config": mapping(),
+                 "splits": mapping(null=True)}
+
+
+def checked_splits(value: Any, where: str) -> dict[str, tuple[int, int]]:
+    """Seed splits ``{train: [first, last], validation: [...], test: [...]}``: inclusive ranges of
+    seeds >= 0 that never overlap; ConfigError naming ``where`` and the split."""
+    if not isinstance(value, Mapping) or set(value) != set(SPLITS):
+        raise ConfigError(f"{where}: must name exactly the splits {', '.join(SPLITS)}, got {value!r}")
+    out: dict[str, tuple[int, int]] = {}
+    for name in SPLITS:
+        span = value[name]
+        ok = isinstance(span, (list, tuple)) and len(span) == 2 and all(
+            isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in span)
+        if not ok or span[0] > span[1]:
+            raise ConfigError(f"{where}.{name}: must be [first, last], seeds >= 0 with first <= last, got {span!r}")
+        out[name] = (int(span[0]), int(span[1]))
+    for i, a in enumerate(SPLITS):
+        for b in SPLITS[i + 1:]:
+            (a0, a1), (b0, b1) = out[a], out[b]
+            if a0 <= b1 and b0 <= a1:
+                raise ConfigError(f"{where}.{b}: seeds {b0}..{b1} overlap {a} ({a0}..{a1}); the splits must "
+                                  "never share a seed")
+    return out
+
+
+def split_seeds(splits: Mapping[str, tuple[int, int]], split: str, episodes: int, seed: int | None = None,
+                where: str = "--split") -> list[int]:
+    """The seeds of ``episodes`` episodes of ``split``: from ``seed`` (default: the split's first),
+    every one inside the split; ConfigError naming the problem otherwise."""
+    if split not in SPLITS:
+        raise ConfigError(f"--split: unknown split {split!r}; the splits are {', '.join(SPLITS)}")
+    first, last = splits[split]
+    start = first if seed is None else int(seed)
+    end = start + int(episodes) - 1
+    if start < first or end > last:
+        raise ConfigError(f"{where}: seeds {start}..{end} leave the {split} split ({first}..{last}); "
+                          f"choose --seed in {first}..{last - int(episodes) + 1} or fewer --episodes")
+    return list(range(start, end + 1))
 
 
 @dataclass(frozen=True)
@@ -74,6 +121,15 @@ class Scenario:
     version: int
     description: str
     config: dict
+    splits: dict = None  # split name -> (first, last) seeds; see SPLITS (None: DEFAULT_SPLITS)
+
+    def __post_init__(self) -> None:
+        if self.splits is None:
+            object.__setattr__(self, "splits", checked_splits(DEFAULT_SPLITS, "splits"))
+
+    def seeds(self, split: str, episodes: int, seed: int | None = None) -> list[int]:
+        """The seeds of ``episodes`` episodes of ``split`` (see :func:`split_seeds`)."""
+        return split_seeds(self.splits, split, episodes, seed, where=f"--split {split} on {self.name}")
 
     @property
     def env_id(self) -> str:
@@ -98,6 +154,11 @@ class Suite:
     suites: dict[str, tuple[str, ...]]
     source: str                     # the file, for messages
     min_gap_mph: float = 1.0        # mph: the least reference gain over IDM for a scenario to enter the IQM
+    splits: dict = None             # the splits of a scenario that names none (None: DEFAULT_SPLITS)
+
+    def __post_init__(self) -> None:
+        if self.splits is None:
+            object.__setattr__(self, "splits", checked_splits(DEFAULT_SPLITS, "splits"))
 
     def select(self, suite: str | None = None, scenarios: Sequence[str] = ()) -> list[Scenario]:
         """The scenarios of ``suite`` (a name of ``suites``, or :data:`WHOLE_SUITE` / None for
@@ -132,7 +193,7 @@ def configs_folder() -> Path:
     return Path(str(resources.files("configs")))
 
 
-def _checked_entry(name: Any, entry: Any, where: str, folder: Path) -> Scenario:
+def _checked_entry(name: Any, entry: Any, where: str, folder: Path, splits: dict) -> Scenario:
     here = f"{where}: scenarios.{name}"
     if not isinstance(name, str) or not _NAME.match(name):
         raise ConfigError(f"{where}: scenario name {name!r} must be lower-case words joined by '-' "
@@ -153,7 +214,9 @@ def _checked_entry(name: Any, entry: Any, where: str, folder: Path) -> Scenario:
         env_config(config)
     except ConfigError as err:
         raise ConfigError(f"{here}.config: {err}") from None
-    return Scenario(name=name, version=fields["version"], description=fields["description"], config=config)
+    own = fields["splits"]
+    return Scenario(name=name, version=fields["version"], description=fields["description"], config=config,
+                    splits=checked_splits(own, f"{here}.splits") if own is not None else splits)
 
 
 def _checked_suites(suites: Mapping[str, Any], known: Mapping[str, Scenario], where: str) -> dict:
@@ -187,9 +250,10 @@ def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}", fo
     if not top["scenarios"]:
         raise ConfigError(f"{where}: scenarios: name at least one scenario")
     folder = configs_folder() if folder is None else folder
-    scenarios = {name: _checked_entry(name, entry, where, folder) for name, entry in top["scenarios"].items()}
+    splits = checked_splits(top["splits"], f"{where}: splits")
+    scenarios = {name: _checked_entry(name, entry, where, folder, splits) for name, entry in top["scenarios"].items()}
     return Suite(version=top["version"], scenarios=scenarios, suites=_checked_suites(top["suites"], scenarios, where),
-                 source=where, min_gap_mph=top["scoring"]["min_gap_mph"])
+                 source=where, min_gap_mph=top["scoring"]["min_gap_mph"], splits=splits)
 
 
 def load_suite(path: str | Path | None = None) -> Suite:

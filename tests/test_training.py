@@ -122,7 +122,7 @@ def test_ctrl_c_saves_what_it_has(tmp_path):
     (["--env-config", "no_such_key=1"], "no_such_key"),
     (["--env-config", "decision_period=0.013"], "decision_period"),
     (["--set", "learning_rate"], "KEY=VALUE"),
-    (["--seed", "10000"], "overlap the evaluation seeds"),
+    (["--seed", "2147483640"], "leave the train split"),
     (["--config", "/no/such/config.yaml"], "--config"),
 ])
 def test_bad_config_fails_before_training_naming_it(tmp_path, capsys, args, named):

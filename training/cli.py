@@ -156,7 +156,7 @@ def _train(args: argparse.Namespace) -> int:
 
 def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
-    from envs.scenarios import WHOLE_SUITE, load_suite
+    from envs.scenarios import SPLITS, WHOLE_SUITE, load_suite
     from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
     from training.evaluation.ray_backend import TASK_RETRIES
 
@@ -182,8 +182,12 @@ def _add_evaluate(sub) -> None:
                     help="episodes per agent (per model)")
     ev.add_argument("--traffic", choices=traffic_presets(), default=None,
                     help=f"traffic preset (default {bench.get('traffic', 'medium')}; HighwayLoop-v0 only)")
-    ev.add_argument("--seed", type=_count, default=int(bench.get("seed", 0)),
-                    help="base seed: episode i uses seed + i for every agent")
+    ev.add_argument("--seed", type=_count, default=None,
+                    help="base seed: episode i uses seed + i for every agent (default: the --split's first seed, "
+                         f"else {int(bench.get('seed', 0))})")
+    ev.add_argument("--split", choices=list(SPLITS), default=None,
+                    help="the scenarios' seed split to run (configs/scenarios.yaml splits; the reports use test): "
+                         "the seeds start at its first unless --seed says where, and must all lie in it"),
     ev.add_argument("--laps", type=_positive_int, default=None, help="laps per episode (HighwayLoop-v0 only)")
     ev.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/eval-TIME)")
     ev.add_argument("--jobs", type=_positive_int, default=bench.get("jobs"),
@@ -229,11 +233,36 @@ def _evaluate(args: argparse.Namespace) -> int:
         return _evaluate_suite(args, bench, specs, out, where)
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
-    data = evaluate(specs, env_cfg, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
+    seed = _split_seed(args, bench, [(None, suite_splits())])
+    data = evaluate(specs, env_cfg, episodes=args.episodes, seed=seed, out=out, jobs=args.jobs, split=args.split,
                     confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                     bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                     plots=not args.no_plots, env_id=args.env_id, **where)
     return _evaluate_status(data)
+
+
+def suite_splits() -> dict:
+    """The splits of HighwayLoop-v0 outside the scenarios: the suite file's own."""
+    from envs.scenarios import load_suite
+
+    return load_suite().splits
+
+
+def _split_seed(args: argparse.Namespace, bench: dict, splits: list) -> int:
+    """The base seed of an evaluation: --seed, or the --split's first seed; with --split every
+    episode's seed must lie in the split of every scenario run (ConfigError naming it)."""
+    from envs.scenarios import split_seeds
+
+    if args.split is None:
+        return int(bench.get("seed", 0)) if args.seed is None else args.seed
+    seeds = []
+    for scenario, scenario_splits in splits:
+        where = f"--split {args.split}" + (f" on {scenario.name}" if scenario is not None else "")
+        seeds.append(split_seeds(scenario_splits, args.split, args.episodes, args.seed, where=where)[0])
+    if len(set(seeds)) > 1:
+        raise ConfigError(f"--split {args.split}: the scenarios' {args.split} splits begin at different seeds "
+                          f"({', '.join(map(str, sorted(set(seeds))))}); give --seed to pair their episodes")
+    return seeds[0]
 
 
 def _evaluate_status(data: dict) -> int:
@@ -259,7 +288,9 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: di
     scenarios = suite.select(args.suite, args.scenarios)
     env_cfgs = suite_env_configs(bench, scenarios, laps=args.laps, safety_filter=not args.no_safety_filter,
                                  env_sets=args.env_sets)
-    data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=args.seed, out=out, jobs=args.jobs,
+    seed = _split_seed(args, bench, [(sc, sc.splits) for sc in scenarios])
+    data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=seed, out=out, jobs=args.jobs,
+                          split=args.split,
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),

@@ -65,6 +65,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
+import gymnasium
 import yaml
 
 from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
@@ -115,13 +116,42 @@ TOP_KEYS = tuple(RUN_SCHEMA)
 SECTIONS = ("training", "hyperparameters", "env")
 
 
+def training_seed(seed: int) -> int:
+    """The seed a training env is reset with when the trainer asks for ``seed`` (SB3 seeds env i
+    with ``training.seed + i``): the same offset into the ``train`` split of the scenarios
+    (``envs.scenarios``), so that training never plays an episode of another split."""
+    from envs.scenarios import load_suite
+
+    first, last = load_suite().splits["train"]
+    if not 0 <= seed <= last - first:
+        raise ConfigError(f"training.seed: the training envs' seed {seed} leaves the train split "
+                          f"({first}..{last} is {first} + 0..{last - first})")
+    return first + seed
+
+
 def _seeds_apart(seed: int, cfg: Mapping[str, Any]) -> str | None:
-    """The training envs (seeds ``seed .. seed + n_envs - 1``) never replay an evaluation episode."""
-    last, eval_last = seed + cfg["n_envs"] - 1, cfg["eval_seed"] + cfg["eval_episodes"] - 1
-    if not cfg["eval_freq"] or last < cfg["eval_seed"] or seed > eval_last:
-        return None
-    return (f"the training envs' seeds {seed}..{last} overlap the evaluation seeds "
-            f"{cfg['eval_seed']}..{eval_last}; keep them apart")
+    """The training envs' seeds (``training_seed(seed) ..``, n_envs of them) lie in the train split."""
+    from envs.scenarios import load_suite
+
+    first, last = load_suite().splits["train"]
+    if seed + cfg["n_envs"] - 1 > last - first:
+        return (f"the training envs' seeds {first + seed}..{first + seed + cfg['n_envs'] - 1} leave the train "
+                f"split ({first}..{last})")
+    return None
+
+
+def _eval_seeds_in_validation(eval_seed: int, cfg: Mapping[str, Any]) -> str | None:
+    """The periodic evaluation plays only validation seeds, of every scenario it may run."""
+    from envs.scenarios import load_suite
+
+    suite = load_suite()
+    last = eval_seed + cfg["eval_episodes"] - 1
+    for where, splits in [("the suite", suite.splits)] + [(s.name, s.splits) for s in suite.scenarios.values()]:
+        first_v, last_v = splits["validation"]
+        if cfg["eval_freq"] and not (first_v <= eval_seed and last <= last_v):
+            return (f"the evaluation seeds {eval_seed}..{last} leave the validation split of {where} "
+                    f"({first_v}..{last_v}); the periodic evaluation uses validation seeds only")
+    return None
 
 
 TRAINING_SCHEMA: dict[str, Spec] = {
@@ -131,7 +161,7 @@ TRAINING_SCHEMA: dict[str, Spec] = {
     "seed": integer(ge=0, check=_seeds_apart),
     "eval_freq": integer(ge=0, why="0: no evaluation"),
     "eval_episodes": integer(ge=1),
-    "eval_seed": integer(ge=0),
+    "eval_seed": integer(ge=0, check=_eval_seeds_in_validation),
     "deterministic_eval": flag(),
     "checkpoint_freq": integer(ge=0, why="0: no checkpoints"),
 }
@@ -422,6 +452,15 @@ def limit_threads() -> None:
         pass
 
 
+class TrainSplitSeeds(gymnasium.Wrapper):
+    """A training env whose seeded resets land in the scenarios' ``train`` split
+    (:func:`training_seed`); an unseeded reset continues the env's generator as ever. A scenario
+    mixture needs none: the seeds it draws for its episodes lie in that split already."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        return self.env.reset(seed=None if seed is None else training_seed(int(seed)), options=options)
+
+
 class EnvFactory:
     """Builds one monitored training env inside a worker (picklable for SubprocVecEnv): the
     simulator's env of ``config``, or with ``mixture`` an ``envs.mixture.ScenarioMixtureEnv``
@@ -444,8 +483,9 @@ class EnvFactory:
         if self.mixture is not None:
             from envs.mixture import ScenarioMixtureEnv
             return Monitor(TrainingInfo(ScenarioMixtureEnv(self.mixture, self.config)))
-        from training.bridges import adapter_for
-        return Monitor(TrainingInfo(adapter_for(self.env_id).make_env(self.config)))
+        from training.bridges import ENV_IDS, adapter_for
+        env = adapter_for(self.env_id).make_env(self.config)
+        return Monitor(TrainingInfo(TrainSplitSeeds(env) if self.env_id == ENV_IDS[0] else env))
 
 
 WORKER_MODULES = ("torch", "stable_baselines3", "sb3_contrib", "envs", "training.bridges", "agents.ppo")

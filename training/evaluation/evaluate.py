@@ -428,7 +428,8 @@ def _workers(header: Mapping[str, Any]) -> str:
 def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: int, out: str | os.PathLike,
              jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
              progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str | None = None,
-             backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES) -> dict:
+             backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
+             split: str | None = None) -> dict:
     """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
 
     ``env_id``: HighwayLoop-v0 (the default) or a highway-env id, ``env_cfg`` from
@@ -454,7 +455,7 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
     wall = time.perf_counter() - started
     results.sort(key=lambda r: (r[0], r[1]))
     header = {"env_id": adapter.env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
-              **adapter.header(env_cfg), "confidence": confidence, "bootstrap_reps": reps,
+              "split": split, **adapter.header(env_cfg), "confidence": confidence, "bootstrap_reps": reps,
               "agents": [s.text for s in specs], **_where(runner, jobs)}
     return _write_report(results, specs, env_cfg, header, adapter, out_path, wall=wall, interrupted=interrupted,
                          bootstrap_seed=bootstrap_seed, plots=plots, echo=echo,
@@ -546,7 +547,8 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
                    seed: int, out: str | os.PathLike, jobs: int | None = None, confidence: float = 0.95,
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
                    echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
-                   backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES) -> dict:
+                   backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
+                   split: str | None = None) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -579,7 +581,8 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     header = {"env_id": adapter.env_id, "suite": suite, "suite_version": suite_version,
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
-              "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "confidence": confidence,
+              "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "split": split,
+              "confidence": confidence,
               "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs],
               **_where(runner, jobs)}
     return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, wall=wall,
