@@ -1,14 +1,16 @@
 """Episodes of HighwayLoop-v0: one agent drives one seeded episode; the result is measured on the executed trace.
 
 Shared by ``highway-loop drive`` and the evaluation harness, so that every number a user sees
-comes from the same loop and the same judge.
+comes from the same loop and the same judge. Besides the incidents, the row carries the
+benchmark's shares: collisions at the ego's fault (the judge's rule), the decision steps safe by
+time to collision (``TTC_BOUND``, nuPlan's) and the ticks within nuPlan's comfort bounds.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +18,11 @@ from numba import njit
 
 import envs  # noqa: F401  (registers HighwayLoop-v0)
 from envs.units import MPH
-from training.evaluation.judge import StreamJudge, limits_from_config
+from training.evaluation.judge import StreamJudge, comfort_share, limits_from_config
+
+TTC_BOUND = 0.95
+"""s: a decision step is safe by time to collision when its least TTC is at least this — nuPlan's
+``time_to_collision_within_bound`` metric (its ``least_min_ttc``)."""
 
 
 @dataclass
@@ -37,6 +43,7 @@ class EpisodeResult:
     follower_hard_brakes: int  # ticks at which the ego made its follower brake harder than 4 m/s²
     overrides: int
     collisions: int            # ticks overlapping another car (judged from the trace)
+    at_fault_collisions: int   # of those, the entries into a car that were the ego's fault (judge.classify_collision)
     limit_violations: int      # ticks over a per-tick or smoothed limit
     off_road: int              # ticks outside the road
     longest_straddle: float    # s
@@ -57,6 +64,8 @@ class EpisodeResult:
     missed_exits: int = 0            # exits of the route passed outside their lane (0 without a route)
     time_to_goal: float | None = None  # s, when the route's exit was taken
     closure_incidents: int = 0       # closure incursions (judged from the trace: overlaps with a static block)
+    ttc_ok_share: float | None = None  # share of decision steps whose min_ttc is None or >= TTC_BOUND
+    comfort_share: float | None = None  # share of ticks within nuPlan's comfort bounds (judge.comfort_share)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -86,6 +95,14 @@ class TaskTally:
                 "missed_exits": self.missed_exits,
                 "time_to_goal": None if self.time_to_goal is None else float(self.time_to_goal),
                 "closure_incidents": self.incursions if judged_incursions is None else int(judged_incursions)}
+
+
+def ttc_ok_share(min_ttcs: Sequence[float | None]) -> float | None:
+    """The share of decision steps whose least TTC (``info["min_ttc"]``: to the ego's leader or
+    from its follower in its lane; None or NaN, no conflict) is at least ``TTC_BOUND``; None
+    without a step."""
+    ttc = np.array([math.nan if t is None else t for t in min_ttcs], dtype=float)
+    return float(np.mean(~(ttc < TTC_BOUND))) if ttc.size else None   # NaN < bound is False: OK
 
 
 def _min(a: float | None, b: float | None) -> float | None:
@@ -206,13 +223,14 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         agent.bind(env)
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
-    judge = StreamJudge(**limits_from_config(base.config))
+    judge = StreamJudge(base.road.length, **limits_from_config(base.config))
     task = TaskTally()
     braking = FollowerBraking(base.dt, base.road.length, base.config["executor"]["conflict_range"])
     lane_changes = overrides = steps = overtakes = hard_brakes = 0
     loop = base.road.length
     was_changing = False
     min_ttc = min_tiv = None
+    step_ttcs: list[float | None] = []
     lap_time = None
     terminated = truncated = False
     while not (terminated or truncated):
@@ -230,6 +248,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         lane_changes += changing and not was_changing
         was_changing = changing
         min_ttc, min_tiv = _min(min_ttc, info["min_ttc"]), _min(min_tiv, info["min_tiv"])
+        step_ttcs.append(info["min_ttc"])
         if info["lap_complete"] and lap_time is None:
             lap_time = info["time"]
         if on_step is not None:
@@ -245,6 +264,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         mean_speed_mph=float(info["distance"] / max(info["time"], 1e-9) / MPH), lap_time=lap_time,
         lane_changes=int(lane_changes), overtakes=int(overtakes), follower_hard_brakes=int(hard_brakes),
         overrides=int(overrides), collisions=int(verdict.collisions),
+        at_fault_collisions=int(verdict.at_fault_collisions),
         limit_violations=int(verdict.speed_violations + verdict.accel_violations + verdict.jerk_violations
                              + verdict.smoothed_accel_violations + verdict.smoothed_jerk_violations),
         off_road=int(verdict.off_road), longest_straddle=float(verdict.longest_straddle),
@@ -253,6 +273,7 @@ def run_episode(agent, seed: int, config: dict | None = None, *,
         max_smoothed_accel=float(verdict.max_smoothed_accel), max_smoothed_jerk=float(verdict.max_smoothed_jerk),
         rms_jerk=float(math.sqrt(np.mean(jerk**2))), min_ttc=min_ttc, min_tiv=min_tiv, steps=steps,
         terminated=bool(terminated), truncated=bool(truncated), max_follower_brake=max(braking.max_brake, 0.0),
+        ttc_ok_share=ttc_ok_share(step_ttcs), comfort_share=comfort_share(ego, base.dt),
         **task.fields(verdict.closures))
     if own_env:
         env.close()
