@@ -69,6 +69,7 @@ import numpy as np
 
 from agents.ppo import ALGORITHMS
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
+from training.evaluation.benchmark_score import add_scores, score_markdown, score_summary
 from training.evaluation.ray_backend import TASK_RETRIES
 from training.outputs import check_folder
 from training.overrides import read_yaml_file
@@ -472,6 +473,7 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
                   echo: bool, failed: Sequence[dict] = ()) -> dict:
     """The statistics of the finished episodes and every artefact: ``episodes.csv``, ``summary.md``,
     ``summary.json`` and the adapter's plots; returns the JSON summary."""
+    from training.bridges import ENV_IDS
     from training.evaluation import report
 
     rows = [r[2] for r in results]
@@ -481,11 +483,20 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
     summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=header["bootstrap_reps"],
                         seed=bootstrap_seed, metrics_spec=adapter.metrics, iqm_keys=adapter.iqm_metrics)
     task_stats = task_summary(rows, confidence)
+    benchmark = None
+    if adapter.env_id == ENV_IDS[0]:  # the score is this simulator's (docs/benchmark.md)
+        add_scores(rows, {None: float(env_cfg["road"]["speed_limit_mph"])})
+        benchmark = score_summary(rows, list(dict.fromkeys(s.group for s in specs)), [None], confidence=confidence,
+                                  reps=header["bootstrap_reps"], seed=bootstrap_seed)
     report.write_csv(rows, out_path / "episodes.csv")
     markdown = report.summary_markdown(summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics,
                                        title=adapter.title(env_cfg), note=adapter.note, task_stats=task_stats)
+    if benchmark is not None:
+        markdown += "\n" + score_markdown(benchmark, confidence)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
-    data = {"config": header, "env": env_cfg, "wall_time": wall, "interrupted": interrupted, "failed": list(failed),
+    data = {"config": {**header, "score_version": None if benchmark is None else benchmark["version"]},
+            "env": env_cfg, "wall_time": wall, "interrupted": interrupted, "failed": list(failed),
+            "benchmark_score": benchmark,
             "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
                                   for i, s in enumerate(specs) if any(r[0] == i for r in results)},
             "groups": summary, "task": task_stats, "episodes": rows}
@@ -610,6 +621,9 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
         task_stats[sc.name] = task_summary([r[2] for r in mine], confidence)
     task_stats = {name: stats for name, stats in task_stats.items() if stats}   # the scenarios with a task
     groups = list(dict.fromkeys(s.group for s in specs))
+    add_scores(rows, {sc.name: float(env_cfgs[sc.name]["road"]["speed_limit_mph"]) for sc in scenarios})
+    benchmark = score_summary(rows, groups, [sc.name for sc in scenarios], confidence=confidence, reps=reps,
+                              seed=bootstrap_seed)
     scores = suite_scores(rows, [sc.name for sc in scenarios], groups, low=_group_of_kind(specs, LOW) or LOW,
                           high=_group_of_kind(specs, HIGH) or HIGH, min_gap=header["min_gap_mph"], reps=reps,
                           confidence=confidence,
@@ -619,10 +633,12 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
     markdown = report.suite_markdown(per_scenario, scores, header, metrics, SUITE_TABLES,
                                      safety_filter=all(c["safety_filter"] for c in env_cfgs.values()),
                                      laps=sorted({c["laps"] for c in env_cfgs.values()}), task_stats=task_stats)
+    markdown += "\n" + score_markdown(benchmark, confidence)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
-    data = {"config": header, "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
+    data = {"config": {**header, "score_version": benchmark["version"]},
+            "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
             "interrupted": interrupted, "failed": list(failed), "scenarios": per_scenario, "scores": scores,
-            "task": task_stats, "episodes": rows}
+            "benchmark_score": benchmark, "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots and rows:
         report.plot_suite_bars(per_scenario, "mean_speed_mph", "mean speed [mph]", out_path / "suite_speed.png",

@@ -1,0 +1,82 @@
+"""The benchmark score (training/evaluation/benchmark_score.py, configs/score.yaml): the gates, the
+weighted terms, the checks of the definition, and the suite's IQM with its interval."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from envs.config import ConfigError, load_yaml
+from training.evaluation.benchmark_score import (GATE_COLUMNS, episode_score, episode_terms, score_spec,
+                                                 score_summary)
+
+SPEC = score_spec()
+
+
+def row(**over) -> dict:
+    base = {"mean_speed_mph": 45.0, "task_success": "", "ttc_ok_share": 1.0, "comfort_share": 1.0,
+            "max_follower_brake": 1.0, **{k: 0 for k in GATE_COLUMNS}}
+    return {**base, **over}
+
+
+def test_a_clean_fast_episode_scores_its_progress_and_a_perfect_rest():
+    w = SPEC["weights"]
+    rest = w["ttc"] + w["comfort"] + w["courtesy"]
+    expected = (w["progress"] * 0.9 + rest) / (w["progress"] + rest)  # no task: its weight left out
+    assert episode_score(row(), 50.0, SPEC) == pytest.approx(expected)
+    assert episode_score(row(mean_speed_mph=60.0), 50.0, SPEC) == pytest.approx(1.0)  # progress capped
+
+
+@pytest.mark.parametrize("gate", GATE_COLUMNS)
+def test_every_gate_zeroes_the_score(gate):
+    assert episode_score(row(**{gate: 1}), 50.0, SPEC) == 0.0
+
+
+def test_the_task_weighs_in_where_there_is_one():
+    done, missed = episode_score(row(task_success=1), 50.0, SPEC), episode_score(row(task_success=0), 50.0, SPEC)
+    assert done - missed == pytest.approx(SPEC["weights"]["task"])  # all weights apply: they sum to 1
+
+
+def test_courtesy_falls_from_mobils_safe_deceleration_to_the_braking_cap():
+    full, none = SPEC["courtesy"]["full"], SPEC["courtesy"]["none"]
+    assert episode_terms(row(max_follower_brake=full), 50.0, SPEC)["courtesy"] == 1.0
+    assert episode_terms(row(max_follower_brake=0.5 * (full + none)), 50.0, SPEC)["courtesy"] == pytest.approx(0.5)
+    assert episode_terms(row(max_follower_brake=none + 1.0), 50.0, SPEC)["courtesy"] == 0.0
+
+
+def test_a_row_without_a_needed_column_is_named():
+    bad = row()
+    del bad["comfort_share"]
+    with pytest.raises(KeyError, match="comfort_share"):
+        episode_score(bad, 50.0, SPEC)
+
+
+@pytest.mark.parametrize("change, named", [
+    (lambda d: d["weights"].update(progress=0.5), "must sum to 1"),
+    (lambda d: d["weights"].update(ttc=-0.1, progress=0.65), "weights.ttc"),
+    (lambda d: d["weights"].pop("comfort"), "weights"),
+    (lambda d: d["courtesy"].update(full=9.0), "courtesy"),
+    (lambda d: d.update(version=0), "version"),
+    (lambda d: d.update(extra=1), "exactly version, weights and courtesy"),
+])
+def test_a_bad_score_definition_is_refused_by_name(change, named):
+    data = copy.deepcopy(load_yaml("score.yaml"))
+    change(data)
+    with pytest.raises(ConfigError, match=named):
+        score_spec(data, "my-score.yaml")
+
+
+def test_the_summary_separates_a_better_driver_with_intervals():
+    rng = np.random.default_rng(0)
+    rows = []
+    for scenario in ("a", "b"):
+        for seed in range(30):
+            rows.append({"scenario": scenario, "agent": "low", "seed": seed, "score": float(rng.uniform(0.3, 0.5))})
+            rows.append({"scenario": scenario, "agent": "high", "seed": seed, "score": float(rng.uniform(0.7, 0.9))})
+    out = score_summary(rows, ["low", "high"], ["a", "b"], reps=500)
+    assert out["version"] == SPEC["version"]
+    low, high = out["iqm"]["low"], out["iqm"]["high"]
+    assert low["ci_low"] <= low["iqm"] <= low["ci_high"] < high["ci_low"] <= high["iqm"] <= high["ci_high"]
+    assert out["scenarios"]["a"]["high"]["n"] == 30 and low["scenarios"] == 2
