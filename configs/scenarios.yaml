@@ -20,6 +20,21 @@ splits: &splits
   validation: [10000, 59999]
   test: [60000, 99999]
 
+# Populations of drivers beside the scenarios' own (`train`, what training meets): traffic keys
+# merged over every scenario's traffic by `highway-loop evaluate --population NAME`, so that a
+# policy that learned one traffic's habits is found out. `test` widens the spreads of headway, gap,
+# acceleration and politeness and doubles the assertive drivers (short headways, no politeness);
+# the scenarios' desired speeds, which define them, stay.
+populations:
+  test:
+    drivers:
+      time_headway: [0.8, 2.2]      # s (traffic.yaml: 1.0-1.8)
+      min_gap: [1.5, 3.5]           # m (2.0-3.0)
+      max_accel: [0.8, 2.5]         # m/s^2 (1.0-2.0)
+      comfort_decel: [1.2, 3.0]     # m/s^2 (1.5-2.5)
+      politeness: [0.0, 0.8]        # (0.2-0.6)
+      assertive_share: 0.3          # (0.15)
+
 suites:                   # named selections; `--suite` alone (or `--suite all`) runs every scenario
   presets: [light, medium, heavy]
   decisions: [slow, long-vehicles, trucks, cut-ins, latency, bends]

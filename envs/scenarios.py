@@ -66,10 +66,13 @@ DEFAULT_SPLITS = {"train": [1_000_000, 2_147_483_646], "validation": [10_000, 59
 """The splits of a scenario that names none (inclusive seed ranges): ``train`` holds the seeds a
 scenario mixture draws for its episodes (``envs.mixture.EPISODE_SEEDS``) and the demonstrations'."""
 
+TRAINING_POPULATION = "train"
+"""The traffic a scenario describes itself: the one training meets (``--population train``)."""
+
 _FILE_DEFAULTS = {"version": 0, "suites": {}, "scoring": {"min_gap_mph": 1.0}, "splits": DEFAULT_SPLITS,
-                  "scenarios": {}}
+                  "populations": {}, "scenarios": {}}
 _FILE_SCHEMA = {"version": integer(ge=0), "suites": mapping(), "scoring.min_gap_mph": number(ge=0),
-                "splits": mapping(), "scenarios": mapping()}
+                "splits": mapping(), "populations": mapping(), "scenarios": mapping()}
 _ENTRY_DEFAULTS = {"version": 0, "description": "", "config": {}, "splits": None}
 _ENTRY_SCHEMA = {"version": integer(ge=0), "description": text(), "config": mapping(),
                  "splits": mapping(null=True)}
@@ -140,6 +143,14 @@ class Scenario:
         """Its env overrides with ``config`` merged in key by key (a fresh dict)."""
         return overlay(self.config, config)
 
+    def with_traffic(self, traffic: Mapping[str, Any]) -> "Scenario":
+        """The scenario among other drivers: ``traffic`` (keys of ``configs/traffic.yaml``) merged
+        over its own traffic (a preset name becomes ``{preset: name}``)."""
+        own = self.config.get("traffic", "medium")
+        own = {"preset": own} if isinstance(own, str) else own
+        return Scenario(self.name, self.version, self.description, {**self.config, "traffic": overlay(own, traffic)},
+                        self.splits)
+
     def env_config(self, config: Mapping[str, Any] | None = None) -> dict:
         """The resolved env config: ``configs/env.yaml`` ← the scenario ← ``config``."""
         return env_config(self.overrides(config))
@@ -155,6 +166,17 @@ class Suite:
     source: str                     # the file, for messages
     min_gap_mph: float = 1.0        # mph: the least reference gain over IDM for a scenario to enter the IQM
     splits: dict = None             # the splits of a scenario that names none (None: DEFAULT_SPLITS)
+    populations: dict = None        # population name -> traffic overrides (``train``: {}, the scenario's own)
+
+    def population(self, scenario: Scenario, name: str | None) -> Scenario:
+        """``scenario`` among the drivers of population ``name`` (None or ``train``: its own);
+        ConfigError naming the populations there are."""
+        known = self.populations or {TRAINING_POPULATION: {}}
+        if name is None or name == TRAINING_POPULATION:
+            return scenario
+        if name not in known:
+            raise ConfigError(f"--population: unknown population {name!r}; {self.source} has {', '.join(known)}")
+        return scenario.with_traffic(known[name])
 
     def __post_init__(self) -> None:
         if self.splits is None:
@@ -252,8 +274,29 @@ def read_suite(data: Mapping[str, Any], where: str = f"configs/{SUITE_FILE}", fo
     folder = configs_folder() if folder is None else folder
     splits = checked_splits(top["splits"], f"{where}: splits")
     scenarios = {name: _checked_entry(name, entry, where, folder, splits) for name, entry in top["scenarios"].items()}
+    populations = _checked_populations(top["populations"], scenarios, where)
     return Suite(version=top["version"], scenarios=scenarios, suites=_checked_suites(top["suites"], scenarios, where),
-                 source=where, min_gap_mph=top["scoring"]["min_gap_mph"], splits=splits)
+                 source=where, min_gap_mph=top["scoring"]["min_gap_mph"], splits=splits, populations=populations)
+
+
+def _checked_populations(populations: Mapping[str, Any], scenarios: Mapping[str, Scenario], where: str) -> dict:
+    """The populations of drivers (``train``, the scenarios' own, always there): each a mapping of
+    traffic overrides that every scenario accepts."""
+    out: dict[str, dict] = {TRAINING_POPULATION: {}}
+    for name, traffic in populations.items():
+        here = f"{where}: populations.{name}"
+        if not isinstance(name, str) or not _NAME.match(name) or name == TRAINING_POPULATION:
+            raise ConfigError(f"{where}: population name {name!r} must be lower-case words joined by '-', not "
+                              f"{TRAINING_POPULATION!r} (that is the scenarios' own traffic)")
+        if not isinstance(traffic, Mapping) or not traffic:
+            raise ConfigError(f"{here}: must be a non-empty mapping of traffic keys, got {traffic!r}")
+        for scenario in scenarios.values():
+            try:
+                env_config(scenario.with_traffic(traffic).config)
+            except ConfigError as err:
+                raise ConfigError(f"{here} (in {scenario.name}): {err}") from None
+        out[name] = copy.deepcopy(dict(traffic))
+    return out
 
 
 def load_suite(path: str | Path | None = None) -> Suite:

@@ -115,3 +115,35 @@ def test_a_scenario_mixture_draws_its_episodes_from_the_train_split(monkeypatch)
 def test_a_periodic_evaluation_outside_validation_is_refused_by_name():
     with pytest.raises(ConfigError, match="training.eval_seed.*validation split"):
         resolve_config("ppo", training={"eval_seed": load_suite().splits["test"][0]})
+
+
+def test_the_test_population_widens_the_drivers_and_keeps_the_scenario():
+    suite = load_suite()
+    slow = suite.scenarios["slow"]
+    other = suite.population(slow, "test")
+    drivers = other.env_config()["traffic"]
+    assert other.name == "slow" and suite.population(slow, "train") is slow
+    from envs.sim.traffic_config import resolve_traffic_config
+    own = resolve_traffic_config(slow.env_config()["traffic"], None, 6946.0, 3)["drivers"]
+    theirs = resolve_traffic_config(drivers, None, 6946.0, 3)["drivers"]
+    assert theirs["desired_speed_mph"] == own["desired_speed_mph"]           # what makes it `slow` stays
+    assert theirs["time_headway"] != own["time_headway"] and theirs["assertive_share"] > own["assertive_share"]
+    with pytest.raises(ConfigError, match="unknown population 'rush'"):
+        suite.population(slow, "rush")
+
+
+def test_a_bad_population_is_refused_by_name():
+    data = {"version": 0, "scenarios": {"mine": {"version": 0, "config": {}}},
+            "populations": {"odd": {"drivers": {"politeness": [0.9, 0.1]}}}}
+    with pytest.raises(ConfigError, match="populations.odd"):
+        read_suite(data, "my-suite.yaml")
+    with pytest.raises(ConfigError, match="population name 'train'"):
+        read_suite({**data, "populations": {"train": {"drivers": {}}}}, "my-suite.yaml")
+
+
+def test_evaluate_records_the_population(tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["evaluate", "--scenario", "light", "--population", "test", "--split", "test", "--agents", "idm",
+                     "--episodes", "1", "--env-config", "time_limit=3", "--out", str(out), "--jobs", "1",
+                     "--no-plots"]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["population"] == "test"

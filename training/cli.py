@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_sweep(sub)
     _add_serve(sub)
+    from training.evaluation.results_page import add_report_command
+    add_report_command(sub)
     return parser
 
 
@@ -185,6 +187,9 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--seed", type=_count, default=None,
                     help="base seed: episode i uses seed + i for every agent (default: the --split's first seed, "
                          f"else {int(bench.get('seed', 0))})")
+    ev.add_argument("--population", default=None, metavar="NAME",
+                    help="with --suite / --scenario: the drivers around the ego, 'train' (the scenarios' own, the "
+                         f"default) or a population of configs/scenarios.yaml ({', '.join(suite.populations)})")
     ev.add_argument("--split", choices=list(SPLITS), default=None,
                     help="the scenarios' seed split to run (configs/scenarios.yaml splits; the reports use test): "
                          "the seeds start at its first unless --seed says where, and must all lie in it"),
@@ -231,6 +236,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     where = dict(backend=args.backend, address=args.address, retries=args.retries)
     if args.suite is not None or args.scenarios:
         return _evaluate_suite(args, bench, specs, out, where)
+    if args.population is not None:
+        raise ConfigError("--population: the populations are the scenarios'; give --suite or --scenario too")
     env_cfg = resolve_env(bench, traffic=args.traffic, laps=args.laps, safety_filter=not args.no_safety_filter,
                           env_sets=args.env_sets, env_id=args.env_id)
     seed = _split_seed(args, bench, [(None, suite_splits())])
@@ -272,7 +279,7 @@ def _evaluate_status(data: dict) -> int:
 
 def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
-    from envs.scenarios import load_suite
+    from envs.scenarios import TRAINING_POPULATION, load_suite
     from training.bridges import ENV_IDS
     from training.evaluation.evaluate import evaluate_suite, suite_env_configs
 
@@ -285,12 +292,12 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: di
         raise ConfigError(f"--traffic: every scenario sets its own traffic with {option}; to change it in all of "
                           "them use --env-config traffic.KEY=VALUE")
     suite = load_suite()
-    scenarios = suite.select(args.suite, args.scenarios)
+    scenarios = [suite.population(sc, args.population) for sc in suite.select(args.suite, args.scenarios)]
     env_cfgs = suite_env_configs(bench, scenarios, laps=args.laps, safety_filter=not args.no_safety_filter,
                                  env_sets=args.env_sets)
     seed = _split_seed(args, bench, [(sc, sc.splits) for sc in scenarios])
     data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=seed, out=out, jobs=args.jobs,
-                          split=args.split,
+                          split=args.split, population=args.population or TRAINING_POPULATION,
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),

@@ -559,7 +559,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
                    echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
                    backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
-                   split: str | None = None) -> dict:
+                   split: str | None = None, population: str = "train") -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -593,6 +593,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
               "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "split": split,
+              "population": population,
               "confidence": confidence,
               "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs],
               **_where(runner, jobs)}

@@ -1,0 +1,73 @@
+"""`highway-loop report` (training/evaluation/results_page.py): a page made from evaluate folders,
+pooled, checked for their suite and score versions, and the same numbers as the folders."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+
+from training import cli
+
+RUN = ["--scenario", "light", "--scenario", "exit-deadline", "--split", "test", "--episodes", "2",
+       "--env-config", "time_limit=6", "--jobs", "1", "--no-plots"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("runs")
+    a, b = base / "rules", base / "search"
+    assert cli.main(["evaluate", *RUN, "--agents", "idm", "fsm", "--out", str(a)]) == 0
+    assert cli.main(["evaluate", *RUN, "--agents", "mobil", "--out", str(b)]) == 0
+    return a, b
+
+
+def test_the_page_pools_the_folders_and_gives_their_scores(runs, tmp_path):
+    a, b = runs
+    page_file = tmp_path / "results.md"
+    assert cli.main(["report", str(a), str(b), "--out", str(page_file)]) == 0
+    page = page_file.read_text()
+    assert (tmp_path / "results_scores.png").stat().st_size > 1000
+    rows = [r for folder in runs for r in csv.DictReader((folder / "episodes.csv").open())]
+    for agent in ("idm", "fsm", "mobil"):
+        for scenario in ("light", "exit-deadline"):
+            mean = np.mean([float(r["score"]) for r in rows if r["agent"] == agent and r["scenario"] == scenario])
+            line = next(l for l in page.splitlines() if l.startswith(f"| {agent} |") and "IQM" not in l)
+            assert f"{mean:.3f}" in line  # the score table's cell of the pooled episodes
+    assert "## Task success" in page and re.search(r"\(\d/2\)", page)
+    assert f"highway-loop report {a} {b}" in page and "--split test" in page
+
+
+def test_the_page_regenerates_the_same(runs, tmp_path):
+    first, second = tmp_path / "one.md", tmp_path / "two.md"
+    cli.main(["report", *map(str, runs), "--out", str(first), "--no-plots"])
+    cli.main(["report", *map(str, runs), "--out", str(second), "--no-plots"])
+    assert first.read_text() == second.read_text()
+
+
+def _refused(args, capsys) -> str:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["report", *args])
+    assert exc.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_a_folder_of_another_suite_version_is_refused_by_name(runs, tmp_path, capsys):
+    old = tmp_path / "old"
+    old.mkdir()
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    summary["config"]["suite_version"] = -1
+    (old / "summary.json").write_text(json.dumps(summary))
+    (old / "episodes.csv").write_text((runs[0] / "episodes.csv").read_text())
+    err = _refused([str(old), "--out", str(tmp_path / "x.md")], capsys)
+    assert "suite version -1" in err and str(old) in err and not (tmp_path / "x.md").exists()
+
+
+def test_an_episode_given_twice_or_a_folder_that_is_none_is_refused(runs, tmp_path, capsys):
+    assert "give each episode once" in _refused([str(runs[0]), str(runs[0]), "--out", str(tmp_path / "x.md")],
+                                                 capsys)
+    assert "not an evaluate folder" in _refused([str(tmp_path), "--out", str(tmp_path / "x.md")], capsys)
+    assert "must be a .md file" in _refused([str(runs[0]), "--out", str(tmp_path / "x.txt")], capsys)
