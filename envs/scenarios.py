@@ -241,13 +241,18 @@ def _checked_entry(name: Any, entry: Any, where: str, folder: Path, splits: dict
                     splits=checked_splits(own, f"{here}.splits") if own is not None else splits)
 
 
+def _check_name(kind: str, name: Any, reserved: str, meaning: str, where: str) -> None:
+    """A suite's or a population's name: lower-case words joined by '-', not the reserved one."""
+    if not isinstance(name, str) or not _NAME.match(name) or name == reserved:
+        raise ConfigError(f"{where}: {kind} name {name!r} must be lower-case words joined by '-', "
+                          f"not {reserved!r} (that is {meaning})")
+
+
 def _checked_suites(suites: Mapping[str, Any], known: Mapping[str, Scenario], where: str) -> dict:
     out: dict[str, tuple[str, ...]] = {}
     for name, members in suites.items():
         here = f"{where}: suites.{name}"
-        if not isinstance(name, str) or not _NAME.match(name) or name == WHOLE_SUITE:
-            raise ConfigError(f"{where}: suite name {name!r} must be lower-case words joined by '-', "
-                              f"not {WHOLE_SUITE!r} (that is the whole suite)")
+        _check_name("suite", name, WHOLE_SUITE, "the whole suite", where)
         if not isinstance(members, list) or not members:
             raise ConfigError(f"{here}: must be a non-empty list of scenario names, got {members!r}")
         for member in members:
@@ -285,9 +290,7 @@ def _checked_populations(populations: Mapping[str, Any], scenarios: Mapping[str,
     out: dict[str, dict] = {TRAINING_POPULATION: {}}
     for name, traffic in populations.items():
         here = f"{where}: populations.{name}"
-        if not isinstance(name, str) or not _NAME.match(name) or name == TRAINING_POPULATION:
-            raise ConfigError(f"{where}: population name {name!r} must be lower-case words joined by '-', not "
-                              f"{TRAINING_POPULATION!r} (that is the scenarios' own traffic)")
+        _check_name("population", name, TRAINING_POPULATION, "the scenarios' own traffic", where)
         if not isinstance(traffic, Mapping) or not traffic:
             raise ConfigError(f"{here}: must be a non-empty mapping of traffic keys, got {traffic!r}")
         for scenario in scenarios.values():

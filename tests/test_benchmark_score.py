@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from envs.config import ConfigError, load_yaml
-from training.evaluation.benchmark_score import (GATE_COLUMNS, episode_score, episode_terms, score_spec,
-                                                 score_summary)
+from training.evaluation.benchmark_score import (
+    GATE_COLUMNS,
+    episode_score,
+    episode_terms,
+    score_spec,
+    score_summary,
+)
 
 SPEC = score_spec()
 

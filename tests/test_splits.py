@@ -4,6 +4,7 @@ that never plays a seed outside `train`."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -13,7 +14,14 @@ import yaml
 from envs.config import ConfigError
 from envs.env import HighwayLoopEnv
 from envs.mixture import ScenarioMixtureEnv
-from envs.scenarios import SPLITS, checked_splits, configs_folder, load_suite, read_suite, split_seeds
+from envs.scenarios import (
+    SPLITS,
+    checked_splits,
+    configs_folder,
+    load_suite,
+    read_suite,
+    split_seeds,
+)
 from training import cli
 from training.train import make_vec_env, resolve_config
 
@@ -24,7 +32,7 @@ def test_every_shipped_scenario_names_its_three_splits_and_they_never_overlap():
         splits = entry["splits"]
         assert set(splits) == set(SPLITS), name
         spans = sorted(tuple(splits[s]) for s in SPLITS)
-        assert all(a[1] < b[0] for a, b in zip(spans, spans[1:])), name
+        assert all(a[1] < b[0] for a, b in itertools.pairwise(spans)), name
         assert load_suite().scenarios[name].splits == {s: tuple(splits[s]) for s in SPLITS}
 
 

@@ -219,14 +219,18 @@ def test_each_bad_value_is_refused_naming_its_key(sets, training, message):
         resolve_config("ppo", sets=sets, training=training)
 
 
-def test_seeds_overlap_only_when_the_ranges_meet():
-    # evaluation seeds 10000..10002; two training envs from seed s use s, s + 1
-    for seed in (9999, 10002):
-        with pytest.raises(ConfigError, match=f"training.seed: the training envs' seeds {seed}..{seed + 1} overlap"):
-            resolve_config("ppo", training={"seed": seed})
-    assert resolve_config("ppo", training={"seed": 9998})["training"]["seed"] == 9998
-    assert resolve_config("ppo", training={"seed": 10003})["training"]["seed"] == 10003
-    assert resolve_config("ppo", training={"seed": 10000, "eval_freq": 0})["training"]["eval_freq"] == 0
+def test_the_training_envs_seeds_lie_in_the_train_split_apart_from_the_evaluations():
+    from envs.scenarios import load_suite
+    from training.train import training_seed
+
+    first, last = load_suite().splits["train"]
+    assert training_seed(0) == first and training_seed(7) == first + 7
+    with pytest.raises(ConfigError, match="training.seed: the training envs' seed"):
+        training_seed(last - first + 1)
+    # the evaluation seeds (validation) can no longer meet them, whatever training.seed is
+    assert resolve_config("ppo", training={"seed": 10000})["training"]["seed"] == 10000
+    with pytest.raises(ConfigError, match="leave the train split"):
+        resolve_config("ppo", training={"seed": last - first, "n_envs": 2})
 
 
 @pytest.mark.parametrize("text, message", [
@@ -348,10 +352,13 @@ def test_training_envs_pass_on_only_what_the_learner_reads():
     from training.train import EnvFactory
     from training.vec_envs import TRAINING_INFO_KEYS
 
+    from training.train import training_seed
+
     config = resolve_config("maskable_ppo", env_sets=["time_limit=10"])["env"]
     training_env = EnvFactory(config, False, "HighwayLoop-v0")()
     plain = gym.make("HighwayLoop-v0", config=config)
-    (obs_t, info_t), (obs_p, info_p) = training_env.reset(seed=4), plain.reset(seed=4)
+    # (the training env plays its seeds in the train split)
+    (obs_t, info_t), (obs_p, info_p) = training_env.reset(seed=4), plain.reset(seed=training_seed(4))
     np.testing.assert_array_equal(obs_t, obs_p)
     for action in (0, 1, 3, 0, 2):
         *step_t, info_t = training_env.step(action)

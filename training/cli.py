@@ -297,7 +297,7 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: di
                                  env_sets=args.env_sets)
     seed = _split_seed(args, bench, [(sc, sc.splits) for sc in scenarios])
     data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=seed, out=out, jobs=args.jobs,
-                          split=args.split, population=args.population or TRAINING_POPULATION,
+                          protocol={"split": args.split, "population": args.population or TRAINING_POPULATION},
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),

@@ -21,7 +21,8 @@ aggregate is the IQM over scenarios with rliable's stratified bootstrap (``stats
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -138,10 +139,10 @@ def score_markdown(summary: Mapping[str, Any], confidence: float = 0.95) -> str:
     groups = list(dict.fromkeys(g for cells in summary["scenarios"].values() for g in cells))
     names = list(summary["scenarios"])
     lines = [f"## Benchmark score (v{summary['version']}, docs/benchmark.md)", "",
-             "Per episode in [0, 1]: hard gates (an at-fault collision, a closure incursion, a limit broken) times "
-             "the weighted mean of progress, task, TTC margin, comfort and courtesy (configs/score.yaml). Cells: "
-             f"mean ± half-width of the {confidence:.0%} Student-t interval; IQM: over the scenarios' episodes, "
-             "stratified bootstrap.", "",
+             ("Per episode in [0, 1]: hard gates (an at-fault collision, a closure incursion, a limit broken) times "
+              "the weighted mean of progress, task, TTC margin, comfort and courtesy (configs/score.yaml). Cells: "
+              f"mean ± half-width of the {confidence:.0%} Student-t interval; IQM: over the scenarios' episodes, "
+              "stratified bootstrap."), "",
              "| agent | " + " | ".join(names) + " | IQM (suite) |", "|:--|" + "--:|" * (len(names) + 1)]
     for group in groups:
         cells = []

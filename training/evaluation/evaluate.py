@@ -559,7 +559,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
                    echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
                    backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
-                   split: str | None = None, population: str = "train") -> dict:
+                   protocol: Mapping[str, Any] | None = None) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -569,6 +569,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     safety, comfort and courtesy tables; ``suite_speed.png`` and ``normalised_scores.png`` the plots.
     ``min_gap`` [mph]: the least reference gain over IDM for a scenario to enter the suite's IQM.
     ``backend``, ``address``, ``retries``: where the episodes run (:func:`episode_backend`).
+    ``protocol``: the seed ``split`` and the drivers' ``population`` the run used, for the header.
     """
     from training.bridges import ENV_IDS, adapter_for
 
@@ -592,8 +593,8 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     header = {"env_id": adapter.env_id, "suite": suite, "suite_version": suite_version,
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
-              "episodes": episodes, "seeds": [seed + e for e in range(episodes)], "split": split,
-              "population": population,
+              "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
+              "split": (protocol or {}).get("split"), "population": (protocol or {}).get("population", "train"),
               "confidence": confidence,
               "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs],
               **_where(runner, jobs)}

@@ -16,13 +16,18 @@ import csv
 import json
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from envs.config import ConfigError
-from training.evaluation.benchmark_score import score_markdown, score_spec, score_summary
+from training.evaluation.benchmark_score import (
+    score_markdown,
+    score_spec,
+    score_summary,
+)
 from training.evaluation.stats import mean_ci, wilson_ci
 
 
@@ -125,9 +130,10 @@ def results_markdown(headers: Sequence[dict], rows: Sequence[dict], title: str, 
     summary = score_summary(rows, groups, scenarios)
     splits = sorted({str(h.get("split")) for h in headers})
     lines = [f"# {title}", "",
-             f"Suite version {load_suite().version}, score version {summary['version']} "
-             f"([the definition](benchmark.md)), split {', '.join(splits)}; made by `highway-loop report` from "
-             f"{len(headers)} run folder{'s' if len(headers) > 1 else ''}, {len(rows)} episodes. Regenerate with:", "",
+             (f"Suite version {load_suite().version}, score version {summary['version']} "
+              f"([the definition](benchmark.md)), split {', '.join(splits)}; made by `highway-loop report` from "
+              f"{len(headers)} run folder{'s' if len(headers) > 1 else ''}, {len(rows)} episodes. Regenerate with:"),
+             "",
              "```bash", "highway-loop report " + " ".join(h["folder"] for h in headers) + " --out THIS_FILE", "```",
              "", score_markdown(summary).replace("## ", "## ", 1)]
     if plot_name:
