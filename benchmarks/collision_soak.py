@@ -51,7 +51,13 @@ def tail_trace(row: dict) -> tuple[dict, object]:
                       "size": info["vehicle_size"], "others_size": info["others_size"]})
         del steps[:-TAIL_STEPS]
 
-    agent = agents.make(row["agent"], seed=int(row["seed"])) if row["agent"] == "random" else agents.make(row["agent"])
+    kind, member = row.get("kind", row["agent"]), row.get("member", row["agent"])
+    if kind == "random":
+        agent = agents.make(kind, seed=int(row["seed"]))
+    elif kind in agents.MODEL_AGENTS:
+        agent = agents.make(kind, path=member)
+    else:
+        agent = agents.make(kind)
     run_episode(agent, int(row["seed"]), row["config"], on_step=keep)
     traces = [s["trace"] for s in steps]
     joined = {k: np.concatenate([t[k] for t in traces]) for k in traces[0] if k != "others"}
@@ -112,7 +118,7 @@ def main() -> None:
     out = Path(args.plots) if args.plots else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
-    for fault in (True, False):
+    for fault in (False, True):
         pool = [r for r in rows if (int(r["at_fault_collisions"]) > 0) == fault]
         for i in rng.permutation(len(pool))[:args.sample]:
             row = pool[i]
