@@ -71,3 +71,18 @@ def test_an_episode_given_twice_or_a_folder_that_is_none_is_refused(runs, tmp_pa
                                                  capsys)
     assert "not an evaluate folder" in _refused([str(tmp_path), "--out", str(tmp_path / "x.md")], capsys)
     assert "must be a .md file" in _refused([str(runs[0]), "--out", str(tmp_path / "x.txt")], capsys)
+
+
+def test_the_shipped_results_page_is_what_its_run_folders_give(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from training.evaluation.results_page import write_results
+
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "results.md").read_text()
+    command = next(l for l in page.splitlines() if l.startswith("highway-loop report "))
+    folders = command.split()[2:command.split().index("--out")]
+    title = page.splitlines()[0].removeprefix("# ")
+    monkeypatch.chdir(root)  # the page names its folders from the checkout's root
+    again = write_results(folders, tmp_path / "results.md", title=title, plot=False)
+    assert again == page.replace("![benchmark score per scenario](results_scores.png)\n\n", "")
