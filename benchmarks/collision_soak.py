@@ -54,8 +54,9 @@ def tail_trace(row: dict) -> tuple[dict, object]:
     kind, member = row.get("kind", row["agent"]), row.get("member", row["agent"])
     if kind == "random":
         agent = agents.make(kind, seed=int(row["seed"]))
-    elif kind in agents.MODEL_AGENTS:
-        agent = agents.make(kind, path=member)
+    elif kind in agents.MODEL_AGENTS:  # a path as the run gave it: from where it ran, else the checkout's root
+        path = member if Path(member).exists() else str(Path(__file__).resolve().parents[1] / member)
+        agent = agents.make(kind, path=path)
     else:
         agent = agents.make(kind)
     run_episode(agent, int(row["seed"]), row["config"], on_step=keep)
