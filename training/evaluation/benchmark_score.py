@@ -122,7 +122,7 @@ def score_summary(rows: Sequence[Mapping[str, Any]], groups: Sequence[str], scen
                 mean, low, high, n = mean_ci(values, confidence)
                 cells[group] = {"mean": mean, "ci_low": low, "ci_high": high, "n": n}
                 per_group[group].append(values)
-        out["scenarios"][name or "-"] = cells
+        out["scenarios"][name or "all episodes"] = cells
     for group, columns in per_group.items():
         if not columns:
             continue
