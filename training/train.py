@@ -129,7 +129,7 @@ def training_seed(seed: int) -> int:
     return first + seed
 
 
-def _seeds_apart(seed: int, cfg: Mapping[str, Any]) -> str | None:
+def _training_seeds_in_train(seed: int, cfg: Mapping[str, Any]) -> str | None:
     """The training envs' seeds (``training_seed(seed) ..``, n_envs of them) lie in the train split."""
     from envs.scenarios import load_suite
 
@@ -158,7 +158,7 @@ TRAINING_SCHEMA: dict[str, Spec] = {
     "timesteps": integer(ge=1),
     "n_envs": integer(ge=1),
     "vec_env": choice(*VEC_ENVS),
-    "seed": integer(ge=0, check=_seeds_apart),
+    "seed": integer(ge=0, check=_training_seeds_in_train),
     "eval_freq": integer(ge=0, why="0: no evaluation"),
     "eval_episodes": integer(ge=1),
     "eval_seed": integer(ge=0, check=_eval_seeds_in_validation),

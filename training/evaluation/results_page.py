@@ -135,7 +135,7 @@ def results_markdown(headers: Sequence[dict], rows: Sequence[dict], title: str, 
               f"{len(headers)} run folder{'s' if len(headers) > 1 else ''}, {len(rows)} episodes. Regenerate with:"),
              "",
              "```bash", "highway-loop report " + " ".join(h["folder"] for h in headers) + " --out THIS_FILE", "```",
-             "", score_markdown(summary).replace("## ", "## ", 1)]
+             "", score_markdown(summary)]
     if plot_name:
         lines += [f"![benchmark score per scenario]({plot_name})", ""]
     tasks = [s for s in scenarios if any(r["scenario"] == s and r.get("task_success") not in (None, "") for r in rows)]
