@@ -6,14 +6,15 @@
 # vehicles_count, latency_ticks, decision_period, laps, time_limit, ...), checked like the env
 # config: an unknown key or a bad value stops with the scenario and the key named. A scenario's
 # `version` is bumped whenever its meaning changes (its numbers are then not comparable with the
-# old ones; the id changes with it); the file's `version` is the suite's, bumped with any of them.
+# old ones; the id changes with it); the file's `version` is the suite's, bumped with any of them
+# and with any change of the simulator that changes every scenario's outcomes (the ids stay).
 # A relative `map` is relative to this folder. SI units except where a key says mph.
 #
 # Each scenario's `splits` are its seeds, inclusive ranges that never overlap: training draws only
 # from `train` (a scenario mixture's episode seeds, the demonstrations' and the training envs' own
 # all lie there), the periodic evaluation and any tuning use `validation`, and the reports use
 # `test` (`highway-loop evaluate --split test`). A scenario without `splits` takes the file's.
-version: 1
+version: 2
 
 splits: &splits
   train: [1000000, 2147483646]

@@ -1,7 +1,7 @@
 # The benchmark score of an episode (training/evaluation/benchmark_score.py; the definition and the
 # reasons: docs/benchmark.md). A change of any value here is a new score: bump `version`, and never
 # compare scores of two versions. Every key is checked: weights >= 0 that sum to 1, thresholds in range.
-version: 1
+version: 2                # 2: the suite IQM over runs x scenarios of mean scores (docs/benchmark.md)
 
 weights:                  # of the weighted mean of the terms, each in [0, 1]; they sum to 1
   progress: 0.35          # mean speed over the speed limit (capped at 1)

@@ -13,6 +13,7 @@ from training.evaluation.benchmark_score import (
     GATE_COLUMNS,
     episode_score,
     episode_terms,
+    score_markdown,
     score_spec,
     score_summary,
 )
@@ -85,3 +86,41 @@ def test_the_summary_separates_a_better_driver_with_intervals():
     low, high = out["iqm"]["low"], out["iqm"]["high"]
     assert low["ci_low"] <= low["iqm"] <= low["ci_high"] < high["ci_low"] <= high["iqm"] <= high["ci_high"]
     assert out["scenarios"]["a"]["high"]["n"] == 30 and low["scenarios"] == 2
+    # the table's last row: how far apart the drivers' means are, per scenario and on the IQM
+    spread = score_markdown(out).strip().splitlines()[-1].split("|")[1:-1]
+    a = out["scenarios"]["a"]
+    assert spread[0].strip() == "*spread (max − min)*"
+    assert float(spread[1]) == pytest.approx(a["high"]["mean"] - a["low"]["mean"], abs=5e-4)
+    assert float(spread[-1]) == pytest.approx(high["iqm"] - low["iqm"], abs=5e-4)
+
+
+def test_the_suite_iqm_is_over_the_runs_mean_scores_per_scenario():
+    # two runs (training seeds) on four scenarios: 8 entries, the IQM is the mean of the middle 4
+    means = {("s1", "a"): 0.1, ("s1", "b"): 0.5, ("s2", "a"): 0.6, ("s2", "b"): 0.7,
+             ("s3", "a"): 0.8, ("s3", "b"): 0.9, ("s4", "a"): 0.95, ("s4", "b"): 1.0}
+    rows = [{"scenario": sc, "agent": "ppo", "member": run, "seed": seed, "score": m + d}
+            for (sc, run), m in means.items() for seed, d in enumerate((-0.05, 0.0, 0.05))]
+    out = score_summary(rows, ["ppo"], ["s1", "s2", "s3", "s4"], reps=400)
+    agg = out["iqm"]["ppo"]
+    assert agg["runs"] == 2 and agg["scenarios"] == 4 and agg["episodes"] == 24
+    assert agg["iqm"] == pytest.approx((0.6 + 0.7 + 0.8 + 0.9) / 4)
+    assert out["scenarios"]["s1"]["ppo"]["runs"] == 2 and out["scenarios"]["s1"]["ppo"]["n"] == 6
+    assert agg["ci_low"] < agg["iqm"] < agg["ci_high"]
+
+
+def test_the_interval_carries_the_spread_between_runs_and_within_them():
+    def rows_of(run_means, jitter):
+        return [{"scenario": sc, "agent": "g", "member": f"run{k}", "seed": seed, "score": m + jitter[seed]}
+                for sc in ("a", "b", "c", "d") for k, m in enumerate(run_means) for seed in range(len(jitter))]
+
+    def width(rows):
+        agg = score_summary(rows, ["g"], ["a", "b", "c", "d"], reps=1000)["iqm"]["g"]
+        return agg["ci_high"] - agg["ci_low"]
+
+    # one run whose episodes all score alike: nothing to resample, a zero-width interval
+    assert width(rows_of([0.8], [0.0] * 10)) == 0.0
+    # the same run with its episodes spread: the episodes' spread alone gives the interval its width
+    within = width(rows_of([0.8], np.linspace(-0.1, 0.1, 10)))
+    assert within > 0.0
+    # runs that disagree with each other, each steady: the runs' spread gives it a wider one
+    assert width(rows_of([0.6, 0.8, 1.0], [0.0] * 10)) > within

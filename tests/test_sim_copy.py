@@ -85,7 +85,7 @@ def test_copies_keep_the_types_the_kernels_were_compiled_for(road):
     original = Traffic(road, cfg, np.random.default_rng(0), 124.8, 1)
     original.step(DT, 130.0, 6.0, 15.0, 4.8, 1.9)  # resolves the specialisation if nothing has yet
     for twin in (copy.deepcopy(original), pickled(original)):
-        assert tick_specialised.matches(DT, 130.0, 6.0, 15.0, 4.8, 1.9, twin.cars, twin.drivers, twin.geometry,
+        assert tick_specialised.matches(DT, 130.0, 6.0, 6.0, 15.0, 4.8, 1.9, twin.cars, twin.drivers, twin.geometry,
                                         twin.model, twin.scratch)
     world = World(road, env_config({"traffic": "light"}), np.random.default_rng(0))
     twin = pickled(world)

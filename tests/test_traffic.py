@@ -310,6 +310,16 @@ def test_ego_is_leader_in_every_lane_its_footprint_overlaps():
     assert tr.a[0] >= 0.0 and tr.a[1] < -2.0                  # lane 0 is free again
 
 
+
+def test_no_car_begins_a_change_into_the_lane_a_changing_ego_heads_for():
+    """Car 0 in lane 0 wants lane 1; the ego beside it in lane 2 plans its way into lane 1 as well."""
+    for goal_d, ego_s, expect in ((None, 1000.0, True),      # the ego keeps lane 2: lane 1 is free
+                                  (6.0, 1000.0, False),     # it heads for lane 1 alongside: no
+                                  (6.0, 1300.0, True)):     # it heads there far ahead: the gap is free
+        _, tr = mobil_scene()
+        tr.step(DT, ego_s, 10.0, 20.0, EGO_LENGTH, EGO_WIDTH, ego_goal_d=goal_d)
+        assert bool(tr.changing[0]) is expect, (goal_d, ego_s)
+
 # --- what the tick keeps between ticks ------------------------------------------------------------
 
 def test_a_car_moved_across_lanes_between_ticks_changes_its_neighbours():

@@ -447,10 +447,11 @@ def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
-                     ego_width: float, order_moved: bool) -> bool:
+                     ego_goal_d: float, ego_width: float, order_moved: bool) -> bool:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
-    every lane its footprint overlaps (before the cars at its station or beyond). Rebuilt only
-    when they changed (``order_moved``: the sort moved a car); whether they were."""
+    every lane its footprint overlaps and in the lane of its goal ``ego_goal_d`` (before the cars
+    at its station or beyond). Rebuilt only when they changed (``order_moved``: the sort moved a
+    car); whether they were."""
     n_cars = cars.d.shape[0]
     ego = n_cars
     order, lists, counts = scratch.order, scratch.lists, scratch.counts
@@ -458,7 +459,10 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
     half_reach = 0.5 * (geometry.lane_width + ego_width)
     ego_lanes = 0
     for k in range(lists.shape[0]):
-        if abs(ego_d - geometry.centre[k]) < half_reach:
+        # the goal's lane too: a changing ego signals, so no car begins a change into the lane it
+        # is heading for (else two cars from either side can merge into one gap at once)
+        centre = geometry.centre[k]
+        if abs(ego_d - centre) < half_reach or abs(ego_goal_d - centre) < 0.5 * geometry.lane_width:
             ego_lanes |= 1 << k
     if _lanes_kept(cars, scratch, order_moved, ego_at, ego_lanes):
         return False
@@ -880,15 +884,15 @@ def _ramp_events(dt: float, cars: CarState, drivers: DriverParams, geometry: Lan
 # --- the tick kernel ------------------------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy", **NO_RUNTIME)
-def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float, ego_width: float,
-         cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants,
-         scratch: Scratch) -> int:
+def tick(dt: float, ego_s: float, ego_d: float, ego_goal_d: float, ego_v: float, ego_length: float,
+         ego_width: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
+         model: ModelConstants, scratch: Scratch) -> int:
     """Advance every traffic car by dt around the ego; return the number of lane changes begun
     (also added to ``cars.lane_changes``).
 
     The ego, at station ``ego_s`` (wrapped here) and offset ``ego_d``, takes slot N of the
-    vehicle arrays and is a leader / follower in every lane its footprint overlaps; it is not
-    moved. Decisions within the tick are sequential, so a car that begins a change is in its
+    vehicle arrays and is a leader / follower in every lane its footprint overlaps and in the lane
+    of ``ego_goal_d`` (where its plan ends); it is not moved. Decisions within the tick are sequential, so a car that begins a change is in its
     new lane for the next car's decision.
     """
     ego = cars.d.shape[0]
@@ -898,7 +902,7 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
     _keep_idm_roots(drivers, scratch)
     order_moved = _keep_order_sorted(scratch.order, cars.s)
     _look_up_curvature(cars, geometry, scratch)
-    rebuilt = _fill_lane_lists(cars, geometry, scratch, ego_d, ego_width, order_moved)
+    rebuilt = _fill_lane_lists(cars, geometry, scratch, ego_d, ego_goal_d, ego_width, order_moved)
     began = _mobil_decisions(dt, cars, drivers, geometry, model, scratch)
     if rebuilt or began > 0:  # the lists changed: so did the leaders
         _find_leaders(cars, scratch)
@@ -1352,14 +1356,16 @@ class Traffic:
     # -- stepping ----------------------------------------------------------------------------------
 
     def step(self, dt: float, ego_s: float, ego_d: float, ego_v: float, ego_length: float,
-             ego_width: float) -> None:
+             ego_width: float, ego_goal_d: float | None = None) -> None:
         """Advance the traffic by ``dt`` seconds around an ego at (s, d) moving at ``ego_v``.
 
-        The ego is a leader / follower in every lane its footprint overlaps; it is not moved.
+        The ego is a leader / follower in every lane its footprint overlaps and in the lane of
+        ``ego_goal_d`` (the end of its plan; its own lane when None); it is not moved.
         """
         if not dt > 0.0:
             raise ValueError(f"dt: must be > 0, got {dt!r}")
-        tick_specialised(float(dt), float(ego_s), float(ego_d), float(ego_v), float(ego_length),
+        goal_d = ego_d if ego_goal_d is None else ego_goal_d
+        tick_specialised(float(dt), float(ego_s), float(ego_d), float(goal_d), float(ego_v), float(ego_length),
                          float(ego_width), self.cars, self.drivers, self.geometry, self.model, self.scratch)
 
     # -- read-outs ---------------------------------------------------------------------------------

@@ -306,9 +306,9 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
         x, y, s, d = path[i, 0], path[i, 1], path[i, 2], path[i, 3]
         _move_ego(ego, x, y, s, d, rules.dt, pieces.length)
         _measure_accel_jerk(ego, committed, x, y, rules.dt)
-        # the traffic sees the ego as car index N
-        tick(rules.dt, s, d, ego[SPEED], rules.ego_length, rules.ego_width, cars, drivers, geometry, model,
-             scratch)
+        # the traffic sees the ego as car index N, in the lane its plan ends in as well
+        tick(rules.dt, s, d, path[path.shape[0] - 1, 3], ego[SPEED], rules.ego_length, rules.ego_width, cars,
+             drivers, geometry, model, scratch)
         hit, triggered, follower = _watch_cars(ego, rules, watch, pieces, cars, scratch)
         off_road = _keep_books(ego, rules, events, hit, triggered, follower, cars)
         if rows.record:

@@ -15,7 +15,8 @@ scores of two versions are never compared). Per episode (a row of ``episodes.csv
   most MOBIL's safe deceleration) to 0 (the traffic's braking cap).
 
 Nothing here runs an episode: the functions take the rows of ``highway-loop evaluate``. The suite's
-aggregate is the IQM over scenarios with rliable's stratified bootstrap (``stats.stratified_bootstrap_ci``).
+aggregate is rliable's: the IQM of the (runs × scenarios) matrix of mean scores, with a stratified
+bootstrap interval (``score_summary``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from envs.config import ConfigError, load_yaml
-from training.evaluation.stats import mean_ci, stratified_bootstrap_ci
+from training.evaluation.stats import iqm, mean_ci
 
 SCORE_FILE = "score.yaml"
 TERMS = ("progress", "task", "ttc", "comfort", "courtesy")
@@ -106,31 +107,70 @@ def add_scores(rows: Sequence[dict], speed_limit_mph: Mapping[str | None, float]
         row["score"] = episode_score(row, speed_limit_mph[row.get("scenario")], spec)
 
 
+def _run_means(rows: Sequence[Mapping[str, Any]], group: str, scenario: str | None) -> list[np.ndarray]:
+    """The episode scores of each run (``member``: a model file, or the driver) of ``group`` on ``scenario``."""
+    runs: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("scenario") == scenario and r["agent"] == group:
+            runs.setdefault(str(r.get("member", group)), []).append(float(r["score"]))
+    return [np.asarray(v, dtype=float) for v in runs.values()]
+
+
+def _resampled_run_means(runs: Sequence[np.ndarray], reps: int, rng: np.random.Generator) -> np.ndarray:
+    """(reps, runs) bootstrap replicates of one scenario's run means: runs drawn with replacement,
+    then each drawn run's episodes drawn with replacement (a rule-based driver is one run, so its
+    interval is the episodes' alone)."""
+    counts = np.array([v.size for v in runs])
+    width = int(counts.max())
+    table = np.zeros((len(runs), width))
+    for i, v in enumerate(runs):
+        table[i, :v.size] = v
+    picked = rng.integers(0, len(runs), size=(reps, len(runs)))                    # (reps, runs)
+    n = counts[picked][..., None]                                                  # (reps, runs, 1)
+    episode = np.floor(rng.random((reps, len(runs), width)) * n).astype(np.int64)  # within each run's own count
+    used = np.arange(width)[None, None, :] < n
+    drawn = table[picked[..., None], episode]
+    return np.where(used, drawn, 0.0).sum(axis=-1) / n[..., 0]
+
+
 def score_summary(rows: Sequence[Mapping[str, Any]], groups: Sequence[str], scenarios: Sequence[str | None], *,
                   confidence: float = 0.95, reps: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """Per scenario and group the mean score with its Student-t interval, and per group the IQM over
-    the scenarios' episodes (paired by seed) with the stratified bootstrap's percentile interval."""
+    """Per scenario and group the mean score with its Student-t interval over the episodes, and per
+    group the suite's IQM (docs/benchmark.md).
+
+    The IQM is rliable's aggregate over the (runs × scenarios) matrix whose entries are a run's mean
+    score on a scenario; a group's runs are its ``member`` models (training seeds), a rule-based
+    driver is a single run, so its IQM is over the scenarios' means. The interval is the percentile
+    interval of a stratified bootstrap: within each scenario the runs are drawn again, and within
+    each drawn run its episodes.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if reps < 1:
+        raise ValueError(f"reps must be >= 1, got {reps}")
     spec = score_spec()
     out: dict[str, Any] = {"version": spec["version"], "scenarios": {}, "iqm": {}}
-    per_group: dict[str, list[np.ndarray]] = {g: [] for g in groups}
+    per_group: dict[str, list[list[np.ndarray]]] = {g: [] for g in groups}
     for name in scenarios:
-        mine = [r for r in rows if r.get("scenario") == name]
         cells = {}
         for group in groups:
-            values = np.array([float(r["score"]) for r in mine if r["agent"] == group], dtype=float)
-            if values.size:
-                mean, low, high, n = mean_ci(values, confidence)
-                cells[group] = {"mean": mean, "ci_low": low, "ci_high": high, "n": n}
-                per_group[group].append(values)
+            runs = _run_means(rows, group, name)
+            if runs:
+                mean, low, high, n = mean_ci(np.concatenate(runs), confidence)
+                cells[group] = {"mean": mean, "ci_low": low, "ci_high": high, "n": n, "runs": len(runs)}
+                per_group[group].append(runs)
         out["scenarios"][name or "all episodes"] = cells
-    for group, columns in per_group.items():
-        if not columns:
+    rng = np.random.default_rng(seed)
+    alpha = (1.0 - confidence) / 2.0
+    for group, per_scenario in per_group.items():
+        if not per_scenario:
             continue
-        n = min(len(c) for c in columns)
-        matrix = np.column_stack([c[:n] for c in columns])   # (episodes, scenarios)
-        point, low, high = stratified_bootstrap_ci(matrix, reps=reps, confidence=confidence, seed=seed)
-        out["iqm"][group] = {"iqm": point, "ci_low": low, "ci_high": high, "scenarios": matrix.shape[1],
-                             "episodes": int(matrix.size)}
+        entries = np.concatenate([[v.mean() for v in runs] for runs in per_scenario])
+        replicates = np.concatenate([_resampled_run_means(runs, reps, rng) for runs in per_scenario], axis=1)
+        low, high = np.quantile(iqm(replicates, axis=1), [alpha, 1.0 - alpha])
+        out["iqm"][group] = {"iqm": iqm(entries), "ci_low": float(low), "ci_high": float(high),
+                             "scenarios": len(per_scenario), "runs": max(len(r) for r in per_scenario),
+                             "episodes": int(sum(v.size for runs in per_scenario for v in runs))}
     return out
 
 
@@ -141,8 +181,8 @@ def score_markdown(summary: Mapping[str, Any], confidence: float = 0.95) -> str:
     lines = [f"## Benchmark score (v{summary['version']}, docs/benchmark.md)", "",
              ("Per episode in [0, 1]: hard gates (an at-fault collision, a closure incursion, a limit broken) times "
               "the weighted mean of progress, task, TTC margin, comfort and courtesy (configs/score.yaml). Cells: "
-              f"mean ± half-width of the {confidence:.0%} Student-t interval; IQM: over the scenarios' episodes, "
-              "stratified bootstrap."), "",
+              f"mean ± half-width of the {confidence:.0%} Student-t interval over the episodes; IQM: of the runs' "
+              "mean scores over the scenarios (a rule-based driver is one run), stratified bootstrap interval."), "",
              "| agent | " + " | ".join(names) + " | IQM (suite) |", "|:--|" + "--:|" * (len(names) + 1)]
     for group in groups:
         cells = []
@@ -153,4 +193,11 @@ def score_markdown(summary: Mapping[str, Any], confidence: float = 0.95) -> str:
         agg = summary["iqm"].get(group)
         cells.append("-" if agg is None else f"{agg['iqm']:.3f} [{agg['ci_low']:.3f}, {agg['ci_high']:.3f}]")
         lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    if len(groups) > 1:  # how far apart the drivers' means are: what a scenario can tell apart
+        spreads = []
+        for name in names:
+            means = [c["mean"] for c in summary["scenarios"][name].values()]
+            spreads.append(f"{max(means) - min(means):.3f}" if len(means) > 1 else "-")
+        iqms = [a["iqm"] for a in summary["iqm"].values()]
+        lines.append("| *spread (max − min)* | " + " | ".join(spreads) + f" | {max(iqms) - min(iqms):.3f} |")
     return "\n".join(lines) + "\n"
