@@ -60,7 +60,11 @@ they were deeper deviations, so each decision drives the copy one decision furth
 candidate plus at most ``rollouts_per_decision`` new rollouts (deviations entering the
 ``depth`` window, or replacing those a plan change dropped), every alternative of the next
 decision that was not cached, and the drive to the end of the episode of each candidate that
-passes the screen. The copy records no trace (the harness's env does), which makes a period
+passes the screen. A deviation the safety filter overrode into the plan's own period
+(``drop_merged``: same executed behaviour, same node) is dropped after that period: from there it
+is the plan less an override's penalty, so it could never replace it, and the decisions are the
+same without driving it on (in heavy traffic a third of the deviations, half the periods). The
+copy records no trace (the harness's env does), which makes a period
 about a third cheaper; the dynamics do not depend on it (``tests/test_lookahead.py`` checks
 that every plan the copy predicted is what the env then did). ``stats`` counts decisions,
 rollouts, periods driven on the copy, plan changes and candidates refused at the end. With the
@@ -85,7 +89,7 @@ import numpy as np
 from agents.baselines import IdmAgent
 from agents.fsm import FsmAgent
 from agents.mobil import MobilAgent
-from envs.config import ConfigError, choice, integer, load_yaml, number, resolve
+from envs.config import ConfigError, choice, flag, integer, load_yaml, number, resolve
 from envs.env import EnvState, HighwayLoopEnv
 from envs.planning.behaviour import Behaviour
 
@@ -103,6 +107,7 @@ LOOKAHEAD_SCHEMA = {
     "terminal_time": number(ge=0),              # s
     "rollout_driver": choice(*ROLLOUT_DRIVERS),
     "confirm": choice("plan", "driver", "off"),
+    "drop_merged": flag(),
     "penalties.*": number(ge=0),                # m (per event)
 }
 """Every key of ``configs/lookahead.yaml`` and what it allows."""
@@ -136,6 +141,7 @@ class Plan:
     finished: bool = False        # the laps were completed at the last node
     ended: bool = False           # the episode ended at the last node (finished, crashed, timed out)
     refused: bool = False         # driven to the end of the episode, it fell short of the bar (``confirm``)
+    merged: bool = False          # its deviation was overridden into the plan's own period: it only trails the plan
 
     @property
     def end(self) -> int:
@@ -180,9 +186,13 @@ NODE_KEYS = ("time", "distance", "progress", "s", "d", "speed", "behaviour_reque
 """The entries of ``info`` that tell whether the env is at the node a plan expected."""
 
 
-def same_node(info: Mapping[str, Any], expected: Mapping[str, Any]) -> bool:
-    """Whether the env's ``info`` is the one a plan expected at this node (bit for bit)."""
-    return all(info.get(key) == expected.get(key) for key in NODE_KEYS)
+MERGE_KEYS = tuple(key for key in NODE_KEYS if key not in ("behaviour_requested", "overridden"))
+"""The entries that tell two nodes reached by different requests apart once the filter overrode one."""
+
+
+def same_node(info: Mapping[str, Any], expected: Mapping[str, Any], keys: tuple[str, ...] = NODE_KEYS) -> bool:
+    """Whether the env's ``info`` is the one a plan expected at this node (bit for bit, on ``keys``)."""
+    return all(info.get(key) == expected.get(key) for key in keys)
 
 
 # --- the driver --------------------------------------------------------------------------------------
@@ -202,10 +212,12 @@ class LookaheadAgent:
         overrides.update(kwargs)
         self.config = lookahead_config(overrides)
         self.driver = ROLLOUT_DRIVERS[self.config["rollout_driver"]]()
-        self.stats = dict.fromkeys(("decisions", "restarts", "rollouts", "periods", "plan_changes", "refused"), 0)
+        self.stats = dict.fromkeys(("decisions", "restarts", "rollouts", "periods", "plan_changes", "refused",
+                                    "merged"), 0)
         """Counts since construction: decisions, searches started afresh (the first of each episode
         included), rollouts (new candidate plans), decision periods driven on the copy, plan changes,
-        and candidates that won at the horizon but lost by the end of the episode."""
+        candidates that won at the horizon but lost by the end of the episode, and rollouts dropped
+        after one period because the filter had turned them into the plan's own."""
         self._env: HighwayLoopEnv | None = None
         self._sim: HighwayLoopEnv | None = None
         self._plan: Plan | None = None
@@ -334,7 +346,7 @@ class LookaheadAgent:
         """Make ``candidate`` the plan if it beats the plan by ``min_gain`` at the horizon and
         (``confirm``) does well enough by the end of the episode; the candidates that deviate
         after it are then dropped."""
-        if (candidate.refused or not self._complete(candidate, horizon)
+        if (candidate.refused or candidate.merged or not self._complete(candidate, horizon)
                 or self.score(candidate, horizon) <= self._to_beat(horizon)):
             return False
         if self.config["confirm"] != "off" and not self._holds_to_the_end(candidate):
@@ -393,6 +405,13 @@ class LookaheadAgent:
         self._drive(candidate, b)
         candidate.driver_from = candidate.start + 1
         self.stats["rollouts"] += 1
+        if (self.config["drop_merged"] and candidate.infos[1]["overridden"] and j + 1 < len(p.infos)
+                and same_node(candidate.infos[1], p.infos[j + 1], MERGE_KEYS)):
+            # the filter turned b into the plan's own period: from here it is the plan less an override
+            # penalty (the rollout driver does not read the override flag), so it can never beat it
+            candidate.merged = True
+            self.stats["merged"] += 1
+            return candidate
         self._grow(candidate, horizon, to_beat, restored=True)
         return candidate
 
@@ -401,6 +420,8 @@ class LookaheadAgent:
         until it could no longer score more than ``to_beat`` there even at the speed limit
         (the rest of the way is then driven only if it is grown again, against a lower bar).
         ``restored``: the copy is at ``p``'s last node already."""
+        if p.merged:
+            return
         while not self._complete(p, horizon) and (to_beat is None or self._best_case(p, horizon) > to_beat):
             if not restored:
                 self._restore(p.states[-1])

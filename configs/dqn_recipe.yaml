@@ -11,8 +11,8 @@ training:
   vec_env: dummy          # the fastest on 2 cores (configs/maskable_ppo.yaml)
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
   eval_freq: 25000        # timesteps between evaluations
-  eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)
-  eval_seed: 10000        # held apart from training and from the reports' seeds (30000+)
+  eval_episodes: 14       # one per scenario of the mixture (episode i on scenario i mod 14, seed eval_seed + i)
+  eval_seed: 10000        # the validation split: apart from training and from the reports (test, 60000+)
   deterministic_eval: true
   checkpoint_freq: 100000
 
@@ -45,6 +45,11 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
+    exit-heavy: 2.0       # the task scenarios: their episodes end at the exit, a third of a lap's decisions or fewer
+    exit-deadline: 2.0
+    work-zone: 2.0
+    closure-exit: 2.0
+    ramp-exit: 2.0
   density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
 
 env:                      # merged over every scenario of the mixture

@@ -14,8 +14,8 @@ training:
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
                           # in [1e6, 2^31) from it (envs.mixture.EPISODE_SEEDS), apart from every evaluation's
   eval_freq: 25000        # timesteps between evaluations (the first, at 0, is the cloned policy's)
-  eval_episodes: 9        # one per scenario of the mixture (episode i on scenario i mod 9, seed eval_seed + i)
-  eval_seed: 10000        # held apart from training and from the reports' seeds (30000+)
+  eval_episodes: 14       # one per scenario of the mixture (episode i on scenario i mod 14, seed eval_seed + i)
+  eval_seed: 10000        # the validation split: apart from training and from the reports (test, 60000+)
   deterministic_eval: true
   checkpoint_freq: 50000
 
@@ -45,6 +45,11 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
+    exit-heavy: 2.0       # the task scenarios: their episodes end at the exit, a third of a lap's decisions or fewer
+    exit-deadline: 2.0
+    work-zone: 2.0
+    closure-exit: 2.0
+    ramp-exit: 2.0
   density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
 
 env:                      # merged over every scenario of the mixture
@@ -56,6 +61,8 @@ env:                      # merged over every scenario of the mixture
 
 imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
+  teacher_config:         # over configs/lookahead.yaml: half its horizon, half the cost, ~85 % of its gain over the fsm
+    horizon: 15.0
   episodes: 300           # teacher-driven episodes of the mixture (240 decisions each), 22 min on 2 cores
   refusal_weight: 10.0    # the student is taught what the filter refused at every recorded decision: with it
                           # the 300 episodes alone give 0.67 overrides a lap after fine-tuning (3: 0.67-1.18;

@@ -14,6 +14,9 @@ confirm: plan              # what a plan change is checked against, the rollout 
                            # replaces; `driver`, with at least that of the rollout driver's own episode (a floor,
                            # not a ratchet: the horizon alone judges above it); `off`, the horizon alone judges.
                            # With `plan` or `driver` no episode ends slower than the rollout driver's would
+drop_merged: true          # drop a deviation after its first period when the filter overrode it into the plan's own
+                           # period (it can then only trail the plan, by the override's penalty): fewer periods
+                           # driven, the same decisions (benchmarks/teacher_cost.py)
 rollout_driver: fsm        # drives every plan after its last deviation: fsm, mobil or idm (its own
                            # configs/<name>.yaml); its plan is the first one, so the search starts from it
 penalties:                 # m off a plan's score

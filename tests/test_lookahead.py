@@ -274,6 +274,21 @@ def test_stopping_hopeless_rollouts_early_changes_no_decision(monkeypatch):
     assert pruned == full and pruned_cost < full_cost
 
 
+
+def test_dropping_deviations_the_filter_merged_into_the_plan_changes_no_decision():
+    """A deviation the safety filter overrode into the plan's own period is dropped after it (it
+    can only trail the plan); driving each one on as before gives the same decisions, at a higher cost."""
+    def decisions(drop: bool):
+        env = gym.make("HighwayLoop-v0", config={"traffic": "heavy"})
+        driver = agents.make("lookahead", depth=3, drop_merged=drop)
+        return drive(driver, env, seed=7, decisions=20), driver.stats
+
+    dropped, dropped_stats = decisions(True)
+    kept, kept_stats = decisions(False)
+    assert dropped_stats["merged"] > 0 and kept_stats["merged"] == 0
+    assert dropped == kept and dropped_stats["rollouts"] == kept_stats["rollouts"]
+    assert dropped_stats["periods"] < kept_stats["periods"]
+
 def test_a_step_it_did_not_choose_starts_the_search_again():
     """The env stepped with another behaviour than the one returned: the plan no longer holds."""
     env = gym.make("HighwayLoop-v0", config={"traffic": "medium"})

@@ -351,7 +351,8 @@ def test_the_simulator_side_pieces_follow_the_protocol():
 # --- the handshake, the frames ------------------------------------------------------------------
 
 def test_the_handshake_passes_websocket_sharps_checks_and_nothing_is_sent_first(udacity_map):
-    server = build_server(udacity_map, "idm", port=0)
+    # the watchdog (a "manual" after silence) well past the 0.5 s this test listens, even on a loaded machine
+    server = build_server(udacity_map, "idm", port=0, watchdog=30.0)
     with ServerThread(server) as running:
         key = base64.b64encode(os.urandom(16)).decode()
         request = (f"GET {URI_PATH} HTTP/1.1\r\nUser-Agent: websocket-sharp/1.0\r\nUpgrade: websocket\r\n"

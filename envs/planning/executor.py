@@ -162,7 +162,8 @@ class Executor:
     def __deepcopy__(self, memo: dict) -> "Executor":
         twin = object.__new__(type(self))
         memo[id(self)] = twin
-        memo.setdefault(id(self.planner), self.planner)
+        for fixed in (self.planner, self._road_frame, self._constants):  # fixed with the road and config
+            memo.setdefault(id(fixed), fixed)
         twin.__dict__.update(copy.deepcopy(self.__dict__, memo))
         return twin
 

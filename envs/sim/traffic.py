@@ -47,6 +47,7 @@ bit. Every number of the model lives in ``configs/traffic.yaml``.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import NamedTuple
 
@@ -1393,6 +1394,18 @@ class Traffic:
         state = self.__dict__.copy()
         state.pop("_views", None)  # views of this traffic's arrays: a copy makes its own
         return state
+
+    def __deepcopy__(self, memo: dict) -> Traffic:
+        # the state is two tuples of arrays: copied array by array, about three times faster than
+        # deepcopy's generic walk (the lookahead search snapshots the env thousands of times a lap)
+        twin = object.__new__(type(self))
+        memo[id(self)] = twin
+        state = self.__getstate__()
+        for key in ("cars", "scratch"):
+            arrays = state.pop(key)
+            twin.__dict__[key] = type(arrays)(*(a.copy() for a in arrays))
+        twin.__dict__.update(copy.deepcopy(state, memo))
+        return twin
 
     def d_dot(self) -> np.ndarray:
         """Lateral velocity dd/dt [m/s] of every car (positive towards larger d, i.e. rightwards)."""
