@@ -52,7 +52,7 @@ def main() -> None:
     for k, (label, runs) in enumerate(groups.items()):
         shared = sorted(set.intersection(*[{e["timesteps"] for e in m["eval_history"]} for m in runs]))
         colour = f"C{k}"
-        for ax, (key, _) in zip(axes[:, 0], panels):
+        for ax, (key, _) in zip(axes[:, 0], panels, strict=True):
             per_run = [{e["timesteps"]: e.get(key, np.nan) for e in m["eval_history"]} for m in runs]
             values = np.array([[r[t] for t in shared] for r in per_run], dtype=float)
             stats = [mean_ci(values[:, j]) for j in range(len(shared))]
@@ -64,7 +64,7 @@ def main() -> None:
                 lo, hi = stats[-1][1], stats[-1][2]
                 print(f"{label}: {len(runs)} runs, at {shared[-1]} timesteps {mean[-1]:.2f} mph "
                       f"[{lo:.2f}, {hi:.2f}]")
-    for ax, (_, ylabel) in zip(axes[:, 0], panels):
+    for ax, (_, ylabel) in zip(axes[:, 0], panels, strict=True):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="lower right", fontsize=8)

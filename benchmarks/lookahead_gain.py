@@ -90,26 +90,35 @@ def table(rows: list[dict], scenarios: list[str]) -> str:
         seeds = sorted(s for s in {s for _, s in laps} if all((d, s) in laps for d in drivers))
         if "fsm" not in drivers or "lookahead" not in drivers or not seeds:
             continue
-
-        def avg(driver: str, key: str) -> float:
-            return float(np.mean([float(laps[driver, s][key]) for s in seeds])) if driver in drivers else math.nan
-
-        def per_decision(key: str) -> float:
-            return sum(float(laps["lookahead", s][key]) for s in seeds) / sum(
-                float(laps["lookahead", s]["decisions"]) for s in seeds)
-
-        diff = np.array([float(laps["lookahead", s]["mph"]) - float(laps["fsm", s]["mph"]) for s in seeds])
-        mean, half = paired(diff)
-        lines.append(f"| {scenario} | {len(seeds)} | {avg('fsm', 'mph'):.2f} | {avg('lookahead', 'mph'):.2f} | "
-                     f"{mean:+.2f} ± {half:.2f} | {diff.min():+.2f} | {diff.max():+.2f} | {avg('idm', 'mph'):.2f} | "
-                     f"{avg('fsm', 'incidents'):.2f} / {avg('lookahead', 'incidents'):.2f} | "
-                     f"{avg('fsm', 'overrides'):.1f} / {avg('lookahead', 'overrides'):.1f} | "
-                     f"{avg('fsm', 'lane_changes'):.1f} / {avg('lookahead', 'lane_changes'):.1f} | "
-                     f"{1e3 * per_decision('cpu_s'):.0f} | {avg('lookahead', 'cpu_s'):.1f} | "
-                     f"{per_decision('rollouts'):.1f} | {per_decision('periods'):.0f} | "
-                     f"{avg('lookahead', 'plan_changes'):.1f} |")
-        seed_lines.append(f"{scenario}, seeds {seeds[0]}..{seeds[-1]}: " + " ".join(f"{d:+.2f}" for d in diff))
+        line, seed_line = scenario_lines(scenario, laps, drivers, seeds)
+        lines.append(line)
+        seed_lines.append(seed_line)
     return "\n".join(lines + seed_lines)
+
+
+def scenario_lines(scenario: str, laps: dict[tuple[str, int], dict], drivers: list[str],
+                   seeds: list[int]) -> tuple[str, str]:
+    """One scenario's table line and its line of paired differences per seed, from ``laps``
+    (keyed by driver and seed) over the ``seeds`` every one of ``drivers`` drove."""
+
+    def avg(driver: str, key: str) -> float:
+        return float(np.mean([float(laps[driver, s][key]) for s in seeds])) if driver in drivers else math.nan
+
+    def per_decision(key: str) -> float:
+        return sum(float(laps["lookahead", s][key]) for s in seeds) / sum(
+            float(laps["lookahead", s]["decisions"]) for s in seeds)
+
+    diff = np.array([float(laps["lookahead", s]["mph"]) - float(laps["fsm", s]["mph"]) for s in seeds])
+    mean, half = paired(diff)
+    line = (f"| {scenario} | {len(seeds)} | {avg('fsm', 'mph'):.2f} | {avg('lookahead', 'mph'):.2f} | "
+            f"{mean:+.2f} ± {half:.2f} | {diff.min():+.2f} | {diff.max():+.2f} | {avg('idm', 'mph'):.2f} | "
+            f"{avg('fsm', 'incidents'):.2f} / {avg('lookahead', 'incidents'):.2f} | "
+            f"{avg('fsm', 'overrides'):.1f} / {avg('lookahead', 'overrides'):.1f} | "
+            f"{avg('fsm', 'lane_changes'):.1f} / {avg('lookahead', 'lane_changes'):.1f} | "
+            f"{1e3 * per_decision('cpu_s'):.0f} | {avg('lookahead', 'cpu_s'):.1f} | "
+            f"{per_decision('rollouts'):.1f} | {per_decision('periods'):.0f} | "
+            f"{avg('lookahead', 'plan_changes'):.1f} |")
+    return line, f"{scenario}, seeds {seeds[0]}..{seeds[-1]}: " + " ".join(f"{d:+.2f}" for d in diff)
 
 
 def main() -> None:

@@ -94,13 +94,13 @@ def main() -> None:
         for worker in workers:
             worker.stdin.close()
             worker.wait()
-    ratios = [b / a for a, b in zip(*times)]
+    ratios = [b / a for a, b in zip(*times, strict=True)]
     traced = ", trace recorded" if args.record_trace else ""
     print(f"HighwayLoop-v0 {args.traffic}{traced}, random behaviours, {args.blocks} interleaved blocks of {args.steps} "
           "steps\n")
     print("| checkout | µs per step: median [quartiles] | steps/s at the median |")
     print("|---|---:|---:|")
-    for folder, measured in zip(folders, times):
+    for folder, measured in zip(folders, times, strict=True):
         q1, q2, q3 = quartiles(measured)
         print(f"| {folder} | {q2:.0f} [{q1:.0f}, {q3:.0f}] | {1e6 / q2:,.0f} |")
     q1, q2, q3 = quartiles(ratios)

@@ -45,16 +45,20 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
-    exit-heavy: 2.0       # the task scenarios: their episodes end at the exit, a third of a lap's decisions or fewer
-    exit-deadline: 2.0
-    work-zone: 2.0
-    closure-exit: 2.0
-    ramp-exit: 2.0
+    exit-heavy: 4.0       # the task scenarios: their episodes end at the exit, after a third of a lap's decisions or fewer
+    exit-deadline: 4.0
+    work-zone: 4.0
+    closure-exit: 4.0
+    ramp-exit: 4.0
   density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
 
 env:                      # merged over every scenario of the mixture
   laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
   time_limit: 240.0
   reward:
+    exit_taken: 100.0     # the route's exit taken ends the episode: worth at least what driving on would earn
+                          # (1 a period at the limit, discounted by gamma 0.99: under 100); at 10 the tuned
+                          # policy missed exit-heavy's exit for another lap of reward
+    missed_exit: -20.0
     override: -5.0        # per behaviour the safety filter overrides (the warm-start recipe charges -3; DQN has no
                           # masks and must learn the lanes that exist too: every such request is overridden)

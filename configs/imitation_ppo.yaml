@@ -7,8 +7,8 @@ algo: ppo
 policy: MlpPolicy
 
 training:
-  timesteps: 100000       # environment steps (decisions of 1 s) of fine-tuning after the warm start: longer
-                          # fine-tuning bought speed with refusals again (README, the warm-start recipe)
+  timesteps: 300000       # environment steps (decisions of 1 s) of fine-tuning after the warm start (about 2.5 min):
+                          # with the task scenarios it takes the exits the cloned policy misses (docs/training.md)
   n_envs: 2
   vec_env: split          # the fastest on 2 cores (configs/maskable_ppo.yaml)
   seed: 0                 # seeds the policy and the training envs; a mixture's episodes draw their own seeds
@@ -45,17 +45,21 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
-    exit-heavy: 2.0       # the task scenarios: their episodes end at the exit, a third of a lap's decisions or fewer
-    exit-deadline: 2.0
-    work-zone: 2.0
-    closure-exit: 2.0
-    ramp-exit: 2.0
+    exit-heavy: 4.0       # the task scenarios: their episodes end at the exit, after a third of a lap's decisions or fewer
+    exit-deadline: 4.0
+    work-zone: 4.0
+    closure-exit: 4.0
+    ramp-exit: 4.0
   density_scales: [0.75, 1.0, 1.25]   # times the scenario's traffic density, one drawn per episode
 
 env:                      # merged over every scenario of the mixture
   laps: 5                 # never reached in 240 s: episodes are truncated, so the return is the distance
   time_limit: 240.0
   reward:
+    exit_taken: 100.0     # the route's exit taken ends the episode: worth at least what driving on would earn
+                          # (1 a period at the limit, discounted by gamma 0.99: under 100); at 10 the tuned
+                          # policy missed exit-heavy's exit for another lap of reward
+    missed_exit: -20.0
     override: -3.0        # per behaviour the safety filter overrides: three seconds of driving at the limit
                           # (-1 let the fine-tuning drift back to 2-3 overrides a lap)
 
@@ -63,11 +67,9 @@ imitation:                # the warm start (training/imitation.py); demonstratio
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
   teacher_config:         # over configs/lookahead.yaml: half its horizon, half the cost, ~85 % of its gain over the fsm
     horizon: 15.0
-  episodes: 300           # teacher-driven episodes of the mixture (240 decisions each), 22 min on 2 cores
-  refusal_weight: 10.0    # the student is taught what the filter refused at every recorded decision: with it
-                          # the 300 episodes alone give 0.67 overrides a lap after fine-tuning (3: 0.67-1.18;
-                          # README), so the two DAgger rounds (another 10 min) were dropped
-  dagger_rounds: 0        # rounds in which the student drives (the teacher's choice with probability dagger_beta)
+  episodes: 300           # teacher-driven episodes of the mixture (up to 240 decisions each)
+  refusal_weight: 10.0    # the student is taught what the filter refused at every recorded decision
+  dagger_rounds: 2        # rounds in which the student drives (the teacher's choice with probability dagger_beta)
   dagger_episodes: 80
   dagger_beta: 0.5        # round 1; round 2 0.3
   dagger_beta_decay: 0.6

@@ -385,7 +385,7 @@ def spec_for(schema: Schema, dotted: str) -> Spec | None:
     parts = dotted.split(".")
     for pattern, spec in schema.items():
         pat = pattern.split(".")
-        if "*" in pat and len(pat) == len(parts) and all(p in ("*", q) for p, q in zip(pat, parts)):
+        if "*" in pat and len(pat) == len(parts) and all(p in ("*", q) for p, q in zip(pat, parts, strict=True)):
             return spec
     return None
 

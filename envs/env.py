@@ -527,7 +527,7 @@ def _closures_of(task: TaskSpec | None, lane_width: float) -> Closures | None:
     ramp_lane = task.ramp_lane_closures(task.lanes) if task.on_ramps or task.off_ramps else []
     closed = list(task.closures) + ramp_lane
     tapers = tuple(c._replace(length=c.taper) for c in ramp_lane if c.taper > 0.0)
-    blocks = [np.concatenate(parts) for parts in zip(task.blocks(lane_width), task.blocks(lane_width, tapers))]
+    blocks = [np.concatenate(parts) for parts in zip(task.blocks(lane_width), task.blocks(lane_width, tapers), strict=True)]
     on, off = task.on_ramps, task.off_ramps
 
     def floats(values) -> np.ndarray:

@@ -60,7 +60,7 @@ def _scenario_weights(value: Any, cfg: Mapping[str, Any]) -> str | None:
             return f"unknown scenario {name!r}; configs/scenarios.yaml has {', '.join(known)}"
     if len(set(names)) != len(names):
         return f"a scenario is named twice in {names}"
-    for name, weight in zip(names, weights):
+    for name, weight in zip(names, weights, strict=True):
         if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not np.isfinite(weight) or weight <= 0:
             return f"the weight of {name!r} must be a finite number > 0, got {weight!r}"
     return None

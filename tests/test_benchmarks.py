@@ -26,7 +26,7 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                       rf"\| highway-fast-v0, 20 cars \| {NUMBER} \| {NUMBER} \| {NUMBER}× \|"]),
     "candidates.py": (["--repeat", "1", "--seconds", "0.01", "--counts", "60", "--ticks", "50"],
                       [r"mix\s+K\s+ticks\s+feasible", rf"mixed\s+60\s+50\s+\d+%\s+{NUMBER}",
-                       rf"aggressive\s+60\s+50\s+\d+%", rf"all feasible\s+60\s+50\s+100%"]),
+                       r"aggressive\s+60\s+50\s+\d+%", r"all feasible\s+60\s+50\s+100%"]),
     "fingerprint.py": (["--steps", "2", "--seeds", "0", "--drivers", "idm", "--traffic", "light"],
                        [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
     "soak.py": (["--drivers", "idm", "random", "--laps", "1", "--traffic", "light", "--env-config", "time_limit=5",
@@ -35,7 +35,7 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                  r"\s*off-road\s*\|\s*straddle > 3 s\s*\|\s*not completed\s*\|\s*crash\s*\|\s*laps with incidents\s*\|"
                  r"\s*wall \[s\]\s*\|\s*laps/s\s*\|",  # the columns widen with their numbers (a fast machine's laps/s)
                  rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{7}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
-                 rf"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
+                 r"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
     # evaluation folders written by the test (_fake_suite): learned is 1, 1 and 1.5 mph faster than the fsm

@@ -24,7 +24,6 @@ import numpy as np
 import pytest
 
 import agents
-import envs
 from envs.env import EnvState, HighwayLoopEnv
 from envs.sim.road import Road, load_road, road_from_recipe, write_udacity_map
 
@@ -49,7 +48,7 @@ def assert_same(a, b, where: str = "step") -> None:
             assert_same(a[key], b[key], f"{where}[{key!r}]")
     elif isinstance(a, (tuple, list)):
         assert type(a) is type(b) and len(a) == len(b), f"{where}: {a!r} vs {b!r}"
-        for k, (x, y) in enumerate(zip(a, b)):
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same(x, y, f"{where}[{k}]")
     elif isinstance(a, np.ndarray):
         assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, where

@@ -199,8 +199,10 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
     im = cfg["imitation"]
-    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 0 and im["refusal_weight"] == 10.0
-    assert cfg["env"]["reward"]["override"] == -3.0
+    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 2 and im["refusal_weight"] == 10.0
+    assert im["teacher_config"] == {"horizon": 15.0}
+    assert cfg["env"]["reward"]["override"] == -3.0 and cfg["env"]["reward"]["exit_taken"] == 100.0
+    assert {"exit-heavy", "exit-deadline", "work-zone", "closure-exit", "ramp-exit"} <= set(cfg["mixture"]["scenarios"])
     env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
     for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge"):
         driver = agents.make("maskable_ppo", path=str(ROOT / "models" / f"{name}.zip"), env=env)
@@ -224,7 +226,8 @@ def test_the_baseline_configs_train_on_the_recipes_mixture():
     assert a2c["imitation"] == recipe["imitation"] and dqn.get("imitation") is None  # dqn: no policy to clone into
     assert a2c["env"] == recipe["env"]
     charge = recipe["env"]["reward"]["override"]
-    assert dqn["env"] == {**recipe["env"], "reward": {"override": -5.0}} and -5.0 < charge < 0  # dqn charged more
+    dqn_env = {**recipe["env"], "reward": {**recipe["env"]["reward"], "override": -5.0}}
+    assert dqn["env"] == dqn_env and -5.0 < charge < 0  # dqn charged more
     for cfg in (a2c, dqn):
         assert cfg["mixture"] == recipe["mixture"]
         assert cfg["training"]["eval_episodes"] == len(recipe["mixture"]["scenarios"])

@@ -227,7 +227,7 @@ def test_batch_equals_one_by_one(road, mix):
     one_history = hist[0]  # the batch kernel takes one history for all candidates
     batch = run_kernel(road, cs, cd, T_s, T_d, 120, one_history)
     single = kernel_each(road, cs, cd, T_s, T_d, 120, np.broadcast_to(one_history, hist.shape))
-    for b, s in zip(batch, single):
+    for b, s in zip(batch, single, strict=True):
         np.testing.assert_array_equal(b, s)
 
 
@@ -463,7 +463,7 @@ def test_first_legal_is_the_first_in_order_that_passes_every_check(road):
             passing.append((j, states, xy))
     # the mix has candidates failing per tick, failing only the smoothed limits, and passing
     assert len(passing) >= 5 and (~feasible).sum() >= 50 and feasible.sum() - len(passing) >= 5
-    for (j, states, xy), (after, _, _) in zip(passing[:3], passing[1:4]):
+    for (j, states, xy), (after, _, _) in zip(passing[:3], passing[1:4], strict=True):
         got, got_states, got_xy = jmt.first_legal(candidates, order[j:], history, 0, checks)
         assert got == order[j]
         assert np.array_equal(got_states, states) and np.array_equal(got_xy, xy)

@@ -110,7 +110,7 @@ def same(a, b, where: str) -> None:
     elif isinstance(a, np.ndarray):
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True), where
     elif isinstance(a, (tuple, list)) and a and isinstance(a[0], np.ndarray):
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             same(x, y, f"{where}[{i}]")
     else:
         assert a == b or (a != a and b != b), f"{where}: {a!r} != {b!r}"
@@ -138,7 +138,7 @@ def drive_both(config: dict, seed: int, steps: int, behaviours, goal_distance: f
         same(info_c, info_r, f"{where} info")
         assert vars(compiled.last_result) == vars(reference.last_result), where
         assert lane_state(compiled) == lane_state(reference), where
-        for i, (a, b) in enumerate(zip(arrays(compiled), arrays(reference))):
+        for i, (a, b) in enumerate(zip(arrays(compiled), arrays(reference), strict=True)):
             same(a, b, f"{where} array {i}")
         seen["steps"] += 1
         seen["overridden"] += bool(info_c["overridden"])

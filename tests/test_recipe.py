@@ -41,10 +41,10 @@ def test_the_same_seed_gives_the_same_episode_and_other_seeds_other_scenarios():
     _rollout(a, 8)                       # another episode in between changes nothing
     name_b, seen_b = _rollout(b, 7)
     assert name_a == name_b
-    for x, y in zip(seen_a, seen_b):
+    for x, y in zip(seen_a, seen_b, strict=True):
         assert np.array_equal(x, y)
     again, seen_again = _rollout(a, 7)
-    assert again == name_a and all(np.array_equal(x, y) for x, y in zip(seen_a, seen_again))
+    assert again == name_a and all(np.array_equal(x, y) for x, y in zip(seen_a, seen_again, strict=True))
     drawn = {_rollout(a, seed, steps=0)[0] for seed in range(12)}
     assert len(drawn) == 3                   # every scenario of the mixture comes up
 

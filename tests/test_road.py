@@ -117,7 +117,7 @@ def good_rows():
     xy = circle_waypoints(300.0, n=12)
     heading = np.arctan2(np.roll(xy, -1, 0)[:, 1] - xy[:, 1], np.roll(xy, -1, 0)[:, 0] - xy[:, 0])
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    return [[x, y, si, math.sin(h), -math.cos(h)] for (x, y), si, h in zip(xy, s, heading)]
+    return [[x, y, si, math.sin(h), -math.cos(h)] for (x, y), si, h in zip(xy, s, heading, strict=True)]
 
 
 @pytest.mark.parametrize("mutate, message", [
@@ -174,7 +174,7 @@ def udacity_rows(xy: np.ndarray) -> list[list[float]]:
     ahead = np.roll(xy, -1, 0) - np.roll(xy, 1, 0)
     heading = np.arctan2(ahead[:, 1], ahead[:, 0])
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    return [[x, y, si, math.sin(h), -math.cos(h)] for (x, y), si, h in zip(xy, s, heading)]
+    return [[x, y, si, math.sin(h), -math.cos(h)] for (x, y), si, h in zip(xy, s, heading, strict=True)]
 
 
 def figure_eight(n: int = 81, size: float = 200.0) -> np.ndarray:

@@ -54,7 +54,7 @@ def test_the_policy_step_samples_and_scores_what_the_masked_policy_forward_does(
             best_theirs = policy(obs, deterministic=True, action_masks=masks)[0]
             th.manual_seed(k)
             without_values = step(obs, masks, values=False)   # what a driver asks: no value network
-        for a, b in zip(ours, theirs):
+        for a, b in zip(ours, theirs, strict=True):
             assert th.equal(a.reshape(b.shape), b)
         assert th.equal(best_ours, best_theirs)
         assert without_values[1] is None
@@ -73,7 +73,7 @@ def test_the_policy_step_of_an_unmasked_ppo_policy_is_its_forward():
         ours = step(obs)
         th.manual_seed(5)
         theirs = policy(obs)
-    for a, b in zip(ours, theirs):
+    for a, b in zip(ours, theirs, strict=True):
         assert th.equal(a.reshape(b.shape), b)
 
 
@@ -90,7 +90,7 @@ def test_a_policy_it_cannot_step_is_stepped_by_its_own_forward():
         ours = step(obs, masks)
         th.manual_seed(2)
         theirs = policy(obs, action_masks=masks)
-    for a, b in zip(ours, theirs):
+    for a, b in zip(ours, theirs, strict=True):
         assert th.equal(a, b)
 
 

@@ -186,7 +186,7 @@ def test_snapshot_and_prediction_are_the_numpy_formulas_bit_for_bit(road):
         s, d = tr.s[near], tr.d[near]
         want = (s, d, tr.v[near] / (1.0 + road.curvature(s) * d), tr.d_dot()[near], road.lane_center(tr.lane[near]),
                 tr.length[near], tr.width[near])
-        for got, expected in zip(snap, want):
+        for got, expected in zip(snap, want, strict=True):
             assert np.array_equal(got, expected)
         for start_s in (ego_s, ego_s + 2 * road.length):
             p = predict(snap, road, start_s, 0.2)

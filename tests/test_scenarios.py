@@ -81,7 +81,8 @@ def test_every_scenario_builds_and_drives_a_slice_cleanly(name):
         assert base.latency_ticks == base.config["latency_ticks"]
         assert base.world.traffic.count == base.config["vehicles_count"] or base.config["vehicles_count"] is None
         steps = 0
-        for steps in range(1, 31):
+        for _ in range(30):
+            steps += 1
             obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
             assert np.all(np.isfinite(obs)) and np.isfinite(reward)
             route_over = info["termination_reason"] in ("exit taken", "missed exits")  # a route may end this soon
@@ -120,7 +121,7 @@ def test_the_shipped_map_is_the_bends_loop_regenerated(tmp_path):
     fresh = tmp_path / "bends.txt"
     write_bends_map(fresh)
     shipped = read_udacity_map(configs_folder() / BENDS_MAP)
-    for a, b in zip(read_udacity_map(fresh), shipped):
+    for a, b in zip(read_udacity_map(fresh), shipped, strict=True):
         np.testing.assert_allclose(a, b, atol=2e-6)
     assert 170 <= len(shipped[0]) <= 190      # about as many rows as the simulator's highway_map.csv
 

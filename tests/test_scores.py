@@ -13,7 +13,7 @@ from training.evaluation.scores import aggregate_iqm, paired_values, scenario_sc
 def rows_of(scenario: str, table: dict[str, list[float]], seeds=(1, 2, 3, 4)) -> list[dict]:
     """CSV-like rows, one per agent and seed, as ``highway-loop evaluate --suite`` writes them."""
     return [{"scenario": scenario, "agent": agent, "member": agent, "seed": seed, "mean_speed_mph": value}
-            for agent, values in table.items() for seed, value in zip(seeds, values)]
+            for agent, values in table.items() for seed, value in zip(seeds, values, strict=True)]
 
 
 # Scenario "a": fsm gains [1, 1, 2, 2] mph over idm, the reference [2, 2, 3, 3]:
@@ -80,7 +80,7 @@ def test_pairing_keeps_the_seeds_every_driver_has_and_averages_a_group_over_its_
     rows = rows_of("a", {"idm": [40.0, 41.0, 42.0], "fsm": [41.0, 42.0, 44.0]}, seeds=(1, 2, 3))
     rows = [r for r in rows if not (r["agent"] == "fsm" and r["seed"] == 2)]             # fsm lost seed 2
     rows += [{"scenario": "a", "agent": "ppo", "member": m, "seed": s, "mean_speed_mph": v}
-             for m, per_seed in (("r0", (43.0, 40.0, 44.0)), ("r1", (45.0, 40.0, 46.0))) for s, v in zip((1, 2, 3), per_seed)]
+             for m, per_seed in (("r0", (43.0, 40.0, 44.0)), ("r1", (45.0, 40.0, 46.0))) for s, v in zip((1, 2, 3), per_seed, strict=True)]
     rows.append({"scenario": "a", "agent": "idm", "member": "idm", "seed": 4, "mean_speed_mph": None})
     seeds, values = paired_values(rows, ["idm", "fsm", "ppo"])
     assert seeds == [1, 3]

@@ -92,7 +92,7 @@ class SimulatorJudge:
     def curvature(p: np.ndarray) -> float:
         """Mean over the 8 consecutive triples of 2 sin(turn angle) / |p3 - p1|."""
         values = []
-        for a, b, c in zip(p[:-2], p[1:-1], p[2:]):
+        for a, b, c in zip(p[:-2], p[1:-1], p[2:], strict=True):
             u, v, chord = b - a, c - b, np.hypot(*(c - a))
             if chord == 0.0 or not (np.any(u) and np.any(v)):
                 values.append(0.0)

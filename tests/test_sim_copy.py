@@ -36,7 +36,7 @@ def assert_same_traffic(a: Traffic, b: Traffic) -> None:
     for name in TRAFFIC_ARRAYS:
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     for group in ("cars", "drivers", "geometry", "model", "scratch"):
-        for field, x, y in zip(getattr(a, group)._fields, getattr(a, group), getattr(b, group)):
+        for field, x, y in zip(getattr(a, group)._fields, getattr(a, group), getattr(b, group), strict=True):
             assert np.array_equal(x, y), f"{group}.{field}"
     assert np.array_equal(a.d_dot(), b.d_dot()) and np.array_equal(a.heading_offset(), b.heading_offset())
     assert a.lane_change_count == b.lane_change_count
@@ -114,10 +114,10 @@ def test_a_copied_world_with_a_committed_path_runs_on_like_the_original(road, ma
     world.advance(120)
     world.take_trace()
     twin = make_copy(world)
-    for a, b in zip(world_state(world), world_state(twin)):
+    for a, b in zip(world_state(world), world_state(twin), strict=True):
         assert np.array_equal(a, b)
     committed = 300
-    for chunk in range(12):
+    for _ in range(12):
         for w in (world, twin):  # the same plan for both: 100 more points
             w.commit(*weaving_path(w, 100, committed))
         committed += 100
@@ -128,7 +128,7 @@ def test_a_copied_world_with_a_committed_path_runs_on_like_the_original(road, ma
             assert np.array_equal(traces[0][key], traces[1][key]), key
         for key in ("x", "y", "yaw", "s", "d"):
             assert np.array_equal(traces[0]["others"][key], traces[1]["others"][key]), key
-        for a, b in zip(world_state(world), world_state(twin)):
+        for a, b in zip(world_state(world), world_state(twin), strict=True):
             assert np.array_equal(a, b)
         assert_same_traffic(world.traffic, twin.traffic)
     assert world.ticks > 1000 and world.traffic.lane_change_count > 0

@@ -654,6 +654,6 @@ def test_the_arrays_a_copy_reads_are_its_own():
     tr.arrays()  # the views kept on the original
     for twin in (copy.deepcopy(tr), pickle.loads(pickle.dumps(tr))):
         twin.step(DT, 124.8, 6.0, 15.0, EGO_LENGTH, EGO_WIDTH)
-        for name, view in zip(("s", "d", "v", "lane", "length", "width"), twin.arrays()):
+        for name, view in zip(("s", "d", "v", "lane", "length", "width"), twin.arrays(), strict=True):
             assert np.array_equal(view, getattr(twin, name)) and np.shares_memory(view, getattr(twin, name)), name
         assert not np.array_equal(twin.arrays()[0], tr.arrays()[0])  # the copy drove on, the original did not

@@ -272,7 +272,6 @@ def test_a_config_file_names_only_what_it_changes(tmp_path):
 # --- what makes training fast changes nothing it learns -----------------------------------------
 
 def _policy_parameters(path) -> dict:
-    import torch
     from sb3_contrib import MaskablePPO
     return {k: v.clone() for k, v in MaskablePPO.load(path, device="cpu").policy.state_dict().items()}
 
@@ -334,7 +333,7 @@ def test_split_thread_and_sequential_vec_envs_step_like_dummy_vec_env():
             np.testing.assert_array_equal(obs_a, obs_b)
             np.testing.assert_array_equal(rew_a, rew_b)
             np.testing.assert_array_equal(done_a, done_b)
-            for a, b in zip(info_a, info_b):
+            for a, b in zip(info_a, info_b, strict=True):
                 assert a.keys() == b.keys()
                 np.testing.assert_array_equal(a["action_mask"], b["action_mask"])
                 if "terminal_observation" in a:

@@ -75,7 +75,7 @@ def assert_equal(a, b, where: str = "info") -> None:
             assert_equal(a[key], b[key], f"{where}[{key!r}]")
     elif isinstance(a, (tuple, list)) or isinstance(a, np.ndarray) and a.dtype == object:
         assert type(b) is type(a) and len(a) == len(b), f"{where}: {a!r} vs {b!r}"
-        for k, (x, y) in enumerate(zip(a, b)):
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_equal(x, y, f"{where}[{k}]")
     elif isinstance(a, np.ndarray) and a.dtype != object:
         assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, where
@@ -131,7 +131,7 @@ def test_make_vec_runs_through_episode_ends_with_merged_infos(mode, record_trace
 def test_same_seed_same_vector_rollout(mode):
     configs = [{**SHORT, "record_trace": True}, {**SHORT, "record_trace": True, "time_limit": 4.0}]
     first, second = (rollout(vector(mode, configs), actions(2), seed=11) for _ in range(2))
-    for k, (a, b) in enumerate(zip(first, second)):
+    for k, (a, b) in enumerate(zip(first, second, strict=True)):
         assert_equal(list(a), list(b), f"step {k}")
     other = rollout(vector(mode, configs), actions(2), seed=12)
     assert not np.array_equal(first[1][0], other[1][0])  # another seed, another traffic
@@ -147,7 +147,7 @@ def test_each_env_of_a_vector_env_drives_what_a_single_env_drives(mode):
     ends = 0
     for i, config in enumerate(configs):
         alone = single_rollout(config, acts[:, i], seed + i)  # the vector env seeds env i with seed + i
-        for k, (vec, one) in enumerate(zip(seen, alone)):
+        for k, (vec, one) in enumerate(zip(seen, alone, strict=True)):
             where = f"env {i} step {k}"
             assert np.array_equal(vec[0][i], one[0]), f"{where}: observation"
             assert_equal(env_info(vec[-1], i), one[-1], f"{where}: info")

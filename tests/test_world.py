@@ -180,7 +180,7 @@ def _watch_by_every_car(world, watch, ego):
     from envs.sim.primitives import boxes_overlap
     from envs.sim.world import S, D, X, Y, YAW, _pose
     tr, rules, pieces = world.traffic, world.rules, world.road.pieces
-    n, length = tr.count, pieces.length
+    length = pieces.length
     ds = tr.s - ego[S]
     ds = np.where(ds > 0.5 * length, ds - length, ds)
     ds = np.where(ds < -0.5 * length, ds + length, ds)

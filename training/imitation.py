@@ -151,7 +151,7 @@ class Demonstrations:
         return cls(obs=np.concatenate([p.obs for p in parts]), masks=np.concatenate([p.masks for p in parts]),
                    actions=np.concatenate([p.actions for p in parts]),
                    rewards=np.concatenate([p.rewards for p in parts]),
-                   episode=np.concatenate([p.episode + o for p, o in zip(parts, offsets)]).astype(np.int32),
+                   episode=np.concatenate([p.episode + o for p, o in zip(parts, offsets, strict=True)]).astype(np.int32),
                    terminated=np.concatenate([p.terminated for p in parts]),
                    scenarios=[s for p in parts for s in p.scenarios],
                    driven_by_teacher=np.concatenate([p.driven_by_teacher for p in parts]),

@@ -284,8 +284,8 @@ class SplitVecEnv(VecEnv):
         wanted = list(self._get_indices(indices))
         local = [i for i in wanted if i < self.split]
         remote = [i - self.split for i in wanted if i >= self.split]
-        answers = dict(zip(local, local_call(local) if local else []))
-        answers.update(zip((i + self.split for i in remote), remote_call(remote) if remote else []))
+        answers = dict(zip(local, local_call(local) if local else [], strict=True))
+        answers.update(zip((i + self.split for i in remote), remote_call(remote) if remote else [], strict=True))
         return [answers[i] for i in wanted]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:

@@ -211,7 +211,7 @@ def grid_points(sweep: Mapping[str, Any]) -> list[dict]:
             grid["algo"], grid["scenario"], itertools.product(*grid["hyperparameters"].values()),
             itertools.product(*grid["env"].values()), grid["seed"]):
         points.append({"algo": algo, "scenario": scenario, "seed": seed,
-                       "hyperparameters": dict(zip(hyper_keys, hyper)), "env": dict(zip(env_keys, env))})
+                       "hyperparameters": dict(zip(hyper_keys, hyper, strict=True)), "env": dict(zip(env_keys, env, strict=True))})
     return points
 
 

@@ -810,6 +810,23 @@ def _callbacks(run: Run, model_holder: dict, progress: bool):
                 evaluations.submit(self.model, self.num_timesteps)
             return True
 
+    evaluate = Evaluate()
+    evaluations = Evaluations(run, evaluate.record)
+    cbs = [evaluate, _progress_callback(run, model_holder, progress)]
+    if t["checkpoint_freq"]:
+        from stable_baselines3.common.callbacks import CheckpointCallback
+        cbs.append(CheckpointCallback(save_freq=max(t["checkpoint_freq"] // t["n_envs"], 1),
+                                      save_path=str(run.out / "checkpoints"), name_prefix="model"))
+    return cbs, evaluations
+
+
+def _progress_callback(run: Run, model_holder: dict, progress: bool):
+    """The callback that draws the progress bar (shown when ``progress``), with the last
+    evaluation's speed and incidents; it puts its bar in ``model_holder["bar"]``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    t = run.cfg["training"]
+
     class Progress(BaseCallback):
         def _on_training_start(self) -> None:
             from tqdm import tqdm
@@ -828,14 +845,7 @@ def _callbacks(run: Run, model_holder: dict, progress: bool):
         def _on_training_end(self) -> None:
             self.bar.close()
 
-    evaluate = Evaluate()
-    evaluations = Evaluations(run, evaluate.record)
-    cbs = [evaluate, Progress()]
-    if t["checkpoint_freq"]:
-        from stable_baselines3.common.callbacks import CheckpointCallback
-        cbs.append(CheckpointCallback(save_freq=max(t["checkpoint_freq"] // t["n_envs"], 1),
-                                      save_path=str(run.out / "checkpoints"), name_prefix="model"))
-    return cbs, evaluations
+    return Progress()
 
 
 def _tensorboard_available() -> bool:

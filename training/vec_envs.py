@@ -86,7 +86,7 @@ class ActionMasksFromInfo(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         # a finished env was reset: its next observation is the reset's, and so is its mask
-        latest = [reset if done else info for done, info, reset in zip(dones, infos, self.venv.reset_infos)]
+        latest = [reset if done else info for done, info, reset in zip(dones, infos, self.venv.reset_infos, strict=True)]
         self.masks = masks_of(latest)
         return obs, rewards, dones, infos
 

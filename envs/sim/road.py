@@ -602,15 +602,15 @@ def _curvature_profile(curves, straights, ds: float) -> tuple[np.ndarray, np.nda
         kappas.append(shape(x))
         steps.append(np.full(n, length / n))
 
-    for (_, radius, turn_deg, ramp), straight in zip(curves, straights):
+    for (_, radius, turn_deg, ramp), straight in zip(curves, straights, strict=True):
         kappa = 1.0 / radius
         arc = abs(radius) * math.radians(abs(turn_deg)) - ramp  # the two half-strength ramps turn ramp/R
         if arc < 0:
             raise ValueError("curve too short for its ramps")
         piece(straight, np.zeros_like)
-        piece(ramp, lambda x: kappa * 0.5 * (1.0 - np.cos(math.pi * x)))
-        piece(arc, lambda x: np.full_like(x, kappa))
-        piece(ramp, lambda x: kappa * 0.5 * (1.0 + np.cos(math.pi * x)))
+        piece(ramp, lambda x, kappa=kappa: kappa * 0.5 * (1.0 - np.cos(math.pi * x)))
+        piece(arc, lambda x, kappa=kappa: np.full_like(x, kappa))
+        piece(ramp, lambda x, kappa=kappa: kappa * 0.5 * (1.0 + np.cos(math.pi * x)))
     return np.concatenate(kappas), np.concatenate(steps)
 
 

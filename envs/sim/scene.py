@@ -179,7 +179,7 @@ class Scene:
     def __repr__(self) -> str:
         names = ("ego_s", "ego_d", "ego_speed", "ego_length", "lane", "lanes", "leader", "follower", "flow",
                  "lane_exists")
-        return "Scene(" + ", ".join(f"{n}={v!r}" for n, v in zip(names, self._fields())) + ")"
+        return "Scene(" + ", ".join(f"{n}={v!r}" for n, v in zip(names, self._fields(), strict=True)) + ")"
 
     def as_dict(self) -> dict:
         """The ``info["scene"]`` form: plain dicts keyed by relative lane."""
@@ -198,7 +198,7 @@ RELATIVE_LANES = (-1, 0, 1)
 def _neighbours_of(table: list, ego_speed: float) -> tuple:
     """(leader, follower, flow) of a :func:`lane_table` (as nested lists)."""
     leader, follower, flow = {}, {}, {}
-    for rel, slots in zip(RELATIVE_LANES, table):
+    for rel, slots in zip(RELATIVE_LANES, table, strict=True):
         *ahead, behind = slots
         cars = flow[rel] = []
         for present, gap, speed, s, d, length in ahead:

@@ -1292,7 +1292,7 @@ class Traffic:
         geometry = self.geometry
         s, lane, length = self.s, self.lane, self.length
         to_start = np.full(s.shape, np.inf)
-        for k, start, span in zip(closures.lane, closures.start, closures.length):
+        for k, start, span in zip(closures.lane, closures.start, closures.length, strict=True):
             ahead = np.mod(start - s, self.loop_length)
             on = ahead > self.loop_length - span - 0.5 * length  # on the stretch (or touching its end)
             ahead = np.where(on, 0.0, ahead)

@@ -340,7 +340,7 @@ class HighwayEnvAdapter(EnvAdapter):
     def benchmark_config(self, bench: Mapping[str, Any], *, traffic: str | None = None, laps: int | None = None,
                          safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
         """highway-env's config with the ``--env-config`` overrides; HighwayLoop-v0's options refused."""
-        for option, given in zip(LOOP_ONLY_OPTIONS, (traffic is not None, laps is not None, not safety_filter)):
+        for option, given in zip(LOOP_ONLY_OPTIONS, (traffic is not None, laps is not None, not safety_filter), strict=True):
             if given:
                 raise ConfigError(f"{option} is an option of HighwayLoop-v0, not of {self.env_id}; set "
                                   "highway-env's traffic with --env-config (e.g. vehicles_count=30, "

@@ -386,7 +386,7 @@ class UdacitySession:
         """A car within ``executor.watch_range`` that has entered the goal lane since the last
         telemetry (a cut-in or a respawn), or that brakes harder than ``executor.brake_trigger``
         ahead in it. Remembers every car's d and speed for the next telemetry."""
-        seen, self._seen = self._seen, {int(i): (float(d), float(v)) for i, d, v in zip(sensed.ids, sensed.d, sensed.v)}
+        seen, self._seen = self._seen, {int(i): (float(d), float(v)) for i, d, v in zip(sensed.ids, sensed.d, sensed.v, strict=True)}
         if self._states is None or not len(sensed.ids):
             return False
         lane = self.goal.lane if self.goal is not None else self.home_lane

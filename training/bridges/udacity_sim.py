@@ -126,7 +126,7 @@ def telemetry_frame(x: float, y: float, yaw_deg: float, speed_mph: float, s: flo
     f = format_number
     px, py = ",".join(_printed(previous[:, 0])), ",".join(_printed(previous[:, 1]))
     printed = np.array(_printed(sensor_fusion[:, 1:]), dtype=object).reshape(-1, 6)
-    rows = ",".join(f"[{int(r[0])},{','.join(p)}]" for r, p in zip(sensor_fusion, printed))
+    rows = ",".join(f"[{int(r[0])},{','.join(p)}]" for r, p in zip(sensor_fusion, printed, strict=True))
     return (f'42["telemetry",{{"x":{f(x)},"y":{f(y)},"yaw":{f(yaw_deg)},"speed":{f(speed_mph)},"s":{f(s)},'
             f'"d":{f(d)},"previous_path_x":[{px}],"previous_path_y":[{py}],"end_path_s":{f(end_s)},'
             f'"end_path_d":{f(end_d)},"sensor_fusion":[{rows}]}}]')

@@ -104,21 +104,21 @@ def parse_agents(texts: Sequence[str], available: Sequence[str]) -> list[AgentSp
     kinds = [k for k in available if k not in MODEL_KINDS] + list(MODEL_KINDS)
     specs: list[AgentSpec] = []
     seen: set[tuple[str, str]] = set()
-    for text in texts:
-        head, sep, path = text.partition("=")
+    for entry in texts:
+        head, sep, path = entry.partition("=")
         kind, colon, label = head.partition(":")
         if not kind or (colon and not label):
-            raise ConfigError(f"--agents {text!r}: expected NAME, NAME:LABEL, ppo=PATH.zip or ppo:LABEL=PATH.zip")
+            raise ConfigError(f"--agents {entry!r}: expected NAME, NAME:LABEL, ppo=PATH.zip or ppo:LABEL=PATH.zip")
         if kind not in kinds:
             raise ConfigError(f"--agents: unknown agent {kind!r}; choose one of {', '.join(sorted(kinds))} "
                               "(ppo and maskable_ppo take a model: ppo=PATH.zip)")
         if kind in MODEL_KINDS and not (sep and path):
-            raise ConfigError(f"--agents {text!r}: {kind} needs a model file: {kind}=PATH.zip")
+            raise ConfigError(f"--agents {entry!r}: {kind} needs a model file: {kind}=PATH.zip")
         if kind not in MODEL_KINDS and sep:
-            raise ConfigError(f"--agents {text!r}: {kind} takes no model file")
-        spec = AgentSpec(text=text, kind=kind, group=label or kind, path=path or None)
+            raise ConfigError(f"--agents {entry!r}: {kind} takes no model file")
+        spec = AgentSpec(text=entry, kind=kind, group=label or kind, path=path or None)
         if (spec.group, spec.member) in seen:
-            raise ConfigError(f"--agents: {text!r} is given twice (label a second copy: {kind}:LABEL)")
+            raise ConfigError(f"--agents: {entry!r} is given twice (label a second copy: {kind}:LABEL)")
         seen.add((spec.group, spec.member))
         specs.append(spec)
     for group in {s.group for s in specs}:

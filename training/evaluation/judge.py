@@ -310,7 +310,7 @@ def collision_faults(trace: dict, vehicle_size: tuple[float, float], loop_length
                      others_static: np.ndarray | None = None, dt: float = 0.02) -> list[Collision]:
     """Every entry of the ego into an overlap with a car in one continuous ``trace``, classed."""
     ticks, cars, _ = collision_entries(trace, vehicle_size, others_size, others_static)
-    return [classify_collision(trace, int(k), int(c), loop_length, dt) for k, c in zip(ticks, cars)]
+    return [classify_collision(trace, int(k), int(c), loop_length, dt) for k, c in zip(ticks, cars, strict=True)]
 
 
 def at_fault_ticks(collisions: list[Collision]) -> int:
@@ -400,7 +400,7 @@ class StreamJudge:
         if ticks.size:
             joined = _joined(self._recent, trace)
             offset = len(joined["s"]) - len(flags)
-            for k, c in zip(ticks.tolist(), columns.tolist()):
+            for k, c in zip(ticks.tolist(), columns.tolist(), strict=True):
                 judged = classify_collision(joined, offset + k, c, self.loop_length, dt)
                 self.faults.append(replace(judged, tick=self._ticks + k))
         self._recent = _last(self._recent, trace, _window_samples(FAULT_WINDOW, dt))

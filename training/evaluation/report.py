@@ -41,9 +41,9 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> None:
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A GitHub-flavoured Markdown table: the first column left-aligned, the others right."""
     widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) if rows else len(str(h)) for i, h in enumerate(headers)]
-    line = "| " + " | ".join(f"{h:<{w}}" if i == 0 else f"{h:>{w}}" for i, (h, w) in enumerate(zip(headers, widths))) + " |"
+    line = "| " + " | ".join(f"{h:<{w}}" if i == 0 else f"{h:>{w}}" for i, (h, w) in enumerate(zip(headers, widths, strict=True))) + " |"
     rule = "|" + "|".join(":" + "-" * (w + 1) if i == 0 else "-" * (w + 1) + ":" for i, w in enumerate(widths)) + "|"
-    body = ["| " + " | ".join(f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(r, widths))) + " |"
+    body = ["| " + " | ".join(f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(r, widths, strict=True))) + " |"
             for r in rows]
     return "\n".join([line, rule, *body])
 
@@ -177,7 +177,7 @@ def plot_bars(summary: Mapping[str, Mapping], key: str, ylabel: str, path: str |
         pad = 0.15 * (top - lo) + 0.01 * abs(top) + 1e-9
         ax.set_ylim(max(0.0, lo - pad), top + pad)
     bottom = ax.get_ylim()[0]
-    for xi, m in zip(x, means):
+    for xi, m in zip(x, means, strict=True):
         ax.text(xi, bottom, "n/a" if not np.isfinite(m) else f" {m:.1f}", rotation=90, ha="center", va="bottom",
                 fontsize=8, color="white" if np.isfinite(m) else "black")
     ax.set_xticks(x, names, rotation=20 if len(names) > 4 else 0)
@@ -213,7 +213,7 @@ def plot_accel_jerk(traces: Mapping[str, Mapping[str, np.ndarray]], path: str | 
     plt = _plt()
     n = max(len(traces), 1)
     fig, axes = plt.subplots(n, 2, figsize=(10, 2.2 * n + 0.6), dpi=100, squeeze=False)
-    for row, (name, tr) in zip(axes, traces.items()):
+    for row, (name, tr) in zip(axes, traces.items(), strict=False):  # no traces: one empty row of axes
         for ax, key, tkey, limit, unit in ((row[0], "accel", "t_accel", accel_limit, "m/s²"),
                                            (row[1], "jerk", "t_jerk", jerk_limit, "m/s³")):
             ax.plot(tr[tkey], tr[key], lw=0.6, color="tab:blue")
