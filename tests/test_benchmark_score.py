@@ -124,3 +124,23 @@ def test_the_interval_carries_the_spread_between_runs_and_within_them():
     assert within > 0.0
     # runs that disagree with each other, each steady: the runs' spread gives it a wider one
     assert width(rows_of([0.6, 0.8, 1.0], [0.0] * 10)) > within
+
+
+def test_the_difference_to_the_reference_is_paired_by_seed():
+    # a driver exactly 0.05 better than the fsm on every seed, while the seeds themselves differ a lot:
+    # each IQM's own interval is wide, the paired difference's has no width at all
+    rng = np.random.default_rng(1)
+    rows = []
+    for scenario in ("a", "b", "c", "d"):
+        for seed in range(12):
+            base = float(rng.uniform(0.3, 0.9))
+            rows.append({"scenario": scenario, "agent": "fsm", "seed": seed, "score": base})
+            rows.append({"scenario": scenario, "agent": "better", "seed": seed, "score": base + 0.05})
+    out = score_summary(rows, ["fsm", "better"], ["a", "b", "c", "d"], reps=500)
+    d = out["difference"]["better"]
+    assert d["reference"] == "fsm" and d["scenarios"] == 4
+    assert d["difference"] == pytest.approx(0.05) and d["ci_low"] == pytest.approx(0.05) == d["ci_high"]
+    own = out["iqm"]["better"]
+    assert own["ci_high"] - own["ci_low"] > 0.05        # unpaired, the two intervals would overlap
+    assert "| better | +0.050 [+0.050, +0.050] |" in score_markdown(out)
+    assert "difference" not in score_summary(rows, ["better"], ["a"], reps=50)   # no reference among the groups

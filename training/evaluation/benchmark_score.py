@@ -133,8 +133,50 @@ def _resampled_run_means(runs: Sequence[np.ndarray], reps: int, rng: np.random.G
     return np.where(used, drawn, 0.0).sum(axis=-1) / n[..., 0]
 
 
+def _seed_matrix(rows: Sequence[Mapping[str, Any]], group: str, scenario: str | None,
+                 seeds: Sequence[Any]) -> np.ndarray:
+    """(runs, seeds) scores of ``group`` on ``scenario``, the columns in the order of ``seeds``."""
+    runs: dict[str, dict[Any, float]] = {}
+    for r in rows:
+        if r.get("scenario") == scenario and r["agent"] == group:
+            runs.setdefault(str(r.get("member", group)), {})[r.get("seed")] = float(r["score"])
+    return np.array([[by_seed[s] for s in seeds] for by_seed in runs.values()], dtype=float)
+
+
+def iqm_difference(rows: Sequence[Mapping[str, Any]], group: str, reference: str,
+                   scenarios: Sequence[str | None], *, confidence: float = 0.95, reps: int = 2000,
+                   seed: int = 0) -> dict[str, Any] | None:
+    """The suite IQM of ``group`` less that of ``reference`` over the scenarios both drove, with a
+    paired stratified bootstrap: per scenario the same episode seeds are drawn for both (the
+    drivers met the same traffic), and each group's runs are drawn again. None when they share
+    no scenario and seed."""
+    draws: dict[str, list[np.ndarray]] = {group: [], reference: []}
+    points: dict[str, list[np.ndarray]] = {group: [], reference: []}
+    rng = np.random.default_rng(seed)
+    for name in scenarios:
+        seeds_of = [{r.get("seed") for r in rows if r.get("scenario") == name and r["agent"] == g}
+                    for g in (group, reference)]
+        common = sorted(seeds_of[0] & seeds_of[1], key=str)
+        if not common:
+            continue
+        episodes = rng.integers(0, len(common), size=(reps, len(common)))   # shared by both drivers
+        for g in (group, reference):
+            m = _seed_matrix(rows, g, name, common)
+            picked = rng.integers(0, m.shape[0], size=(reps, m.shape[0]))
+            draws[g].append(m[picked[..., None], episodes[:, None, :]].mean(axis=-1))  # (reps, runs)
+            points[g].append(m.mean(axis=1))
+    if not draws[group]:
+        return None
+    diff = iqm(np.concatenate(draws[group], axis=1), axis=1) - iqm(np.concatenate(draws[reference], axis=1), axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(diff, [alpha, 1.0 - alpha])
+    return {"difference": iqm(np.concatenate(points[group])) - iqm(np.concatenate(points[reference])),
+            "ci_low": float(low), "ci_high": float(high), "scenarios": len(draws[group]), "reference": reference}
+
+
 def score_summary(rows: Sequence[Mapping[str, Any]], groups: Sequence[str], scenarios: Sequence[str | None], *,
-                  confidence: float = 0.95, reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+                  confidence: float = 0.95, reps: int = 2000, seed: int = 0,
+                  reference: str | None = "fsm") -> dict[str, Any]:
     """Per scenario and group the mean score with its Student-t interval over the episodes, and per
     group the suite's IQM (docs/benchmark.md).
 
@@ -171,6 +213,10 @@ def score_summary(rows: Sequence[Mapping[str, Any]], groups: Sequence[str], scen
         out["iqm"][group] = {"iqm": iqm(entries), "ci_low": float(low), "ci_high": float(high),
                              "scenarios": len(per_scenario), "runs": max(len(r) for r in per_scenario),
                              "episodes": int(sum(v.size for runs in per_scenario for v in runs))}
+    if reference in out["iqm"]:  # every other group against the reference, paired by seed
+        out["difference"] = {g: d for g in out["iqm"] if g != reference
+                             for d in [iqm_difference(rows, g, reference, scenarios, confidence=confidence,
+                                                      reps=reps, seed=seed)] if d is not None}
     return out
 
 
@@ -200,4 +246,11 @@ def score_markdown(summary: Mapping[str, Any], confidence: float = 0.95) -> str:
             spreads.append(f"{max(means) - min(means):.3f}" if len(means) > 1 else "-")
         iqms = [a["iqm"] for a in summary["iqm"].values()]
         lines.append("| *spread (max − min)* | " + " | ".join(spreads) + f" | {max(iqms) - min(iqms):.3f} |")
+    differences = summary.get("difference") or {}
+    if differences:
+        reference = next(iter(differences.values()))["reference"]
+        lines += ["", f"Suite IQM less {reference}'s, paired by seed ({confidence:.0%} stratified bootstrap over the "
+                  "seeds and the runs):", "", f"| agent | IQM − {reference} |", "|:--|--:|"]
+        lines += [f"| {g} | {d['difference']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}] |"
+                  for g, d in differences.items()]
     return "\n".join(lines) + "\n"
