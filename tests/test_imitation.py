@@ -204,7 +204,8 @@ def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     assert cfg["env"]["reward"]["override"] == -3.0 and cfg["env"]["reward"]["exit_taken"] == 100.0
     assert {"exit-heavy", "exit-deadline", "work-zone", "closure-exit", "ramp-exit"} <= set(cfg["mixture"]["scenarios"])
     env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
-    for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge"):
+    shipped = [f"maskable_ppo_imitation_tasks_seed{n}" for n in range(1, 6)]
+    for name in ("maskable_ppo_imitation", "maskable_ppo_imitation_nocharge", *shipped, f"{shipped[2]}_cloned"):
         driver = agents.make("maskable_ppo", path=str(ROOT / "models" / f"{name}.zip"), env=env)
         obs, info = env.reset(seed=3)
         done = False

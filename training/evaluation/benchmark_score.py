@@ -22,6 +22,7 @@ bootstrap interval (``score_summary``).
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -133,6 +134,11 @@ def _resampled_run_means(runs: Sequence[np.ndarray], reps: int, rng: np.random.G
     return np.where(used, drawn, 0.0).sum(axis=-1) / n[..., 0]
 
 
+def _group_rng(seed: int, name: str) -> np.random.Generator:
+    """The bootstrap's generator for one group: its interval does not depend on the other groups."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode("utf-8"))])
+
+
 def _seed_matrix(rows: Sequence[Mapping[str, Any]], group: str, scenario: str | None,
                  seeds: Sequence[Any]) -> np.ndarray:
     """(runs, seeds) scores of ``group`` on ``scenario``, the columns in the order of ``seeds``."""
@@ -152,7 +158,7 @@ def iqm_difference(rows: Sequence[Mapping[str, Any]], group: str, reference: str
     no scenario and seed."""
     draws: dict[str, list[np.ndarray]] = {group: [], reference: []}
     points: dict[str, list[np.ndarray]] = {group: [], reference: []}
-    rng = np.random.default_rng(seed)
+    rng = _group_rng(seed, f"{group} - {reference}")
     for name in scenarios:
         seeds_of = [{r.get("seed") for r in rows if r.get("scenario") == name and r["agent"] == g}
                     for g in (group, reference)]
@@ -202,11 +208,11 @@ def score_summary(rows: Sequence[Mapping[str, Any]], groups: Sequence[str], scen
                 cells[group] = {"mean": mean, "ci_low": low, "ci_high": high, "n": n, "runs": len(runs)}
                 per_group[group].append(runs)
         out["scenarios"][name or "all episodes"] = cells
-    rng = np.random.default_rng(seed)
     alpha = (1.0 - confidence) / 2.0
     for group, per_scenario in per_group.items():
         if not per_scenario:
             continue
+        rng = _group_rng(seed, group)
         entries = np.concatenate([[v.mean() for v in runs] for runs in per_scenario])
         replicates = np.concatenate([_resampled_run_means(runs, reps, rng) for runs in per_scenario], axis=1)
         low, high = np.quantile(iqm(replicates, axis=1), [alpha, 1.0 - alpha])
