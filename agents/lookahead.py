@@ -68,8 +68,9 @@ copy records no trace (the harness's env does), which makes a period
 about a third cheaper; the dynamics do not depend on it (``tests/test_lookahead.py`` checks
 that every plan the copy predicted is what the env then did). ``stats`` counts decisions,
 rollouts, periods driven on the copy, plan changes and candidates refused at the end. With the
-shipped settings a decision cost 15–63 ms of CPU (a lap 5–21 s) over the scenarios of
-``configs/scenarios.yaml`` (``benchmarks/lookahead_gain.py``, 20 laps each), the most in heavy traffic.
+shipped settings a decision cost 5–27 ms of CPU (a lap 2–7 s) over the scenarios of
+``configs/scenarios.yaml`` (``benchmarks/lookahead_gain.py``, 6 laps each), the most in heavy traffic
+and the exit scenarios.
 
 The harness gives the driver the env it drives: ``agents.make("lookahead", env=env)`` or
 ``driver.bind(env)`` (``training.evaluation.rollout.run_episode`` binds every driver that has
