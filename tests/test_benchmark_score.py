@@ -144,3 +144,12 @@ def test_the_difference_to_the_reference_is_paired_by_seed():
     assert own["ci_high"] - own["ci_low"] > 0.05        # unpaired, the two intervals would overlap
     assert "| better | +0.050 [+0.050, +0.050] |" in score_markdown(out)
     assert "difference" not in score_summary(rows, ["better"], ["a"], reps=50)   # no reference among the groups
+
+
+def test_the_paired_difference_uses_only_the_seeds_every_run_drove():
+    # two runs of the learned group, one of them evaluated on fewer seeds: only the shared ones pair
+    rows = [{"scenario": "a", "agent": "fsm", "seed": s, "score": 0.5} for s in range(10)]
+    rows += [{"scenario": "a", "agent": "ppo", "member": "s1", "seed": s, "score": 0.6} for s in range(10)]
+    rows += [{"scenario": "a", "agent": "ppo", "member": "s2", "seed": s, "score": 0.7} for s in range(5)]
+    d = score_summary(rows, ["fsm", "ppo"], ["a"], reps=200)["difference"]["ppo"]
+    assert d["scenarios"] == 1 and 0.1 - 1e-9 <= d["ci_low"] <= d["ci_high"] <= 0.2 + 1e-9

@@ -893,8 +893,8 @@ def tick(dt: float, ego_s: float, ego_d: float, ego_goal_d: float, ego_v: float,
 
     The ego, at station ``ego_s`` (wrapped here) and offset ``ego_d``, takes slot N of the
     vehicle arrays and is a leader / follower in every lane its footprint overlaps and in the lane
-    of ``ego_goal_d`` (where its plan ends); it is not moved. Decisions within the tick are sequential, so a car that begins a change is in its
-    new lane for the next car's decision.
+    of ``ego_goal_d`` (where its plan ends); it is not moved. Decisions within the tick are
+    sequential, so a car that begins a change is in its new lane for the next car's decision.
     """
     ego = cars.d.shape[0]
     cars.s[ego] = ego_s % geometry.loop_length

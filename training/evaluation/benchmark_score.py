@@ -160,9 +160,13 @@ def iqm_difference(rows: Sequence[Mapping[str, Any]], group: str, reference: str
     points: dict[str, list[np.ndarray]] = {group: [], reference: []}
     rng = _group_rng(seed, f"{group} - {reference}")
     for name in scenarios:
-        seeds_of = [{r.get("seed") for r in rows if r.get("scenario") == name and r["agent"] == g}
-                    for g in (group, reference)]
-        common = sorted(seeds_of[0] & seeds_of[1], key=str)
+        seeds_of: dict[tuple[str, str], set] = {}  # per run of either driver: the seeds it drove here
+        for r in rows:
+            if r.get("scenario") == name and r["agent"] in (group, reference):
+                seeds_of.setdefault((r["agent"], str(r.get("member", r["agent"]))), set()).add(r.get("seed"))
+        if {g for g, _ in seeds_of} != {group, reference}:
+            continue
+        common = sorted(set.intersection(*seeds_of.values()), key=str)  # the seeds every run drove
         if not common:
             continue
         episodes = rng.integers(0, len(common), size=(reps, len(common)))   # shared by both drivers
