@@ -64,6 +64,12 @@ passes the screen. A deviation the safety filter overrode into the plan's own pe
 (``drop_merged``: same executed behaviour, same node) is dropped after that period: from there it
 is the plan less an override's penalty, so it could never replace it, and the decisions are the
 same without driving it on (in heavy traffic a third of the deviations, half the periods). The
+Two options cut the confirmations, which cost the most (a candidate driven to the end of the
+episode, most of them refused there): ``confirm_screen`` drives a screened candidate first to
+that many horizons and refuses it there unless it still beats the plan (whose score there is
+known: it is driven to the end); ``refusal_memory`` does not confirm again a move refused at
+most that many decision points earlier. Both change decisions but not the guarantee, since no
+change is ever made unconfirmed. The
 copy records no trace (the harness's env does), which makes a period
 about a third cheaper; the dynamics do not depend on it (``tests/test_lookahead.py`` checks
 that every plan the copy predicted is what the env then did). ``stats`` counts decisions,
@@ -109,6 +115,8 @@ LOOKAHEAD_SCHEMA = {
     "rollout_driver": choice(*ROLLOUT_DRIVERS),
     "confirm": choice("plan", "driver", "off"),
     "drop_merged": flag(),
+    "confirm_screen": number(ge=0),             # horizons (0: off)
+    "refusal_memory": integer(ge=0),            # decisions
     "penalties.*": number(ge=0),                # m (per event)
 }
 """Every key of ``configs/lookahead.yaml`` and what it allows."""
@@ -224,6 +232,7 @@ class LookaheadAgent:
         self._plan: Plan | None = None
         self._floor: tuple[float, float] | None = None  # the rollout driver's own outcome (confirm: driver)
         self._candidates: dict[tuple[int, int], Plan] = {}
+        self._refusals: list[tuple[int, int]] = []  # (deviation point, behaviour) of the candidates refused
         self._now = -1
         self.first_periods: dict[int, dict] = {}
         """At the last decision, every allowed behaviour -> the env's ``info`` after one decision period
@@ -247,6 +256,7 @@ class LookaheadAgent:
 
     def reset(self, seed: int | None = None) -> None:
         self._plan, self._candidates, self._now, self.first_periods = None, {}, -1, {}
+        self._refusals = []
         self.driver.reset(seed)
 
     def act(self, obs: np.ndarray, info: dict) -> Behaviour:
@@ -350,7 +360,7 @@ class LookaheadAgent:
         if (candidate.refused or candidate.merged or not self._complete(candidate, horizon)
                 or self.score(candidate, horizon) <= self._to_beat(horizon)):
             return False
-        if self.config["confirm"] != "off" and not self._holds_to_the_end(candidate):
+        if self.config["confirm"] != "off" and (self._refused_lately(candidate) or not self._holds_to_the_end(candidate)):
             return False
         first = (candidate.start, candidate.actions[0])
         self._candidates = {key: c for key, c in self._candidates.items()
@@ -364,17 +374,44 @@ class LookaheadAgent:
         a mean speed at least the plan's (``confirm: plan``; and more of it once the penalties are
         taken off), or at least the rollout driver's own episode (``confirm: driver``; and as much
         with the penalties off)? If not, it is marked refused: the answer never changes, since
-        the plan's outcome only rises and the driver's is fixed."""
+        the plan's outcome only rises and the driver's is fixed. With ``confirm_screen`` it is
+        first driven to that many horizons and refused there unless it still beats the plan by
+        ``min_gain`` (the plan is driven to the end, so its score there is known)."""
+        if self.config["confirm_screen"] > 0 and not self._still_ahead(candidate):
+            return self._refuse(candidate)
         self._grow(candidate, END)
         speed, value = candidate.outcome(self._goal())
         if self.config["confirm"] == "plan":
             bar_speed, bar_value = self._plan.outcome(self._goal())
-            candidate.refused = not (value > bar_value and speed >= bar_speed)
+            holds = value > bar_value and speed >= bar_speed
         else:
             bar_speed, bar_value = self._floor
-            candidate.refused = not (value >= bar_value and speed >= bar_speed)
-        self.stats["refused"] += candidate.refused
-        return not candidate.refused
+            holds = value >= bar_value and speed >= bar_speed
+        return holds or self._refuse(candidate)
+
+    def _still_ahead(self, candidate: Plan) -> bool:
+        """Driven on to ``confirm_screen`` horizons, does ``candidate`` still beat the plan there?"""
+        at = self._now + max(int(round(self.config["confirm_screen"] * self._periods())), 1)
+        self._grow(candidate, at)
+        return candidate.ended or self.score(candidate, at) > self.score(self._plan, at) + self.config["min_gain"]
+
+    def _refuse(self, candidate: Plan) -> bool:
+        """Mark ``candidate`` refused (and remember its deviation for ``refusal_memory``); False."""
+        candidate.refused = True
+        self.stats["refused"] += 1
+        self._refusals.append((candidate.start, candidate.actions[0]))
+        return False
+
+    def _refused_lately(self, candidate: Plan) -> bool:
+        """Was the same behaviour refused at a deviation point at most ``refusal_memory`` decisions
+        before this candidate's? A later start of the same move is then not driven to the end
+        again (the decisions change; the guarantee does not: no change is made unconfirmed)."""
+        memory = self.config["refusal_memory"]
+        if memory == 0:
+            return False
+        self._refusals = [(k, b) for k, b in self._refusals if k >= self._now - memory]
+        b = candidate.actions[0]
+        return any(move == b and candidate.start - memory <= k <= candidate.start for k, move in self._refusals)
 
     def _goal(self) -> float | None:
         """The route's goal for :meth:`Plan.outcome` (None without a route)."""

@@ -17,6 +17,12 @@ confirm: plan              # what a plan change is checked against, the rollout 
 drop_merged: true          # drop a deviation after its first period when the filter overrode it into the plan's own
                            # period (it can then only trail the plan, by the override's penalty): fewer periods
                            # driven, the same decisions (benchmarks/teacher_cost.py)
+confirm_screen: 0.0        # horizons (0: off): a candidate that passed the screen is first driven to this many
+                           # horizons and refused there unless it still beats the plan by min_gain; only then is it
+                           # driven to the end of the episode (most refused candidates fall behind by then)
+refusal_memory: 0          # decisions (0: off): once a move deviating at decision k is refused, the same move
+                           # deviating at k ... k + refusal_memory is not driven to the end again
+                           # (both change decisions, never the guarantee: no change is made unconfirmed)
 rollout_driver: fsm        # drives every plan after its last deviation: fsm, mobil or idm (its own
                            # configs/<name>.yaml); its plan is the first one, so the search starts from it
 penalties:                 # m off a plan's score

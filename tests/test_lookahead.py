@@ -21,7 +21,7 @@ import pytest
 
 import agents
 import envs  # noqa: F401  (registers HighwayLoop-v0)
-from agents.lookahead import LOOKAHEAD_SCHEMA, LookaheadAgent
+from agents.lookahead import LOOKAHEAD_SCHEMA, LookaheadAgent, Plan
 from envs.config import ConfigError, load_yaml, schema_gaps
 from envs.planning.behaviour import Behaviour
 from envs.scenarios import scenario_config
@@ -235,6 +235,41 @@ def test_an_episode_never_ends_slower_than_the_fsm_would_drive_it(traffic, confi
             gains[penalties].append(look.mean_speed_mph - fsm.mean_speed_mph)
     assert min(gains["shipped"]) >= 0.0 and min(gains["free"]) >= 0.0, gains
     assert max(gains["free"]) > 0.0, gains
+
+
+def test_cheaper_confirmations_keep_the_guarantee_and_drive_fewer_periods():
+    """``confirm_screen`` and ``refusal_memory`` drive fewer candidates to the end of the episode;
+    every change they let through is still confirmed there, so no episode ends slower than the
+    FSM's own, and over the seeds the copy drives fewer periods than with every candidate confirmed."""
+    config = {"traffic": SLOW, "time_limit": 120.0}  # long enough that driving to the end costs more than the screen
+    search = dict(horizon=10.0, depth=3, rollouts_per_decision=2, confirm="plan")
+    periods = {"all": 0, "cheaper": 0}
+    for seed in range(2):
+        fsm = run_episode(agents.make("fsm"), seed, config)
+        for name, shortcuts in (("all", {}), ("cheaper", {"confirm_screen": 2.0, "refusal_memory": 10})):
+            driver = agents.make("lookahead", **search, **shortcuts)
+            look = run_episode(driver, seed, config)
+            assert driver.stats["restarts"] == 1
+            assert look.mean_speed_mph >= fsm.mean_speed_mph
+            periods[name] += driver.stats["periods"]
+    assert periods["cheaper"] < periods["all"], periods
+
+
+def test_a_refused_move_is_not_confirmed_again_within_the_memory():
+    """``refusal_memory``: the same behaviour deviating up to that many decision points after a
+    refused one is not driven to the end; another behaviour, or one deviating later, is."""
+    driver = agents.make("lookahead", **SHORT, refusal_memory=3)
+    driver._now = 10
+    driver._refusals = [(10, int(Behaviour.LANE_CHANGE_LEFT))]
+
+    def candidate(start: int, behaviour: Behaviour):
+        return Plan(start, [{}], [None], [0.0], [0.0], [0.0], actions=[int(behaviour)])
+
+    assert driver._refused_lately(candidate(12, Behaviour.LANE_CHANGE_LEFT))
+    assert driver._refused_lately(candidate(13, Behaviour.LANE_CHANGE_LEFT))
+    assert not driver._refused_lately(candidate(14, Behaviour.LANE_CHANGE_LEFT))
+    assert not driver._refused_lately(candidate(12, Behaviour.LANE_CHANGE_RIGHT))
+    assert not agents.make("lookahead", **SHORT)._refused_lately(candidate(10, Behaviour.LANE_CHANGE_LEFT))  # off by default
 
 
 def test_run_episode_binds_the_driver_to_its_env():
