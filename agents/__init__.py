@@ -15,7 +15,7 @@ from agents.baselines import IdmAgent, RandomAgent
 from agents.fsm import FsmAgent
 from agents.lookahead import LookaheadAgent
 from agents.mobil import MobilAgent
-from envs.config import ConfigError
+from envs.errors import ConfigError
 
 from agents.ppo import A2cAgent, DqnAgent, MaskablePpoAgent, PpoAgent  # light: SB3 and torch load with a model
 

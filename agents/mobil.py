@@ -31,7 +31,7 @@ from typing import Any, Mapping
 from agents.base import RuleBasedAgent
 from agents.perception import Car, Lane, Perception, perceive
 from envs.planning.behaviour import Behaviour, lane_change
-from envs.config import flag, load_yaml, number, resolve
+from envs.schema import flag, load_yaml, number, resolve
 from envs.sim.primitives import idm_accel
 
 

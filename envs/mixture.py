@@ -34,7 +34,9 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
-from envs.config import ConfigError, env_config, free, numbers, resolve
+from envs.config import env_config
+from envs.errors import ConfigError
+from envs.schema import free, numbers, resolve
 from envs.scenarios import Scenario, load_suite, overlay
 from envs.sim.traffic_config import resolve_traffic_config, traffic_settings
 

@@ -45,7 +45,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from envs.config import ConfigError, env_config, integer, load_yaml, mapping, number, resolve, text
+from envs.config import env_config
+from envs.errors import ConfigError
+from envs.schema import integer, load_yaml, mapping, number, resolve, text
 
 SUITE_FILE = "scenarios.yaml"
 """The suite's file in ``configs/``."""

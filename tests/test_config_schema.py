@@ -1,11 +1,12 @@
-"""The schema mechanism itself (envs/config.py: resolve and the spec builders), on a toy family."""
+"""The schema mechanism itself (envs/schema.py: resolve and the spec builders), on a toy family."""
 
 import math
 
 import numpy as np
 import pytest
 
-from envs.config import (ConfigError, choice, computed, flag, free, infer_schema, integer, mapping, merge,
+from envs.errors import ConfigError
+from envs.schema import (choice, computed, flag, free, infer_schema, integer, mapping, merge,
                          number, numbers, pair, path, resolve, text)
 
 DEFAULTS = {

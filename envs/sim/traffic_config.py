@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from envs.config import (ConfigError, Spec, computed, integer, load_yaml, number, pair, resolve,
-                         text)
+from envs.errors import ConfigError
+from envs.schema import Spec, computed, integer, load_yaml, number, pair, resolve, text
 
 
 def _known_preset(value: str, cfg: Mapping[str, Any]) -> str | None:
