@@ -127,7 +127,7 @@ scenarios:
     splits: *splits
     description: the slow scenario on a Udacity-format map, a 6.98 km loop with three right-hand bends down to 160 m radius
     config:
-      map: maps/bends.txt             # 182 rows 'x y s dx dy', written by envs.scenarios.write_bends_map
+      map: maps/bends.txt             # 182 rows 'x y s dx dy', written by envs.maps.write_bends_map
       traffic: *slow
 
   # --- tasks (envs/task.py): where the decisions decide the outcome ----------------------------

@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.config import env_config
+from envs.env import HighwayLoopEnv
 from envs.errors import ConfigError
 from envs.schema import free, numbers, resolve
 from envs.scenarios import Scenario, load_suite, overlay
@@ -117,8 +118,6 @@ class ScenarioMixtureEnv(gym.Env):
 
     def __init__(self, mixture: Mapping[str, Any], overrides: Mapping[str, Any] | None = None,
                  render_mode: str | None = None) -> None:
-        from envs.env import HighwayLoopEnv
-
         cfg = resolve_mixture(mixture)
         suite = load_suite()
         self.names = list(cfg["scenarios"])
@@ -154,9 +153,7 @@ class ScenarioMixtureEnv(gym.Env):
                 except ConfigError as err:
                     raise ConfigError(f"mixture: scenario {name!r} at density scale {scale:g}: {err}") from None
 
-    def _variant(self, key: tuple[int, int]):
-        from envs.env import HighwayLoopEnv
-
+    def _variant(self, key: tuple[int, int]) -> HighwayLoopEnv:
         if key not in self._envs:
             self._envs[key] = HighwayLoopEnv(config=self._configs[key], render_mode=self.render_mode)
         return self._envs[key]

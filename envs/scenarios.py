@@ -35,15 +35,14 @@ from __future__ import annotations
 
 import copy
 import functools
-import math
 import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import numpy as np
 import yaml
+from gymnasium.envs.registration import register, registry
 
 from envs.config import env_config
 from envs.errors import ConfigError
@@ -336,45 +335,13 @@ def scenario_config(name: str, config: Mapping[str, Any] | None = None) -> dict:
 
 # --- Gymnasium ids -------------------------------------------------------------------------------
 
-def make_env(scenario: str, config: Mapping[str, Any] | None = None, render_mode: str | None = None):
-    """The entry point of the registered ids: a ``HighwayLoopEnv`` of the shipped scenario
-    ``scenario`` with ``config`` merged over it."""
-    from envs.env import HighwayLoopEnv
-
-    return HighwayLoopEnv(config=get_scenario(scenario).overrides(config), render_mode=render_mode)
-
-
 def register_scenarios() -> list[str]:
-    """Register ``HighwayLoop-<name>-v<version>`` for every shipped scenario (once); the ids."""
-    from gymnasium.envs.registration import register, registry
-
+    """Register ``HighwayLoop-<name>-v<version>`` for every shipped scenario (once); the ids. The
+    entry point, ``envs.scenario_env:make_env``, is imported by Gymnasium at the first ``make``."""
     ids = []
     for entry in load_suite().scenarios.values():
         if entry.env_id not in registry:
-            register(id=entry.env_id, entry_point="envs.scenarios:make_env", kwargs={"scenario": entry.name},
+            register(id=entry.env_id, entry_point="envs.scenario_env:make_env", kwargs={"scenario": entry.name},
                      disable_env_checker=False)
         ids.append(entry.env_id)
     return ids
-
-
-# --- the shipped Udacity-format map --------------------------------------------------------------
-
-BENDS_MAP = "maps/bends.txt"
-"""A Udacity-format map shipped for the suite (relative to ``configs/``), written by
-:func:`write_bends_map`: a counter-clockwise loop of about 6.98 km with long left-hand bends and
-three right-hand ones down to 160 m radius, 182 rows (the simulator's ``highway_map.csv`` has 181)."""
-
-
-def bends_waypoints(points: int = 600) -> np.ndarray:
-    """The bends loop: the polar curve r(θ) = 1000 m · (1 + 0.3 cos 2θ + 0.1 sin 3θ + 0.03 cos(5θ + 0.7)),
-    ``points`` waypoints (N, 2) [m], counter-clockwise like the Udacity track."""
-    theta = np.arange(points) * 2.0 * math.pi / points
-    r = 1000.0 * (1.0 + 0.3 * np.cos(2 * theta) + 0.1 * np.sin(3 * theta) + 0.03 * np.cos(5 * theta + 0.7))
-    return np.column_stack([r * np.cos(theta), r * np.sin(theta)])
-
-
-def write_bends_map(path: str | Path) -> None:
-    """Write the bends loop as a Udacity-format file (rows ``x y s dx dy``, 38.4 m apart)."""
-    from envs.sim.road import Road, write_udacity_map
-
-    write_udacity_map(Road(bends_waypoints(), name="bends"), path)

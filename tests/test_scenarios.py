@@ -15,8 +15,8 @@ import yaml
 import agents
 import envs  # noqa: F401  (registers HighwayLoop-v0 and the scenario ids)
 from envs.config import ConfigError, env_config
-from envs.scenarios import (BENDS_MAP, configs_folder, get_scenario, load_suite, overlay, read_suite,
-                            scenario_config, write_bends_map)
+from envs.maps import BENDS_MAP, write_bends_map
+from envs.scenarios import configs_folder, get_scenario, load_suite, overlay, read_suite, scenario_config
 from envs.sim.road import read_udacity_map
 from training import cli
 
