@@ -17,7 +17,10 @@ machinery's public names are re-exported here.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Mapping
+
+import numpy as np
 
 from envs.errors import ConfigError, require
 from envs.schema import (Computed, Spec, choice, computed, flag, free, get_key, infer_schema, infer_spec,
@@ -77,11 +80,22 @@ def _start_label(formula: str) -> Callable[[Mapping[str, Any]], str]:
 _FROM_REST = "below it no trajectory can start the ego from rest: it would stand still"
 
 
-def _decision_ticks(value: float, cfg: Mapping[str, Any]) -> str | None:
+def _whole_ticks(value: float, cfg: Mapping[str, Any]) -> str | None:
+    """A period the simulator can run: a whole number (>= 1) of ticks of ``dt``."""
     ticks = value / cfg["dt"]
     if abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1:
         return None
     return f"must be a positive multiple of dt={cfg['dt']!r}, got {value!r}"
+
+
+def _replan_default(cfg: Mapping[str, Any], base: Mapping[str, Any]) -> float:
+    """The replan period when unset: the default's, or, where that is no whole number of ticks
+    or outlasts the decision period, its nearest whole ticks within the period (the schedule the
+    executor ran before such a period was refused)."""
+    default, dt, period = base["executor"]["replan_period"], cfg["dt"], cfg["decision_period"]
+    if _whole_ticks(default, cfg) is None and default <= period:
+        return default
+    return min(max(round(default / dt), 1) * dt, period)
 
 
 MAX_DECISION_TICKS = 10_000
@@ -103,7 +117,7 @@ def _latency(value: int, cfg: Mapping[str, Any]) -> str | None:
 
 
 def _traffic_entry(value: Any, cfg: Mapping[str, Any]) -> str | None:
-    traffic_settings(value)  # raises ConfigError naming the traffic key
+    traffic_settings(_plain_data(value), lanes=cfg["road"]["lanes"])  # raises ConfigError naming the traffic key
     return None
 
 
@@ -120,6 +134,83 @@ def _covers_lane_change(value: float, cfg: Mapping[str, Any]) -> str | None:
             f">= {need!r} s, got {value!r}")
 
 
+def _quickest_start(value: list[float], cfg: Mapping[str, Any]) -> str | None:
+    """The shortest manoeuvre time of s(t) is the quickest the ego can reach a speed (from rest,
+    and after each replan: with replans every period the speed closes in on its target with a
+    time constant of half the manoeuvre time); one longer than the episode leaves the ego at rest."""
+    if min(value) <= cfg["time_limit"]:
+        return None
+    return (f"the shortest, the quickest start from rest to a speed, must be <= time_limit = {cfg['time_limit']:g} s "
+            f"(the episode), got {value!r}: the ego could not get up to speed in the episode")
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""The largest float32: the learners keep rewards and returns in float32 (SB3's buffers)."""
+
+REWARD_HEADROOM = 16
+"""What one reward weight may count in a decision step, at most, over all parts: 8 parts, each
+counting an event (0 or 1), a few missed exits, or the progress of a period (about 1)."""
+
+
+def _reward_steps(cfg: Mapping[str, Any]) -> float:
+    """The decision steps of the longest episode: time_limit / decision_period."""
+    return cfg["time_limit"] / cfg["decision_period"]
+
+
+def _finite_return(value: float, cfg: Mapping[str, Any]) -> str | None:
+    cap = FLOAT32_MAX / (REWARD_HEADROOM * _reward_steps(cfg))
+    if abs(value) <= cap:
+        return None
+    return (f"must be a number in [-{cap:.3g}, {cap:.3g}], got {value!r}: an episode's return ({_reward_steps(cfg):g} "
+            f"steps, time_limit / decision_period, each up to {REWARD_HEADROOM} × the weight) would overflow "
+            f"float32 ({FLOAT32_MAX:.3g}, the learners' reward type) to inf")
+
+
+def _plain_data(value: Any) -> Any:
+    """A mapping (or a read-noting view of one) as nested dicts, lists and Python scalars."""
+    if isinstance(value, Mapping):
+        return {k: _plain_data(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain_data(v) for v in value]
+    return value.item() if isinstance(value, np.generic) else value
+
+
+_SPACINGS: dict[str, float] = {}
+"""The tightest spacing of each traffic entry seen (keyed by the entry written out)."""
+
+
+def _tightest_spacing(cfg: Mapping[str, Any]) -> float:
+    """m from a car's front to the next one's where the traffic packs tightest: its shortest car
+    (traffic.drivers.length or .trucks.length) at its least standstill gap (traffic.drivers.min_gap)."""
+    traffic = _plain_data(cfg["traffic"])
+    key = repr(traffic)
+    if key not in _SPACINGS:
+        drivers = traffic_settings(traffic)["drivers"]
+        if len(_SPACINGS) >= 64:
+            _SPACINGS.clear()
+        _SPACINGS[key] = min(drivers["length"][0], drivers["trucks"]["length"][0]) + drivers["min_gap"][0]
+    return _SPACINGS[key]
+
+
+def _cars_in_range(cfg: Mapping[str, Any], span: float) -> int:
+    """The most cars of one lane within a stretch of ``span`` sensor ranges."""
+    return math.floor(span * cfg["observation"]["sensor_range"] / _tightest_spacing(cfg)) + 1
+
+
+def _spacing_text(cfg: Mapping[str, Any]) -> str:
+    return f"{_tightest_spacing(cfg):.3g} m (the traffic's shortest car at its least gap)"
+
+
+def _lane_ahead_label(cfg: Mapping[str, Any]) -> str:
+    return (f"the most cars ahead in a lane: observation.sensor_range = {cfg['observation']['sensor_range']:g} m "
+            f"over {_spacing_text(cfg)}, + 1")
+
+
+def _in_sight_label(cfg: Mapping[str, Any]) -> str:
+    return (f"the ego and the most cars in sight: 1 + road.lanes × (2 × observation.sensor_range = "
+            f"{2 * cfg['observation']['sensor_range']:g} m over {_spacing_text(cfg)}, + 1)")
+
+
 ENV_SCHEMA: dict[str, Spec] = {
     "map": path(),
     "road.lanes": integer(ge=2),
@@ -130,7 +221,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "dt": number(gt=0, check=_tick_count),
     "laps": integer(ge=1),
     "time_limit": number(gt=0, derive=lambda cfg, base: base["time_limit"] * cfg["laps"]),
-    "decision_period": number(gt=0, check=_decision_ticks),
+    "decision_period": number(gt=0, check=_whole_ticks),
     "latency_ticks": integer(ge=0, check=_latency),
     "safety_filter": flag(),
     "record_trace": flag(),
@@ -167,12 +258,14 @@ ENV_SCHEMA: dict[str, Spec] = {
     "limits.smoothed_jerk": number(gt="executor.smoothed_margin"),
     "limits.follower_hard_brake": number(gt=0),
 
-    "executor.replan_period": number(gt=0),
+    "executor.replan_period": number(gt=0, le="decision_period", check=_whole_ticks, derive=_replan_default,
+                                     why="the executor replans on whole ticks inside a decision period, "
+                                         "and each period begins with a plan"),
     "executor.watch_range": number(ge=0),
     "executor.horizon": number(gt=0, check=_covers_lane_change),
     "executor.keep_times": numbers(gt=0),
     "executor.change_times": numbers(gt=0),
-    "executor.longitudinal_times": numbers(gt=0),
+    "executor.longitudinal_times": numbers(gt=0, check=_quickest_start),
     "executor.speed_offsets": numbers(),
     "executor.speed_margin": number(ge=0, lt=computed("the speed limit, m/s", _speed_limit)),
     "executor.accel_speed_margin": number(ge=0),
@@ -206,8 +299,11 @@ ENV_SCHEMA: dict[str, Spec] = {
 
     "observation.type": choice("scene", "kinematics"),
     "observation.sensor_range": number(gt=0),
-    "observation.flow_cars": integer(ge=1),
-    "observation.kinematics_vehicles": integer(ge=1),
+    "observation.flow_cars": integer(ge=1, le=computed(_lane_ahead_label, lambda c: _cars_in_range(c, 1)),
+                                     why="entries past those are always empty"),
+    "observation.kinematics_vehicles": integer(
+        ge=1, le=computed(_in_sight_label, lambda c: 1 + c["road"]["lanes"] * _cars_in_range(c, 2)),
+        why="rows past those are always empty"),
     "observation.max_ttc": number(gt=0),
     "observation.max_tiv": number(gt=0),
     "observation.max_lateral_speed": number(gt=0),
@@ -215,7 +311,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "observation.exit_range": number(gt=0),
     "observation.closure_range": number(gt=0),
 
-    "reward.*": number(),
+    "reward.*": number(check=_finite_return),
 }
 """Every key of ``configs/env.yaml`` (units in its comments). Keys another module adds to the
 YAML get a line here; until then they are checked against their default's kind."""

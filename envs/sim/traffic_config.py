@@ -76,10 +76,10 @@ _LANES = integer(ge=1)
 _COUNT = integer(ge=0, null=True)
 
 
-def traffic_settings(traffic: str | Mapping[str, Any]) -> dict[str, Any]:
+def traffic_settings(traffic: str | Mapping[str, Any], lanes: int | None = None) -> dict[str, Any]:
     """``configs/traffic.yaml`` with a preset name or a dict of overrides merged, checked, and
-    ``density`` filled in from the preset when not set. Raises :class:`ConfigError` naming the
-    ``traffic.*`` key."""
+    ``density`` filled in from the preset when not set; with ``lanes`` (the road's), checked
+    against the road too. Raises :class:`ConfigError` naming the ``traffic.*`` key."""
     defaults = load_yaml("traffic.yaml")
     presets = defaults["presets"]
     if isinstance(traffic, str):
@@ -95,7 +95,29 @@ def traffic_settings(traffic: str | Mapping[str, Any]) -> dict[str, Any]:
         if cfg["preset"] is None:
             raise ConfigError("traffic.density: set a density or name a preset")
         cfg["density"] = cfg["presets"][cfg["preset"]]["density"]
+    truck_lanes = cfg["drivers"]["trucks"]["lanes"]
+    if lanes is not None and truck_lanes > lanes:
+        raise ConfigError(f"traffic.drivers.trucks.lanes: must be an integer in [1, {lanes}] (the road's lanes: "
+                          f"trucks keep to that many lanes from the right), got {truck_lanes}")
     return cfg
+
+
+def _jam_spacing(cfg: Mapping[str, Any]) -> float:
+    """m per car in the densest reset: every car as long as the longest, at the least placement gap."""
+    return cfg["drivers"]["length"][1] + cfg["placement"]["min_gap"]
+
+
+def _crowding_key(cfg: Mapping[str, Any], count: int, count_key: str, road_length: float, lanes: int) -> str:
+    """The key to blame for more cars than fit: the spacing keys set above their defaults when the
+    cars would fit at the defaults' spacing, else the one that set the count."""
+    defaults = load_yaml("traffic.yaml")
+    if count > int(lanes * road_length // _jam_spacing(defaults)):
+        return count_key
+    changed = [key for key, now, then in (
+        ("traffic.placement.min_gap", cfg["placement"]["min_gap"], defaults["placement"]["min_gap"]),
+        ("traffic.drivers.length", cfg["drivers"]["length"][1], defaults["drivers"]["length"][1]))
+        if now > then]
+    return " and ".join(changed)
 
 
 def resolve_traffic_config(traffic: str | dict, vehicles_count: int | None, road_length: float,
@@ -112,17 +134,19 @@ def resolve_traffic_config(traffic: str | dict, vehicles_count: int | None, road
     road_length = _ROAD_LENGTH.parse(road_length, "road_length")
     lanes = _LANES.parse(lanes, "lanes")
     vehicles_count = _COUNT.parse(vehicles_count, "vehicles_count")
-    cfg = traffic_settings(traffic)
+    cfg = traffic_settings(traffic, lanes)
     if vehicles_count is None:
         count = int(round(cfg["density"] * lanes * road_length / 1000.0))
     else:
         count = vehicles_count
-    # the densest reset: every car as long as the longest, at the least placement gap
-    jam_spacing = cfg["drivers"]["length"][1] + cfg["placement"]["min_gap"]
+    jam_spacing = _jam_spacing(cfg)
     capacity = int(lanes * road_length // jam_spacing)
-    key = "vehicles_count" if vehicles_count is not None else "traffic.density"
     if count > capacity:
-        raise ConfigError(f"{key}: {count} cars do not fit on {lanes} lane(s) of a {road_length:.0f} m loop "
-                          f"(at most {capacity} at {jam_spacing:.1f} m spacing)")
+        count_key = "vehicles_count" if vehicles_count is not None else "traffic.density"
+        key = _crowding_key(cfg, count, count_key, road_length, lanes)
+        asked = "" if key == count_key else f" (from {count_key})"
+        raise ConfigError(f"{key}: {count} cars{asked} do not fit on {lanes} lane(s) of a {road_length:.0f} m "
+                          f"loop at {jam_spacing:.1f} m a car, the longest of traffic.drivers.length plus "
+                          f"traffic.placement.min_gap (at most {capacity})")
     cfg["vehicles_count"] = count
     return cfg
