@@ -1,6 +1,8 @@
 """The schema mechanism itself (envs/schema.py: resolve and the spec builders), on a toy family."""
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,3 +171,39 @@ def test_number_options_for_other_families():
     assert loose["lanes_count"].parse(4.5, "lanes_count") == 4.5
     assert loose["observation"].parse({"type": "Other"}, "observation") == {"type": "Other"}
     assert path().parse(np.str_("x.csv"), "map") == "x.csv"
+
+
+# --- where the mechanism sits: under every family, importing none --------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _imports(relative: str) -> tuple[set[str], list[str]]:
+    """(the project modules a file imports at its top level, the imports inside its functions)."""
+    tree = ast.parse((ROOT / relative).read_text(encoding="utf-8"))
+    inner = [f"{relative}:{node.lineno}" for fn in ast.walk(tree) if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef))
+             for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom))]
+    top = {node.module for node in tree.body if isinstance(node, ast.ImportFrom) and node.module}
+    top |= {alias.name for node in tree.body if isinstance(node, ast.Import) for alias in node.names}
+    return {m for m in top if m.split(".")[0] in ("envs", "agents", "training")}, inner
+
+
+def test_the_config_modules_import_one_way():
+    """errors <- schema <- the traffic's schema <- the env's schema: none imports one above it."""
+    assert _imports("envs/errors.py")[0] == set()
+    assert _imports("envs/schema.py")[0] == {"envs.errors"}
+    assert _imports("envs/sim/traffic_config.py")[0] == {"envs.errors", "envs.schema"}
+    assert {"envs.schema", "envs.sim.traffic_config"} <= _imports("envs/config.py")[0]
+
+
+@pytest.mark.parametrize("relative", ["envs/errors.py", "envs/schema.py", "envs/config.py", "envs/sim/traffic_config.py",
+                                      "envs/scenarios.py", "envs/scenario_env.py", "envs/maps.py", "envs/mixture.py",
+                                      "envs/task.py", "envs/units.py", "agents/__init__.py", "agents/base.py",
+                                      "agents/baselines.py", "agents/mobil.py", "agents/policy_step.py"])
+def test_config_and_scenario_modules_import_at_the_top_and_nothing_private(relative):
+    top, inner = _imports(relative)
+    assert inner == [], f"imports inside functions: {inner}"
+    tree = ast.parse((ROOT / relative).read_text(encoding="utf-8"))
+    private = [f"{node.module}.{alias.name}" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+               for alias in node.names if alias.name.startswith("_") and not alias.name.startswith("__")]
+    assert private == [], f"private names imported: {private}"
