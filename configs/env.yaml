@@ -50,14 +50,14 @@ limits:
   follower_hard_brake: 4.0  # m/s^2: a follower braking harder because of the ego is counted (not a limit)
 
 executor:                 # the JMT trajectory executor shared by every agent
-  replan_period: 0.5      # s between replans inside a decision period (to keep following the leader)
+  replan_period: 0.5      # s between replans inside a decision period (to keep following the leader); a multiple of dt, <= decision_period
   watch_range: 60.0       # m: a car this near that cuts into the ego's lane, or brakes hard ahead, triggers a replan at once
   brake_trigger: 2.0      # m/s^2: a car ahead in the watched lane braking harder than this triggers a replan
   conflict_range: 150.0   # m along the road within which the ego's leader and follower count for min_ttc / min_tiv
   horizon: 4.0            # s of trajectory checked (and committed) per plan
   keep_times: [1.0, 2.0]                 # s, lateral manoeuvre times back to the lane centre (ACC)
   change_times: [2.5, 3.0, 3.5]          # s, lateral manoeuvre times of a lane change
-  longitudinal_times: [1.5, 2.5, 3.5, 5.0]  # s, manoeuvre times of s(t)
+  longitudinal_times: [1.5, 2.5, 3.5, 5.0]  # s, manoeuvre times of s(t); the shortest <= time_limit
   speed_offsets: [0.0, -0.5, -1.5, -3.0, -6.0]  # m/s around the target speed (velocity keeping)
   speed_margin: 0.25      # m/s kept under the Cartesian speed limit
   speed_cap_samples: 24   # points along the road ahead at which the curvature caps the speed along the road
@@ -95,8 +95,8 @@ safety:
 observation:
   type: scene             # "scene": the compact vector of what the FSM sees; "kinematics": nearest cars, highway-env style
   sensor_range: 150.0     # m along the road, like the simulator's sensor fusion
-  flow_cars: 3            # cars ahead per lane summarised (leader + the next ones)
-  kinematics_vehicles: 10 # rows of the kinematics observation (ego first)
+  flow_cars: 3            # cars ahead per lane summarised (leader + the next ones); at most as many as fit in sensor_range
+  kinematics_vehicles: 10 # rows of the kinematics observation (ego first); at most 1 + the cars that fit within ±sensor_range
   max_ttc: 10.0           # s, TTC/TIV above this (or no conflict) read as this
   max_tiv: 5.0            # s
   max_lateral_speed: 2.0  # m/s, a car's lateral speed that reads as +-1 in the kinematics observation
@@ -105,7 +105,7 @@ observation:
   exit_range: 3000.0      # m: an exit this far or farther reads as +1
   closure_range: 1000.0   # m: a closure's start or end this far or farther reads as +1
 
-reward:                   # per decision step; any finite numbers
+reward:                   # per decision step; finite numbers whose episode return fits a float32 (ENV_SCHEMA)
   progress: 1.0           # per decision period at the speed limit
   collision: -10.0        # once, on the step of a collision
   off_road: -10.0         # once, on the step the ego leaves the road

@@ -35,7 +35,7 @@ drivers:
     length: [12.0, 18.0]            # m
     max_accel: [0.4, 0.8]           # m/s^2, IDM a
     time_headway: [1.5, 2.2]        # s, IDM T
-    lanes: 2                        # a truck starts in, and never leaves, the rightmost `lanes` lanes
+    lanes: 2                        # a truck starts in, and never leaves, the rightmost `lanes` lanes (<= the road's)
     keep_right_bias: 0.3            # m/s^2 added to a truck's incentive to move right, taken off one to move left
 
 idm:

@@ -113,7 +113,8 @@ def _latency(value: int, cfg: Mapping[str, Any]) -> str | None:
     ticks = round(cfg["decision_period"] / cfg["dt"])
     if value < ticks:
         return None
-    return f"must be an integer in [0, {ticks}) (ticks of one decision period), got {value!r}"
+    return (f"must be an integer in [0, {ticks}) (the ticks of one decision period, decision_period / dt = "
+            f"{cfg['decision_period']:g} / {cfg['dt']:g}), got {value!r}")
 
 
 def _traffic_entry(value: Any, cfg: Mapping[str, Any]) -> str | None:
