@@ -30,7 +30,7 @@ from envs.sim.traffic_config import traffic_settings
 from envs.task import task_settings
 from envs.units import MPH
 
-__all__ = ["ENV_SCHEMA", "MAX_DECISION_TICKS", "env_config",
+__all__ = ["ENV_SCHEMA", "FLOAT32_MAX", "MAX_DECISION_TICKS", "REWARD_HEADROOM", "env_config",
            # the machinery (envs.schema) and the error (envs.errors), re-exported
            "Computed", "ConfigError", "Spec", "choice", "computed", "flag", "free", "get_key", "infer_schema",
            "infer_spec", "integer", "load_yaml", "mapping", "merge", "number", "numbers", "pair", "path",
@@ -90,8 +90,9 @@ def _whole_ticks(value: float, cfg: Mapping[str, Any]) -> str | None:
 
 def _replan_default(cfg: Mapping[str, Any], base: Mapping[str, Any]) -> float:
     """The replan period when unset: the default's, or, where that is no whole number of ticks
-    or outlasts the decision period, its nearest whole ticks within the period (the schedule the
-    executor ran before such a period was refused)."""
+    or outlasts the decision period, its nearest whole ticks within the period. The executor
+    replans on the same ticks either way (it runs whole ticks, and none inside a period that the
+    replan period outlasts), so a shorter decision period needs no replan period of its own."""
     default, dt, period = base["executor"]["replan_period"], cfg["dt"], cfg["decision_period"]
     if _whole_ticks(default, cfg) is None and default <= period:
         return default
@@ -264,10 +265,10 @@ ENV_SCHEMA: dict[str, Spec] = {
                                          "and each period begins with a plan"),
     "executor.watch_range": number(ge=0),
     "executor.horizon": number(gt=0, check=_covers_lane_change),
-    "executor.keep_times": numbers(gt=0),
-    "executor.change_times": numbers(gt=0),
-    "executor.longitudinal_times": numbers(gt=0, check=_quickest_start),
-    "executor.speed_offsets": numbers(),
+    "executor.keep_times": numbers(gt=0, from_text=True),
+    "executor.change_times": numbers(gt=0, from_text=True),
+    "executor.longitudinal_times": numbers(gt=0, check=_quickest_start, from_text=True),
+    "executor.speed_offsets": numbers(from_text=True),
     "executor.speed_margin": number(ge=0, lt=computed("the speed limit, m/s", _speed_limit)),
     "executor.accel_speed_margin": number(ge=0),
     "executor.follow_headway": number(ge=0),
@@ -277,8 +278,8 @@ ENV_SCHEMA: dict[str, Spec] = {
     "executor.lane_done": number(gt=0, lt=computed("half a lane, road.lane_width / 2",
                                                    lambda c: c["road"]["lane_width"] / 2)),
     "executor.weights.*": number(ge=0),
-    "executor.emergency_times": numbers(gt=0),
-    "executor.last_resort_times": numbers(gt=0),
+    "executor.emergency_times": numbers(gt=0, from_text=True),
+    "executor.last_resort_times": numbers(gt=0, from_text=True),
     "executor.brake_trigger": number(gt=0),
     "executor.conflict_range": number(gt=0),
     "executor.lane_done_rate": number(gt=0),

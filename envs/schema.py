@@ -119,7 +119,7 @@ class Spec:
     derive: Derive | None = None   # the value when the user leaves the key alone
     why: str = ""                  # the reason for a bound, appended to its message
     as_float: bool = True          # number: return a float (False keeps an int an int)
-    from_text: bool = False        # number: accept text such as "3e-4" (YAML 1.1 reads it as a str)
+    from_text: bool = False        # number, list of numbers: accept text such as "3e-4" (YAML 1.1 reads it as a str)
 
     # -- the value on its own --------------------------------------------------------------
 
@@ -304,10 +304,12 @@ def choice(*options: Any, null: bool = False) -> Spec:
 
 
 def numbers(*, gt: Bound = None, ge: Bound = None, lt: Bound = None, le: Bound = None, min_len: int = 1,
-            item: str = "number", check: Check | None = None, why: str = "") -> Spec:
+            item: str = "number", check: Check | None = None, why: str = "", from_text: bool = False) -> Spec:
     """A list of at least ``min_len`` finite numbers (``item="int"``: integers), each within the
-    bounds; a tuple or 1-D array is accepted and returned as a list."""
-    return Spec("list", gt, ge, lt, le, item=item, min_len=min_len, check=check, why=why)
+    bounds; a tuple or 1-D array is accepted and returned as a list. ``from_text``: elements
+    such as ``"1e6"`` are read as numbers (YAML 1.1, and so ``--env-config K=[1e6]``, reads them
+    as text)."""
+    return Spec("list", gt, ge, lt, le, item=item, min_len=min_len, check=check, why=why, from_text=from_text)
 
 
 def pair(*, gt: Bound = None, ge: Bound = None, lt: Bound = None, le: Bound = None,

@@ -163,6 +163,9 @@ def test_merge_keeps_its_old_contract():
 def test_number_options_for_other_families():
     """``from_text`` reads YAML 1.1's ``3e-4`` (a str); ``as_float=False`` keeps ints as ints."""
     assert number(gt=0, from_text=True).parse("3e-4", "lr") == 3e-4
+    assert numbers(gt=0, from_text=True).parse(["1e6", 2], "times") == [1e6, 2.0]
+    with pytest.raises(ConfigError, match=r"times: must be a non-empty list of finite numbers, each > 0, got \['1e6'\]"):
+        numbers(gt=0).parse(["1e6"], "times")
     with pytest.raises(ConfigError, match="lr: must be a finite number > 0, got 'fast'"):
         number(gt=0, from_text=True).parse("fast", "lr")
     loose = infer_schema({"lanes_count": 4, "duration": 40.0, "observation": {"type": "Kinematics"}},

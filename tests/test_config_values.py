@@ -208,7 +208,7 @@ def _no_work(*args, **kwargs):
 
 
 @pytest.mark.parametrize("assignment, key", [
-    ("executor.longitudinal_times=[1000000.0]", "executor.longitudinal_times"),
+    ("executor.longitudinal_times=[1e6]", "executor.longitudinal_times"),  # YAML 1.1's text '1e6' read as a number
     ("reward.progress=1e308", "reward.progress"),
     ("observation.kinematics_vehicles=1000000", "observation.kinematics_vehicles"),
     ("traffic.drivers.trucks.lanes=5", "traffic.drivers.trucks.lanes"),
@@ -226,3 +226,4 @@ def test_evaluate_names_the_key_before_any_episode(assignment, key, tmp_path, mo
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert err.startswith(f"highway-loop evaluate: error: {key}: "), err
+    assert "got ['" not in err, err  # numbers, not the text YAML left them as
