@@ -2,6 +2,9 @@
 
 import ast
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -210,3 +213,14 @@ def test_config_and_scenario_modules_import_at_the_top_and_nothing_private(relat
     private = [f"{node.module}.{alias.name}" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
                for alias in node.names if alias.name.startswith("_") and not alias.name.startswith("__")]
     assert private == [], f"private names imported: {private}"
+
+
+def test_import_envs_registers_the_ids_without_the_simulator():
+    """``import envs`` (the config, the scenarios, their ids) loads no numba: a process can still
+    choose numba's threads after it; the scenario ids' entry point loads the env at its first make."""
+    code = ("import sys, gymnasium, envs; assert 'numba' not in sys.modules, 'numba'; "
+            "assert 'envs.env' not in sys.modules; spec = gymnasium.spec('HighwayLoop-slow-v0'); "
+            "assert spec.entry_point == 'envs.scenario_env:make_env', spec.entry_point")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert run.returncode == 0, run.stderr
