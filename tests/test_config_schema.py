@@ -1,11 +1,17 @@
-"""The schema mechanism itself (envs/config.py: resolve and the spec builders), on a toy family."""
+"""The schema mechanism itself (envs/schema.py: resolve and the spec builders), on a toy family."""
 
+import ast
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from envs.config import (ConfigError, choice, computed, flag, free, infer_schema, integer, mapping, merge,
+from envs.errors import ConfigError
+from envs.schema import (choice, computed, flag, free, infer_schema, integer, mapping, merge,
                          number, numbers, pair, path, resolve, text)
 
 DEFAULTS = {
@@ -160,6 +166,9 @@ def test_merge_keeps_its_old_contract():
 def test_number_options_for_other_families():
     """``from_text`` reads YAML 1.1's ``3e-4`` (a str); ``as_float=False`` keeps ints as ints."""
     assert number(gt=0, from_text=True).parse("3e-4", "lr") == 3e-4
+    assert numbers(gt=0, from_text=True).parse(["1e6", 2], "times") == [1e6, 2.0]
+    with pytest.raises(ConfigError, match=r"times: must be a non-empty list of finite numbers, each > 0, got \['1e6'\]"):
+        numbers(gt=0).parse(["1e6"], "times")
     with pytest.raises(ConfigError, match="lr: must be a finite number > 0, got 'fast'"):
         number(gt=0, from_text=True).parse("fast", "lr")
     loose = infer_schema({"lanes_count": 4, "duration": 40.0, "observation": {"type": "Kinematics"}},
@@ -168,3 +177,50 @@ def test_number_options_for_other_families():
     assert loose["lanes_count"].parse(4.5, "lanes_count") == 4.5
     assert loose["observation"].parse({"type": "Other"}, "observation") == {"type": "Other"}
     assert path().parse(np.str_("x.csv"), "map") == "x.csv"
+
+
+# --- where the mechanism sits: under every family, importing none --------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _imports(relative: str) -> tuple[set[str], list[str]]:
+    """(the project modules a file imports at its top level, the imports inside its functions)."""
+    tree = ast.parse((ROOT / relative).read_text(encoding="utf-8"))
+    inner = [f"{relative}:{node.lineno}" for fn in ast.walk(tree) if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef))
+             for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom))]
+    top = {node.module for node in tree.body if isinstance(node, ast.ImportFrom) and node.module}
+    top |= {alias.name for node in tree.body if isinstance(node, ast.Import) for alias in node.names}
+    return {m for m in top if m.split(".")[0] in ("envs", "agents", "training")}, inner
+
+
+def test_the_config_modules_import_one_way():
+    """errors <- schema <- the traffic's schema <- the env's schema: none imports one above it."""
+    assert _imports("envs/errors.py")[0] == set()
+    assert _imports("envs/schema.py")[0] == {"envs.errors"}
+    assert _imports("envs/sim/traffic_config.py")[0] == {"envs.errors", "envs.schema"}
+    assert {"envs.schema", "envs.sim.traffic_config"} <= _imports("envs/config.py")[0]
+
+
+@pytest.mark.parametrize("relative", ["envs/errors.py", "envs/schema.py", "envs/config.py", "envs/sim/traffic_config.py",
+                                      "envs/scenarios.py", "envs/scenario_env.py", "envs/maps.py", "envs/mixture.py",
+                                      "envs/task.py", "envs/units.py", "agents/__init__.py", "agents/base.py",
+                                      "agents/baselines.py", "agents/mobil.py", "agents/policy_step.py"])
+def test_config_and_scenario_modules_import_at_the_top_and_nothing_private(relative):
+    top, inner = _imports(relative)
+    assert inner == [], f"imports inside functions: {inner}"
+    tree = ast.parse((ROOT / relative).read_text(encoding="utf-8"))
+    private = [f"{node.module}.{alias.name}" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+               for alias in node.names if alias.name.startswith("_") and not alias.name.startswith("__")]
+    assert private == [], f"private names imported: {private}"
+
+
+def test_import_envs_registers_the_ids_without_the_simulator():
+    """``import envs`` (the config, the scenarios, their ids) loads no numba: a process can still
+    choose numba's threads after it; the scenario ids' entry point loads the env at its first make."""
+    code = ("import sys, gymnasium, envs; assert 'numba' not in sys.modules, 'numba'; "
+            "assert 'envs.env' not in sys.modules; spec = gymnasium.spec('HighwayLoop-slow-v0'); "
+            "assert spec.entry_point == 'envs.scenario_env:make_env', spec.entry_point")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert run.returncode == 0, run.stderr
