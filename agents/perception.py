@@ -117,13 +117,35 @@ class Perception:
 def perceive(info: Mapping[str, Any], predict_to_reuse_time: bool = True) -> Perception:
     """Read ``info`` (the env's step info) into a :class:`Perception`; with
     ``predict_to_reuse_time`` every car is moved to when the new trajectory can start."""
-    v_ego = float(info["speed"])
-    ego_length = float(info["vehicle_size"][0])
-    tau = float(info["reuse_time"]) if predict_to_reuse_time else 0.0
-    scene = info["scene"]
-    lanes = {rel: predict_lane(scene[rel], v_ego, ego_length, tau) for rel in RELATIVE_LANES}
-    return Perception(v_ego, ego_length, float(info["speed_limit"]), bool(info["in_manoeuvre"]), tau, lanes,
-                      read_task(info.get("task")))
+    try:
+        v_ego = float(info["speed"])
+        ego_length = float(info["vehicle_size"][0])
+        tau = float(info["reuse_time"]) if predict_to_reuse_time else 0.0
+        scene = info["scene"]
+        lanes = {rel: predict_lane(scene[rel], v_ego, ego_length, tau) for rel in RELATIVE_LANES}
+        return Perception(v_ego, ego_length, float(info["speed_limit"]), bool(info["in_manoeuvre"]), tau, lanes,
+                          read_task(info.get("task")))
+    except (KeyError, TypeError):
+        missing = _missing_keys(info)
+        if not missing:
+            raise
+        raise ValueError(f"the driver reads the env's info, which lacks {', '.join(map(repr, missing))}: pass it "
+                         "the info that HighwayLoop-v0's reset() or step() returned") from None
+
+
+INFO_KEYS = ("speed", "vehicle_size", "reuse_time", "scene", "speed_limit", "in_manoeuvre")
+"""The keys of the env's ``info`` that :func:`perceive` reads (``scene`` per relative lane)."""
+
+
+def _missing_keys(info: Any) -> list[str]:
+    """The :data:`INFO_KEYS` (and ``scene[-1|0|1]``) that ``info`` lacks; all of them if it is no mapping."""
+    if not isinstance(info, Mapping):
+        return list(INFO_KEYS)
+    missing = [key for key in INFO_KEYS if key not in info]
+    scene = info.get("scene")
+    if isinstance(scene, Mapping):
+        missing += [f"scene[{rel}]" for rel in RELATIVE_LANES if rel not in scene]
+    return missing
 
 
 @dataclass(frozen=True)

@@ -36,28 +36,39 @@ CLASS_NAMES = {"PPO": "ppo", "MaskablePPO": "maskable_ppo", "DQN": "dqn", "A2C":
 """The SB3 class name of each algorithm's model."""
 
 
-def saved_algorithm(path: str) -> str:
+def saved_algorithm(path: str, kind: str = "ppo") -> str:
     """``"ppo"``, ``"maskable_ppo"``, ``"dqn"`` or ``"a2c"``: which algorithm saved the SB3
     ``.zip`` at ``path`` (PPO and A2C share their policy class: PPO's model has a clip range).
 
-    ValueError (naming the file) when it is missing, not a zip, or not an SB3 model.
+    ValueError (naming the file, after ``kind``: the driver or option that asked) when it is
+    missing, not a zip, or not an SB3 model.
     """
     if not os.path.isfile(path):
-        raise ConfigError(f"ppo: model file {path!r} does not exist")
+        raise ConfigError(f"{kind}: model file {path!r} does not exist")
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data").decode("utf-8"))
     except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError) as err:
-        raise ConfigError(f"ppo: {path!r} is not a stable-baselines3 model .zip ({err})") from None
+        raise ConfigError(f"{kind}: {path!r} is not a stable-baselines3 model .zip ({_first_line(err)})") from None
     policy = data.get("policy_class")
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
     if not module:
-        raise ConfigError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
+        raise ConfigError(f"{kind}: {path!r} names no policy class; is it a stable-baselines3 model?")
     if "maskable" in module:
         return "maskable_ppo"
     if "dqn" in module:
         return "dqn"
     return "ppo" if "clip_range" in data else "a2c"
+
+
+def _first_line(err: BaseException) -> str:
+    """An error's message cut to its first sentence of its first line: torch's unpickling errors
+    run to a page of advice (``weights_only=False`` among it, which would load untrusted code)."""
+    line = (str(err).strip().splitlines() or [""])[0]
+    for cut in (" Re-running `torch.load`", " In PyTorch 2.6", "Weights only load failed."):
+        if cut in line:
+            line = line.split(cut)[0].strip() or "the policy's weights do not load"
+    return line[:200]
 
 
 def no_schedule(progress_remaining: float) -> float:
@@ -99,9 +110,10 @@ class PpoAgent:
             self.path = None
         else:
             self.path = _resolve(path)
-            found = saved_algorithm(self.path)
+            found = saved_algorithm(self.path, algo or "ppo")
             if algo is not None and algo != found:
-                raise ConfigError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one")
+                raise ConfigError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one; "
+                                  f"name it as one: {found}={self.path}")
             self.algo = found
             self.model = self._load(self.path, found, device)
         self.name = self.algo
@@ -133,7 +145,8 @@ class PpoAgent:
         try:
             return cls.load(path, device=device, custom_objects=custom)
         except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"
-            raise ConfigError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
+            raise ConfigError(f"{algo}: cannot load the model {path!r}: it is damaged or not saved by "
+                              f"stable-baselines3 ({type(err).__name__}: {_first_line(err)})") from None
 
     def reset(self, seed: int | None = None) -> None:
         self._first_obs = True

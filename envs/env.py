@@ -140,7 +140,10 @@ class HighwayLoopEnv(gym.Env):
     to drive). Truncated at ``time_limit`` seconds of simulated time. On the final step of every
     episode ``info["termination_reason"]`` says why it ended: ``"collision"``, ``"off_road"``,
     ``"laps complete"``, ``"time limit"`` (the truncation) or ``"no legal trajectory: ..."``
-    (where, and the planner's last reason); on every other step it is None.
+    (where, and the planner's last reason); on every other step it is None. Once a step has
+    returned ``terminated=True``, ``step()`` raises ``gymnasium.error.ResetNeeded`` until the next
+    ``reset()`` (as it does before the first one: a collision is paid once, not every step after);
+    a snapshot taken before the end (:meth:`get_state`) can still be restored and stepped on.
 
     With a route (``task.exits``) the laps do not end the episode: taking the exit does
     (``"exit taken"``, a success), and so do ``task.max_misses`` exits missed (``"missed exits"``).
@@ -229,6 +232,7 @@ class HighwayLoopEnv(gym.Env):
         self.action_space = spaces.Discrete(len(Behaviour))
         self.world: World | None = None
         self.executor: Executor | None = None
+        self._terminated = False  # the episode ended (a collision, off the road...): step() needs a reset first
         self._renderer = None
         self._seen: tuple[World, int, Scene] | None = None  # the last scene built, its world and tick
         self._traffic_config: dict | None = None  # the resolved traffic config, at the first reset
@@ -245,6 +249,7 @@ class HighwayLoopEnv(gym.Env):
                            closures=self._closures)
         self.route = RouteBook(self.task, self.world.s) if self.task is not None and self.task.has_route else None
         self.closure_incursions = 0
+        self._terminated = False
         self.executor = Executor(self.world, self.config)
         scene = self._scene()
         result = PeriodResult.of_decision(Behaviour.ACC, self.executor.decide(Behaviour.ACC, scene))
@@ -257,10 +262,14 @@ class HighwayLoopEnv(gym.Env):
     def step(self, action):
         if self.world is None:
             raise gym.error.ResetNeeded("call reset() before step()")
+        if self.__dict__.get("_terminated"):
+            raise gym.error.ResetNeeded("the episode is over (step() returned terminated=True); call reset() "
+                                        "before step()")
         result = self._simulate(as_behaviour(action))
         outcome = self._task_outcome(result)
         rewards = self._rewards(result, outcome)
         terminated = self._is_terminated(result, outcome)
+        self._terminated = terminated
         truncated = self._is_truncated(terminated)
         scene = self._scene()
         task = self.task_view()
@@ -270,9 +279,10 @@ class HighwayLoopEnv(gym.Env):
         return self._observe(scene, task), self._reward(rewards), terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
-        """Behaviours that make sense now (sb3-contrib MaskablePPO convention)."""
+        """Behaviours that make sense now (sb3-contrib MaskablePPO convention); ResetNeeded before
+        the first reset (there is no lane to judge yet)."""
         if self.executor is None:
-            return _MASKS[True, True].copy()
+            raise gym.error.ResetNeeded("call reset() before action_masks()")
         free = not self.executor.in_manoeuvre
         left, right = free and self.executor.lane_available(-1), free and self.executor.lane_available(1)
         return _MASKS[left, right].copy()  # (a copy: the caller may write it)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -117,25 +118,46 @@ def _add_train(sub) -> None:
                        help="override an env config key, e.g. --env-config traffic=heavy, dotted for nested "
                             "keys: observation.type=kinematics (repeatable)")
     train.add_argument("--out", default=None, metavar="DIR", help="the run folder (default runs/ALGO-sSEED-TIME)")
-    train.add_argument("--overwrite", action="store_true", help="reuse a run folder that already holds files")
+    train.add_argument("--overwrite", action="store_true",
+                       help="reuse a run folder that already holds files (never one with checkpoints: --resume it)")
+    train.add_argument("--resume", default=None, metavar="RUN_DIR",
+                       help="go on with the run in RUN_DIR from its last checkpoint (model, optimizer, replay buffer, "
+                            "step count, learning curve, the envs' generators) to its training.timesteps, or "
+                            "--timesteps; its config.yaml unless --config; says what it could not restore")
     _add_progress_flags(train)
     train.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
     from training.bridges import adapter_for
-    from training.train import resolve_config, train
+    from training.checkpoints import latest_checkpoint
+    from training.train import TrainingStopped, resolve_config, resume, train
 
-    if args.out is not None:
+    config_file = args.config
+    if args.resume is not None:
+        for flag, given in (("--out", args.out is not None), ("--overwrite", args.overwrite)):
+            if given:
+                raise ConfigError(f"{flag}: --resume goes on in the run's own folder ({args.resume}); drop {flag}")
+        latest_checkpoint(args.resume)  # a run folder with a checkpoint, before the config builds an env
+        config_file = config_file or str(Path(args.resume) / "config.yaml")
+    elif args.out is not None:
         check_folder(args.out, "--out")  # before the config is checked by building an env
-    cfg = resolve_config(args.algo, args.config, sets=args.sets, env_sets=args.env_sets,
+    cfg = resolve_config(args.algo, config_file, sets=args.sets, env_sets=args.env_sets,
                          training={"timesteps": args.timesteps, "n_envs": args.n_envs, "seed": args.seed,
                                    "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
                                    "checkpoint_freq": args.checkpoint_freq}, env_id=args.env_id)
     t = cfg["training"]
     adapter = adapter_for(cfg["env_id"])
-    out = args.out or f"runs/{adapter.run_name(cfg['algo'])}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}"
-    metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
+    out = (args.resume or args.out
+           or f"runs/{adapter.run_name(cfg['algo'])}-s{t['seed']}-{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        if args.resume is not None:
+            metrics = resume(args.resume, cfg, progress=args.progress)
+        else:
+            metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
+    except TrainingStopped as err:  # a lost env worker: the model is saved, the message says how to go on
+        print(f"highway-loop train: error: {err}", file=sys.stderr)
+        return 1
     best = metrics["best"]
     print(f"{'interrupted; ' if metrics['interrupted'] else ''}{metrics['timesteps']} timesteps in "
           f"{metrics['wall_time']:.1f} s ({metrics['steps_per_second']:.0f} steps/s without evaluation, "

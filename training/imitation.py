@@ -34,16 +34,23 @@ from every evaluation's); the demonstrations are saved to the run folder as
 from __future__ import annotations
 
 import copy
+import inspect
 import math
+import multiprocessing as mp
 import os
 import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from envs.config import ConfigError, Spec, choice, free, integer, number, resolve, text
+from training.periodic_evaluation import start_evaluation_process
+from training.training_envs import limit_threads, subprocess_start_method
 
 TEACHERS = ("fsm", "mobil", "idm", "lookahead")
 KEEP = 0
@@ -176,6 +183,7 @@ class Demonstrations:
 # --- recording (one process per job; each builds its env and drivers once) ----------------------
 
 _WORKER: dict[str, Any] = {}
+# agents and envs are imported where they are used: their numba kernels must come after limit_threads
 
 
 def _teacher(name: str, config: Mapping[str, Any] | None):
@@ -239,8 +247,6 @@ class OverrideProbe:
 def record_episode(job: Mapping[str, Any]) -> dict:
     """One episode: the teacher chooses at every decision; the student's choice (when there is a
     student) is driven instead with probability ``1 − beta``. Returns the rows as arrays."""
-    from training.train import limit_threads
-
     limit_threads()
     env = _worker_env(job["mixture"], job["overrides"])
     teacher = _teacher(job["teacher"], job["teacher_config"])
@@ -281,8 +287,6 @@ def record(teacher: str, *, mixture: Mapping[str, Any] | None, overrides: Mappin
            beta: float = 1.0, jobs: int = 1, progress: bool = False, desc: str = "demonstrations") -> Demonstrations:
     """``episodes`` episodes driven by ``teacher`` (or, with ``student``, a model file, by the
     student w.p. ``1 − beta`` at each decision), seeds ``first_seed + k``; ``jobs`` processes."""
-    from tqdm import tqdm
-
     job_list = [{"teacher": teacher, "teacher_config": teacher_config, "mixture": mixture, "overrides": dict(overrides),
                  "student": student, "beta": beta, "seed": first_seed + k} for k in range(episodes)]
     bar = tqdm(total=episodes, unit="episode", desc=desc, disable=not progress, dynamic_ncols=True)
@@ -293,10 +297,6 @@ def record(teacher: str, *, mixture: Mapping[str, Any] | None, overrides: Mappin
                 results.append(record_episode(job))
                 bar.update()
         else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            from training.train import start_evaluation_process, subprocess_start_method
             with ProcessPoolExecutor(jobs, mp_context=mp.get_context(subprocess_start_method()),
                                      initializer=start_evaluation_process) as pool:
                 for res in pool.map(record_episode, job_list):   # in seed order: the same file every time
@@ -330,7 +330,6 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     the teacher's choice counts as one, and so, for a policy without masks, does no behaviour the
     mask forbids). Returns one line per epoch (loss, agreement on the training and held-out rows)."""
     import torch
-    from tqdm import tqdm
 
     policy = model.policy
     masked = "action_masks" in _evaluate_actions_params(policy)
@@ -384,8 +383,6 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
 
 
 def _evaluate_actions_params(policy) -> Sequence[str]:
-    import inspect
-
     return list(inspect.signature(policy.evaluate_actions).parameters)
 
 
@@ -431,9 +428,7 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     """Record (or load) the demonstrations of ``cfg["imitation"]``, run its DAgger rounds and
     clone the teacher into ``model``; saves ``demonstrations.npz`` and ``warm_start.zip`` in
     ``out``. Returns the imitation metrics for ``metrics.json``."""
-    import time
-
-    im, t = cfg["imitation"], cfg["training"]   # checked by training.train.resolve_config (dqn refused there)
+    im, t = cfg["imitation"], cfg["training"]   # checked by training.run_config.resolve_config (dqn refused there)
     gamma = float(cfg["hyperparameters"].get("gamma", model.gamma))
     started = time.perf_counter()
     parts = [Demonstrations.load(im["demonstrations"])] if im["demonstrations"] else []
