@@ -248,3 +248,34 @@ def test_the_traffic_config_is_resolved_once_per_env():
     assert env.unwrapped.world is not world and env.unwrapped.world.traffic_config is first
     cfg, road = env.unwrapped.config, env.unwrapped.road
     assert first == resolve_traffic_config(cfg["traffic"], cfg["vehicles_count"], road.length, road.lanes)
+
+
+def _crashed_env():
+    """An env whose first step is a collision: a stopped car put on the ego, 2 m ahead."""
+    env = envs.HighwayLoopEnv(config={"traffic": "light"})
+    env.reset(seed=0)
+    w = env.world
+    tr = w.traffic
+    tr.s[0], tr.d[0], tr.v[0], tr.lane[0] = w.road.wrap(w.s + 2.0), w.d, 0.0, w.road.lane_of(w.d)
+    return env
+
+
+def test_step_after_the_episode_ended_says_to_reset():
+    env = _crashed_env()
+    before = env.get_state()
+    _, reward, terminated, _, info = env.step(0)
+    assert terminated and info["collision"] and reward < 0
+    with pytest.raises(gym.error.ResetNeeded, match="episode is over"):
+        env.step(0)                      # not a second collision penalty
+    env.set_state(before)                # a snapshot from before the end steps on
+    assert env.step(0)[2]
+    env.reset(seed=1)
+    assert not env.step(0)[2]            # a new episode steps
+
+
+def test_action_masks_before_reset_say_to_reset():
+    env = envs.HighwayLoopEnv()
+    with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before action_masks"):
+        env.action_masks()
+    env.reset(seed=0)
+    assert env.action_masks().dtype == bool and env.action_masks()[0]

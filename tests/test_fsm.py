@@ -322,3 +322,18 @@ def test_fsm_laps_medium_traffic_without_incidents():
     assert result.incidents == 0 and result.collisions == 0
     assert result.lane_changes >= 1
     assert result.mean_speed_mph > 45.0
+
+
+def test_an_info_without_the_env_keys_is_named_not_a_key_error():
+    import gymnasium as gym
+
+    env = gym.make("HighwayLoop-v0")
+    obs, info = env.reset(seed=0)
+    fsm = agents.make("fsm")
+    fsm.reset(0)
+    with pytest.raises(ValueError, match=r"lacks 'speed', 'vehicle_size'.*reset\(\) or step\(\) returned"):
+        fsm.act(obs, {})
+    without_scene = {key: value for key, value in info.items() if key != "scene"}
+    with pytest.raises(ValueError, match=r"lacks 'scene':"):
+        fsm.act(obs, without_scene)
+    assert fsm.act(obs, info) in range(5)       # the env's own info drives

@@ -302,8 +302,8 @@ def _learn(model, run: Run, progress: bool, extra_callbacks: Sequence[Any]) -> N
         except KeyboardInterrupt:
             run.interrupted = True
             print(f"\nhighway-loop train: interrupted at {model.num_timesteps} timesteps; saving", file=sys.stderr)
-        except (WorkerDied, *WORKER_LOST) as err:
-            run.interrupted, lost = True, err
+        except (WorkerDied, *WORKER_LOST) as err:   # its message only: the traceback would keep the envs alive
+            run.interrupted, lost = True, str(err).splitlines()[0] if str(err) else type(err).__name__
         if "bar" in holder:
             holder["bar"].close()
         model.save(run.out / "model.zip")
@@ -318,8 +318,7 @@ def _learn(model, run: Run, progress: bool, extra_callbacks: Sequence[Any]) -> N
         run.write_metrics(model.num_timesteps)
         how = (f"continue it with: highway-loop train --resume {run.out}" if t["checkpoint_freq"]
                else "it keeps no checkpoints (training.checkpoint_freq 0), so it cannot be resumed")
-        reason = str(lost).splitlines()[0] if str(lost) else type(lost).__name__
-        raise TrainingStopped(f"an env worker process was lost at {model.num_timesteps} timesteps ({reason}); "
+        raise TrainingStopped(f"an env worker process was lost at {model.num_timesteps} timesteps ({lost}); "
                               f"saved {run.out / 'model.zip'}; {how}") from None
 
 
