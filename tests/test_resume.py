@@ -180,3 +180,59 @@ def test_a_killed_env_worker_ends_train_in_one_line_with_the_model_saved(tmp_pat
                      progress=False)
     assert resumed["timesteps"] >= ckpt.timesteps + 64
 
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="ascii") as stat:
+                    if int(stat.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        kids.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return kids
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process tree from /proc")
+def test_kill_9_of_the_trainer_then_resume_through_the_command_line(tmp_path):
+    """A real SIGKILL of ``highway-loop train`` (split envs, evaluations in their own process): its
+    helper processes end with it, and ``--resume`` reaches the full step count from the checkpoint."""
+    import subprocess
+    import sys
+    import time
+
+    from training.training_envs import process_alive
+
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "training.cli", "train", "--algo", "ppo", "--timesteps", "384", "--n-envs", "2",
+            "--eval-freq", "128", "--eval-episodes", "1", "--checkpoint-freq", "64", "--no-progress",
+            *[a for s in TINY for a in ("--set", s)], "--env-config", "time_limit=12", "--out", str(out)]
+    trainer = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not (out / "checkpoints" / "run_128_steps.json").is_file():
+            assert trainer.poll() is None and time.monotonic() < deadline, "the run ended before its checkpoint"
+            time.sleep(0.2)
+        helpers = [p for kid in _children(trainer.pid) for p in [kid, *_children(kid)]]
+    finally:
+        trainer.kill()
+        trainer.wait()
+    assert helpers
+    deadline = time.monotonic() + 15
+    while any(process_alive(p) for p in helpers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [p for p in helpers if process_alive(p)], "helper processes outlived the killed trainer"
+
+    last = latest_checkpoint(out)
+    assert last.timesteps >= 128 and not (out / "model.zip").exists()
+    done = subprocess.run([sys.executable, "-m", "training.cli", "train", "--resume", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"from model_{last.timesteps}_steps.zip at {last.timesteps} of 384 timesteps" in done.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["timesteps"] == 384 and metrics["resumes"][0]["from_timesteps"] == last.timesteps
+    curve = [h["timesteps"] for h in metrics["eval_history"]]
+    kept = [h["timesteps"] for h in read_state(last)["eval_history"]]
+    assert curve[:len(kept)] == kept and curve[0] == 0 and curve[-1] == 384 and curve == sorted(set(curve))

@@ -298,7 +298,7 @@ def record(teacher: str, *, mixture: Mapping[str, Any] | None, overrides: Mappin
                 bar.update()
         else:
             with ProcessPoolExecutor(jobs, mp_context=mp.get_context(subprocess_start_method()),
-                                     initializer=start_evaluation_process) as pool:
+                                     initializer=start_evaluation_process, initargs=(os.getpid(),)) as pool:
                 for res in pool.map(record_episode, job_list):   # in seed order: the same file every time
                     results.append(res)
                     bar.update()

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from training.training_envs import limit_threads, subprocess_start_method
+from training.training_envs import exit_with, limit_threads, subprocess_start_method
 
 def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool, env_id: str) -> dict:
     """Drive the seeds with ``model`` (its native actions); the means its simulator's adapter
@@ -83,11 +83,13 @@ EVALUATION_NICENESS = 19
 processes wait (their gradient updates leave the env worker idle), instead of slowing them."""
 
 
-def start_evaluation_process() -> None:
+def start_evaluation_process(trainer: int | None = None) -> None:
     """The evaluation process's set-up: Ctrl-C is the trainer's to handle; the lowest CPU
     priority (:data:`EVALUATION_NICENESS`); one thread; no torch.distributions checks (see
-    :func:`distribution_checks_off`)."""
+    :func:`distribution_checks_off`); gone with the process ``trainer`` (its pid) when given."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if trainer is not None:
+        exit_with(trainer)
     if hasattr(os, "nice"):
         os.nice(EVALUATION_NICENESS)
     limit_threads()
@@ -140,7 +142,7 @@ class Evaluations:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
             self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context(subprocess_start_method()),
-                                             initializer=start_evaluation_process)
+                                             initializer=start_evaluation_process, initargs=(os.getpid(),))
         future = self._pool.submit(evaluate_saved, str(snapshot), self.plan, self.deterministic, self.run.env_id)
         self._model, self._pending, self.last_submitted = model, (timesteps, snapshot, future), timesteps
         self.run.eval_time += time.perf_counter() - started

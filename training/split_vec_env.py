@@ -38,6 +38,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices
 
+from training.training_envs import process_alive
 from training.vec_envs import SequentialVecEnv
 
 BUFFER_BYTES = 1 << 20
@@ -115,17 +116,21 @@ class _Handover:
                     pause = IDLE_POLL_SECONDS
 
 
-def _serve(handover: _Handover, env_fns: CloudpickleWrapper) -> None:
-    """The worker: builds its envs, then answers commands until ``close``."""
+def _serve(handover: _Handover, env_fns: CloudpickleWrapper, trainer: int) -> None:
+    """The worker: builds its envs, then answers commands until ``close``, or until the process
+    ``trainer`` is gone (under the forkserver the worker is the forkserver's child, not the
+    trainer's: its parent outlives a trainer killed with SIGKILL)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the trainer's to handle
-    parent = os.getppid()
     try:
         envs, failure = SequentialVecEnv(env_fns.var), None
     except BaseException:  # noqa: BLE001 - the trainer is told, in answer to its first command
         envs, failure = None, traceback.format_exc()
     seen = 0
     while True:
-        handover.wait(_COMMAND_SEQ, seen, lambda: os.getppid() == parent)
+        try:
+            handover.wait(_COMMAND_SEQ, seen, lambda: process_alive(trainer))
+        except WorkerDied:   # the trainer is gone: nobody to answer
+            return
         seen += 1
         command, data = handover.take(_COMMAND_LEN, handover.commands, handover.worker_end)
         if failure is not None:
@@ -182,7 +187,7 @@ class SplitVecEnv(VecEnv):
                              f"(got {len(local_fns)} and {len(remote_fns)}): use SequentialVecEnv instead")
         ctx = mp.get_context(start_method)
         self._handover = _Handover(ctx)
-        self._worker = ctx.Process(target=_serve, args=(self._handover, CloudpickleWrapper(remote_fns)),
+        self._worker = ctx.Process(target=_serve, args=(self._handover, CloudpickleWrapper(remote_fns), os.getpid()),
                                    daemon=True, name="env-worker")
         self._worker.start()
         self._replies = 0

@@ -11,6 +11,8 @@ import contextlib
 import os
 import signal
 import sys
+import threading
+import time
 from typing import Iterator
 
 import gymnasium
@@ -63,6 +65,37 @@ def limit_threads() -> None:
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover
         pass
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie, killed but not yet reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:   # pragma: no cover - someone else's process of that number
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):   # no /proc: trust the signal
+        return True
+
+
+PARENT_POLL_SECONDS = 1.0
+"""How often a helper process looks whether the trainer is still there."""
+
+
+def exit_with(pid: int) -> None:
+    """End this (helper) process once the process ``pid`` is gone: a daemon thread looks every
+    :data:`PARENT_POLL_SECONDS`. A worker started by the forkserver is the forkserver's child, so
+    a trainer killed with SIGKILL would otherwise leave it running for ever."""
+    def watch() -> None:
+        while process_alive(pid):
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-trainer", daemon=True).start()
 
 
 class TrainSplitSeeds(gymnasium.Wrapper):
