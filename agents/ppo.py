@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 import zipfile
 from typing import Any
 
@@ -65,10 +66,9 @@ def _first_line(err: BaseException) -> str:
     """An error's message cut to its first sentence of its first line: torch's unpickling errors
     run to a page of advice (``weights_only=False`` among it, which would load untrusted code)."""
     line = (str(err).strip().splitlines() or [""])[0]
-    for cut in (" Re-running `torch.load`", " In PyTorch 2.6", "Weights only load failed."):
-        if cut in line:
-            line = line.split(cut)[0].strip() or "the policy's weights do not load"
-    return line[:200]
+    if "weights_only" in line or line.startswith("Weights only load failed"):
+        return "the policy's weights do not load"
+    return line.split(". ")[0][:200]
 
 
 def no_schedule(progress_remaining: float) -> float:
@@ -143,7 +143,9 @@ class PpoAgent:
         # module-level function (not a lambda) keeps the loaded model picklable
         custom = {"learning_rate": 0.0, "lr_schedule": no_schedule, "clip_range": no_schedule}
         try:
-            return cls.load(path, device=device, custom_objects=custom)
+            with warnings.catch_warnings():   # torch's note on a damaged file's pickle protocol: the error says it
+                warnings.filterwarnings("ignore", module="torch._weights_only_unpickler")
+                return cls.load(path, device=device, custom_objects=custom)
         except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"
             raise ConfigError(f"{algo}: cannot load the model {path!r}: it is damaged or not saved by "
                               f"stable-baselines3 ({type(err).__name__}: {_first_line(err)})") from None

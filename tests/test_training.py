@@ -456,3 +456,35 @@ def test_an_evaluation_process_that_dies_is_dropped_only_after_a_ctrl_c(tmp_path
     assert metrics["interrupted"] is True and metrics["timesteps"] == 64
     assert "timesteps was lost to the interrupt" in capsys.readouterr().err
     assert (tmp_path / "run" / "model.zip").is_file() and (tmp_path / "run" / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("payload, reason", [(b"\x80\x02not torch at all", "the policy's weights do not load"),
+                                              ("half", "PytorchStreamReader failed reading zip archive")])
+def test_a_damaged_model_file_is_one_line_without_torch_advice(tmp_path, payload, reason, capsys):
+    import zipfile
+    out = tmp_path / "run"
+    train(_tiny("ppo", timesteps=64, eval_freq=0, checkpoint_freq=0), out, progress=False)
+    with zipfile.ZipFile(out / "model.zip") as archive:
+        files = {name: archive.read(name) for name in archive.namelist()}
+    damaged = tmp_path / "damaged.zip"
+    with zipfile.ZipFile(damaged, "w") as archive:
+        for name, data in files.items():
+            if name == "policy.pth":
+                data = data[:len(data) // 2] if payload == "half" else payload
+            archive.writestr(name, data)
+    capsys.readouterr()
+    with pytest.raises(ValueError) as exc:
+        agents.make("ppo", path=str(damaged))
+    message = str(exc.value)
+    assert message.startswith(f"ppo: cannot load the model {str(damaged)!r}: it is damaged") and reason in message
+    assert "\n" not in message and "weights_only" not in message
+    assert "weights_only" not in capsys.readouterr().err
+
+
+def test_a_model_error_names_the_kind_it_was_given_as(tmp_path):
+    with pytest.raises(ValueError, match=r"^maskable_ppo: model file .* does not exist"):
+        agents.make("maskable_ppo", path=str(tmp_path / "missing.zip"))
+    with pytest.raises(ValueError, match=r"^dqn: .* is not a stable-baselines3 model"):
+        bad = tmp_path / "bad.zip"
+        bad.write_bytes(b"no zip")
+        agents.make("dqn", path=str(bad))
