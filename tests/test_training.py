@@ -41,8 +41,11 @@ def test_ppo_run_folder_is_complete_and_the_model_drives(tmp_path):
     for name in ("config.yaml", "model.zip", "best.zip", "metrics.json", "learning_curve.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["model_128_steps.zip", "model_192_steps.zip",
-                                                                   "model_64_steps.zip"]
+    names = {p.name for p in (out / "checkpoints").iterdir()}
+    assert {n for n in names if n.startswith(("model_", "run_"))} == {
+        f"{kind}_{steps}_steps.{ext}" for steps in (64, 128, 192) for kind, ext in (("model", "zip"), ("run", "json"))}
+    assert {n for n in names if n.startswith("best_")} <= {f"best_{steps}_steps.zip" for steps in (64, 128, 192)}
+    assert not any(n.startswith("replay_buffer_") for n in names)   # PPO has none
     assert any((out / "tb").rglob("events.out.tfevents.*"))
 
     saved = json.loads((out / "metrics.json").read_text())
