@@ -27,6 +27,7 @@ import zipfile
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour
@@ -253,7 +254,6 @@ class A2cAgent(PpoAgent):
 def _without_task(model_space: Any, env_space: Any) -> bool:
     """Whether a model of ``model_space`` is a scene model from before the task features, and
     ``env_space`` (None: any) the same scene with them."""
-    from gymnasium import spaces
     if not (isinstance(model_space, spaces.Box) and len(model_space.shape) == 1
             and np.all(model_space.low == -1.0) and np.all(model_space.high == 1.0)):
         return False

@@ -34,6 +34,8 @@ import shutil
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from envs.config import ConfigError
 
 FOLDER = "checkpoints"
@@ -111,8 +113,6 @@ def restore_env_generators(vec_env: Any, states: list[dict] | None, seed: int, t
     """Give every training env the generator of the checkpoint (True), or, without one, a
     generator seeded from ``seed``, ``timesteps`` and the env's index (False): either way the
     envs' next (unseeded) resets draw new episodes, not the run's first ones again."""
-    import numpy as np
-
     restored = states is not None and len(states) == vec_env.num_envs
     for i in range(vec_env.num_envs):
         if restored:

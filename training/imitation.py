@@ -48,7 +48,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from envs.config import ConfigError, Spec, choice, free, integer, number, resolve, text
+from envs.config import ConfigError, Spec, choice, env_config, free, integer, number, resolve, text
 from training.periodic_evaluation import start_evaluation_process
 from training.training_envs import limit_threads, subprocess_start_method
 
@@ -200,7 +200,6 @@ def _worker_env(mixture: Mapping[str, Any] | None, overrides: Mapping[str, Any])
             env = ScenarioMixtureEnv(mixture, overrides)
         else:
             from envs.env import HighwayLoopEnv
-            from envs.config import env_config
             env = HighwayLoopEnv(config=env_config(dict(overrides)))
         _WORKER.update(env=env, env_key=key)
     return _WORKER["env"]

@@ -6,15 +6,21 @@ training goes on.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import shutil
 import signal
 import sys
+import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from envs.scenarios import get_scenario
 from training.training_envs import exit_with, limit_threads, subprocess_start_method
+
 
 def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool, env_id: str) -> dict:
     """Drive the seeds with ``model`` (its native actions); the means its simulator's adapter
@@ -37,8 +43,6 @@ def evaluation_plan(cfg: Mapping[str, Any]) -> EvaluationPlan:
     seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
     if not cfg.get("mixture"):
         return [(None, cfg["env"], seeds)]
-    from envs.scenarios import get_scenario
-
     names = list(cfg["mixture"]["scenarios"])
     plan = []
     for k, name in enumerate(names):
@@ -119,8 +123,6 @@ class Evaluations:
     """
 
     def __init__(self, run: Any, on_result: Callable[[dict], None]) -> None:
-        import tempfile
-
         t = run.cfg["training"]
         self.run, self.on_result = run, on_result
         self.seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
@@ -139,8 +141,6 @@ class Evaluations:
         snapshot = Path(self._folder.name) / f"policy_{timesteps}.zip"
         model.save(snapshot)
         if self._pool is None:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
             self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context(subprocess_start_method()),
                                              initializer=start_evaluation_process, initargs=(os.getpid(),))
         future = self._pool.submit(evaluate_saved, str(snapshot), self.plan, self.deterministic, self.run.env_id)
@@ -165,8 +165,6 @@ class Evaluations:
         """Take in the running evaluation (``wait``) or drop it, and stop the process. A Ctrl-C
         that reached the process while it was starting (before it ignores Ctrl-C) ended it:
         its evaluation is dropped then, with a line saying so."""
-        from concurrent.futures.process import BrokenProcessPool
-
         try:
             if wait:
                 try:

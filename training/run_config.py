@@ -18,6 +18,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
                          require, resolve, text)
+from envs.scenarios import load_suite
 from training.imitation import resolve_imitation
 from training.overrides import assign, parse_assignments, read_yaml_file
 from training.training_envs import ACTIVATIONS, VEC_ENVS, training_seed  # noqa: F401 - also the config's names
@@ -56,8 +57,6 @@ SECTIONS = ("training", "hyperparameters", "env")
 
 def _training_seeds_in_train(seed: int, cfg: Mapping[str, Any]) -> str | None:
     """The training envs' seeds (``training_seed(seed) ..``, n_envs of them) lie in the train split."""
-    from envs.scenarios import load_suite
-
     first, last = load_suite().splits["train"]
     if seed + cfg["n_envs"] - 1 > last - first:
         return (f"the training envs' seeds {first + seed}..{first + seed + cfg['n_envs'] - 1} leave the train "
@@ -67,8 +66,6 @@ def _training_seeds_in_train(seed: int, cfg: Mapping[str, Any]) -> str | None:
 
 def _eval_seeds_in_validation(eval_seed: int, cfg: Mapping[str, Any]) -> str | None:
     """The periodic evaluation plays only validation seeds, of every scenario it may run."""
-    from envs.scenarios import load_suite
-
     suite = load_suite()
     last = eval_seed + cfg["eval_episodes"] - 1
     for where, splits in [("the suite", suite.splits)] + [(s.name, s.splits) for s in suite.scenarios.values()]:

@@ -67,11 +67,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import yaml
+from tqdm import tqdm
 
 from envs.config import ConfigError
 from training.checkpoints import (Checkpoint, check_observations, check_resumable, checkpoint_callback,
                                   complete_checkpoints, latest_checkpoint, read_state, restore_env_generators,
                                   save_checkpoint)
+from training.imitation import warm_start
 from training.outputs import check_folder
 from training.periodic_evaluation import (EVALUATION_NICENESS, EvaluationPlan, Evaluations, evaluate_model,
                                           evaluate_saved, evaluation_plan, merge_evaluations,
@@ -204,7 +206,6 @@ def _progress_callback(run: Run, model_holder: dict, progress: bool):
 
     class Progress(BaseCallback):
         def _on_training_start(self) -> None:
-            from tqdm import tqdm
             self.bar = tqdm(total=t["timesteps"], initial=run.first_timesteps, unit="step",
                             desc=f"train {run.cfg['algo']}", disable=not progress, dynamic_ncols=True)
             model_holder["bar"] = self.bar
@@ -368,7 +369,6 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
         if cfg.get("imitation"):
-            from training.imitation import warm_start
             run.imitation = warm_start(model, cfg, out_path, progress)
         _learn(model, run, progress, extra_callbacks)
         return _finish(model, run, adapter)

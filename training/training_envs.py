@@ -8,6 +8,7 @@ processes start (:func:`subprocess_start_method`) and the vector env of ``traini
 from __future__ import annotations
 
 import contextlib
+import multiprocessing as mp
 import os
 import signal
 import sys
@@ -18,6 +19,7 @@ from typing import Iterator
 import gymnasium
 
 from envs.config import ConfigError, choice
+from envs.scenarios import load_suite
 
 VEC_ENVS = ("split", "subproc", "thread", "dummy")
 """How ``n_envs > 1`` training envs run: half in the trainer's process and half in one worker
@@ -37,8 +39,6 @@ def training_seed(seed: int) -> int:
     """The seed a training env is reset with when the trainer asks for ``seed`` (SB3 seeds env i
     with ``training.seed + i``): the same offset into the ``train`` split of the scenarios
     (``envs.scenarios``), so that training never plays an episode of another split."""
-    from envs.scenarios import load_suite
-
     first, last = load_suite().splits["train"]
     if not 0 <= seed <= last - first:
         raise ConfigError(f"training.seed: the training envs' seed {seed} leaves the train split "
@@ -143,8 +143,6 @@ def subprocess_start_method() -> str:
     """How worker processes start: forkserver where there is one (its processes fork from a
     clean one that has imported ``WORKER_MODULES``, before it starts), else spawn; never fork
     (a forked copy of torch and numba thread pools can hang)."""
-    import multiprocessing as mp
-
     if "forkserver" not in mp.get_all_start_methods():
         return "spawn"
     mp.set_forkserver_preload(list(WORKER_MODULES))   # no effect once the forkserver runs
