@@ -49,6 +49,7 @@ import numpy as np
 from tqdm import tqdm
 
 from envs.config import ConfigError, Spec, choice, env_config, free, integer, number, resolve, text
+from envs.mixture import ScenarioMixtureEnv
 from training.periodic_evaluation import start_evaluation_process
 from training.training_envs import limit_threads, subprocess_start_method
 
@@ -196,7 +197,6 @@ def _worker_env(mixture: Mapping[str, Any] | None, overrides: Mapping[str, Any])
     key = repr((mixture, overrides))
     if _WORKER.get("env_key") != key:
         if mixture is not None:
-            from envs.mixture import ScenarioMixtureEnv
             env = ScenarioMixtureEnv(mixture, overrides)
         else:
             from envs.env import HighwayLoopEnv

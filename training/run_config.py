@@ -18,6 +18,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
                          require, resolve, text)
+from envs.mixture import ScenarioMixtureEnv, resolve_mixture
 from envs.scenarios import load_suite
 from training.imitation import resolve_imitation
 from training.overrides import assign, parse_assignments, read_yaml_file
@@ -255,7 +256,6 @@ def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id:
     scenarios (kept as overrides, so that they do not replace the scenarios' own keys). Every
     variant's config is checked, and one env built and reset."""
     from training.bridges import ENV_IDS
-    from envs.mixture import ScenarioMixtureEnv, resolve_mixture
 
     if env_id != ENV_IDS[0]:
         raise ConfigError(f"mixture: the scenario suite is HighwayLoop-v0's; drop the mixture or --env {env_id}")

@@ -73,6 +73,7 @@ from envs.config import ConfigError
 from training.checkpoints import (Checkpoint, check_observations, check_resumable, checkpoint_callback,
                                   complete_checkpoints, latest_checkpoint, read_state, restore_env_generators,
                                   save_checkpoint)
+from training.evaluation.report import plot_learning_curve
 from training.imitation import warm_start
 from training.outputs import check_folder
 from training.periodic_evaluation import (EVALUATION_NICENESS, EvaluationPlan, Evaluations, evaluate_model,
@@ -330,7 +331,6 @@ def _finish(model, run: Run, adapter) -> dict:
         shutil.copyfile(run.out / "model.zip", run.out / "best.zip")
     metrics = run.write_metrics(model.num_timesteps)
     if run.history:
-        from training.evaluation.report import plot_learning_curve
         plot_learning_curve(run.history, run.out / "learning_curve.png",
                             title=f"{run.cfg['algo']} on {run.env_id}, seed {t['seed']}",
                             best_timesteps=None if run.best is None else run.best["timesteps"],

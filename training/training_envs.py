@@ -19,6 +19,7 @@ from typing import Iterator
 import gymnasium
 
 from envs.config import ConfigError, choice
+from envs.mixture import ScenarioMixtureEnv
 from envs.scenarios import load_suite
 
 VEC_ENVS = ("split", "subproc", "thread", "dummy")
@@ -127,7 +128,6 @@ class EnvFactory:
 
         from training.vec_envs import TrainingInfo
         if self.mixture is not None:
-            from envs.mixture import ScenarioMixtureEnv
             return Monitor(TrainingInfo(ScenarioMixtureEnv(self.mixture, self.config)))
         from training.bridges import ENV_IDS, adapter_for
         env = adapter_for(self.env_id).make_env(self.config)
