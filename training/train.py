@@ -84,7 +84,8 @@ from training.run_config import (A2C_SCHEMA, ACTIVATIONS, ALGOS, DQN_SCHEMA, HYP
                                  VEC_ENVS, algorithm_class, hyper_schema, hyperparameter_defaults,
                                  hyperparameter_names, load_config_file, resolve_config, training_seed)
 from training.training_envs import (WORKER_MODULES, EnvFactory, TrainSplitSeeds, distribution_checks_off,
-                                    limit_threads, make_vec_env, policy_kwargs_for_sb3, subprocess_start_method)
+                                    limit_threads, make_vec_env, policy_kwargs_for_sb3, quiet_resource_tracker,
+                                    subprocess_start_method)
 
 __all__ = [  # the names other modules and users import from here, wherever they live
     "A2C_SCHEMA", "ACTIVATIONS", "ALGOS", "DQN_SCHEMA", "EVALUATION_NICENESS", "HYPER_SCHEMA", "ON_POLICY",
@@ -355,6 +356,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     """
     from training.bridges import ENV_IDS, adapter_for
 
+    quiet_resource_tracker()
     limit_threads()
     if progress is None:
         progress = sys.stderr.isatty()
@@ -389,6 +391,7 @@ def resume(run_dir: str | os.PathLike, cfg: dict, *, progress: bool | None = Non
     ckpt = latest_checkpoint(run_dir)
     state = read_state(ckpt)
     check_resumable(ckpt, state, cfg)
+    quiet_resource_tracker()
     limit_threads()
     if progress is None:
         progress = sys.stderr.isatty()

@@ -47,6 +47,20 @@ def training_seed(seed: int) -> int:
     return first + seed
 
 
+RESOURCE_TRACKER_QUIET = "ignore::UserWarning:multiprocessing.resource_tracker"
+"""The warning filter :func:`quiet_resource_tracker` gives the resource tracker process."""
+
+
+def quiet_resource_tracker() -> None:
+    """Keep multiprocessing's resource tracker from warning of a "leaked semaphore" at exit. Every
+    env worker creates one (numba's lock of its thread pool); a worker killed with SIGKILL cannot
+    release it, and the tracker releases it, with a two-line warning after the trainer's own
+    one-line error. Only for a tracker not started yet (it takes the flags of the first process
+    that needs it)."""
+    if RESOURCE_TRACKER_QUIET not in sys.warnoptions:
+        sys.warnoptions.append(RESOURCE_TRACKER_QUIET)
+
+
 def limit_threads() -> None:
     """One thread for torch and numba in this process (the cores go to the parallel envs)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
