@@ -236,3 +236,29 @@ def test_kill_9_of_the_trainer_then_resume_through_the_command_line(tmp_path):
     curve = [h["timesteps"] for h in metrics["eval_history"]]
     kept = [h["timesteps"] for h in read_state(last)["eval_history"]]
     assert curve[:len(kept)] == kept and curve[0] == 0 and curve[-1] == 384 and curve == sorted(set(curve))
+
+
+def test_a_dqn_run_resumes_with_its_replay_buffer(tmp_path):
+    from stable_baselines3 import DQN
+
+    out = tmp_path / "run"
+    cfg = resolve_config("dqn", sets=["buffer_size=1000", "learning_starts=16", "batch_size=16",
+                                      "policy_kwargs.net_arch=[16, 16]"], env_sets=SHORT_ENV,
+                         training={"timesteps": 192, "n_envs": 1, "eval_freq": 0, "checkpoint_freq": 64})
+    with pytest.raises(Killed):
+        train(cfg, out, progress=False, extra_callbacks=[KillAt(100)])
+    ckpt = latest_checkpoint(out)
+    assert ckpt.timesteps == 64 and ckpt.replay_buffer.is_file()
+
+    class BufferAtStart(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.size, self.exploration = self.model.replay_buffer.size(), self.model.exploration_rate
+
+        def _on_step(self) -> bool:
+            return True
+
+    seen = BufferAtStart()
+    metrics = resume(out, cfg, progress=False, extra_callbacks=[seen])
+    # the checkpoint's transitions, not an empty buffer: SB3 calls back at step 64 before it stores that step's
+    assert seen.size == 63
+    assert metrics["timesteps"] == 192 and DQN.load(out / "model.zip").num_timesteps == 192
