@@ -17,7 +17,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from envs.config import ConfigError
 from training import cli
 from training.checkpoints import check_resumable, complete_checkpoints, latest_checkpoint, read_state
-from training.train import TrainingStopped, resolve_config, resume, train
+from training.train import TrainingStopped, prepare_out, resolve_config, resume, train
 
 TINY = ["n_steps=64", "batch_size=32", "n_epochs=2", "policy_kwargs.net_arch=[16, 16]"]
 SHORT_ENV = ["time_limit=12"]
@@ -151,6 +151,10 @@ def test_overwrite_keeps_the_checkpoints_of_a_run(killed_run, tmp_path, capsys):
     err = _refused(["train", "--timesteps", "64", "--out", str(copy), "--overwrite"], capsys)
     assert "holds checkpoints of a run" in err and f"--resume {copy}" in err
     assert len(complete_checkpoints(copy)) == len(complete_checkpoints(killed_run))
+    with pytest.raises(ConfigError, match="holds checkpoints of a run"):
+        prepare_out(copy, overwrite=True, keep_checkpoints=True)
+    prepare_out(copy, overwrite=True)       # the API's (a sweep re-trains an unfinished trial): all of it goes
+    assert complete_checkpoints(copy) == [] and not (copy / "config.yaml").exists()
 
 
 class KillWorkerAt(BaseCallback):

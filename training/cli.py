@@ -131,7 +131,7 @@ def _add_train(sub) -> None:
 def _train(args: argparse.Namespace) -> int:
     from training.bridges import adapter_for
     from training.checkpoints import latest_checkpoint
-    from training.train import TrainingStopped, resolve_config, resume, train
+    from training.train import TrainingStopped, check_checkpoints_kept, resolve_config, resume, train
 
     config_file = args.config
     if args.resume is not None:
@@ -142,6 +142,8 @@ def _train(args: argparse.Namespace) -> int:
         config_file = config_file or str(Path(args.resume) / "config.yaml")
     elif args.out is not None:
         check_folder(args.out, "--out")  # before the config is checked by building an env
+        if args.overwrite:
+            check_checkpoints_kept(args.out)
     cfg = resolve_config(args.algo, config_file, sets=args.sets, env_sets=args.env_sets,
                          training={"timesteps": args.timesteps, "n_envs": args.n_envs, "seed": args.seed,
                                    "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
@@ -154,7 +156,7 @@ def _train(args: argparse.Namespace) -> int:
         if args.resume is not None:
             metrics = resume(args.resume, cfg, progress=args.progress)
         else:
-            metrics = train(cfg, out, overwrite=args.overwrite, progress=args.progress)
+            metrics = train(cfg, out, overwrite=args.overwrite, keep_checkpoints=True, progress=args.progress)
     except TrainingStopped as err:  # a lost env worker: the model is saved, the message says how to go on
         print(f"highway-loop train: error: {err}", file=sys.stderr)
         return 1

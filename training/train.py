@@ -91,7 +91,7 @@ __all__ = [  # the names other modules and users import from here, wherever they
     "A2C_SCHEMA", "ACTIVATIONS", "ALGOS", "DQN_SCHEMA", "EVALUATION_NICENESS", "HYPER_SCHEMA", "ON_POLICY",
     "POLICIES", "POLICY_KWARGS_SCHEMA", "RESERVED", "RUN_SCHEMA", "SECTIONS", "TOP_KEYS", "TRAINING_SCHEMA",
     "VEC_ENVS", "WORKER_MODULES", "EnvFactory", "EvaluationPlan", "Evaluations", "Run", "TrainSplitSeeds",
-    "TrainingStopped", "algorithm_class", "distribution_checks_off", "evaluate_model", "evaluate_saved",
+    "TrainingStopped", "algorithm_class", "check_checkpoints_kept", "distribution_checks_off", "evaluate_model", "evaluate_saved",
     "evaluation_plan", "hyper_schema", "hyperparameter_defaults", "hyperparameter_names", "limit_threads",
     "load_config_file", "make_vec_env", "merge_evaluations", "policy_kwargs_for_sb3", "prepare_out", "resolve_config",
     "resume", "start_evaluation_process", "subprocess_start_method", "train", "training_seed",
@@ -234,20 +234,29 @@ def _tensorboard_available() -> bool:
         return False
 
 
-def prepare_out(out: str | os.PathLike, overwrite: bool) -> Path:
+def check_checkpoints_kept(out: str | os.PathLike) -> None:
+    """ConfigError unless the folder ``out`` holds no complete checkpoint: ``--overwrite`` never
+    deletes what ``--resume`` would go on from."""
+    path = Path(out)
+    kept = complete_checkpoints(path)
+    if kept:
+        raise ConfigError(f"--out: {str(path)!r} holds checkpoints of a run (the last at {kept[-1].timesteps} "
+                          f"timesteps), which --overwrite does not delete: continue the run with --resume {path}, "
+                          f"or delete {path / 'checkpoints'} to start over")
+
+
+def prepare_out(out: str | os.PathLike, overwrite: bool, keep_checkpoints: bool = False) -> Path:
     """The run folder: one that can be written (:func:`training.outputs.check_folder`); refuses to
-    mix a new run into an old one unless ``overwrite``, and even then to delete the checkpoints
-    of a run (which ``--resume`` would go on from). Creates nothing."""
+    mix a new run into an old one unless ``overwrite``, and then, with ``keep_checkpoints`` (the
+    command line's ``--overwrite``), to delete the checkpoints of a run (:func:`check_checkpoints_kept`).
+    Creates nothing."""
     path = check_folder(out, "--out")
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
             raise ConfigError(f"--out: {str(path)!r} already holds files; pick a new folder, continue its run with "
                               f"--resume {path}, or pass --overwrite")
-        kept = complete_checkpoints(path)
-        if kept:
-            raise ConfigError(f"--out: {str(path)!r} holds checkpoints of a run (the last at {kept[-1].timesteps} "
-                              f"timesteps), which --overwrite does not delete: continue the run with --resume {path}, "
-                              f"or delete {path / 'checkpoints'} to start over")
+        if keep_checkpoints:
+            check_checkpoints_kept(path)
         for name in ("model.zip", "best.zip", "metrics.json", "learning_curve.png", "config.yaml", "warm_start.zip",
                      "demonstrations.npz"):
             (path / name).unlink(missing_ok=True)
@@ -346,9 +355,12 @@ def _close(vec_env) -> None:
         pass
 
 
-def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progress: bool | None = None,
-          extra_callbacks: Sequence[Any] = ()) -> dict:
-    """Train with the resolved ``cfg`` (see :func:`resolve_config`) into the folder ``out``.
+def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, keep_checkpoints: bool = False,
+          progress: bool | None = None, extra_callbacks: Sequence[Any] = ()) -> dict:
+    """Train with the resolved ``cfg`` (see :func:`resolve_config`) into the folder ``out``;
+    ``overwrite`` empties a folder of an earlier run first, its checkpoints too unless
+    ``keep_checkpoints`` (then a folder with checkpoints is refused, as the command line does;
+    a sweep re-trains an unfinished trial from scratch).
 
     Returns the metrics written to ``metrics.json``. A KeyboardInterrupt (Ctrl-C) stops the
     learner and saves the model, metrics and curve it has; an env worker that dies raises
@@ -364,7 +376,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, progres
     env_id = cfg.get("env_id", ENV_IDS[0])
     adapter = adapter_for(env_id)
     adapter.check_algorithm(algo, f"--algo {algo}")
-    out_path = prepare_out(out, overwrite)
+    out_path = prepare_out(out, overwrite, keep_checkpoints)
     vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
                            vec_env=t["vec_env"], mixture=cfg.get("mixture"))
     try:
