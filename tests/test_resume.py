@@ -266,3 +266,16 @@ def test_a_dqn_run_resumes_with_its_replay_buffer(tmp_path):
     # the checkpoint's transitions, not an empty buffer: SB3 calls back at step 64 before it stores that step's
     assert seen.size == 63
     assert metrics["timesteps"] == 192 and DQN.load(out / "model.zip").num_timesteps == 192
+
+
+def test_the_command_line_reports_a_lost_worker_in_one_line_with_exit_code_1(tmp_path, monkeypatch, capsys):
+    import training.train as tr
+
+    def lost(cfg, out, **kwargs):
+        raise TrainingStopped(f"an env worker process was lost at 96 timesteps (exit code -9); saved {out}/model.zip")
+
+    monkeypatch.setattr(tr, "train", lost)
+    code = cli.main(["train", "--timesteps", "64", "--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1
+    assert err.startswith("highway-loop train: error: an env worker process was lost at 96 timesteps")
