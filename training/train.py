@@ -11,7 +11,9 @@ keys), checks every key and value, and only then starts the envs and the learner
 ``model.zip``               the policy at the end (or when Ctrl-C stopped the run)
 ``best.zip``                the policy of the best periodic evaluation (fewest incidents per
                             episode, then highest mean speed)
-``metrics.json``            timesteps, wall time, steps/s, the evaluation history
+``metrics.json``            timesteps, wall time (a resumed run's includes the time before the
+                            kill, up to its checkpoint), steps/s (of the last session), the
+                            evaluation history, and ``resumes`` (from which step, when)
 ``learning_curve.png``      mean episode speed and incidents against timesteps
 ``checkpoints/``            every ``checkpoint_freq`` timesteps the model (optimizer included),
                             DQN's replay buffer and the run's bookkeeping (``training.checkpoints``)
@@ -51,11 +53,13 @@ result the mean over the episodes with each scenario's own under ``scenarios``.
 
 ``highway-loop train --resume RUN_DIR`` (:func:`resume`) goes on from the run folder's last
 checkpoint to ``training.timesteps`` (``--timesteps`` may raise it) and says what it could not
-restore. ``--overwrite`` empties a folder of an earlier run, but never one that holds
-checkpoints: those are resumed (``--resume``) or deleted by hand. A Ctrl-C, or an env worker
+restore. The command line's ``--overwrite`` empties a folder of an earlier run, but never one
+that holds checkpoints: those are resumed (``--resume``) or deleted by hand (the API's
+``overwrite=True``, a sweep's, empties it all unless ``keep_checkpoints``). A Ctrl-C, or an env worker
 process that dies, stops the run with the model saved and a checkpoint written (a dead worker:
 :class:`TrainingStopped`, one line, resumable).
 """
+
 from __future__ import annotations
 
 import json
