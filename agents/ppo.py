@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 import zipfile
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from envs.config import ConfigError
 from envs.planning.behaviour import Behaviour
@@ -36,28 +38,38 @@ CLASS_NAMES = {"PPO": "ppo", "MaskablePPO": "maskable_ppo", "DQN": "dqn", "A2C":
 """The SB3 class name of each algorithm's model."""
 
 
-def saved_algorithm(path: str) -> str:
+def saved_algorithm(path: str, kind: str = "ppo") -> str:
     """``"ppo"``, ``"maskable_ppo"``, ``"dqn"`` or ``"a2c"``: which algorithm saved the SB3
     ``.zip`` at ``path`` (PPO and A2C share their policy class: PPO's model has a clip range).
 
-    ValueError (naming the file) when it is missing, not a zip, or not an SB3 model.
+    ValueError (naming the file, after ``kind``: the driver or option that asked) when it is
+    missing, not a zip, or not an SB3 model.
     """
     if not os.path.isfile(path):
-        raise ConfigError(f"ppo: model file {path!r} does not exist")
+        raise ConfigError(f"{kind}: model file {path!r} does not exist")
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data").decode("utf-8"))
     except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError) as err:
-        raise ConfigError(f"ppo: {path!r} is not a stable-baselines3 model .zip ({err})") from None
+        raise ConfigError(f"{kind}: {path!r} is not a stable-baselines3 model .zip ({_first_line(err)})") from None
     policy = data.get("policy_class")
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
     if not module:
-        raise ConfigError(f"ppo: {path!r} names no policy class; is it a stable-baselines3 model?")
+        raise ConfigError(f"{kind}: {path!r} names no policy class; is it a stable-baselines3 model?")
     if "maskable" in module:
         return "maskable_ppo"
     if "dqn" in module:
         return "dqn"
     return "ppo" if "clip_range" in data else "a2c"
+
+
+def _first_line(err: BaseException) -> str:
+    """An error's message cut to its first sentence of its first line: torch's unpickling errors
+    run to a page of advice (``weights_only=False`` among it, which would load untrusted code)."""
+    line = (str(err).strip().splitlines() or [""])[0]
+    if "weights_only" in line or line.startswith("Weights only load failed"):
+        return "the policy's weights do not load"
+    return line.split(". ")[0][:200]
 
 
 def no_schedule(progress_remaining: float) -> float:
@@ -99,9 +111,10 @@ class PpoAgent:
             self.path = None
         else:
             self.path = _resolve(path)
-            found = saved_algorithm(self.path)
+            found = saved_algorithm(self.path, algo or "ppo")
             if algo is not None and algo != found:
-                raise ConfigError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one")
+                raise ConfigError(f"{algo}: {self.path!r} holds a {found} model, not a {algo} one; "
+                                  f"name it as one: {found}={self.path}")
             self.algo = found
             self.model = self._load(self.path, found, device)
         self.name = self.algo
@@ -131,9 +144,12 @@ class PpoAgent:
         # module-level function (not a lambda) keeps the loaded model picklable
         custom = {"learning_rate": 0.0, "lr_schedule": no_schedule, "clip_range": no_schedule}
         try:
-            return cls.load(path, device=device, custom_objects=custom)
+            with warnings.catch_warnings():   # torch's note on a damaged file's pickle protocol: the error says it
+                warnings.filterwarnings("ignore", module="torch._weights_only_unpickler")
+                return cls.load(path, device=device, custom_objects=custom)
         except Exception as err:  # torch, pickle and zip errors all mean "cannot use this file"
-            raise ConfigError(f"{algo}: cannot load the model {path!r} ({type(err).__name__}: {err})") from None
+            raise ConfigError(f"{algo}: cannot load the model {path!r}: it is damaged or not saved by "
+                              f"stable-baselines3 ({type(err).__name__}: {_first_line(err)})") from None
 
     def reset(self, seed: int | None = None) -> None:
         self._first_obs = True
@@ -238,7 +254,6 @@ class A2cAgent(PpoAgent):
 def _without_task(model_space: Any, env_space: Any) -> bool:
     """Whether a model of ``model_space`` is a scene model from before the task features, and
     ``env_space`` (None: any) the same scene with them."""
-    from gymnasium import spaces
     if not (isinstance(model_space, spaces.Box) and len(model_space.shape) == 1
             and np.all(model_space.low == -1.0) and np.all(model_space.high == 1.0)):
         return False

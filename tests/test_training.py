@@ -41,8 +41,11 @@ def test_ppo_run_folder_is_complete_and_the_model_drives(tmp_path):
     for name in ("config.yaml", "model.zip", "best.zip", "metrics.json", "learning_curve.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["model_128_steps.zip", "model_192_steps.zip",
-                                                                   "model_64_steps.zip"]
+    names = {p.name for p in (out / "checkpoints").iterdir()}
+    assert {n for n in names if n.startswith(("model_", "run_"))} == {
+        f"{kind}_{steps}_steps.{ext}" for steps in (64, 128, 192) for kind, ext in (("model", "zip"), ("run", "json"))}
+    assert {n for n in names if n.startswith("best_")} <= {f"best_{steps}_steps.zip" for steps in (64, 128, 192)}
+    assert not any(n.startswith("replay_buffer_") for n in names)   # PPO has none
     assert any((out / "tb").rglob("events.out.tfevents.*"))
 
     saved = json.loads((out / "metrics.json").read_text())
@@ -456,3 +459,35 @@ def test_an_evaluation_process_that_dies_is_dropped_only_after_a_ctrl_c(tmp_path
     assert metrics["interrupted"] is True and metrics["timesteps"] == 64
     assert "timesteps was lost to the interrupt" in capsys.readouterr().err
     assert (tmp_path / "run" / "model.zip").is_file() and (tmp_path / "run" / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("payload, reason", [(b"\x80\x02not torch at all", "the policy's weights do not load"),
+                                              ("half", "PytorchStreamReader failed reading zip archive")])
+def test_a_damaged_model_file_is_one_line_without_torch_advice(tmp_path, payload, reason, capsys):
+    import zipfile
+    out = tmp_path / "run"
+    train(_tiny("ppo", timesteps=64, eval_freq=0, checkpoint_freq=0), out, progress=False)
+    with zipfile.ZipFile(out / "model.zip") as archive:
+        files = {name: archive.read(name) for name in archive.namelist()}
+    damaged = tmp_path / "damaged.zip"
+    with zipfile.ZipFile(damaged, "w") as archive:
+        for name, data in files.items():
+            if name == "policy.pth":
+                data = data[:len(data) // 2] if payload == "half" else payload
+            archive.writestr(name, data)
+    capsys.readouterr()
+    with pytest.raises(ValueError) as exc:
+        agents.make("ppo", path=str(damaged))
+    message = str(exc.value)
+    assert message.startswith(f"ppo: cannot load the model {str(damaged)!r}: it is damaged") and reason in message
+    assert "\n" not in message and "weights_only" not in message
+    assert "weights_only" not in capsys.readouterr().err
+
+
+def test_a_model_error_names_the_kind_it_was_given_as(tmp_path):
+    with pytest.raises(ValueError, match=r"^maskable_ppo: model file .* does not exist"):
+        agents.make("maskable_ppo", path=str(tmp_path / "missing.zip"))
+    with pytest.raises(ValueError, match=r"^dqn: .* is not a stable-baselines3 model"):
+        bad = tmp_path / "bad.zip"
+        bad.write_bytes(b"no zip")
+        agents.make("dqn", path=str(bad))
