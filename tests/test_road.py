@@ -103,14 +103,16 @@ def test_udacity_file_round_trip(tmp_path, road):
     xy, s, normal = read_udacity_map(path)
     assert 170 <= len(xy) <= 190 and np.all(np.diff(s) > 0)
     loaded = Road.from_udacity_file(path)
-    assert loaded.length == pytest.approx(road.length, abs=1.0)
+    # drawn to cross the waypoint polygon, not through the waypoints: a few metres shorter
+    assert abs(loaded.sim_frame.length - loaded.length) < 5.0 and 0.0 < road.length - loaded.length < 5.0
     sq = np.linspace(0, loaded.length, 5000, endpoint=False)
     x, y = loaded.to_xy(sq, 6.0)
     s2, d2 = loaded.to_frenet(x, y)
     assert np.abs(loaded.ds(s2, sq)).max() < 0.01 and np.abs(d2 - 6.0).max() < 0.01
-    # the waypoints lie on the loaded reference line
+    # the waypoints lie within the simulator frame's tolerance of the loaded reference line, on both sides
     s_w, d_w = loaded.to_frenet(xy[:, 0], xy[:, 1])
-    assert np.abs(d_w).max() < 0.01
+    assert np.abs(d_w).max() < 0.8 and d_w.min() < -0.05 and d_w.max() > 0.05
+    assert road.sim_frame is None  # the generated loop has no simulator frame
 
 
 def good_rows():
@@ -139,7 +141,9 @@ def test_malformed_udacity_files_name_the_problem(tmp_path, mutate, message):
 def test_good_small_file_loads(tmp_path):
     path = write_rows(tmp_path / "map.txt", good_rows())
     loaded = Road.from_udacity_file(path)
-    assert loaded.length == pytest.approx(2 * math.pi * 300.0, rel=2e-3)
+    # a 12-gon inscribed in a 300 m circle: the line crosses its sides, halfway between the circles
+    # through its corners and touching its sides
+    assert loaded.length == pytest.approx(2 * math.pi * 300.0 * (1 + math.cos(math.pi / 12)) / 2, rel=2e-3)
 
 
 def test_missing_map_file_is_a_clear_error(tmp_path):
@@ -261,6 +265,7 @@ def test_absurd_sizes_are_refused_before_building():
 
 def test_undecodable_and_oversized_files_name_the_file(tmp_path, monkeypatch):
     import envs.sim.road as road_module
+    import envs.sim.road_checks as road_checks
     binary = tmp_path / "map.bin"
     binary.write_bytes(bytes(range(256)) * 8)
     with pytest.raises(ConfigError, match=r"map\.bin:1: a binary file"):
@@ -275,7 +280,7 @@ def test_undecodable_and_oversized_files_name_the_file(tmp_path, monkeypatch):
         f.truncate(road_module.MAX_MAP_BYTES + 1)
     with pytest.raises(ConfigError, match=r"huge\.txt' is 16\.0 MiB; at most 16 MiB"):
         read_udacity_map(huge)
-    monkeypatch.setattr(road_module, "MAX_WAYPOINTS", 5)
+    monkeypatch.setattr(road_checks, "MAX_WAYPOINTS", 5)
     with pytest.raises(ConfigError, match=r"map\.txt:6: more than 5 waypoints"):
         read_udacity_map(write_rows(tmp_path / "map.txt", good_rows()))
     with pytest.raises(ConfigError, match="is not a file"):
@@ -309,7 +314,7 @@ def test_load_road_is_keyed_on_the_resolved_path_and_the_content(tmp_path, monke
     # the same file rewritten: a new road, of the new loop
     write_rows(path, udacity_rows(circle_waypoints(400.0, n=12)))
     rewritten = load_road(path)
-    assert rewritten is not first and rewritten.length == pytest.approx(2 * math.pi * 400.0, rel=2e-3)
+    assert rewritten is not first and rewritten.length == pytest.approx(first.length * 4.0 / 3.0, rel=2e-3)
     # the same relative path in another folder: that folder's file
     other = tmp_path / "other"
     other.mkdir()

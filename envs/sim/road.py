@@ -14,14 +14,14 @@ The reference line is stored as one quintic polynomial per uniform interval of `
 so evaluation is an index and a Horner sum: vectorised and numba-compiled, because the world
 and the executor query it every tick.
 
-A map is refused, with a :class:`ConfigError` naming the file and the line (or the waypoint of an
-array), unless its road is one the env can simulate faithfully: the waypoints distinct, not on
-one line and without cusps (:func:`check_waypoints`); the loop and its pieces of a bounded size,
-checked before anything is built (``MAX_*``); the lanes never folding in a tight curve and two
-parts of the loop never closer than a lane width, lanes included (:func:`check_band`), because
-the env tells cars apart by s and would miss two cars side by side at a crossing. Maps are
-UTF-8 text (a byte-order mark allowed); :func:`load_road` shares built roads, keyed on the
-file's resolved path and content.
+A map is refused, with a :class:`ConfigError` naming the file and the line, unless its road is
+one the env can simulate faithfully (:mod:`envs.sim.road_checks`; the file format:
+:mod:`envs.sim.road_maps`). :func:`load_road` shares built roads, keyed on the file's resolved
+path and content.
+
+On a Udacity-format map the simulator judges lanes in its own piecewise-linear frame; the
+reference line is then drawn so that the lanes read right in that frame too, and the road keeps
+the frame as :attr:`Road.sim_frame` (:mod:`envs.sim.udacity_frame`).
 
 A road is never modified once built, so copies share it: ``copy.deepcopy`` returns the road
 itself, and pickle writes its :class:`RoadRecipe` (the checked waypoints and sizes, ~20 kB), not
@@ -46,9 +46,12 @@ from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
 from envs.config import ConfigError
+from envs.sim.default_loop import DEFAULT_LENGTH, default_waypoints
 from envs.sim.primitives import horner, locate, loop_wrap
-
-DEFAULT_LENGTH = 6946.0  # m, the Udacity track's loop length
+from envs.sim.road_checks import (MAX_COORDINATE, MAX_LENGTH, MAX_MAP_BYTES, MAX_PIECES, MAX_TURN, MAX_WAYPOINTS,
+                                  check_band, check_pieces, check_waypoints)
+from envs.sim.road_maps import map_bytes, map_text, parse_udacity, read_udacity_map, write_udacity_map
+from envs.sim.udacity_frame import SimulatorFrame, fit_to_polygon
 
 
 class RoadPieces(NamedTuple):
@@ -199,156 +202,6 @@ def _arc_length_table(spline, period: float, samples: int) -> tuple[np.ndarray, 
     return u, np.concatenate([[0.0], np.cumsum(cell)])
 
 
-# --- what a map may be ---------------------------------------------------------------------------
-
-MAX_MAP_BYTES = 16 * 1024 * 1024
-"""bytes: the largest map file read (the Udacity map has 181 rows, 8 kB; 100,000 rows fit in 7 MB)."""
-MAX_WAYPOINTS = 100_000
-"""The most waypoints a loop may have (the arc-length table grows with them: about 3 s to build)."""
-MAX_COORDINATE = 1.0e7
-"""m: the largest |x| or |y| of a waypoint (UTM coordinates stay below it; beyond, a float64
-position loses the sub-micrometre resolution the per-tick jerk needs)."""
-MAX_LENGTH = 100_000.0
-"""m: the longest loop (the road keeps a projection sample every 0.5 m and a piece every step)."""
-MAX_PIECES = 1_000_000
-"""The most quintic pieces of the reference line, length / step (about 4 s to build)."""
-MAX_TURN = 150.0
-"""deg: the largest change of direction at one waypoint; more is a cusp, the loop doubling back."""
-REPEAT = 1e-6
-"""m: waypoints closer than this are one point repeated."""
-
-
-def _place(name: str, lines: Sequence[int] | None, k: int) -> str:
-    """Where waypoint ``k`` is, for a message: ``map.txt:12`` (its line) or ``NAME: waypoint 12``."""
-    return f"{name}:{lines[k]}" if lines is not None else f"{name}: waypoint {k}"
-
-
-def _point(lines: Sequence[int] | None, k: int) -> str:
-    """Waypoint ``k`` inside a message about its map: ``line 12`` or ``waypoint 12``."""
-    return f"line {lines[k]}" if lines is not None else f"waypoint {k}"
-
-
-def _check_pieces(length: float, step: float, name: str) -> None:
-    """Refuse a loop too long to build, or too finely cut, before the work (a 1e8 m loop takes hours)."""
-    if length > MAX_LENGTH:
-        raise ConfigError(f"{name}: the loop is {length:.6g} m long; at most {MAX_LENGTH:.0f} m is allowed "
-                          "(are the coordinates in metres?)")
-    if length / step > MAX_PIECES:
-        raise ConfigError(f"{name}: a {length:.0f} m loop cut every {step:g} m is {length / step:.3g} pieces; "
-                          f"at most {MAX_PIECES} are allowed: use a longer road.reference_step "
-                          f"(>= {length / MAX_PIECES:.3g} m)")
-
-
-def check_waypoints(waypoints_xy: Any, step: float = 1.0, *, name: str = "custom",
-                    lines: Sequence[int] | None = None) -> np.ndarray:
-    """The waypoints of a loop as an (N, 2) float array, a closing repeat of the first dropped.
-
-    Raises :class:`ConfigError` naming ``name`` and the waypoint (its file line when ``lines``
-    is given) for: fewer than 4 or more than ``MAX_WAYPOINTS`` points, a coordinate that is
-    not finite or beyond ``MAX_COORDINATE``, a point repeated (next to itself or anywhere
-    else), all points on one line, a turn sharper than ``MAX_TURN`` at one point (a cusp), or a
-    loop longer than ``MAX_LENGTH`` or of more than ``MAX_PIECES`` pieces of ``step`` metres.
-    """
-    try:
-        pts = np.array(waypoints_xy, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as err:
-        raise ConfigError(f"{name}: waypoints must be an (N, 2) array of numbers ({err})") from None
-    if pts.ndim != 2 or pts.shape[1] != 2 or not 4 <= len(pts) <= MAX_WAYPOINTS:
-        raise ConfigError(f"{name}: waypoints must be an (N, 2) array with 4 <= N <= {MAX_WAYPOINTS}, "
-                          f"got shape {pts.shape}")
-    bad = ~(np.isfinite(pts).all(axis=1) & (np.abs(pts) <= MAX_COORDINATE).all(axis=1))
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise ConfigError(f"{_place(name, lines, k)}: coordinates must be finite and within "
-                          f"±{MAX_COORDINATE:.0e} m, got ({float(pts[k, 0])!r}, {float(pts[k, 1])!r})")
-    if np.hypot(*(pts[-1] - pts[0])) < REPEAT:  # a closing duplicate of the first point
-        pts = pts[:-1]
-        lines = None if lines is None else list(lines)[:-1]
-    if len(pts) < 4:
-        raise ConfigError(f"{name}: a loop needs at least 4 distinct waypoints, got {len(pts)}")
-    pairs = cKDTree(pts).query_pairs(REPEAT, output_type="ndarray")
-    if len(pairs):
-        j, k = sorted(int(i) for i in pairs[0])
-        raise ConfigError(f"{_place(name, lines, k)}: repeats {_point(lines, j)} "
-                          f"({float(pts[k, 0]):g}, {float(pts[k, 1]):g}); every waypoint must be a new point of the loop")
-    centred = pts - pts.mean(axis=0)
-    spread = np.linalg.svd(centred, compute_uv=False)
-    if spread[1] <= 1e-9 * spread[0]:
-        raise ConfigError(f"{name}: all {len(pts)} waypoints lie on one line; a loop must enclose an area "
-                          "(an out-and-back line has a cusp at each end)")
-    chord = np.roll(pts, -1, axis=0) - pts
-    before = np.roll(chord, 1, axis=0)
-    turn = np.degrees(np.abs(np.arctan2(before[:, 0] * chord[:, 1] - before[:, 1] * chord[:, 0],
-                                        (before * chord).sum(axis=1))))
-    if turn.max() > MAX_TURN:
-        k = int(np.argmax(turn))
-        raise ConfigError(f"{_place(name, lines, k)}: the loop turns by {turn[k]:.0f} degrees at this waypoint "
-                          f"(a cusp: it doubles back); at most {MAX_TURN:.0f} degrees are allowed")
-    _check_pieces(float(np.hypot(*chord.T).sum()), step, name)  # the chords: a lower bound of the length
-    return pts
-
-
-def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Whether segment p1p2 meets segment q1q2 (rows of (n, 2) arrays; touching counts)."""
-    def side(a, b, c):
-        return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-
-    straddle = (side(q1, q2, p1) * side(q1, q2, p2) <= 0) & (side(p1, p2, q1) * side(p1, p2, q2) <= 0)
-    boxes = ((np.minimum(p1, p2) <= np.maximum(q1, q2)) & (np.minimum(q1, q2) <= np.maximum(p1, p2))).all(axis=1)
-    return straddle & boxes  # the boxes settle the collinear case
-
-
-def check_band(road: "Road", waypoint_s: np.ndarray, *, lines: Sequence[int] | None = None) -> None:
-    """Refuse a road whose lanes overlap themselves: two parts of the loop must stay a lane width
-    apart, lanes included (else the env, which tells cars apart by s, misses cars that are metres
-    apart in x-y across a crossing, and an outside judge counts them as collisions).
-
-    The road is the band d ∈ [−c, W + c] (W: its width, c = lane_width / 2: a car's reach past an
-    edge, and half of the clearance). Its Frenet map must not fold, 1 + κ·d > 0 across the band
-    (every right-hand curve wider than W + c in radius, every left-hand one than c), and its two
-    edges, sampled every 0.5 m of s, must neither cross themselves nor each other. An immersed
-    annulus whose boundary is two disjoint simple curves is embedded (its degree is 1 between
-    them and 0 elsewhere), so those three checks say that no two parts of the band overlap.
-    ``waypoint_s``: the s of each waypoint, to name the one near a problem (by its file line when
-    ``lines`` is given).
-    """
-    clear = 0.5 * road.lane_width
-    s = np.arange(0.0, road.length, 0.5)
-    kappa = road.curvature(s)
-    wp = np.asarray(waypoint_s)
-
-    def near(at: float) -> str:
-        return f"{_point(lines, int(np.argmin(np.abs(road.ds(wp, at)))))} (s = {at:.1f} m)"
-
-    inner, outer = -clear, road.width + clear
-    fold = np.maximum(kappa * -inner, -kappa * outer)  # ≥ 1 where 1 + κ·d ≤ 0 somewhere in the band
-    if fold.max() >= 1.0:
-        k = int(np.argmax(fold))
-        if kappa[k] < 0:
-            why = (f"tighter than the road's width plus half a lane ({outer:g} m): its lanes would fold over "
-                   "each other on the inside of the curve")
-        else:
-            why = f"tighter than half a lane ({-inner:g} m), the clearance left of the reference line"
-        raise ConfigError(f"{road.name}: near {near(float(s[k]))} the road turns {'right' if kappa[k] < 0 else 'left'} with a "
-                          f"radius of {1.0 / abs(kappa[k]):.3g} m, {why}")
-    n = s.size
-    edges = [np.column_stack(road.to_xy(s, np.full(n, d))) for d in (inner, outer)]
-    starts = np.vstack(edges)
-    ends = np.vstack([np.roll(e, -1, axis=0) for e in edges])
-    lengths = np.hypot(*(ends - starts).T)
-    pairs = cKDTree(0.5 * (starts + ends)).query_pairs(float(lengths.max()), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    gap = np.abs(i - j)
-    neighbours = (i // n == j // n) & ((gap <= 1) | (gap >= n - 1))
-    i, j = i[~neighbours], j[~neighbours]
-    hit = _segments_cross(starts[i], ends[i], starts[j], ends[j])
-    if hit.any():
-        a, b = sorted((float(s[i[hit][0] % n]), float(s[j[hit][0] % n])))
-        raise ConfigError(f"{road.name}: the road overlaps itself: its lanes near {near(a)} and near {near(b)} "
-                          f"come within a lane width ({2 * clear:g} m) of each other; parts of the loop must "
-                          "stay that far apart, lanes included")
-
-
 class RoadRecipe(NamedTuple):
     """What a :class:`Road` is built from; building it again gives the same road, bit for bit."""
 
@@ -357,11 +210,14 @@ class RoadRecipe(NamedTuple):
     lane_width: float      # m
     step: float            # m, the requested piece length
     name: str
+    polygon: np.ndarray | None = None  # (N, 2) m, a Udacity-format map's own waypoints (its simulator's frame)
 
     def key(self) -> str:
         """SHA-256 of the recipe: roads of one key are the same road."""
         digest = hashlib.sha256(np.ascontiguousarray(self.waypoints, dtype=np.float64).tobytes())
         digest.update(repr((self.waypoints.shape, self.lanes, self.lane_width, self.step, self.name)).encode())
+        if self.polygon is not None:
+            digest.update(np.ascontiguousarray(self.polygon, dtype=np.float64).tobytes())
         return digest.hexdigest()
 
 
@@ -373,11 +229,15 @@ class Road:
     """
 
     def __init__(self, waypoints_xy: np.ndarray, *, lanes: int = 3, lane_width: float = 4.0,
-                 step: float = 1.0, name: str = "custom", lines: Sequence[int] | None = None) -> None:
+                 step: float = 1.0, name: str = "custom", lines: Sequence[int] | None = None,
+                 polygon: np.ndarray | None = None) -> None:
         """``lines``: the file line of each waypoint, named in messages (a map file's loader gives
-        them). Raises :class:`ConfigError` naming ``name`` (and the line or waypoint) for a map
-        it refuses: see :func:`check_waypoints` and :func:`check_band`."""
+        them). ``polygon``: the waypoints of a Udacity-format map, whose straight segments are the
+        simulator's own lane frame (kept as :attr:`sim_frame`; None for other roads). Raises
+        :class:`ConfigError` naming ``name`` (and the line or waypoint) for a map it refuses: see
+        :func:`check_waypoints` and :func:`check_band`."""
         self.name = name
+        self.sim_frame = None if polygon is None else SimulatorFrame(polygon)
         if isinstance(lanes, (bool, np.bool_)) or not isinstance(lanes, Integral) or lanes < 1:
             raise ConfigError(f"{name}: lanes must be an integer >= 1, got {lanes!r}")
         if not all(isinstance(v, Real) and math.isfinite(v) and v > 0 for v in (lane_width, step)):
@@ -399,7 +259,7 @@ class Road:
         # 2. Its arc length s(u), and the parameters at uniform arc length.
         u_tab, s_tab = _arc_length_table(by_chord, period, samples=max(20 * len(pts), 20000))
         total = float(s_tab[-1])
-        _check_pieces(total, step, name)
+        check_pieces(total, step, name)
         n = max(int(round(total / step)), 8)
         self.step = total / n
         s_grid = np.arange(n) * self.step
@@ -428,7 +288,8 @@ class Road:
         # 1/m, the largest |κ| of the reference line, sampled every 0.5 m and at the grid nodes
         self.max_curvature = float(max(np.max(np.abs(self.kappa_grid)), np.max(np.abs(tree_kappa))))
         check_band(self, np.interp(u, u_tab, s_tab), lines=None if lines is None else list(lines)[:len(pts)])
-        self.recipe = RoadRecipe(pts, self.lanes, self.lane_width, float(step), name)
+        self.recipe = RoadRecipe(pts, self.lanes, self.lane_width, float(step), name,
+                                 None if polygon is None else np.asarray(polygon, dtype=np.float64))
         self.recipe_key = self.recipe.key()
         self.pieces_digest = _pieces_digest(self.pieces)
         _LIVE_ROADS.setdefault(self.recipe_key, self)
@@ -476,13 +337,23 @@ class Road:
     def from_udacity_file(cls, path: str | os.PathLike, *, lanes: int = 3, lane_width: float = 4.0,
                           step: float = 1.0) -> "Road":
         """Load a Udacity-format map: rows ``x y s dx dy`` (see :func:`read_udacity_map`)."""
-        path, data = _map_bytes(path)
+        path, data = map_bytes(path)
         return cls._from_map_bytes(path, data, lanes=lanes, lane_width=lane_width, step=step)
 
     @classmethod
     def _from_map_bytes(cls, path: Path, data: bytes, **size: Any) -> "Road":
-        xy, _, _, lines = _parse_udacity(path, _map_text(path, data))
-        return cls(xy, **size, name=str(path), lines=lines)
+        """The road of a Udacity-format map: its reference line drawn through the waypoints as
+        :func:`envs.sim.udacity_frame.fit_to_polygon` moves them, so that the lane centres read
+        right in the simulator's own frame, which the road keeps (:attr:`sim_frame`)."""
+        xy, _, _, lines = parse_udacity(path, map_text(path, data))
+        polygon = check_waypoints(xy, float(size.get("step", 1.0)), name=str(path), lines=lines)
+        lanes, width = int(size.get("lanes", 3)), float(size.get("lane_width", 4.0))
+        fitted = fit_to_polygon(polygon, (np.arange(lanes) + 0.5) * width)
+        try:
+            return cls(fitted, **size, name=str(path), lines=lines, polygon=polygon)
+        except ConfigError:  # name what is wrong with the map itself, when the waypoints show it
+            cls(polygon, **size, name=str(path), lines=lines)
+            raise
 
     @classmethod
     def from_config(cls, config: dict) -> "Road":
@@ -569,187 +440,6 @@ class Road:
         return float(np.sum(1.0 + self.curvature(s) * self.lane_center(lane)) * self.length / n)
 
 
-# --- the generated default loop -------------------------------------------------------------
-
-# Curves of the default loop: (straight before it [m], radius [m] (negative: right-hand),
-# heading change [deg], length of each curvature ramp [m]). Radii as on motorways (500-1500 m)
-# with some tight interchange-like curves (150-250 m: 3+ m/s² in the outer lane at 50 mph).
-# The headings add up to one counter-clockwise turn, like the Udacity track.
-_DEFAULT_CURVES: tuple[tuple[float, float, float, float], ...] = (
-    (260.0, 900.0, 40.0, 100.0),
-    (220.0, 170.0, 75.0, 80.0),
-    (180.0, -700.0, -25.0, 100.0),
-    (240.0, 1200.0, 50.0, 120.0),
-    (150.0, 130.0, 80.0, 80.0),
-    (200.0, 500.0, 60.0, 100.0),
-    (160.0, -400.0, -30.0, 80.0),
-    (260.0, 240.0, 70.0, 80.0),
-    (300.0, 600.0, 40.0, 100.0),
-)
-
-
-def _curvature_profile(curves, straights, ds: float) -> tuple[np.ndarray, np.ndarray]:
-    """Curvature samples about ``ds`` apart: straights, cosine ramps, arcs, cosine ramps.
-
-    Returns (curvature, step) per sample; each piece gets its own step so that its length is
-    exact (rounding a piece to whole samples would leave the loop open by centimetres).
-    """
-    kappas, steps = [], []
-
-    def piece(length: float, shape) -> None:
-        n = max(int(round(length / ds)), 1)
-        x = (np.arange(n) + 0.5) / n
-        kappas.append(shape(x))
-        steps.append(np.full(n, length / n))
-
-    for (_, radius, turn_deg, ramp), straight in zip(curves, straights, strict=True):
-        kappa = 1.0 / radius
-        arc = abs(radius) * math.radians(abs(turn_deg)) - ramp  # the two half-strength ramps turn ramp/R
-        if arc < 0:
-            raise ValueError("curve too short for its ramps")
-        piece(straight, np.zeros_like)
-        piece(ramp, lambda x, kappa=kappa: kappa * 0.5 * (1.0 - np.cos(math.pi * x)))
-        piece(arc, lambda x, kappa=kappa: np.full_like(x, kappa))
-        piece(ramp, lambda x, kappa=kappa: kappa * 0.5 * (1.0 + np.cos(math.pi * x)))
-    return np.concatenate(kappas), np.concatenate(steps)
-
-
-def _integrate(kappa: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arc length and position by integrating curvature samples (midpoint rule, from the origin)."""
-    heading = np.concatenate([[0.0], np.cumsum(kappa * step)])
-    mid = 0.5 * (heading[1:] + heading[:-1])
-    x = np.concatenate([[0.0], np.cumsum(np.cos(mid) * step)])
-    y = np.concatenate([[0.0], np.cumsum(np.sin(mid) * step)])
-    return np.concatenate([[0.0], np.cumsum(step)]), x, y
-
-
-def default_waypoints(length: float = DEFAULT_LENGTH, spacing: float = 5.0) -> np.ndarray:
-    """Waypoints of the default loop, ``spacing`` metres apart, closing on themselves.
-
-    Two straights are lengthened so that the loop closes exactly (their contribution to the end
-    point is linear in their lengths), then the whole loop is scaled to ``length``.
-    """
-    ds = 0.05
-    straights = np.array([c[0] for c in _DEFAULT_CURVES])
-    s_fine, x, y = _integrate(*_curvature_profile(_DEFAULT_CURVES, straights, ds))
-    # heading at the start of each straight: the turns of the curves before it
-    straight_heading = np.cumsum([0.0] + [math.radians(c[2]) for c in _DEFAULT_CURVES[:-1]])
-    gap = -np.array([x[-1], y[-1]])
-    best = None
-    for a in range(len(straights)):  # the pair of straights that closes the loop adding least road
-        for b in range(a + 1, len(straights)):
-            basis = np.array([[math.cos(straight_heading[a]), math.cos(straight_heading[b])],
-                              [math.sin(straight_heading[a]), math.sin(straight_heading[b])]])
-            if abs(np.linalg.det(basis)) < 0.3:
-                continue
-            extra = np.linalg.solve(basis, gap)
-            if np.all(extra >= 0) and (best is None or extra.sum() < best[2].sum()):
-                best = (a, b, extra)
-    if best is None:
-        raise RuntimeError("default loop design cannot be closed by lengthening two straights")
-    straights[best[0]] += best[2][0]
-    straights[best[1]] += best[2][1]
-    s_fine, x, y = _integrate(*_curvature_profile(_DEFAULT_CURVES, straights, ds))
-    total = s_fine[-1]
-    scale = length / total
-    # a whole number of equal chords, so no short closing segment puts a wiggle in the spline
-    n = int(round(total / spacing * scale))
-    s_way = np.arange(n) * total / n
-    return np.column_stack([np.interp(s_way, s_fine, x), np.interp(s_way, s_fine, y)]) * scale
-
-
-# --- the Udacity map format -----------------------------------------------------------------
-
-def _map_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
-    """The bytes of a map file; ConfigError naming it when it is missing, a folder, unreadable or too large."""
-    try:
-        path = Path(os.fspath(path))
-    except TypeError:
-        raise ConfigError(f"map: must be a file path (str or pathlib.Path), got {path!r}") from None
-    if not path.exists():
-        raise ConfigError(f"map file {str(path)!r} does not exist")
-    if not path.is_file():
-        raise ConfigError(f"map file {str(path)!r} is not a file (a folder?)")
-    try:
-        size = path.stat().st_size
-        if size > MAX_MAP_BYTES:
-            raise ConfigError(f"map file {str(path)!r} is {size / 2**20:.1f} MiB; at most "
-                              f"{MAX_MAP_BYTES // 2**20} MiB ({MAX_WAYPOINTS} waypoints) are read")
-        return path, path.read_bytes()
-    except OSError as err:
-        raise ConfigError(f"map file {str(path)!r} cannot be read ({err.strerror or err})") from None
-
-
-def _map_text(path: Path, data: bytes) -> str:
-    """The map's text (UTF-8, a byte-order mark allowed); ConfigError naming the file and line otherwise."""
-    if b"\0" in data:
-        line = data[:data.index(b"\0")].count(b"\n") + 1
-        raise ConfigError(f"{path}:{line}: a binary file (a NUL byte), not a text map of rows 'x y s dx dy'")
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        line = data[:err.start].count(b"\n") + 1
-        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start}); "
-                          "a map is a text file of rows 'x y s dx dy'") from None
-
-
-def _parse_udacity(path: Path, text: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
-    """The rows of a Udacity-format map: (xy, s, normal, the line of each row); see :func:`read_udacity_map`."""
-    rows: list[list[float]] = []
-    lines: list[int] = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        fields = line.split()
-        if not fields:
-            continue
-        if len(fields) != 5:
-            raise ConfigError(f"{path}:{number}: expected 5 columns 'x y s dx dy', got {len(fields)}")
-        try:
-            values = [float(f) for f in fields]
-        except ValueError:
-            raise ConfigError(f"{path}:{number}: non-numeric field in {line.strip()[:80]!r}") from None
-        if not all(math.isfinite(v) for v in values):
-            raise ConfigError(f"{path}:{number}: non-finite field in {line.strip()!r}")
-        if max(abs(values[0]), abs(values[1])) > MAX_COORDINATE:
-            raise ConfigError(f"{path}:{number}: x and y must be within ±{MAX_COORDINATE:.0e} m, got "
-                              f"({values[0]!r}, {values[1]!r})")
-        if rows and values[2] <= rows[-1][2]:
-            raise ConfigError(f"{path}:{number}: s must increase, {values[2]} follows {rows[-1][2]}")
-        if abs(math.hypot(values[3], values[4]) - 1.0) > 0.05:
-            raise ConfigError(f"{path}:{number}: (dx, dy) must be a unit normal, got length "
-                              f"{math.hypot(values[3], values[4]):.3f}")
-        if len(rows) == MAX_WAYPOINTS:
-            raise ConfigError(f"{path}:{number}: more than {MAX_WAYPOINTS} waypoints")
-        rows.append(values)
-        lines.append(number)
-    if len(rows) < 4:
-        raise ConfigError(f"{path}: a map needs at least 4 waypoints, found {len(rows)}")
-    data = np.array(rows)
-    xy, s, normal = data[:, :2], data[:, 2], data[:, 3:5]
-    tangent = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
-    # right of travel: tangent × normal < 0 (z component)
-    cross = tangent[:, 0] * normal[:, 1] - tangent[:, 1] * normal[:, 0]
-    if np.mean(cross < 0) < 0.5:
-        raise ConfigError(f"{path}: the normals (dx, dy) point to the left of travel; the Udacity "
-                          "format wants them to the right (d grows to the right)")
-    return xy, s, normal, lines
-
-
-def read_udacity_map(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a Udacity ``highway_map.csv``-style file: rows ``x y s dx dy``, space separated.
-
-    ``path``: a ``str`` or ``pathlib.Path``; the text is UTF-8 (a byte-order mark is allowed).
-    Returns (xy (N, 2), s (N,), normal (N, 2)). Raises ``ConfigError`` naming the file (and the
-    line, where there is one) for a file that is missing, a folder, unreadable, larger than
-    ``MAX_MAP_BYTES``, binary or not UTF-8; a wrong column count, a non-numeric or non-finite
-    field, a coordinate beyond ``MAX_COORDINATE``, fewer than 4 or more than ``MAX_WAYPOINTS``
-    points, non-increasing s, a normal that is not a unit vector, or normals that point left of
-    travel. The loop's geometry is checked when a :class:`Road` is built from it.
-    """
-    path, data = _map_bytes(path)
-    xy, s, normal, _ = _parse_udacity(path, _map_text(path, data))
-    return xy, s, normal
-
-
 ROAD_CACHE_SIZE = 8
 """Roads :func:`load_road` keeps (a few MB each for a 7 km loop)."""
 _ROADS: dict[tuple, "Road"] = {}
@@ -782,7 +472,7 @@ def road_from_recipe(recipe: RoadRecipe, pieces_digest: str | None = None) -> Ro
     road = _LIVE_ROADS.get(key)
     if road is None:
         road = Road(recipe.waypoints, lanes=recipe.lanes, lane_width=recipe.lane_width, step=recipe.step,
-                    name=recipe.name)
+                    name=recipe.name, polygon=recipe.polygon)
         _remember(("recipe", key), road)
     if pieces_digest is not None and road.pieces_digest != pieces_digest:
         warnings.warn(f"{recipe.name}: the road rebuilt from its recipe differs in its last bits from the one "
@@ -802,7 +492,7 @@ def load_road(map_name: str | os.PathLike, lanes: int = 3, lane_width: float = 4
     if isinstance(map_name, str) and map_name == "default":
         path, data, key = None, b"", ("default", "")
     else:
-        path, data = _map_bytes(map_name)
+        path, data = map_bytes(map_name)
         key = (str(path.resolve()), hashlib.sha256(data).hexdigest())
     key += (int(lanes), float(lane_width), float(step))
     road = _ROADS.get(key)
@@ -812,16 +502,6 @@ def load_road(map_name: str | os.PathLike, lanes: int = 3, lane_width: float = 4
     return road
 
 
-def write_udacity_map(road: Road, path: str | Path, spacing: float = 38.4) -> None:
-    """Write the road's reference line as a Udacity-format map (as the simulator ships, ~181 rows)."""
-    n = max(int(round(road.length / spacing)), 4)
-    s = np.arange(n) * road.length / n
-    x, y, heading, _ = road.frame(s, np.zeros(n))
-    normal = np.column_stack([np.sin(heading), -np.cos(heading)])
-    rows = np.column_stack([x, y, s, normal])
-    Path(path).write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n", encoding="utf-8")
-
-
-__all__: Sequence[str] = ("Road", "RoadPieces", "RoadRecipe", "road_from_recipe", "default_waypoints", "read_udacity_map", "write_udacity_map",
-                          "load_road", "check_waypoints", "check_band", "DEFAULT_LENGTH", "MAX_MAP_BYTES",
-                          "MAX_WAYPOINTS", "MAX_COORDINATE", "MAX_LENGTH", "MAX_PIECES", "MAX_TURN")
+__all__: Sequence[str] = ("Road", "RoadPieces", "RoadRecipe", "road_from_recipe", "default_waypoints", "read_udacity_map",
+                          "write_udacity_map", "load_road", "check_waypoints", "check_band", "DEFAULT_LENGTH",
+                          "MAX_MAP_BYTES", "MAX_WAYPOINTS", "MAX_COORDINATE", "MAX_LENGTH", "MAX_PIECES", "MAX_TURN")
