@@ -7,7 +7,7 @@ straight segments between the map's waypoints, the way the project starter's ``g
 2. if that waypoint lies behind the car (more than 90° off the car's heading), the next one is
    taken instead; the segment used runs from the waypoint before that one to it;
 3. ``d`` is the distance of the car from that segment's line, positive to the right of travel,
-   and ``s`` the waypoint's ``s`` plus the projection along the segment.
+   and ``s`` the waypoint's ``s`` plus the length of the projection on the segment.
 
 It then flags the car "outside of lane" as soon as that ``d`` is below 0.8 m or above 11.2 m, and
 when it stays inside a lane line's band (3.2-4.8 m or 7.2-8.8 m) for more than 150 ticks (3 s).
@@ -81,7 +81,7 @@ class SimulatorFrame:
         px, py = xf - self.x[prev], yf - self.y[prev]
         along = px * self.ux[prev] + py * self.uy[prev]
         d = px * self.uy[prev] - py * self.ux[prev]  # right of travel is positive
-        s = np.mod(self.s[prev] + along, self.length)
+        s = np.mod(self.s[prev] + np.abs(along), self.length)  # the starter's |projection|, behind or not
         return s.reshape(shape), d.reshape(shape)
 
     def path_frenet(self, x, y) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,8 @@ shares no formula with the planner or the executor: speed, acceleration and jerk
 differences of the executed map points; the smoothed forms follow the simulator (speed averaged
 over 0.2 s → tangential acceleration, plus v²·curvature of the driven path; jerk from 1 s
 averages of that); collisions are overlaps of oriented rectangles; off-road and straddling come
-from the executed d.
+from the executed d; on a Udacity-format map, also from the d of the simulator's own
+piecewise-linear frame (:mod:`envs.sim.udacity_frame`), whose rules the simulator applies.
 
 A closure's stationary blocks are in the traffic too (``info["others_static"]`` marks them): an
 overlap with one is a *closure incursion*, counted apart from the collisions with cars (once per
@@ -50,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from envs.sim.primitives import boxes_overlap
+from envs.sim.udacity_frame import SimulatorFrame, lane_verdict
 from envs.units import MPH
 
 
@@ -108,11 +110,16 @@ class Verdict:
         return (self.speed_violations + self.accel_violations + self.jerk_violations
                 + self.smoothed_accel_violations + self.smoothed_jerk_violations
                 + self.collisions + self.off_road + int(self.longest_straddle > self.straddle_limit)
-                + self.closures)
+                + self.closures + self.sim_outside + self.sim_straddles)
 
     straddle_limit: float = 3.0
     closures: int = 0           # closure incursions: entries into an overlap with a closure's static block
     at_fault_collisions: int | None = None  # entry ticks into a car at the ego's fault (None: not attributed)
+    # the Udacity simulator's own lane frame (a Udacity-format map's road.sim_frame; zeros without one)
+    sim_outside: int = 0        # ticks with its d < 0.8 or > 11.2
+    sim_straddles: int = 0      # runs of over 3 s inside a lane line's band, by its d
+    sim_longest_band: float = 0.0  # s
+    sim_d_range: tuple[float, float] | None = None  # m, its d's least and largest
 
 
 def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
@@ -421,10 +428,13 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
           smoothed_accel: float = 10.0, smoothed_jerk: float = 10.0, d_min: float = 0.8,
           d_max: float = 11.2, lane_width: float = 4.0, lanes: int = 3, straddle_limit: float = 3.0,
           others_size: tuple[np.ndarray, np.ndarray] | None = None,
-          others_static: np.ndarray | None = None, loop_length: float | None = None) -> Verdict:
+          others_static: np.ndarray | None = None, loop_length: float | None = None,
+          sim_frame: SimulatorFrame | None = None) -> Verdict:
     """Judge one continuous trace (``t, x, y, yaw, s, d, speed`` and ``others``, of which
     ``others_static`` marks a closure's blocks); with the ``loop_length`` [m] (and the others'
-    ``s, d``) it also says which collisions were the ego's fault."""
+    ``s, d``) it also says which collisions were the ego's fault. With ``sim_frame`` (a
+    Udacity-format map's :attr:`~envs.sim.road.Road.sim_frame`) the executed points are also
+    judged by the simulator's own lane rules, in its frame (``sim_*`` of the verdict)."""
     x, y = np.asarray(trace["x"], float), np.asarray(trace["y"], float)
     n = len(x)
     p = np.column_stack([x, y])
@@ -468,6 +478,11 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
         return float(a.max()) if a.size else 0.0
 
     tol = 1e-9
+    sim = {}
+    if sim_frame is not None and n:
+        lanes_sim = lane_verdict(sim_frame.path_frenet(x, y)[1], dt)
+        sim = dict(sim_outside=lanes_sim.outside_ticks, sim_straddles=lanes_sim.straddles,
+                   sim_longest_band=lanes_sim.longest_band, sim_d_range=(lanes_sim.min_d, lanes_sim.max_d))
     return Verdict(
         ticks=n, max_speed=worst(speed), max_accel=worst(acc), max_jerk=worst(jerk),
         max_smoothed_accel=worst(a_smooth), max_smoothed_jerk=worst(j_smooth),
@@ -478,13 +493,20 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
         smoothed_jerk_violations=int(np.sum(j_smooth >= smoothed_jerk)),
         collisions=collisions, off_road=int(np.sum((d <= d_min) | (d >= d_max))),
         longest_straddle=longest * dt, straddle_limit=straddle_limit, closures=closures,
-        at_fault_collisions=at_fault)
+        at_fault_collisions=at_fault, **sim)
 
 
 def limits_from_config(config: dict) -> dict:
-    """The judge's keyword arguments for an env config (its limits and road)."""
+    """The judge's keyword arguments for an env config (its limits and road; on a Udacity-format
+    map, the simulator's own lane frame too)."""
+    from envs.sim.road import load_road
+
     lim, road = config["limits"], config["road"]
-    return dict(dt=float(config["dt"]), speed_limit=float(road["speed_limit_mph"]) * MPH,
+    extra = {}
+    if config.get("map", "default") != "default":
+        extra["sim_frame"] = load_road(config["map"], road["lanes"], float(road["lane_width"]),
+                                       float(road["reference_step"])).sim_frame
+    return dict(**extra, dt=float(config["dt"]), speed_limit=float(road["speed_limit_mph"]) * MPH,
                 max_accel=lim["max_accel"], max_jerk=lim["max_jerk"], smoothed_accel=lim["smoothed_accel"],
                 smoothed_jerk=lim["smoothed_jerk"], d_min=lim["road_d_min"], d_max=lim["road_d_max"],
                 lane_width=road["lane_width"], lanes=road["lanes"], straddle_limit=lim["straddle_time"])
