@@ -359,14 +359,32 @@ def _add_serve(sub) -> None:
     serve.add_argument("--watchdog", type=float, default=0.5, metavar="S",
                        help="s without a telemetry after which manual is sent again (default 0.5)")
     serve.add_argument("--log", default=None, metavar="FILE", help="write one JSON line per telemetry answered")
+    serve.add_argument("--record", default=None, metavar="FILE",
+                       help="write every telemetry and the reply to it, for highway-loop replay FILE")
     serve.set_defaults(func=_serve)
+    replay = sub.add_parser(
+        "replay", help="judge a drive recorded by serve --record again, as the simulator would",
+        description="Read a serve --record file and print what the Udacity simulator would have judged of the drive "
+                    "(speed, smoothed acceleration and jerk, lanes in its own frame, the collisions it saw coming), "
+                    "the same verdict serve logs live.")
+    replay.add_argument("record", metavar="FILE", help="a file written by highway-loop serve --record")
+    replay.add_argument("--map", default=None, metavar="FILE", help="the map, if not the one the record names")
+    replay.set_defaults(func=_replay)
 
 
 def _serve(args: argparse.Namespace) -> int:
     from training.bridges.udacity_server import run_server
 
     return run_server(args.map, args.agent, host=args.host, port=args.port, decision_period=args.decision_period,
-                      watchdog=args.watchdog, log=args.log)
+                      watchdog=args.watchdog, log=args.log, record=args.record)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from training.bridges.udacity_record import replay
+
+    verdict = replay(args.record, args.map)
+    print(verdict.line())
+    return 0
 
 
 class _Video:

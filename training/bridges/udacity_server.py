@@ -1,7 +1,6 @@
 """``highway-loop serve``: the websocket server that drives the Udacity term-3 simulator.
 
-It behaves as the simulator expects (``../shared/udacity-sim-protocol.md``, sections 1, 4 and 5):
-a plain websocket (the ``websockets`` library: any path, no subprotocol, no compression, so the
+It behaves as the simulator expects: a plain websocket (the ``websockets`` library: any path, no subprotocol, no compression, so the
 handshake passes websocket-sharp's checks), no Engine.IO open packet; every full
 ``42["telemetry",{...}]`` answered with one ``42["control",{"next_x":[...],"next_y":[...]}]``,
 every ``42["telemetry",null]`` with ``42["manual",{}]``; text frames only; fragmented frames
@@ -22,6 +21,11 @@ Robustness (each problem is logged once, with what was wrong, and counted in the
   rest with no path then, so the empty path changes nothing);
 * a reconnect: the :class:`~training.bridges.udacity.UdacitySession` outlives connections, so a
   simulator that reconnects with its car and path carries on.
+
+What the simulator would judge of the drive (:mod:`training.bridges.udacity_judge`: its speed,
+smoothed acceleration and jerk, lanes in its own frame, the collisions it saw coming) is worked
+out after each reply is sent, logged with every status line and at the end; ``--record FILE``
+keeps every telemetry and reply so that ``highway-loop replay FILE`` judges the drive again.
 """
 
 from __future__ import annotations
@@ -44,6 +48,8 @@ import numpy as np
 from envs.config import ConfigError
 from envs.units import MPH
 from training.bridges.udacity import TelemetryError, UdacitySession, parse_telemetry, warm_up
+from training.bridges.udacity_judge import DriveJudge
+from training.bridges.udacity_record import drive_judge, open_record, write_exchange, write_header
 
 MANUAL = '42["manual",{}]'
 """The answer to a ``null`` telemetry (and to one the bridge cannot plan from)."""
@@ -147,12 +153,17 @@ class BridgeServer:
     :param port: the port (the simulator's is 4567; 0 picks a free one).
     :param watchdog: s without a telemetry after which ``manual`` is sent again.
     :param record: a text file to write one JSON line per full telemetry answered (or None).
+    :param recorder: a ``--record`` file (:mod:`training.bridges.udacity_record`, its header
+        written): every full telemetry and the control answered to it (or None).
+    :param judge: what the simulator would judge of the drive (None: none is kept).
     """
 
     def __init__(self, session: UdacitySession, *, host: str = "127.0.0.1", port: int = 4567,
-                 watchdog: float = 0.5, record: TextIO | None = None, logger: logging.Logger = LOGGER) -> None:
+                 watchdog: float = 0.5, record: TextIO | None = None, logger: logging.Logger = LOGGER,
+                 recorder: TextIO | None = None, judge: DriveJudge | None = None) -> None:
         self.session, self.host, self.port = session, host, int(port)
         self.watchdog, self.record, self.logger = float(watchdog), record, logger
+        self.recorder, self.judge = recorder, judge
         self.notes = OnceLog(logger)
         self.reply_ms: deque[float] = deque(maxlen=REPLY_TIMES_KEPT)  # per full telemetry: receipt to reply sent
         self._window: list[float] = []    # the reply times since the last status line
@@ -217,7 +228,7 @@ class BridgeServer:
                             logging.ERROR)
             return MANUAL
         self.controls += 1
-        self._planned = (tel, reply)
+        self._planned = (tel, reply, data)
         if reply.restart:
             self.notes.note(f"restart: {reply.restart}", f"planning afresh from the car's telemetry: {reply.restart}",
                             logging.INFO)
@@ -242,6 +253,24 @@ class BridgeServer:
             lane = s.home_lane if s.manoeuvre is None else f"{s.manoeuvre.from_lane}->{s.manoeuvre.to_lane}"
             self.logger.info("t %7.1f s  %5.1f mph  lane %s  plans %d  decisions %d  reply p50 %.2f ms p99 %.2f ms",
                              t, tel.speed / MPH, lane, s.plans, s.decisions, p50, p99)
+            if self.judge is not None:
+                self.logger.info("%s", self.judge.verdict().line())
+
+    def after_reply(self) -> None:
+        """After a control went out: the simulator's judge fed, the exchange recorded."""
+        if self._planned is None:
+            return
+        tel, reply, data = self._planned
+        if self.judge is not None:
+            try:
+                self.judge.feed(tel.x, tel.y, tel.previous_x, tel.previous_y, tel.sensor_fusion, reply.next_x,
+                                reply.next_y)
+            except Exception:  # the measure must never stop the drive
+                self.notes.note("judge failure", f"the simulator's judge failed:\n{traceback.format_exc()}",
+                                logging.ERROR)
+                self.judge = None
+        if self.recorder is not None:
+            write_exchange(self.recorder, data, reply.next_x, reply.next_y)
 
     def _write_record(self, tel, reply, ms: float, cpu_ms: float) -> None:
         """One JSON line: the car, what was sent, the reply time and the CPU time it took [ms]."""
@@ -302,7 +331,8 @@ class BridgeServer:
                     self.reply_ms.append(ms)
                     self._window.append(ms)
                     if self.record is not None:
-                        self._write_record(*self._planned, ms, (time.thread_time() - cpu) * 1e3)
+                        self._write_record(*self._planned[:2], ms, (time.thread_time() - cpu) * 1e3)
+                    self.after_reply()
         except websockets.ConnectionClosed as err:
             self.notes.note("abnormal close", f"the connection closed abnormally ({err}); the simulator "
                                               "reconnects by itself", logging.INFO)
@@ -334,9 +364,11 @@ class BridgeServer:
         """What the server did, in one paragraph."""
         s = self.session
         p50, p99 = self.latency()
+        judged = "" if self.judge is None else f"; {self.judge.verdict().line()}"
         return (f"{s.ticks * s.dt:.1f} s driven over {self.connections} connection(s); {self.controls} controls "
                 f"({s.plans} plans, {s.decisions} decisions), {self.nulls} null telemetries; reply time per "
-                f"telemetry p50 {p50:.2f} ms, p99 {p99:.2f} ms; logged once each, then counted: {self.notes.summary()}")
+                f"telemetry p50 {p50:.2f} ms, p99 {p99:.2f} ms; logged once each, then counted: "
+                f"{self.notes.summary()}{judged}")
 
 
 class ServerThread:
@@ -413,7 +445,7 @@ def make_driver(text: str):
 
 def build_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port: int = 4567,
                  decision_period: float | None = None, watchdog: float = 0.5, record: TextIO | None = None,
-                 overrides: dict | None = None) -> BridgeServer:
+                 overrides: dict | None = None, recorder: TextIO | None = None) -> BridgeServer:
     """The server of ``highway-loop serve``: the env config (with ``overrides`` and the decision
     period) checked, the map's road, the driver, the session. ConfigError naming a bad argument."""
     from gymnasium import spaces
@@ -439,13 +471,18 @@ def build_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", por
     road_cfg = config["road"]
     road = load_road(config["map"], road_cfg["lanes"], float(road_cfg["lane_width"]), float(road_cfg["reference_step"]))
     warm_up(road, config, agent)
-    return BridgeServer(UdacitySession(road, config, agent), host=host, port=port, watchdog=watchdog, record=record)
+    if recorder is not None:
+        write_header(recorder, map_file, agent_text)
+    return BridgeServer(UdacitySession(road, config, agent), host=host, port=port, watchdog=watchdog, record=record,
+                        recorder=recorder, judge=drive_judge(road, config))
 
 
 def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port: int = 4567,
-               decision_period: float | None = None, watchdog: float = 0.5, log: str | None = None) -> int:
+               decision_period: float | None = None, watchdog: float = 0.5, log: str | None = None,
+               record: str | None = None) -> int:
     """``highway-loop serve``: listen until Ctrl-C, then print the summary. ConfigError for a bad
-    argument (including a port that cannot be listened on)."""
+    argument (including a port that cannot be listened on, and a ``--log`` or ``--record`` file
+    that cannot be written, refused before the server starts)."""
     from training.train import limit_threads
 
     limit_threads()  # one session, latency first: no thread pools handing work back and forth
@@ -453,10 +490,16 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
     LOGGER.addHandler(handler)
     LOGGER.setLevel(logging.INFO)
-    record = _open_record(log)
+    log_file = open_record(log, "--log")
+    try:
+        recorder = open_record(record)
+    except ConfigError:
+        if log_file is not None:
+            log_file.close()
+        raise
     try:
         server = build_server(map_file, agent_text, host=host, port=port, decision_period=decision_period,
-                              watchdog=watchdog, record=record)
+                              watchdog=watchdog, record=log_file, recorder=recorder)
         LOGGER.info("highway-loop serve: driver %s on %s", agent_text, map_file)
         try:
             asyncio.run(_serve_until_signalled(server))
@@ -468,8 +511,9 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
         return 0
     finally:
         LOGGER.removeHandler(handler)
-        if record is not None:
-            record.close()
+        for file in (log_file, recorder):
+            if file is not None:
+                file.close()
 
 
 async def _serve_until_signalled(server: BridgeServer) -> None:
@@ -482,19 +526,6 @@ async def _serve_until_signalled(server: BridgeServer) -> None:
         except (NotImplementedError, RuntimeError):  # not on this platform's event loop
             pass
     await server.serve(stop=stop)
-
-
-def _open_record(log: str | None) -> TextIO | None:
-    """The ``--log`` file, opened for writing (line-buffered); ConfigError naming it otherwise."""
-    if log is None:
-        return None
-    path = Path(log)
-    if path.is_dir():
-        raise ConfigError(f"--log: {log!r} is a folder; name a file")
-    try:
-        return path.open("w", encoding="utf-8", buffering=1)
-    except OSError as err:
-        raise ConfigError(f"--log: cannot write {log!r} ({err.strerror or err})") from None
 
 
 __all__ = ["BridgeServer", "EMPTY_CONTROL", "MANUAL", "OnceLog", "ServerThread", "build_server", "control_frame",
