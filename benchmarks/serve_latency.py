@@ -9,8 +9,10 @@ through the socket with the project's World playing the simulator
 full telemetry [ms], from the server's ``--log`` file: its reply time (receipt to reply sent) at
 p50, p99 and max, and at p50 and p99 for the telemetries that planned (a decision or a replan;
 the others send the previous path back); the CPU time the server's thread spent on it (the part a
-loaded machine cannot stretch); and the round trip the simulator sees. Without ``--map`` the map
-is the project's default loop as a Udacity-format file. ``--seconds 2 --agents idm --traffic light``
+loaded machine cannot stretch); and the round trip the simulator sees. The server runs as a user
+runs it with ``--record``: after each reply it also judges the drive as the simulator would and
+writes the exchange. Without ``--map`` the map is the project's default loop as a Udacity-format
+file; ``--map configs/maps/bends.txt`` has waypoints as far apart as the simulator's map. ``--seconds 2 --agents idm --traffic light``
 runs in seconds (after the server's start-up).
 """
 
@@ -48,7 +50,8 @@ def start_server(map_file: str, agent: str, port: int, log: Path, errors: Path) 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     with errors.open("w") as sink:
         proc = subprocess.Popen([sys.executable, "-m", "training.cli", "serve", "--map", map_file, "--agent", agent,
-                                 "--port", str(port), "--log", str(log)], cwd=ROOT, env=env, stderr=sink)
+                                 "--port", str(port), "--log", str(log), "--record", str(log.with_suffix(".record"))],
+                                cwd=ROOT, env=env, stderr=sink)
     deadline = time.monotonic() + 300
     while "listening on" not in errors.read_text():
         if proc.poll() is not None or time.monotonic() > deadline:

@@ -115,7 +115,8 @@ def test_the_judge_flags_what_the_simulator_flags(bends):
     verdict = judge.verdict()
     assert verdict.ticks == 396 and verdict.speed == verdict.ticks
     assert verdict.lane > 50 and verdict.d_range[1] > 12.0 and verdict.incidents > verdict.speed
-    assert abs(verdict.mean_mph - 55.0) < 0.1
+    driven = np.hypot(np.diff(x[:397]), np.diff(y[:397])).sum()
+    assert verdict.mean_mph == pytest.approx(driven / (396 * DT) / MPH)
 
 
 def test_record_and_replay_refuse_bad_paths_with_a_message(tmp_path, capsys):

@@ -38,7 +38,7 @@ def sim_connect(port: int):
 # --- the simulator's judge ----------------------------------------------------------------------
 
 class SimulatorJudge:
-    """The simulator's incident rules (protocol 3.3), fed one tick at a time.
+    """The simulator's incident rules (as its controller and UI code them), fed one tick at a time.
 
     Acceleration every 10 ticks from the mean speed of the last 10 and the mean Menger curvature
     of the last 10 positions; jerk every 5 acceleration samples from their means; speed per tick;
@@ -141,8 +141,8 @@ class Quirks:
     ``s = d = 0``, or ``s`` a loop length too far; ``fusion_lag``: the rows are the cars a tick
     before the ego's own fields (-1) or a tick after (+1); ``null_bursts``: now and then 5-25
     ``null`` telemetries in a row while the car drives on; ``cut_in_every``: every so many seconds a
-    car appears in a lane next to the ego and cuts into its lane ahead of it, entering it at a
-    time to collision of ``cut_in_ttc``. (The varying delay between telemetry and control is
+    car appears in a lane next to the ego, ahead of it, and 2 s later cuts into its lane, entering it at a
+    time to collision of ``cut_in_ttc`` (at the ego's speed when it appeared). (The varying delay between telemetry and control is
     the lock-step's ``in_flight``: :data:`EXTRA_DELAY`.)
     """
 
@@ -152,6 +152,11 @@ class Quirks:
     cut_in_every: float | None = None
     cut_in_ttc: float = 1.0
 
+
+CUT_IN_CLOSING = 4.0
+"""m/s: a cutting-in car is this much slower than the ego."""
+CUT_IN_NOTICE = 2.0
+"""s: a cutting-in car drives beside the ego's lane this long before it starts to change lanes."""
 
 EXTRA_DELAY = (1, 2, 3, 4, 5, 6)
 """Ticks in flight per reply: 1-5 more than the usual 0-1, drawn anew for every reply."""
@@ -198,6 +203,8 @@ class DoubleSimulator:
                                 for k in range(3)])
         self.before = (self.s.copy(), self.d.copy())  # the cars a tick ago (fusion_lag = -1)
         self.next_cut_in = None if quirks.cut_in_every is None else int(quirks.cut_in_every / DT)
+        self.cutting: tuple[int, int, float] | None = None  # (car, tick its change starts, its target d)
+        self.cut_in_done: tuple[int, int] | None = None     # (car, tick its change ends)
 
     def _parked_xy(self, s: float) -> tuple[float, float]:
         x, y, _ = self.frame.xy(np.array([s]), np.array([-280.0]))
@@ -264,7 +271,8 @@ class DoubleSimulator:
         q = self.quirks
         if q.null_bursts and not self.nulls_left and self.rng.random() < 1.0 / 150:
             self.nulls_left = int(self.rng.integers(5, 26))
-        if self.next_cut_in is None or self.ticks < self.next_cut_in:
+        self._cut_in_tick()
+        if self.next_cut_in is None or self.ticks < self.next_cut_in or self.cutting is not None:
             return
         ego_s, ego_d = self._ego_frenet()
         lane = int(np.clip(round((ego_d - 2.0) / 4.0), 0, 2))
@@ -272,18 +280,32 @@ class DoubleSimulator:
             return  # the ego is changing lanes (or slow): try again at the next tick
         side = [d for d in (lane - 1, lane + 1) if 0 <= d <= 2]
         start = 2.0 + 4.0 * side[int(self.rng.integers(len(side)))]
-        closing = 5.0  # m/s slower than the ego; it enters the ego's lane halfway through its 3 s change
-        s0 = ego_s + 0.5 * (self.EGO_LENGTH + self.CAR_LENGTH) + closing * (q.cut_in_ttc + 1.5)
+        # in the next lane ahead, slower by CUT_IN_CLOSING, for CUT_IN_NOTICE s; then it changes
+        # lanes (3 s) and enters the ego's lane halfway, at cut_in_ttc to collision at the ego's speed
+        s0 = ego_s + 0.5 * (self.EGO_LENGTH + self.CAR_LENGTH) + CUT_IN_CLOSING * (
+            q.cut_in_ttc + 1.5 + CUT_IN_NOTICE)
         far = np.argsort(-np.abs((self.s - ego_s + 0.5 * self.frame.length) % self.frame.length
                                  - 0.5 * self.frame.length))
         k = int(far[0])
-        if not self._clear(s0 % self.frame.length, start, 15.0, 15.0, skip=k):
-            return
-        self.s[k], self.d[k] = s0 % self.frame.length, start
-        self.v[k] = self.v0[k] = self.speed - closing
-        self.change[k] = (start, 2.0 + 4.0 * lane, self.ticks)
-        self.cut_ins += 1
+        if not self._clear(s0 % self.frame.length, start, 15.0, 80.0, skip=k):
+            return  # (its lane clear far ahead, so that it keeps its speed until it cuts in)
+        self.s[k], self.d[k], self.change[k] = s0 % self.frame.length, start, None
+        self.v[k] = self.v0[k] = self.speed - CUT_IN_CLOSING
+        self.cutting = (k, self.ticks + int(CUT_IN_NOTICE / DT), 2.0 + 4.0 * lane)
         self.next_cut_in = self.ticks + int(q.cut_in_every / DT)
+
+    def _cut_in_tick(self) -> None:
+        """The car placed for a cut-in starts its lane change when due; once in the ego's lane it
+        drives off at a speed of its own."""
+        if self.cutting is not None and self.ticks >= self.cutting[1]:
+            k, _, target = self.cutting
+            self.change[k] = (self.d[k], target, self.ticks)
+            self.cutting = None
+            self.cut_ins += 1
+            self.cut_in_done = (k, self.ticks + int(3.0 / DT))
+        if self.cut_in_done is not None and self.ticks >= self.cut_in_done[1]:
+            self.v0[self.cut_in_done[0]] = self.rng.uniform(48.0, 56.0) * MPH
+            self.cut_in_done = None
 
     def _ego_frenet(self) -> tuple[float, float]:
         return self.frame.frenet(*self.car)

@@ -1,7 +1,6 @@
 """The Udacity term-3 simulator as this project's planner sees it: a telemetry in, the next points out.
 
-The simulator (``../shared/udacity-sim-protocol.md``) moves its car onto one of the points it was
-sent every 0.02 s and reports, in each full telemetry, where the car is and which of those points
+The simulator moves its car onto one of the points it was sent every 0.02 s and reports, in each full telemetry, where the car is and which of those points
 it has not driven yet. :class:`UdacitySession` keeps the Frenet states of the points it sent (as
 the World-driving :class:`envs.planning.executor.Executor` keeps its committed points), finds from
 the length of ``previous_path`` which of them the car is on, and plans with the env's own
@@ -10,20 +9,23 @@ replans on schedule (``executor.replan_period``) and at once when a car near the
 goal lane or brakes hard ahead in it, and the reply is the previous path as received plus the new
 points, 0.02 s apart, in map coordinates.
 
-Facts about the simulator this module relies on (the protocol document's sections):
+Facts about the simulator this module relies on:
 
 * units: ``x, y`` m; ``yaw`` **degrees**; ``speed`` **mph**; ``sensor_fusion`` rows
-  ``[id, x, y, vx, vy, s, d]`` with v in **m/s** (2.2). Inside, everything is SI and radians.
+  ``[id, x, y, vx, vy, s, d]`` with v in **m/s**. Inside, everything is SI and radians.
 * ``previous_path_x/y`` are the points of the last control not driven yet, echoed as float32 with
-  7 significant digits (about 1e-4 m from what was sent; 5.3): they are matched to the points sent
+  7 significant digits (about 1e-4 m from what was sent): they are matched to the points sent
   within :data:`MATCH_TOLERANCE`, never compared for equality. The kept points are sent back *as
   received*, so that the car's own float32 position is one of them exactly and the simulator's
-  nearest-point resync drops the points driven in flight without a one-tick stall (5.13).
-* the simulator's own ``s``, ``d`` and ``end_path_s/d`` come from a piecewise-linear frame of the
-  waypoints (5.15); this module computes every Frenet coordinate itself, on the map's quintic
-  reference line (``envs.sim.road``), from ``x, y``.
+  nearest-point resync drops the points driven in flight without a one-tick stall.
+* the simulator's own ``s``, ``d`` and ``end_path_s/d`` come from straight segments between the
+  waypoints, measured from the waypoint nearest the ego (so a far point's are off, and a sensed
+  car's ``s``/``d`` can read 0 or a loop off near the start/finish line); this module computes
+  every Frenet coordinate itself, from ``x, y``, on the map's reference line (``envs.sim.road``),
+  which is drawn so that its lane centres read within 0.7 m of 2 / 6 / 10 in the simulator's
+  frame (:mod:`envs.sim.udacity_frame`): the lanes it drives are the simulator's lanes.
 * ``sensor_fusion`` includes parked cars far off the road, and ids are recycled on respawn; right
-  after a respawn a car's velocity reads 2.237× too large (mph taken for m/s, 2.3). Cars outside
+  after a respawn a car's velocity reads 2.237× too large (mph taken for m/s). Cars outside
   the road by more than half a lane are dropped; a velocity above :data:`RESPAWN_SPEED_FACTOR`
   times the speed limit is taken for that artefact and divided by 2.237.
 * s wraps at the loop's length: gaps are taken modulo it (``Road.ds``).

@@ -55,7 +55,7 @@ MANUAL = '42["manual",{}]'
 """The answer to a ``null`` telemetry (and to one the bridge cannot plan from)."""
 
 EMPTY_CONTROL = '42["control",{"next_x":[],"next_y":[]}]'
-"""A control with no points: unlocks a simulator's gating (protocol 5.5)."""
+"""A control with no points: unlocks a simulator's gating (it takes any control)."""
 
 UNLOCK_AFTER = 0.25
 """s of nothing but ``null`` telemetry, from a simulator never sent a control, before unlocking it."""
@@ -77,7 +77,7 @@ class Frame(NamedTuple):
 
 
 def read_frame(message: str | bytes) -> Frame:
-    """Classify one websocket message the way the plugin frames them (protocol 1.4): the first
+    """Classify one websocket message the way the plugin frames them: the first
     digit is the Engine.IO type, ``42`` a Socket.IO event whose JSON array is [name, data]."""
     if isinstance(message, bytes):
         return Frame("malformed", f"a binary frame of {len(message)} bytes (the simulator sends text)")
@@ -193,7 +193,7 @@ class BridgeServer:
             self.notes.note(f"malformed: {frame.data}", f"a frame ignored: {frame.data}: {str(message)[:80]!r}")
         elif frame.kind == "engine":
             self.notes.note(f"engine {frame.data}", f"an Engine.IO packet {frame.data!r} ignored", logging.INFO)
-        return None  # the plugin's ping '2' needs no answer (protocol 1.6)
+        return None  # the plugin's ping '2' needs no answer (the plugin never needs a pong)
 
     def _null(self) -> str:
         """``manual``, unless a simulator never sent a control has sent only ``null`` for a while."""

@@ -1,19 +1,20 @@
 """The Udacity simulator's side of the protocol, to drive ``highway-loop serve`` without the binary.
 
-Written from ``../shared/udacity-sim-protocol.md`` (section numbers below are its own):
+Written from what is known of the simulator's side (its plugin's decoder, its controller's
+path following, its gating flags):
 
 * :func:`simulator_floats` what the plugin keeps of a number it is sent: float32, printed with 7
-  significant digits, parsed again (3.1); :func:`format_number` how it prints one (2.1: 7
+  significant digits, parsed again; :func:`format_number` how it prints one (7
   significant digits, integral values without a point, exponents as ``1E-05``).
 * :func:`resync` the simulator's ``setControlPath``: the nearest point to the car, the points
-  before it dropped (3.2); the car then jumps to one point per 0.02 s tick, and the last point of
+  before it dropped; the car then jumps to one point per 0.02 s tick, and the last point of
   a path is never driven (:meth:`Path.tick`).
 * :class:`Gating` the ``server_process`` / ``simulator_process`` flags: a full telemetry only
   after a tick since the last one, ``null`` otherwise, and only ``null`` before the first control
-  but the very first telemetry (2.5).
+  but the very first telemetry.
 * :func:`telemetry_frame` and :func:`fragments` the frames as websocket-sharp sends them (text,
-  fragmented at 1016 bytes, 1.7); :func:`plugin_problem` whether the plugin could decode a frame
-  the server sent (1.4, 3.1).
+  fragmented at 1016 bytes); :func:`plugin_problem` whether the plugin could decode a frame
+  the server sent.
 * :class:`WorldSimulator` this project's :class:`~envs.sim.world.World` playing the simulator:
   its ego driven by the points it is sent, its traffic reported as ``sensor_fusion``;
   :func:`write_loop_map` the project's default loop as a Udacity-format map for it.
@@ -70,7 +71,7 @@ def format_number(value: float) -> str:
 def resync(points: np.ndarray, car: np.ndarray) -> np.ndarray:
     """The path the simulator keeps of ``points`` (n, 2) with its car at ``car`` (2,): from the
     first nearest point on, that point dropped (the car is taken to be at it), unless it is the
-    first point and the car is not exactly on it (3.2)."""
+    first point and the car is not exactly on it."""
     if len(points) == 0:
         return points
     distance = np.hypot(points[:, 0] - car[0], points[:, 1] - car[1])
@@ -82,7 +83,7 @@ def resync(points: np.ndarray, car: np.ndarray) -> np.ndarray:
 
 
 class Gating:
-    """The simulator's two flags that decide whether a telemetry is full or ``null`` (2.5)."""
+    """The simulator's two flags that decide whether a telemetry is full or ``null``."""
 
     def __init__(self, locked: bool = False) -> None:
         self.server_process = not locked  # the first telemetry of a scene is full (unless it went elsewhere)
@@ -143,7 +144,7 @@ def fragments(text: str, size: int = FRAGMENT) -> list[str]:
 
 def plugin_problem(text: Any) -> str | None:
     """Why the simulator's plugin could not use a frame a server sent (None: it can). A ``0``
-    open packet counts as a problem too: it starts a second loop (1.3)."""
+    open packet counts as a problem too: it starts a second loop."""
     if not isinstance(text, str) or not text:
         return "not a non-empty text frame"
     if not text[0].isdigit():
