@@ -135,3 +135,22 @@ def test_record_and_replay_refuse_bad_paths_with_a_message(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["replay", str(bad)])
     assert exit_.value.code == 2 and f"{bad}:2: not a JSON line" in capsys.readouterr().err
+
+
+def test_sensor_fusion_is_read_from_x_y_alone(bends):
+    """Rows whose s and d read 0 or a loop off (near the start/finish line) sense the same cars as
+    true rows; a row too fast to be a car even as the respawn artefact is dropped."""
+    from training.bridges.udacity import sense_traffic
+
+    s = np.array([bends.length - 20.0, 15.0, 300.0])
+    x, y = bends.to_xy(s, np.array([2.0, 6.0, 10.0]))
+    h = bends.heading(s)
+    v = np.array([20.0, 21.0, 200.0])
+    true = np.column_stack([np.arange(3), x, y, v * np.cos(h), v * np.sin(h), s, [2.0, 6.0, 10.0]])
+    quirky = true.copy()
+    quirky[0, 5:] = 0.0
+    quirky[1, 5] += bends.length
+    for rows in (true, quirky):
+        sensed = sense_traffic(rows, bends, 50 * MPH, (5.0, 2.0))
+        assert list(sensed.ids) == [0, 1]
+        assert np.allclose(sensed.s, s[:2], atol=1e-6) and np.allclose(sensed.d, [2.0, 6.0], atol=1e-6)

@@ -27,7 +27,8 @@ Facts about the simulator this module relies on:
 * ``sensor_fusion`` includes parked cars far off the road, and ids are recycled on respawn; right
   after a respawn a car's velocity reads 2.237× too large (mph taken for m/s). Cars outside
   the road by more than half a lane are dropped; a velocity above :data:`RESPAWN_SPEED_FACTOR`
-  times the speed limit is taken for that artefact and divided by 2.237.
+  times the speed limit is taken for that artefact and divided by 2.237, and a row still that fast
+  once divided is dropped as no car's.
 * s wraps at the loop's length: gaps are taken modulo it (``Road.ds``).
 
 Traffic prediction (the scene allows no more): every car keeps its speed along its lane; a car
@@ -187,6 +188,10 @@ def sense_traffic(rows: np.ndarray, road, v_limit: float, car_size: tuple[float,
     v = np.hypot(vx, vy)
     scale = np.where(v > RESPAWN_SPEED_FACTOR * v_limit, 1.0 / SIM_SPEED, 1.0)
     vx, vy, v = vx * scale, vy * scale, v * scale
+    sane = v <= RESPAWN_SPEED_FACTOR * v_limit  # still too fast once corrected: a row that cannot be a car
+    if not sane.all():
+        rows, s, d, heading, kappa = rows[sane], s[sane], d[sane], heading[sane], kappa[sane]
+        vx, vy, v = vx[sane], vy[sane], v[sane]
     cos_h, sin_h = np.cos(heading), np.sin(heading)
     s_dot = (vx * cos_h + vy * sin_h) / (1.0 + kappa * d)
     d_dot = vx * sin_h - vy * cos_h  # along the right-hand normal (sin h, -cos h): d grows to the right
