@@ -125,3 +125,33 @@ def test_the_judge_reads_the_simulators_frame(tmp_path):
         assert verdict.off_road == 0  # in our own frame the car is on its lane's centre
         assert (verdict.sim_outside == 0) == clean, verdict.sim_d_range
         assert (verdict.incidents == 0) == clean
+
+
+def test_the_envs_own_lap_on_a_udacity_map_obeys_the_simulators_lane_rules():
+    """What the benchmark measures is what the simulator judges: fsm's lap on bends.txt, judged in
+    the simulator's frame (limits_from_config brings it on a Udacity-format map)."""
+    import gymnasium as gym
+
+    import agents
+    import envs  # noqa: F401
+    from envs.config import env_config
+    from training.evaluation.judge import StreamJudge, limits_from_config
+
+    config = env_config({"map": BENDS, "traffic": "medium", "record_trace": True})
+    limits = limits_from_config(config)
+    assert limits["sim_frame"] is not None
+    env = gym.make("HighwayLoop-v0", config=config)
+    agent = agents.make("fsm")
+    stream = StreamJudge(env.unwrapped.road.length, **limits)
+    obs, info = env.reset(seed=404)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        stream.feed(info)
+        done = terminated or truncated
+    verdict = stream.verdict()
+    assert info["lap_complete"] and verdict.ticks > 10_000
+    assert verdict.sim_outside == 0 and verdict.sim_straddles == 0 and verdict.incidents == 0
+    low, high = verdict.sim_d_range
+    assert 0.8 < low and high < 11.2
+    env.close()

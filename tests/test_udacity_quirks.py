@@ -98,6 +98,7 @@ def test_every_quirk_at_once_for_300_s(bends, tmp_path):
     assert speeds.mean() / MPH >= 44.0
     live = server.judge.verdict()
     assert live.incidents == 0 and abs(live.mean_mph - speeds.mean() / MPH) < 0.5
+    assert live.line() in server.summary()  # what the server prints at the end
     # replayed offline through the same judge: the same verdict
     assert replay(str(tmp_path / "drive.jsonl")) == live
     lines = (tmp_path / "drive.jsonl").read_text().splitlines()
