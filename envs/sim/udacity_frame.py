@@ -17,12 +17,13 @@ when it stays inside a lane line's band (3.2-4.8 m or 7.2-8.8 m) for more than 1
 A smooth curve through the waypoints bulges out of that polygon between them by the sagitta of
 each segment (L²/8R: up to 1.4 m on the real map's long segments), so a car on our lane centre
 would read up to 1.4 m off 2 / 6 / 10 there. :func:`fit_to_polygon` moves the points the
-reference line is drawn through (the waypoints and the middle of every segment) so that the
-smooth curve crosses the polygon instead of lying on one side of it: the simulator's ``d`` of our
-reference line then swings evenly about 0 (about half the sagitta either way), and every lane
-centre reads within that of its nominal value. The line stays a quintic through those points, so
-it is as smooth as before. A :class:`~envs.sim.road.Road` built from a Udacity-format map file is
-built this way and keeps its :class:`SimulatorFrame` as ``road.sim_frame``.
+reference line is drawn through off the waypoints, along the polygon's bisectors, so that the
+smooth curve crosses the polygon instead of lying on one side of it: a few rounds centre the
+simulator's d about each waypoint, then a linear programme makes the largest error of any lane
+centre as small as it can be (within 0.67 m of 2 / 6 / 10 on the real map). The line stays a
+quintic through those points, as smooth as before. A :class:`~envs.sim.road.Road` built from a
+Udacity-format map file is built this way and keeps its :class:`SimulatorFrame` as
+``road.sim_frame``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import make_interp_spline
+from scipy.optimize import linprog
 from scipy.spatial import cKDTree
 
 OUTSIDE_LOW = 0.8
@@ -203,9 +206,6 @@ def fit_to_polygon(waypoints: np.ndarray, centres=LANE_CENTRES, rounds: int = FI
     linear programme "the least t with |error + Σ δᵢ Bᵢ nᵢ·n(u)| ≤ t at every sample" (scipy's
     HiGHS) and measures again on the moved curve.
     """
-    from scipy import sparse
-    from scipy.optimize import linprog
-
     pts = np.asarray(waypoints, dtype=np.float64)
     frame = SimulatorFrame(pts)
     n = len(pts)

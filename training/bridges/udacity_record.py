@@ -13,7 +13,8 @@ import json
 from pathlib import Path
 from typing import Any, TextIO
 
-from envs.config import ConfigError
+from envs.config import ConfigError, env_config
+from envs.sim.road import load_road
 from training.bridges.udacity import TelemetryError, parse_telemetry, sensed_car_size
 from training.bridges.udacity_judge import DriveJudge, Judged
 
@@ -77,9 +78,6 @@ def _lines(path: str) -> list[tuple[int, Any]]:
 def replay(path: str, map_file: str | None = None) -> Judged:
     """Judge a recorded drive again, as :class:`DriveJudge` judged it live; ``map_file`` instead of
     the map the header names. ConfigError naming the file and line of a bad record."""
-    from envs.config import env_config
-    from envs.sim.road import load_road
-
     lines = _lines(path)
     header = lines[0][1]
     map_file = map_file or header.get("map")

@@ -45,7 +45,12 @@ from typing import Any, Callable, NamedTuple, TextIO
 
 import numpy as np
 
-from envs.config import ConfigError
+from gymnasium import spaces
+
+from envs.config import ConfigError, env_config
+from envs.observation import SceneObservation
+from envs.planning.behaviour import Behaviour
+from envs.sim.road import load_road
 from envs.units import MPH
 from training.bridges.udacity import TelemetryError, UdacitySession, parse_telemetry, warm_up
 from training.bridges.udacity_judge import DriveJudge
@@ -448,13 +453,6 @@ def build_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", por
                  overrides: dict | None = None, recorder: TextIO | None = None) -> BridgeServer:
     """The server of ``highway-loop serve``: the env config (with ``overrides`` and the decision
     period) checked, the map's road, the driver, the session. ConfigError naming a bad argument."""
-    from gymnasium import spaces
-
-    from envs.config import env_config
-    from envs.observation import SceneObservation
-    from envs.planning.behaviour import Behaviour
-    from envs.sim.road import load_road
-
     if not 0 <= int(port) <= 65535:
         raise ConfigError(f"--port must be in 0..65535, got {port}")
     if not (math.isfinite(watchdog) and watchdog > 0):

@@ -31,10 +31,14 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path as FilePath
 from typing import Any, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
+from envs.config import env_config
+from envs.sim.road import load_road
+from envs.sim.world import World
 from envs.units import MPH
 
 TICK = 0.02
@@ -177,10 +181,6 @@ def write_loop_map(path, spacing: float = 15.0, offset: tuple[float, float] = (1
     ``s`` the cumulative chord length as in ``highway_map.csv``. ``spacing`` m between waypoints
     (the simulator's are 16-93 m apart; at 15 m its linear lane frame and the quintic road agree
     within 0.25 m on this loop's tightest curves). Returns the path as a string."""
-    from pathlib import Path as FilePath
-
-    from envs.sim.road import load_road
-
     road = load_road("default")
     n = int(round(road.length / spacing))
     x, y, heading, _ = road.frame(np.arange(n) * road.length / n, np.zeros(n))
@@ -204,8 +204,6 @@ class WorldSimulator:
     """
 
     def __init__(self, road, config: dict, seed: int) -> None:
-        from envs.sim.world import World
-
         self.road = road
         self.world = World(road, config, np.random.default_rng(seed))
         self.gating = Gating()
@@ -338,9 +336,6 @@ def _lockstep(sim: Simulator, ws, ticks: int, rng: np.random.Generator, in_fligh
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Drive a running ``highway-loop serve`` with the World for a while; print what it measured."""
-    from envs.config import env_config
-    from envs.sim.road import load_road
-
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--map", required=True, help="the Udacity-format map file the server was given")
     parser.add_argument("--host", default="127.0.0.1")

@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from envs.sim.primitives import boxes_overlap
+from envs.sim.road import load_road
 from envs.sim.udacity_frame import SimulatorFrame, lane_verdict
 from envs.units import MPH
 
@@ -499,8 +500,6 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
 def limits_from_config(config: dict) -> dict:
     """The judge's keyword arguments for an env config (its limits and road; on a Udacity-format
     map, the simulator's own lane frame too)."""
-    from envs.sim.road import load_road
-
     lim, road = config["limits"], config["road"]
     extra = {}
     if config.get("map", "default") != "default":
