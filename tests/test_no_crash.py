@@ -43,8 +43,8 @@ def circle_map(tmp_path_factory) -> str:
     write_udacity_map(Road(np.column_stack([30.0 * np.cos(angle), 30.0 * np.sin(angle)]), name="circle"), path,
                       spacing=5.0)
     road = load_road(str(path))
-    assert road.length == pytest.approx(2.0 * np.pi * 30.0, rel=1e-3)
-    assert road.max_curvature == pytest.approx(1.0 / 30.0, rel=1e-3)
+    assert road.length == pytest.approx(2.0 * np.pi * 30.0, rel=3e-3)  # drawn to cross the 5 m chords
+    assert road.max_curvature == pytest.approx(1.0 / 30.0, rel=3e-3)
     return str(path)
 
 
