@@ -20,7 +20,7 @@ would read up to 1.4 m off 2 / 6 / 10 there. :func:`fit_to_polygon` moves the po
 reference line is drawn through off the waypoints, along the polygon's bisectors, so that the
 smooth curve crosses the polygon instead of lying on one side of it: a few rounds centre the
 simulator's d about each waypoint, then a linear programme makes the largest error of any lane
-centre as small as it can be (within 0.67 m of 2 / 6 / 10 on the real map). The line stays a
+centre as small as it can be (within 0.7 m of 2 / 6 / 10 on the real map). The line stays a
 quintic through those points, as smooth as before. A :class:`~envs.sim.road.Road` built from a
 Udacity-format map file is built this way and keeps its :class:`SimulatorFrame` as
 ``road.sim_frame``.
