@@ -79,6 +79,8 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                         [r"\| seed \| scenario \| decisions \| peer ms / decision \| teacher ms / decision \| ratio \|",
                          rf"\| 500 \| [a-z-]+ \| 2 \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER} \| (yes|no) \|",
                          rf"all: peer {NUMBER} ms / decision, teacher {NUMBER} ms / decision: {NUMBER}x cheaper"]),
+    "udacity_lanes.py": (["--map", str(ROOT / "configs" / "maps" / "bends.txt"), "--laps", "1", "--traffic", "light"],
+                         [r"lane 2 centre 10: simulator's d from [\d.]+ to [\d.]+ m", r"'sim_outside': 0, 'sim_straddles': 0"]),
     "serve_latency.py": (["--seconds", "1", "--agents", "idm", "--traffic", "light"],
                          [r"\| driver \| traffic \| telemetries \| planned \| reply p50 \| p99 \| max \|",
                           rf"\| idm \| light \| \d+ \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|.* \| 0 \| 0 \|"]),
