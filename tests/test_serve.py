@@ -211,7 +211,7 @@ def test_the_world_as_simulator_drives_like_the_env_on_the_same_seed(udacity_map
     env.close()
 
 
-# --- bad inputs (the point 3) --------------------------------------------------------------
+# --- bad inputs -------------------------------------------------------------------------------
 
 def test_bad_frames_are_ignored_or_answered_manual_and_logged_once(udacity_map, caplog):
     caplog.set_level(logging.INFO, logger="highway_loop.serve")
