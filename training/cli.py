@@ -20,6 +20,7 @@ paths (``--out``, ``--video``) are checked before any work starts (training/outp
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from typing import Sequence
@@ -46,6 +47,30 @@ def _whole_number(minimum: int):
 
 _positive_int = _whole_number(1)
 _count = _whole_number(0)
+
+
+def _seconds(text: str) -> float:
+    """An argparse type: a time in seconds, > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what ``timeout``, CI and schedulers send), handled as Ctrl-C is: what finished is kept."""
+
+
+_TERMINATED = False
+
+
+def _on_sigterm(signum: int, frame) -> None:
+    global _TERMINATED
+    _TERMINATED = True
+    raise Terminated()
 
 
 def _add_progress_flags(parser: argparse.ArgumentParser) -> None:
@@ -160,7 +185,7 @@ def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
     from envs.scenarios import SPLITS, WHOLE_SUITE, load_suite
     from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
-    from training.evaluation.ray_backend import TASK_RETRIES
+    from training.evaluation.tasks import EPISODE_TIMEOUT, TASK_RETRIES
 
     bench = load_benchmark()
     suite = load_suite()
@@ -177,7 +202,9 @@ def _add_evaluate(sub) -> None:
     ev.add_argument("--env", dest="env_id", choices=list(ENV_IDS), default=ENV_IDS[0],
                     help=f"the simulator (default {ENV_IDS[0]})")
     ev.add_argument("--agents", nargs="+", default=list(bench.get("agents", ["idm"])), metavar="AGENT",
-                    help="names from agents.available(), ppo=PATH.zip, maskable_ppo=PATH.zip; KIND:LABEL names "
+                    help="names from agents.available(), ppo=PATH.zip, maskable_ppo=PATH.zip, or your own driver "
+                         "as MODULE:FACTORY[:LABEL] (FACTORY() imported from MODULE on PYTHONPATH, see "
+                         "docs/drivers.md); KIND:LABEL names "
                          "the row; several models of one kind (or label) form one group with an IQM over runs "
                          f"(default: {' '.join(bench.get('agents', ['idm']))})")
     ev.add_argument("--episodes", type=_positive_int, default=int(bench.get("episodes", 10)),
@@ -204,8 +231,12 @@ def _add_evaluate(sub) -> None:
                     help="--backend ray: the Ray cluster to join (auto, or the HOST:PORT of `ray start --head`); "
                          "default: a local Ray instance on every core")
     ev.add_argument("--retries", type=_count, default=TASK_RETRIES,
-                    help=f"--backend ray: tries after the first for an episode that raises (default {TASK_RETRIES}); "
-                         "one that still fails is reported by its seed and left out")
+                    help=f"tries after the first for an episode that raises or whose worker dies (default "
+                         f"{TASK_RETRIES}); one that still fails is listed in summary.json's failed by its seed, the "
+                         "rest run on, and the exit status is 1")
+    ev.add_argument("--episode-timeout", type=_seconds, default=EPISODE_TIMEOUT, metavar="SECONDS",
+                    help=f"wall time an episode may take (default {EPISODE_TIMEOUT:g}); one past it is stopped and "
+                         "reported as failed (not retried)")
     ev.add_argument("--no-safety-filter", action="store_true",
                     help="run the behaviours unvetted (HighwayLoop-v0 only)")
     ev.add_argument("--env-config", dest="env_sets", action="append", default=[], metavar="KEY=VALUE",
@@ -226,14 +257,29 @@ def _add_evaluate(sub) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     import agents
-    from training.evaluation.evaluate import evaluate, load_benchmark, parse_agents, resolve_env
+    from training.evaluation.evaluate import load_benchmark, parse_agents
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
     out = check_folder(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}", "--out")
     if args.backend == "ray" and args.jobs is not None:
         raise ConfigError("--jobs: the local backend's pool; --backend ray runs on every CPU of the Ray cluster")
-    where = dict(backend=args.backend, address=args.address, retries=args.retries)
+    where = dict(backend=args.backend, address=args.address, retries=args.retries,
+                 episode_timeout=args.episode_timeout)
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return _evaluate_run(args, bench, specs, out, where)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)   # from here on, SIGTERM keeps what finished
+    try:
+        return _evaluate_run(args, bench, specs, out, where)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _evaluate_run(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
+    """``evaluate`` once its arguments are checked: one preset, or the suite."""
+    from training.evaluation.evaluate import evaluate, resolve_env
+
     if args.suite is not None or args.scenarios:
         return _evaluate_suite(args, bench, specs, out, where)
     if args.population is not None:
@@ -273,8 +319,11 @@ def _split_seed(args: argparse.Namespace, bench: dict, splits: list) -> int:
 
 
 def _evaluate_status(data: dict) -> int:
-    """The exit status of an evaluation: 130 when Ctrl-C stopped it, 1 when an episode failed."""
-    return 130 if data["interrupted"] else 1 if data["failed"] else 0
+    """The exit status of an evaluation: 130 when Ctrl-C stopped it (143 for SIGTERM), 1 when an
+    episode failed."""
+    if data["interrupted"]:
+        return 143 if _TERMINATED else 130
+    return 1 if data["failed"] else 0
 
 
 def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
@@ -506,8 +555,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except ConfigError as err:  # refused input: a message naming it, not a traceback
         parser.exit(2, f"highway-loop {args.command}: error: {err}\n")
-    except KeyboardInterrupt:  # Ctrl-C before anything was measured or saved
-        parser.exit(130, f"highway-loop {args.command}: interrupted\n")
+    except KeyboardInterrupt as err:  # Ctrl-C (or SIGTERM) before anything was measured or saved
+        parser.exit(143 if isinstance(err, Terminated) else 130, f"highway-loop {args.command}: interrupted\n")
 
 
 if __name__ == "__main__":

@@ -57,102 +57,28 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from agents.ppo import ALGORITHMS
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
 from training.evaluation.benchmark_score import add_scores, score_markdown, score_summary
-from training.evaluation.ray_backend import TASK_RETRIES
+from training.evaluation.tasks import (EPISODE_TIMEOUT, FACTORY_KIND, MODEL_KINDS, TASK_RETRIES,  # noqa: F401
+                                       AgentSpec, EpisodeTask, check_factories, describe_task, make_agent,
+                                       parse_agents, run_task, use_model)
 from training.outputs import check_folder
 from training.overrides import read_yaml_file
 
-MODEL_KINDS = ALGORITHMS
-"""The drivers that take a model file: ``ppo=PATH.zip``, ``maskable_ppo=...``, ``dqn=...``, ``a2c=...``."""
 BACKENDS = ("local", "ray")
-"""Where the episodes run: ``local``, a pool of ``--jobs`` spawned processes (the default), or
-``ray``, one Ray task each (``training.evaluation.ray_backend``)."""
-
-
-# --- the agents ---------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class AgentSpec:
-    """One ``--agents`` entry: the driver kind, the group (row) it belongs to, its model file."""
-
-    text: str
-    kind: str
-    group: str
-    path: str | None = None
-
-    @property
-    def member(self) -> str:
-        return self.path if self.path is not None else self.group
-
-
-def parse_agents(texts: Sequence[str], available: Sequence[str]) -> list[AgentSpec]:
-    """``--agents`` entries as specs; ConfigError naming a bad one."""
-    if not texts:
-        raise ConfigError("--agents: name at least one agent")
-    kinds = [k for k in available if k not in MODEL_KINDS] + list(MODEL_KINDS)
-    specs: list[AgentSpec] = []
-    seen: set[tuple[str, str]] = set()
-    for entry in texts:
-        head, sep, path = entry.partition("=")
-        kind, colon, label = head.partition(":")
-        if not kind or (colon and not label):
-            raise ConfigError(f"--agents {entry!r}: expected NAME, NAME:LABEL, ppo=PATH.zip or ppo:LABEL=PATH.zip")
-        if kind not in kinds:
-            raise ConfigError(f"--agents: unknown agent {kind!r}; choose one of {', '.join(sorted(kinds))} "
-                              "(ppo and maskable_ppo take a model: ppo=PATH.zip)")
-        if kind in MODEL_KINDS and not (sep and path):
-            raise ConfigError(f"--agents {entry!r}: {kind} needs a model file: {kind}=PATH.zip")
-        if kind not in MODEL_KINDS and sep:
-            raise ConfigError(f"--agents {entry!r}: {kind} takes no model file")
-        spec = AgentSpec(text=entry, kind=kind, group=label or kind, path=path or None)
-        if (spec.group, spec.member) in seen:
-            raise ConfigError(f"--agents: {entry!r} is given twice (label a second copy: {kind}:LABEL)")
-        seen.add((spec.group, spec.member))
-        specs.append(spec)
-    for group in {s.group for s in specs}:
-        members = [s for s in specs if s.group == group]
-        if len(members) > 1 and any(s.path is None for s in members):
-            raise ConfigError(f"--agents: group {group!r} mixes drivers without a model; give them different labels")
-    return specs
-
-
-def make_agent(spec: AgentSpec):
-    import agents
-
-    if spec.kind in MODEL_KINDS:
-        return agents.make("ppo", path=spec.path, algo=None if spec.kind == "ppo" else spec.kind)
-    return agents.make(spec.kind)
-
-
-_MODEL_CACHE: dict[tuple[str, str], Any] = {}
-
-
-def _agent_for(spec: AgentSpec):
-    """A fresh rule-based agent per episode; a loaded policy is reused (it keeps no state)."""
-    if spec.kind not in MODEL_KINDS:
-        return make_agent(spec)
-    key = (spec.kind, spec.path)
-    if key not in _MODEL_CACHE:
-        _MODEL_CACHE[key] = make_agent(spec)
-    return _MODEL_CACHE[key]
-
-
-def use_model(spec: AgentSpec, agent) -> None:
-    """Drive ``spec``'s episodes in this process with ``agent``, a policy loaded elsewhere (a Ray
-    worker loads it from the bytes of ``spec.path``, which its node may not have)."""
-    _MODEL_CACHE[(spec.kind, spec.path)] = agent
+"""Where the episodes run: ``local``, this process or a pool of ``--jobs`` spawned processes (the
+default; ``training.evaluation.local_backend``), or ``ray``, one Ray task each
+(``training.evaluation.ray_backend``)."""
+RUN_FILES = ("episodes.csv", "summary.md", "summary.json", "traces.npz")
+"""What an evaluation writes besides its plots (``*.png``): an old run's are removed first."""
 
 
 # --- config -------------------------------------------------------------------------------------
@@ -196,31 +122,6 @@ def resolve_benchmark(overrides: Mapping[str, Any] | None = None) -> dict:
 def load_benchmark(path: str | None = None) -> dict:
     """``configs/benchmark.yaml``, or the file ``path`` merged over it, checked."""
     return resolve_benchmark(None if path is None else read_yaml_file(path, "benchmark config"))
-
-
-# --- one episode (in a worker) --------------------------------------------------------------------
-
-def _init_worker() -> None:
-    from training.train import limit_threads
-    limit_threads()
-
-
-def run_task(task: tuple) -> tuple[int, int, dict, dict | None, float]:
-    """Drive one (agent, episode) task on its simulator; returns its CSV row (who drove, which
-    episode, then what the simulator's adapter measured), the lap trace when asked and one was
-    recorded, and the wall time. A suite's task ends with its scenario's name, which leads the row."""
-    from training.bridges import adapter_for
-
-    index, spec, episode, seed, env_cfg, want_trace, env_id, *scenario = task
-    started = time.perf_counter()
-    agent = _agent_for(spec)
-    measured, trace = adapter_for(env_id).run_episode(agent, seed, env_cfg, native_actions=spec.kind in MODEL_KINDS,
-                                                      want_trace=want_trace)
-    wall = time.perf_counter() - started
-    row: dict[str, Any] = {"scenario": scenario[0]} if scenario else {}  # a suite's task names its scenario
-    row.update({"agent": spec.group, "member": spec.member, "kind": spec.kind, "episode": episode})
-    row.update(measured)
-    return index, episode, row, trace, wall
 
 
 # --- the statistics -------------------------------------------------------------------------------
@@ -339,7 +240,9 @@ def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: i
 def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, adapter) -> None:
     """Load every model once and let it act on a first observation: a missing or corrupt file,
     a kind the simulator does not allow, or a model trained on another simulator or observation,
-    fails before any episode runs."""
+    fails before any episode runs; a driver of the user's own is built once (its module imports,
+    its factory returns something with ``reset`` and ``act``)."""
+    check_factories(specs)
     models = [s for s in specs if s.kind in MODEL_KINDS]
     if not models:
         return
@@ -358,9 +261,11 @@ def _check_agents(specs: Sequence[AgentSpec], env_cfg: dict, adapter) -> None:
         env.close()
 
 
-def episode_backend(backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES):
-    """None for the local pool (``backend="local"``); for ``"ray"`` a
-    ``training.evaluation.ray_backend.RayBackend`` joining ``address``; a backend object as it is."""
+def episode_backend(backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
+                    timeout: float | None = EPISODE_TIMEOUT, jobs: int = 1):
+    """The backend the episodes run on: ``"local"``, a ``training.evaluation.local_backend.LocalBackend``
+    of ``jobs`` processes; ``"ray"``, a ``training.evaluation.ray_backend.RayBackend`` joining
+    ``address``; a backend object as it is. ``retries`` and ``timeout`` [s] apply to every episode."""
     if not isinstance(backend, str):
         return backend
     if backend not in BACKENDS:
@@ -368,55 +273,54 @@ def episode_backend(backend: Any = "local", address: str | None = None, retries:
     if backend == "local":
         if address is not None:
             raise ConfigError("--address: the address of a Ray cluster, for --backend ray only")
-        return None
+        from training.evaluation.local_backend import LocalBackend
+        return LocalBackend(jobs, retries, timeout)
     from training.evaluation.ray_backend import RayBackend
-    return RayBackend(address, retries)
+    return RayBackend(address, retries, timeout=timeout)
 
 
-def _run_tasks(tasks: Sequence[tuple], jobs: int, progress: bool, backend: Any = None) -> tuple[list[tuple], bool]:
-    """Every task, in this process (``jobs == 1``), over spawned workers, or on the ``backend``
-    (:func:`episode_backend`); Ctrl-C stops early and keeps what finished. Returns the results (in
-    finishing order) and whether it was interrupted."""
+def clear_old_run(out: Path) -> None:
+    """Remove what an earlier evaluation wrote into ``out`` (its tables, traces and plots), so the
+    folder holds only the new run's; other files are left alone."""
+    old = [out / name for name in RUN_FILES if (out / name).is_file()]
+    if not old:
+        return
+    old += sorted(out.glob("*.png"))
+    for path in old:
+        path.unlink()
+    print(f"highway-loop evaluate: {out}/ held an earlier evaluation; its files were removed", file=sys.stderr)
+
+
+def _run_tasks(tasks: Sequence[EpisodeTask], progress: bool, backend: Any) -> tuple[list, bool]:
+    """Every task on the ``backend`` (:func:`episode_backend`); Ctrl-C (or SIGTERM, which the CLI
+    turns into it) stops early and keeps what finished. Returns the results (in finishing order)
+    and whether it was interrupted."""
     from tqdm import tqdm
 
-    results: list[tuple] = []
+    results: list = []
     interrupted = False
     bar = tqdm(total=len(tasks), unit="episode", desc="evaluate", disable=not progress, dynamic_ncols=True)
-    pool = stream = None
+    stream = backend.episodes(tasks)
     try:
-        if backend is not None:
-            stream = backend.episodes(tasks)
-            for res in stream:
-                results.append(res)
-                bar.update()
-        elif jobs == 1:
-            _init_worker()
-            for task in tasks:
-                results.append(run_task(task))
-                bar.update()
-        else:
-            pool = mp.get_context("spawn").Pool(jobs, initializer=_init_worker)
-            for res in pool.imap_unordered(run_task, tasks, chunksize=1):
-                results.append(res)
-                bar.update()
-            pool.close()
-            pool.join()
+        for res in stream:
+            results.append(res)
+            bar.update()
     except KeyboardInterrupt:
         interrupted = True
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-        if not results:
-            print("\nhighway-loop evaluate: interrupted before any episode finished; nothing written",
-                  file=sys.stderr)
-            raise
         print(f"\nhighway-loop evaluate: interrupted after {len(results)} of {len(tasks)} episodes; "
               "writing what was measured", file=sys.stderr)
     finally:
-        if stream is not None:
-            stream.close()   # cancels what still runs
+        stream.close()   # stops what still runs
         bar.close()
     return results, interrupted
+
+
+def missing_episodes(tasks: Sequence[EpisodeTask], results: Sequence, failed: Sequence[dict]) -> list[dict]:
+    """The tasks that neither finished nor failed (an interrupted run's), as ``describe_task`` says them."""
+    done = {(r.index, r.episode, r.row.get("scenario")) for r in results}
+    lost = {(f["agent"], f["member"], f["episode"], f["scenario"]) for f in failed}
+    return [describe_task(t) for t in tasks if (t.index, t.episode, t.scenario) not in done
+            and (t.spec.group, t.spec.member, t.episode, t.scenario) not in lost]
 
 
 def _workers(header: Mapping[str, Any]) -> str:
@@ -430,55 +334,62 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
              jobs: int | None = None, confidence: float = 0.95, reps: int = 2000, bootstrap_seed: int = 0,
              progress: bool | None = None, plots: bool = True, echo: bool = True, env_id: str | None = None,
              backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
-             split: str | None = None) -> dict:
+             episode_timeout: float | None = EPISODE_TIMEOUT, split: str | None = None) -> dict:
     """Run the benchmark and write every artefact into ``out``; returns the JSON summary.
 
     ``env_id``: HighwayLoop-v0 (the default) or a highway-env id, ``env_cfg`` from
-    :func:`resolve_env` with the same ``env_id``. ``backend``, ``address``, ``retries``: where the
-    episodes run (:func:`episode_backend`); the rows are the same on every backend."""
+    :func:`resolve_env` with the same ``env_id``. ``backend``, ``address``, ``retries``,
+    ``episode_timeout``: where the episodes run and how a failing one is handled
+    (:func:`episode_backend`); the rows are the same on every backend."""
     from training.bridges import ENV_IDS, adapter_for
 
     episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
     out_path = check_folder(out, "--out")
     adapter = adapter_for(env_id or ENV_IDS[0])
-    runner = episode_backend(backend, address, retries)
-    _check_agents(specs, env_cfg, adapter)
-    out_path.mkdir(parents=True, exist_ok=True)
     first_of_group = {}
     for i, s in enumerate(specs):
         first_of_group.setdefault(s.group, i)
-    tasks = [(i, s, e, seed + e, env_cfg, first_of_group[s.group] == i and e == 0, adapter.env_id)
+    tasks = [EpisodeTask(i, s, e, seed + e, env_cfg, first_of_group[s.group] == i and e == 0, adapter.env_id)
              for e in range(episodes) for i, s in enumerate(specs)]
-    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
-    started = time.perf_counter()
-    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress, runner)
-    wall = time.perf_counter() - started
-    results.sort(key=lambda r: (r[0], r[1]))
+    runner = episode_backend(backend, address, retries, episode_timeout, min(jobs or os.cpu_count() or 1, len(tasks)))
+    _check_agents(specs, env_cfg, adapter)
+    results, state = _execute(tasks, runner, out_path, progress)
+    results.sort(key=lambda r: (r.index, r.episode))
     header = {"env_id": adapter.env_id, "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
               "split": split, **adapter.header(env_cfg), "confidence": confidence, "bootstrap_reps": reps,
-              "agents": [s.text for s in specs], **_where(runner, jobs)}
-    return _write_report(results, specs, env_cfg, header, adapter, out_path, wall=wall, interrupted=interrupted,
-                         bootstrap_seed=bootstrap_seed, plots=plots, echo=echo,
-                         failed=[] if runner is None else runner.failed)
+              "agents": [s.text for s in specs], **_where(runner)}
+    return _write_report(results, specs, env_cfg, header, adapter, out_path, state=state,
+                         bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
 
 
-def _where(runner: Any, jobs: int) -> dict:
+def _execute(tasks: Sequence[EpisodeTask], runner: Any, out_path: Path, progress: bool | None) -> tuple[list, dict]:
+    """Clear ``out_path`` of an old run and run the tasks; returns the results and the run's state:
+    ``wall`` [s], ``interrupted``, the ``failed`` episodes and the ``missing`` (not run) ones."""
+    out_path.mkdir(parents=True, exist_ok=True)
+    clear_old_run(out_path)
+    started = time.perf_counter()
+    results, interrupted = _run_tasks(tasks, sys.stderr.isatty() if progress is None else progress, runner)
+    failed = list(runner.failed)
+    return results, {"wall": time.perf_counter() - started, "interrupted": interrupted, "failed": failed,
+                     "missing": missing_episodes(tasks, results, failed), "planned": len(tasks)}
+
+
+def _where(runner: Any) -> dict:
     """The header's ``backend`` and ``jobs`` (processes, or the Ray cluster's CPUs)."""
-    return {"backend": "local", "jobs": jobs} if runner is None else {"backend": runner.name, "jobs": runner.cpus}
+    return {"backend": runner.name, "jobs": runner.cpus}
 
 
-def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg: dict, header: dict, adapter,
-                  out_path: Path, *, wall: float, interrupted: bool, bootstrap_seed: int, plots: bool,
-                  echo: bool, failed: Sequence[dict] = ()) -> dict:
+def _write_report(results: Sequence, specs: Sequence[AgentSpec], env_cfg: dict, header: dict, adapter,
+                  out_path: Path, *, state: Mapping[str, Any], bootstrap_seed: int, plots: bool, echo: bool) -> dict:
     """The statistics of the finished episodes and every artefact: ``episodes.csv``, ``summary.md``,
     ``summary.json`` and the adapter's plots; returns the JSON summary."""
     from training.bridges import ENV_IDS
     from training.evaluation import report
 
-    rows = [r[2] for r in results]
-    traces = {specs[r[0]].group: r[3] for r in results if r[3] is not None}
-    done_episodes = sorted({r[1] for r in results})
+    rows = [r.row for r in results]
+    traces = {specs[r.index].group: r.trace for r in results if r.trace is not None}
+    done_episodes = sorted({r.episode for r in results})
     confidence = header["confidence"]
     summary = summarise(rows, specs, done_episodes, confidence=confidence, reps=header["bootstrap_reps"],
                         seed=bootstrap_seed, metrics_spec=adapter.metrics, iqm_keys=adapter.iqm_metrics)
@@ -488,24 +399,26 @@ def _write_report(results: Sequence[tuple], specs: Sequence[AgentSpec], env_cfg:
         add_scores(rows, {None: float(env_cfg["road"]["speed_limit_mph"])})
         benchmark = score_summary(rows, list(dict.fromkeys(s.group for s in specs)), [None], confidence=confidence,
                                   reps=header["bootstrap_reps"], seed=bootstrap_seed)
-    report.write_csv(rows, out_path / "episodes.csv")
-    markdown = report.summary_markdown(summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics,
-                                       title=adapter.title(env_cfg), note=adapter.note, task_stats=task_stats)
+    if rows:
+        report.write_csv(rows, out_path / "episodes.csv")
+    markdown = report.run_state_lines(state) + report.summary_markdown(
+        summary, header, adapter.metrics, adapter.tables, adapter.iqm_metrics, title=adapter.title(env_cfg),
+        note=adapter.note, task_stats=task_stats)
     if benchmark is not None:
         markdown += "\n" + score_markdown(benchmark, confidence)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": {**header, "score_version": None if benchmark is None else benchmark["version"]},
-            "env": env_cfg, "wall_time": wall, "interrupted": interrupted, "failed": list(failed),
-            "benchmark_score": benchmark,
-            "episode_wall_time": {s.text: float(np.mean([r[4] for r in results if r[0] == i]))
-                                  for i, s in enumerate(specs) if any(r[0] == i for r in results)},
+            "env": env_cfg, "wall_time": state["wall"], "interrupted": state["interrupted"],
+            "failed": state["failed"], "missing": state["missing"], "benchmark_score": benchmark,
+            "episode_wall_time": {s.text: float(np.mean([r.wall for r in results if r.index == i]))
+                                  for i, s in enumerate(specs) if any(r.index == i for r in results)},
             "groups": summary, "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
-    if plots:
+    if plots and rows:
         adapter.write_plots(summary, traces, env_cfg, out_path, confidence)
     if echo:
         print(markdown)
-        print(f"{len(rows)} episodes in {wall:.1f} s over {_workers(header)}; written to {out_path}/")
+        print(f"{len(rows)} episodes in {state['wall']:.1f} s over {_workers(header)}; written to {out_path}/")
     return _clean(data)
 
 
@@ -559,7 +472,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
                    echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
                    backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
-                   protocol: Mapping[str, Any] | None = None) -> dict:
+                   episode_timeout: float | None = EPISODE_TIMEOUT, protocol: Mapping[str, Any] | None = None) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
     with one progress bar, and write one summary into ``out``; returns the JSON summary.
@@ -568,7 +481,8 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     the per-scenario means, the normalised scores (``training.evaluation.scores``) and the raw
     safety, comfort and courtesy tables; ``suite_speed.png`` and ``normalised_scores.png`` the plots.
     ``min_gap`` [mph]: the least reference gain over IDM for a scenario to enter the suite's IQM.
-    ``backend``, ``address``, ``retries``: where the episodes run (:func:`episode_backend`).
+    ``backend``, ``address``, ``retries``, ``episode_timeout``: where the episodes run and how a
+    failing one is handled (:func:`episode_backend`).
     ``protocol``: the seed ``split`` and the drivers' ``population`` the run used, for the header.
     """
     from training.bridges import ENV_IDS, adapter_for
@@ -577,19 +491,15 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
     out_path = check_folder(out, "--out")
     adapter = adapter_for(ENV_IDS[0])
-    runner = episode_backend(backend, address, retries)
+    # episode-major order: an interrupted run keeps every scenario about equally far
+    tasks = [EpisodeTask(i, s, e, seed + e, env_cfgs[sc.name], False, adapter.env_id, sc.name)
+             for e in range(episodes) for sc in scenarios for i, s in enumerate(specs)]
+    runner = episode_backend(backend, address, retries, episode_timeout, min(jobs or os.cpu_count() or 1, len(tasks)))
     for scenario in scenarios:
         _check_agents(specs, env_cfgs[scenario.name], adapter)
-    out_path.mkdir(parents=True, exist_ok=True)
-    # episode-major order: an interrupted run keeps every scenario about equally far
-    tasks = [(i, s, e, seed + e, env_cfgs[sc.name], False, adapter.env_id, sc.name)
-             for e in range(episodes) for sc in scenarios for i, s in enumerate(specs)]
-    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
-    started = time.perf_counter()
-    results, interrupted = _run_tasks(tasks, jobs, sys.stderr.isatty() if progress is None else progress, runner)
-    wall = time.perf_counter() - started
+    results, state = _execute(tasks, runner, out_path, progress)
     order = {sc.name: k for k, sc in enumerate(scenarios)}
-    results.sort(key=lambda r: (order[r[2]["scenario"]], r[0], r[1]))
+    results.sort(key=lambda r: (order[r.row["scenario"]], r.index, r.episode))
     header = {"env_id": adapter.env_id, "suite": suite, "suite_version": suite_version,
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
@@ -597,30 +507,28 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
               "split": (protocol or {}).get("split"), "population": (protocol or {}).get("population", "train"),
               "confidence": confidence,
               "bootstrap_reps": reps, "min_gap_mph": min_gap, "agents": [s.text for s in specs],
-              **_where(runner, jobs)}
-    return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, wall=wall,
-                               interrupted=interrupted, bootstrap_seed=bootstrap_seed, plots=plots, echo=echo,
-                               failed=[] if runner is None else runner.failed)
+              **_where(runner)}
+    return _write_suite_report(results, specs, scenarios, env_cfgs, header, adapter, out_path, state=state,
+                               bootstrap_seed=bootstrap_seed, plots=plots, echo=echo)
 
 
-def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], scenarios: Sequence,
-                        env_cfgs: Mapping[str, dict], header: dict, adapter, out_path: Path, *, wall: float,
-                        interrupted: bool, bootstrap_seed: int, plots: bool, echo: bool,
-                        failed: Sequence[dict] = ()) -> dict:
+def _write_suite_report(results: Sequence, specs: Sequence[AgentSpec], scenarios: Sequence,
+                        env_cfgs: Mapping[str, dict], header: dict, adapter, out_path: Path, *,
+                        state: Mapping[str, Any], bootstrap_seed: int, plots: bool, echo: bool) -> dict:
     """Per-scenario statistics, the normalised scores and every file of a suite run."""
     from training.evaluation import report
     from training.evaluation.scores import HIGH, LOW, suite_scores
 
-    rows = [r[2] for r in results]
+    rows = [r.row for r in results]
     metrics = {**adapter.metrics, **SUITE_METRICS}
     confidence, reps = header["confidence"], header["bootstrap_reps"]
     per_scenario, task_stats = {}, {}
     for sc in scenarios:
-        mine = [r for r in results if r[2]["scenario"] == sc.name]
-        per_scenario[sc.name] = summarise([r[2] for r in mine], specs, sorted({r[1] for r in mine}),
+        mine = [r for r in results if r.row["scenario"] == sc.name]
+        per_scenario[sc.name] = summarise([r.row for r in mine], specs, sorted({r.episode for r in mine}),
                                           metrics_spec=metrics, iqm_keys=("mean_speed_mph",), confidence=confidence,
                                           reps=reps, seed=bootstrap_seed)
-        task_stats[sc.name] = task_summary([r[2] for r in mine], confidence)
+        task_stats[sc.name] = task_summary([r.row for r in mine], confidence)
     task_stats = {name: stats for name, stats in task_stats.items() if stats}   # the scenarios with a task
     groups = list(dict.fromkeys(s.group for s in specs))
     add_scores(rows, {sc.name: float(env_cfgs[sc.name]["road"]["speed_limit_mph"]) for sc in scenarios})
@@ -632,14 +540,15 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
                           seed=bootstrap_seed)
     if rows:
         report.write_csv(rows, out_path / "episodes.csv")
-    markdown = report.suite_markdown(per_scenario, scores, header, metrics, SUITE_TABLES,
+    markdown = report.run_state_lines(state) + report.suite_markdown(per_scenario, scores, header, metrics, SUITE_TABLES,
                                      safety_filter=all(c["safety_filter"] for c in env_cfgs.values()),
                                      laps=sorted({c["laps"] for c in env_cfgs.values()}), task_stats=task_stats)
     markdown += "\n" + score_markdown(benchmark, confidence)
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": {**header, "score_version": benchmark["version"]},
-            "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": wall,
-            "interrupted": interrupted, "failed": list(failed), "scenarios": per_scenario, "scores": scores,
+            "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": state["wall"],
+            "interrupted": state["interrupted"], "failed": state["failed"], "missing": state["missing"],
+            "scenarios": per_scenario, "scores": scores,
             "benchmark_score": benchmark, "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots and rows:
@@ -648,6 +557,6 @@ def _write_suite_report(results: Sequence[tuple], specs: Sequence[AgentSpec], sc
         report.plot_score_profile(scores, groups, out_path / "normalised_scores.png", confidence=confidence)
     if echo:
         print(markdown)
-        print(f"{len(rows)} episodes over {len(scenarios)} scenarios in {wall:.1f} s over {_workers(header)}; "
+        print(f"{len(rows)} episodes over {len(scenarios)} scenarios in {state['wall']:.1f} s over {_workers(header)}; "
               f"written to {out_path}/")
     return _clean(data)

@@ -1,7 +1,7 @@
 """The Ray backend of ``highway-loop evaluate``: every episode a Ray task, on one machine or a cluster.
 
 ``highway-loop evaluate ... --backend ray [--address ADDR] [--retries N]`` runs the same tasks as
-the local process pool (``training.evaluation.evaluate.run_task``, one per agent, episode seed and
+the local backend (``training.evaluation.tasks.run_task``, one per agent, episode seed and
 scenario) as Ray tasks instead, and the harness writes the same files from them: the rows of an
 episode depend only on its task, so a seed gives the same row on either backend.
 
@@ -13,10 +13,17 @@ episode depend only on its task, so a seed gives the same row on either backend.
 * Each env config and each model file goes into the object store once (``ray.put``); a task
   carries references to them, and a worker loads a model from its bytes once (a cluster's nodes
   need not share a disk with the driver).
-* Results come back as they finish, into the same progress bar. A task that raises is tried again
-  up to ``retries`` times (Ray's ``max_retries`` with ``retry_exceptions``); an episode that still
-  fails is reported by its agent, scenario and seed (a line on stderr and :attr:`RayBackend.failed`)
-  and the run goes on without it. Ctrl-C cancels what is still running and keeps what finished.
+* Results come back as they finish, into the same progress bar. A task that raises, or whose
+  worker is lost (SIGKILL, a dead node), is tried again up to ``retries`` times (Ray's
+  ``max_retries`` with ``retry_exceptions``); an episode that still fails is reported by its
+  agent, scenario and seed, with its error and traceback (a line on stderr and
+  :attr:`RayBackend.failed`), and the run goes on without it. An episode past ``timeout`` seconds
+  is stopped inside its worker (``tasks.time_limit``) and reported the same way, not retried.
+  Ctrl-C cancels what is still running and keeps what finished.
+* A driver of the user's own (``MODULE:FACTORY``) is imported in each worker: on this machine
+  from the folder the run found it in; on a cluster every node must be able to import it
+  (install it there, or start the cluster with ``ray start`` from a shell whose ``PYTHONPATH``
+  holds its folder).
 * One thread for torch and numba in every task (``training.train.limit_threads``), as in the pool.
 
 Ray is an optional extra: without it, :class:`RayBackend` raises ConfigError naming
@@ -29,18 +36,19 @@ import hashlib
 import logging
 import os
 import socket
-import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from envs.config import ConfigError
+from training.evaluation.tasks import (EPISODE_TIMEOUT, MODEL_KINDS, TASK_RETRIES, AgentSpec, EpisodeTask,
+                                       EpisodeTimeout, check_timeout, describe_task, failure_record,
+                                       format_traceback, make_agent, one_line, report_failure, run_task, time_limit,
+                                       use_model)
 
 EXTRA = 'pip install -e ".[ray]"'
 """How to install the optional Ray dependency (``pyproject.toml``'s ``ray`` extra)."""
 
-TASK_RETRIES = 2
-"""How many times a failed episode task is tried again before it is reported as failed."""
 
 # the models this worker process has loaded from their bytes (the original path -> loaded)
 _LOADED_MODELS: set[str] = set()
@@ -99,8 +107,6 @@ def cluster_cpus() -> int:
 
 def _load_model(spec, data: bytes) -> None:
     """Load the model ``spec`` names from its file's ``data`` into this worker's agent cache, once."""
-    from training.evaluation.evaluate import AgentSpec, make_agent, use_model
-
     if spec.path in _LOADED_MODELS:
         return
     folder = Path(tempfile.mkdtemp(prefix="highway-loop-ray-"))
@@ -110,63 +116,61 @@ def _load_model(spec, data: bytes) -> None:
     _LOADED_MODELS.add(spec.path)
 
 
-def run_episode_task(task: tuple, env_cfg: dict, model: bytes | None, run: Callable[[tuple], tuple]) -> tuple:
+def run_episode_task(task: EpisodeTask, env_cfg: dict, model: bytes | None, run: Callable[[EpisodeTask], Any],
+                     timeout: float | None = None) -> tuple:
     """One episode in a Ray worker: the task (its env config sent apart, by reference) with the
-    model loaded from ``model``'s bytes, driven by ``run`` (``evaluate.run_task``)."""
+    model loaded from ``model``'s bytes, driven by ``run`` (``tasks.run_task``) within ``timeout``
+    seconds: ``("ok", result)``, or ``("timeout", one line, traceback)`` for one stopped. What
+    ``run`` raises goes to Ray, which tries the task again."""
     from training.train import limit_threads
 
     limit_threads()
     if model is not None:
-        _load_model(task[1], model)
-    return run((*task[:4], env_cfg, *task[5:]))
-
-
-def describe_task(task: tuple) -> dict:
-    """Who and what a task drives: agent, member, scenario (a suite's), episode and seed."""
-    index, spec, episode, seed, *rest = task
-    scenario = rest[3] if len(rest) > 3 else None
-    return {"agent": spec.group, "member": spec.member, "scenario": scenario, "episode": episode, "seed": seed}
+        _load_model(task.spec, model)
+    try:
+        with time_limit(timeout):
+            return ("ok", run(task._replace(env_cfg=env_cfg)))
+    except EpisodeTimeout as err:
+        return ("timeout", one_line(err), format_traceback(err))
 
 
 def _reason(err: Exception) -> str:
     """One line for a task's error: the exception the task raised, else Ray's (a lost worker)."""
     cause = getattr(err, "cause", None)
-    err = cause if isinstance(cause, BaseException) else err
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[-1] if text else ''}".rstrip(": ")
+    return one_line(cause if isinstance(cause, BaseException) else err)
 
 
 class RayBackend:
-    """Runs episode tasks (``evaluate.run_task``'s tuples) as Ray tasks; see the module docstring.
+    """Runs episode tasks (``tasks.EpisodeTask``) as Ray tasks; see the module docstring.
 
     :param address: the cluster to join; None starts a local instance on every core.
     :param retries: tries after the first for a task that raises (Ray's ``max_retries``).
-    :param run: what a worker runs for one task (``evaluate.run_task``; a test may wrap it).
+    :param timeout: seconds of wall time an episode may take (None: no limit).
+    :param run: what a worker runs for one task (``tasks.run_task``; a test may wrap it).
     """
 
     name = "ray"
 
     def __init__(self, address: str | None = None, retries: int = TASK_RETRIES,
-                 run: Callable[[tuple], tuple] | None = None) -> None:
+                 run: Callable[[EpisodeTask], Any] | None = None,
+                 timeout: float | None = EPISODE_TIMEOUT) -> None:
         import_ray()
         if retries < 0:
             raise ConfigError(f"--retries: must be >= 0, got {retries}")
+        self.timeout = None if timeout is None else check_timeout(timeout)
         if address is not None:
             check_address(address)   # before any episode is set up
         self.address, self.retries, self.run = address, retries, run
         self.cpus = 0
         self.failed: list[dict] = []
 
-    def episodes(self, tasks: Sequence[tuple]) -> Iterator[tuple]:
+    def episodes(self, tasks: Sequence[EpisodeTask]) -> Iterator[Any]:
         """Every task's result, in finishing order; a failed episode is noted in :attr:`failed`
         instead. Closing the iterator (Ctrl-C) cancels the tasks still pending."""
         import ray
-        from tqdm import tqdm
-
-        from training.evaluation.evaluate import MODEL_KINDS, run_task
 
         started = connect(self.address)
-        pending: dict[Any, tuple] = {}
+        pending: dict[Any, EpisodeTask] = {}
         try:
             self.cpus = cluster_cpus()
             remote = ray.remote(num_cpus=1, max_retries=self.retries, retry_exceptions=True)(run_episode_task)
@@ -174,30 +178,32 @@ class RayBackend:
             configs: dict[int, Any] = {}   # id of an env config -> its object (each put once)
             models: dict[str, Any] = {}    # model path -> its bytes' object
             for task in tasks:
-                spec, env_cfg = task[1], task[4]
+                spec, env_cfg = task.spec, task.env_cfg
                 if id(env_cfg) not in configs:
                     configs[id(env_cfg)] = ray.put(env_cfg)
                 if spec.kind in MODEL_KINDS and spec.path not in models:
                     models[spec.path] = ray.put(Path(spec.path).read_bytes())
-                light = (*task[:4], None, *task[5:])   # the config travels by reference
-                ref = remote.remote(light, configs[id(env_cfg)], models.get(spec.path), run_ref)
+                light = task._replace(env_cfg=None)   # the config travels by reference
+                ref = remote.remote(light, configs[id(env_cfg)], models.get(spec.path), run_ref, self.timeout)
                 pending[ref] = task
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 task = pending.pop(ready[0])
                 try:
-                    result = ray.get(ready[0])
+                    outcome = ray.get(ready[0])
                 except ray.exceptions.RayError as err:
-                    failure = {**describe_task(task), "error": _reason(err), "tries": self.retries + 1}
-                    self.failed.append(failure)
-                    where = f" in {failure['scenario']}" if failure["scenario"] else ""
-                    tqdm.write(f"highway-loop evaluate: {failure['agent']} ({failure['member']}){where}, seed "
-                               f"{failure['seed']}: failed {failure['tries']} times ({failure['error']}); "
-                               "left out", file=sys.stderr)
+                    self._fail(failure_record(describe_task(task), _reason(err), str(err), self.retries + 1))
                     continue
-                yield result
+                if outcome[0] == "ok":
+                    yield outcome[1]
+                else:
+                    self._fail(failure_record(describe_task(task), outcome[1], outcome[2], 1))
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
             if started:
                 ray.shutdown()
+
+    def _fail(self, failure: dict) -> None:
+        self.failed.append(failure)
+        report_failure(failure)

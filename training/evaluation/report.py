@@ -108,6 +108,35 @@ def task_lines(task_stats: Mapping[str, Mapping[str, Mapping]], conf: int) -> li
             markdown_table(headers, rows), ""]
 
 
+def _who(entry: Mapping[str, Any]) -> str:
+    where = f" in {entry['scenario']}" if entry.get("scenario") else ""
+    return f"{entry['agent']}{where}"
+
+
+def run_state_lines(state: Mapping[str, Any]) -> str:
+    """What did not run to the end, above the tables: that the run was interrupted, which
+    episodes are missing (agent, scenario, seeds) and which failed with what; empty for a
+    complete run."""
+    lines: list[str] = []
+    missing, failed = state.get("missing") or [], state.get("failed") or []
+    if state.get("interrupted"):
+        lines.append(f"**Interrupted**: {state['planned'] - len(missing) - len(failed)} of {state['planned']} "
+                     "episodes finished; the tables hold those only, so the drivers are no longer paired on "
+                     "every seed.")
+    if missing:
+        seeds: dict[str, list[int]] = {}
+        for m in missing:
+            seeds.setdefault(_who(m), []).append(int(m["seed"]))
+        lines += ["", f"Missing ({len(missing)} episodes, not run):"]
+        lines += [f"- {who}: seed{'s' if len(s) > 1 else ''} {', '.join(map(str, sorted(s)))}"
+                  for who, s in seeds.items()]
+    if failed:
+        lines += ["", f"**Failed** ({len(failed)} episodes, left out; tracebacks in summary.json):"]
+        lines += [f"- {_who(f)}, seed {f['seed']}: {f['error']} ({f['tries']} tr{'ies' if f['tries'] > 1 else 'y'})"
+                  for f in failed]
+    return "\n".join(lines) + "\n\n" if lines else ""
+
+
 def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], metrics: Mapping[str, tuple],
                      tables: Sequence[tuple[str, Sequence[str]]], iqm_keys: Sequence[str], *, title: str,
                      note: str, task_stats: Mapping[str, Mapping] | None = None) -> str:
