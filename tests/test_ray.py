@@ -2,7 +2,8 @@
 
 ``evaluate --backend ray`` writes the same episode table as the local pool for the same seeds
 (rule-based drivers and a trained model, one preset and a suite); a task that raises is retried,
-and one that keeps raising is reported by its seed; a tiny sweep writes its run folders, its
+and one that keeps raising is reported by its seed, as is one past its time limit (a driver of
+one's own, ``tests/faulty_drivers.py``, imported in the workers); a tiny sweep writes its run folders, its
 evaluations and a summary computed from them, and resumes; the sweep config is checked before
 anything runs; without Ray the error names the extra.
 """
@@ -15,6 +16,7 @@ import logging
 import shlex
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -81,7 +83,7 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
     flaky = tmp_path / "flaky-once"
 
     def run(task):   # pickled by value into the workers
-        seed = task[3]
+        seed = task.seed
         if seed == 11:
             raise RuntimeError("this episode always breaks")
         if seed == 10 and not flaky.exists():
@@ -100,6 +102,22 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
     assert (failed["seed"], failed["agent"], failed["tries"]) == (11, "idm", 2)
     assert "this episode always breaks" in failed["error"]
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["failed"] == data["failed"]
+
+
+def test_a_driver_of_ones_own_that_raises_on_one_seed_and_hangs_on_another_costs_those_two_on_ray(tmp_path):
+    specs = parse_agents(["faulty_drivers:faulty__raise_3__hang_6:faulty"], ["idm"])  # tests/faulty_drivers.py
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
+    timeout = 8.0
+    started = time.perf_counter()
+    data = evaluate(specs, env, episodes=10, seed=0, out=tmp_path / "out", backend="ray", retries=1,
+                    episode_timeout=timeout, **QUIET)
+    assert time.perf_counter() - started < timeout + 60
+    assert [int(r["seed"]) for r in _table(tmp_path / "out")] == [0, 1, 2, 4, 5, 7, 8, 9]
+    failed = {f["seed"]: f for f in data["failed"]}
+    assert sorted(failed) == [3, 6]
+    assert failed[3]["error"] == "RuntimeError: faulty driver: seed 3 always raises" and failed[3]["tries"] == 2
+    assert "faulty_drivers.py" in failed[3]["traceback"]
+    assert failed[6]["error"].startswith("EpisodeTimeout") and failed[6]["tries"] == 1
 
 
 def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):
@@ -254,6 +272,10 @@ def test_a_bad_trial_config_is_named_before_anything_runs(tmp_path, capsys):
         plan_sweep(sweep, tmp_path / "x")
     with pytest.raises(ConfigError, match=r"sweep\.evaluation\.agents"):
         plan_sweep(resolve_sweep({"evaluation": {"agents": ["nobody"]}}), tmp_path / "x")
+    with pytest.raises(ConfigError, match=r"sweep\.evaluation\.agents: .*without act\(obs, info\)"):
+        plan_sweep(resolve_sweep({"evaluation": {"agents": ["faulty_drivers:make_without_act"]}}), tmp_path / "x")
+    assert plan_sweep(resolve_sweep({"evaluation": {"agents": ["faulty_drivers:faulty:mine"]}}),
+                      tmp_path / "x").eval_agents == ["faulty_drivers:faulty:mine"]   # a driver of one's own
     config = tmp_path / "bad.yaml"
     config.write_text(yaml.safe_dump({**TINY, "training": {"n_envs": 0}}))
     with pytest.raises(SystemExit) as stop:

@@ -1,10 +1,13 @@
 """The soak benchmark (benchmarks/soak.py): an exception inside an episode is caught and reported
 with its seed while the soak drives on, in this process and over workers; Ctrl-C keeps what
 finished; the judge's split of the limit violations adds up to the episode loop's count; bad
-arguments are refused in one line before the first lap."""
+arguments are refused in one line before the first lap; a suite soak drives every scenario
+(tasks too) and reports per scenario; the same folder again resumes and appends seeds without
+driving an episode twice."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -161,7 +164,7 @@ def test_an_existing_file_as_out_is_refused_and_a_folder_receives_the_csv_and_th
     assert soak.main(["--drivers", "idm", "--laps", "2", *SHORT, "--jobs", "1", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     lines = (out / "laps.csv").read_text(encoding="utf-8").splitlines()
-    assert lines[0].startswith("driver,kind,model,episode,seed,") and len(lines) == 3
+    assert lines[0].startswith("driver,kind,model,scenario,episode,seed,") and len(lines) == 3
     assert (out / "soak.md").read_text(encoding="utf-8") in printed
 
 
@@ -170,3 +173,29 @@ def test_the_default_drivers_are_the_five_of_the_issue_with_the_shipped_policy()
     assert kinds == ["fsm", "mobil", "idm", "random", "maskable_ppo"]
     assert set(kinds) <= set(agents.available())
     assert Path(soak.DEFAULT_DRIVERS[-1].partition("=")[2]).is_file()
+
+
+def test_a_suite_soak_drives_every_scenario_and_the_same_folder_again_resumes_and_appends(tmp_path, capsys):
+    out = tmp_path / "soak"
+    args = ["--drivers", "idm", "faulty_drivers:faulty:mine", "--scenario", "light", "--scenario", "exit-heavy",
+            "--env-config", "time_limit=4", "--jobs", "2", "--out", str(out)]
+    assert soak.main([*args, "--laps", "1"]) == 0
+    first = [json.loads(line) for line in (out / "laps.jsonl").read_text().splitlines()]
+    assert sorted((r["driver"], r["scenario"], r["seed"]) for r in first) == [
+        ("idm", "exit-heavy", 20000), ("idm", "light", 20000), ("mine", "exit-heavy", 20000), ("mine", "light", 20000)]
+    assert all(r["crash"] is None and r["at_fault_collisions"] == 0 for r in first)
+    assert {r["task_success"] is None for r in first if r["scenario"] == "light"} == {True}
+    assert {r["task_success"] in (0, 1) for r in first if r["scenario"] == "exit-heavy"} == {True}
+    capsys.readouterr()
+    assert soak.main([*args, "--laps", "2"]) == 0           # appends seed 20001, drives 20000 not again
+    printed = capsys.readouterr()
+    assert "4 episodes already in" in printed.err
+    rows = [json.loads(line) for line in (out / "laps.jsonl").read_text().splitlines()]
+    assert len(rows) == 8 and sorted({r["seed"] for r in rows}) == [20000, 20001]
+    assert len((out / "laps.csv").read_text().splitlines()) == 9
+    text = (out / "soak.md").read_text()
+    assert "2 scenarios (light, exit-heavy)" in text and "| idm in exit-heavy " in text
+    assert "at-fault collision" in text and "tasks failed" in text and "Interrupted" not in text
+    with pytest.raises(SystemExit) as stop:                   # another soak in the same folder
+        soak.main([*args[:2], *args[3:], "--laps", "2"])
+    assert stop.value.code == 2 and "holds a soak with other drivers" in capsys.readouterr().err

@@ -271,13 +271,13 @@ def plan_sweep(sweep: Mapping[str, Any], out: str | Path) -> Plan:
     (one env built for each); ConfigError naming the key before anything runs."""
     import agents
     from envs.scenarios import load_suite, overlay
-    from training.evaluation.evaluate import load_benchmark, parse_agents, suite_env_configs
+    from training.evaluation.evaluate import check_factories, load_benchmark, parse_agents, suite_env_configs
     from training.outputs import check_folder
 
     out_path = check_folder(out, "--out").resolve()
     ev = sweep["evaluation"]
-    try:
-        parse_agents([*ev["agents"], f"ppo:{MODEL_LABEL}=MODEL.zip"], agents.available())
+    try:   # a driver of the user's own (MODULE:FACTORY) is built once here
+        check_factories(parse_agents([*ev["agents"], f"ppo:{MODEL_LABEL}=MODEL.zip"], agents.available()))
     except ConfigError as err:
         raise ConfigError(f"sweep.evaluation.agents: {err}") from None
     bench = load_benchmark()
