@@ -1,6 +1,15 @@
-"""Benchmark: the memory of HighwayLoop-v0 — one env, and 8 envs in sync and async vector envs.
+"""Benchmark: the memory of HighwayLoop-v0 — one env, 8 envs in sync and async vector envs, and
+the worker processes of a long evaluation.
 
     python benchmarks/memory.py [--num-envs 8] [--steps 50] [--traffic medium heavy]
+    python benchmarks/memory.py --setups none --evaluate-episodes 300 --jobs 2 --drivers idm fsm random
+
+``--evaluate-episodes N`` drives N short episodes per driver (``--time-limit`` simulated seconds,
+seeds 0, 1, ...) over ``--jobs`` workers of ``highway-loop evaluate``'s local backend
+(``training.evaluation.local_backend``), each worker reading its own RSS after every episode:
+the table gives each worker's RSS after its first episode (the stack imported, the kernels
+loaded: its start), after its last, the most, and the last against the start. A worker whose
+memory is flat ends within a few per cent of its start however many episodes it drove.
 
 Each setup is measured in a fresh Python process (so one setup's memory never counts in the
 next): it imports the stack, notes its resident set size (RSS, "imports"), builds the env(s),
@@ -82,6 +91,46 @@ def measure(setup: str, num_envs: int, steps: int, traffic: str) -> dict:
     return result
 
 
+def measured_task(task):
+    """One evaluation episode in a worker, and the worker's pid and RSS after it."""
+    from training.evaluation.tasks import run_task
+
+    result = run_task(task)
+    return result.row["agent"], os.getpid(), rss(os.getpid())
+
+
+def evaluate_memory(episodes: int, jobs: int, drivers: list[str], traffic: str, time_limit: float) -> dict:
+    """Each worker's RSS [bytes] after each of its episodes: pid -> list, in the order driven."""
+    import agents
+    from training.evaluation.evaluate import load_benchmark, parse_agents, resolve_env
+    from training.evaluation.local_backend import LocalBackend
+    from training.evaluation.tasks import EpisodeTask
+
+    specs = parse_agents(drivers, agents.available())
+    env_cfg = resolve_env(load_benchmark(), traffic=traffic, env_sets=[f"time_limit={time_limit}"])
+    tasks = [EpisodeTask(i, spec, e, e, env_cfg, False, "HighwayLoop-v0")
+             for e in range(episodes) for i, spec in enumerate(specs)]
+    series: dict[int, list[float]] = {}
+    backend = LocalBackend(jobs, run=measured_task)
+    for _, pid, size in backend.episodes(tasks):
+        series.setdefault(pid, []).append(size)
+    if backend.failed:
+        raise SystemExit(f"memory.py: {len(backend.failed)} episodes failed: {backend.failed[0]['error']}")
+    return series
+
+
+def print_evaluate_memory(series: dict, args: argparse.Namespace) -> None:
+    total = sum(len(v) for v in series.values())
+    print(f"\nRSS of each evaluate worker over {total} episodes ({args.evaluate_episodes} per driver of "
+          f"{' '.join(args.drivers)}, {args.traffic[0]} traffic, {args.time_limit:g} s each, --jobs {args.jobs}), MB\n")
+    print("| worker | episodes | after the first | after the last | most | last − first |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for k, sizes in enumerate(series[pid] for pid in sorted(series)):
+        first, last = sizes[0], sizes[-1]
+        print(f"| {k + 1} | {len(sizes)} | {first / MB:,.1f} | {last / MB:,.1f} | {max(sizes) / MB:,.1f} | "
+              f"{(last - first) / MB:+,.1f} ({100 * (last - first) / first:+.1f} %) |", flush=True)
+
+
 def run_in_fresh_process(setup: str, num_envs: int, steps: int, traffic: str) -> dict:
     out = subprocess.run([sys.executable, __file__, "--child", setup, "--num-envs", str(num_envs),
                           "--steps", str(steps), "--traffic", traffic],
@@ -94,12 +143,27 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=8, help="envs in each vector env (default 8)")
     parser.add_argument("--steps", type=int, default=50, help="random steps driven before measuring (default 50)")
     parser.add_argument("--traffic", nargs="+", default=["medium", "heavy"], help="traffic presets (default medium heavy)")
+    parser.add_argument("--setups", choices=["all", "none"], default="all",
+                        help="measure the env setups (all, the default) or skip them (none)")
+    parser.add_argument("--evaluate-episodes", type=int, default=0, metavar="N",
+                        help="also drive N episodes per driver over evaluate workers and follow their RSS")
+    parser.add_argument("--jobs", type=int, default=2, help="evaluate workers (default 2)")
+    parser.add_argument("--drivers", nargs="+", default=["idm", "fsm", "random"], help="evaluate drivers")
+    parser.add_argument("--time-limit", type=float, default=10.0, help="simulated seconds of an evaluate episode")
     parser.add_argument("--child", choices=["one", "sync", "async"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         print(json.dumps(measure(args.child, args.num_envs, args.steps, args.traffic[0])))
         return
+    if args.setups == "all":
+        measure_setups(args)
+    if args.evaluate_episodes > 0:
+        print_evaluate_memory(evaluate_memory(args.evaluate_episodes, args.jobs, args.drivers, args.traffic[0],
+                                              args.time_limit), args)
 
+
+def measure_setups(args: argparse.Namespace) -> None:
+    """The table of the env setups, each in a fresh process."""
     n = args.num_envs
     print(f"memory of HighwayLoop-v0 after reset and {args.steps} random steps, each setup in a fresh process, MB\n")
     print("| traffic | setup | processes | RSS | over imports | RSS summed | PSS summed |")

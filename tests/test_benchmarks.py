@@ -31,10 +31,11 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                        [r"idm\s+light\s+seed\s+0\s+[0-9a-f]{16}"]),
     "soak.py": (["--drivers", "idm", "random", "--laps", "1", "--traffic", "light", "--env-config", "time_limit=5",
                  "--jobs", "1"],
-                [r"\|\s*driver\s*\|\s*laps\s*\|\s*laps driven\s*\|\s*collision\s*\|\s*per-tick limit\s*\|\s*smoothed limit\s*\|"
-                 r"\s*off-road\s*\|\s*straddle > 3 s\s*\|\s*not completed\s*\|\s*crash\s*\|\s*laps with incidents\s*\|"
+                [r"\|\s*driver\s*\|\s*laps\s*\|\s*laps driven\s*\|\s*collision\s*\|\s*at-fault collision\s*\|"
+                 r"\s*per-tick limit\s*\|\s*smoothed limit\s*\|\s*off-road\s*\|\s*straddle > 3 s\s*\|\s*closure\s*\|"
+                 r"\s*not completed\s*\|\s*crash\s*\|\s*laps with incidents\s*\|\s*tasks failed\s*\|"
                  r"\s*wall \[s\]\s*\|\s*laps/s\s*\|",  # the columns widen with their numbers (a fast machine's laps/s)
-                 rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{7}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
+                 rf"\| idm\s+\|\s+1 \|\s+0 \|(\s+\d+ \|){{10}}\s+\d+ \|\s+{NUMBER} \|\s+{NUMBER} \|",
                  r"\| random\s+\|\s+1 \|", r"- idm, seed 20000: not completed: 0 of 1 laps, time limit at 5 s",
                  rf"2 laps \(0 driven to the end\) in {NUMBER} s wall over 1 process"]),
     "learning_curves.py": ([], [r"wrote \S+\.png"]),   # run folders and --out added by the test
@@ -58,8 +59,11 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
     "copy_cost.py": (["--repeat", "5", "--traffic", "light"],
                      [r"\| traffic \| cars \| round trip \| get_state \| set_state \|",
                       rf"\| light \| \d+ \| {NUMBER} \| {NUMBER} \| {NUMBER} \|"]),
-    "memory.py": (["--num-envs", "2", "--steps", "2", "--traffic", "light"],
+    "memory.py": (["--num-envs", "2", "--steps", "2", "--traffic", "light", "--evaluate-episodes", "2", "--jobs", "2",
+                   "--drivers", "idm", "--time-limit", "3"],
                   [r"\| traffic \| setup \| processes \| RSS \| over imports \| RSS summed \| PSS summed \|",
+                   r"\| worker \| episodes \| after the first \| after the last \| most \| last − first \|",
+                   rf"\| 1 \| [12] \| {NUMBER} \| {NUMBER} \| {NUMBER} \| [+-]{NUMBER} \([+-]{NUMBER} %\) \|",
                    rf"\| light \| 1 env \| 1 \| {NUMBER} \| -?{NUMBER} \| {NUMBER} \|",
                    rf"\| light \| 2 envs, sync \| 1 \| {NUMBER} \|", rf"\| light \| 2 envs, async \| 3 \| {NUMBER} \|"]),
     "vector_steps.py": (["--seconds", "0.05", "--sync", "2", "--async", "2", "--traffic", "light"],
