@@ -273,9 +273,11 @@ def incidents_of(row: dict) -> dict[str, str]:
 
 
 def _task_ended(row: dict) -> bool:
-    """Whether a task episode ended as its task does: the exit taken, or its time up with the task
-    failed (counted as ``tasks failed``, not as an incident)."""
-    return row.get("task_success") == 1 or (row.get("task_success") == 0 and bool(row.get("truncated")))
+    """Whether a task episode ended as its task does: the exit taken, or the task failed (an exit
+    missed, the time up: counted as ``tasks failed``, not as an incident) without a collision or
+    leaving the road (which are incidents of their own)."""
+    task = row.get("task_success")
+    return task == 1 or (task == 0 and not row["collisions"] and not row["off_road"])
 
 
 # --- the soak ---------------------------------------------------------------------------------------

@@ -346,11 +346,12 @@ def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: di
                                  env_sets=args.env_sets)
     seed = _split_seed(args, bench, [(sc, sc.splits) for sc in scenarios])
     data = evaluate_suite(specs, scenarios, env_cfgs, episodes=args.episodes, seed=seed, out=out, jobs=args.jobs,
-                          protocol={"split": args.split, "population": args.population or TRAINING_POPULATION},
+                          protocol={"split": args.split, "population": args.population or TRAINING_POPULATION,
+                                    "version": suite.version},
                           confidence=float(bench.get("confidence", 0.95)), reps=args.bootstrap_reps,
                           bootstrap_seed=int(bench.get("bootstrap_seed", 0)), progress=args.progress,
                           plots=not args.no_plots, suite=args.suite or "+".join(args.scenarios),
-                          suite_version=suite.version, min_gap=suite.min_gap_mph, **where)
+                          min_gap=suite.min_gap_mph, **where)
     return _evaluate_status(data)
 
 

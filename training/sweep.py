@@ -329,7 +329,7 @@ def evaluate_trial(plan: Plan, trial: Trial) -> dict:
     return evaluate_suite(specs, suite.select(scenarios=ev["scenarios"]), plan.eval_envs, episodes=ev["episodes"],
                           seed=ev["seed"], out=eval_dir, jobs=max(1, int(trial.cpus)),
                           confidence=ev["confidence"], reps=ev["bootstrap_reps"], progress=False, echo=False,
-                          suite="sweep", suite_version=suite.version, min_gap=suite.min_gap_mph)
+                          suite="sweep", protocol={"version": suite.version}, min_gap=suite.min_gap_mph)
 
 
 def run_trial(params: Mapping[str, Any], plan: Plan) -> None:

@@ -470,8 +470,7 @@ def _group_of_kind(specs: Sequence[AgentSpec], kind: str) -> str | None:
 def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Mapping[str, dict], *, episodes: int,
                    seed: int, out: str | os.PathLike, jobs: int | None = None, confidence: float = 0.95,
                    reps: int = 2000, bootstrap_seed: int = 0, progress: bool | None = None, plots: bool = True,
-                   echo: bool = True, suite: str = "all", suite_version: int = 0, min_gap: float = 1.0,
-                   backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
+                   echo: bool = True, suite: str = "all", min_gap: float = 1.0, backend: Any = "local", address: str | None = None, retries: int = TASK_RETRIES,
                    episode_timeout: float | None = EPISODE_TIMEOUT, protocol: Mapping[str, Any] | None = None) -> dict:
     """Run every scenario (``envs.scenarios.Scenario``, configs from :func:`suite_env_configs`)
     for every agent on the same seeds (episode i: ``seed + i`` in every scenario), in one pool
@@ -483,7 +482,8 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     ``min_gap`` [mph]: the least reference gain over IDM for a scenario to enter the suite's IQM.
     ``backend``, ``address``, ``retries``, ``episode_timeout``: where the episodes run and how a
     failing one is handled (:func:`episode_backend`).
-    ``protocol``: the seed ``split`` and the drivers' ``population`` the run used, for the header.
+    ``protocol``: the suite's ``version``, the seed ``split`` and the drivers' ``population`` the
+    run used, for the header.
     """
     from training.bridges import ENV_IDS, adapter_for
 
@@ -500,7 +500,7 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     results, state = _execute(tasks, runner, out_path, progress)
     order = {sc.name: k for k, sc in enumerate(scenarios)}
     results.sort(key=lambda r: (order[r.row["scenario"]], r.index, r.episode))
-    header = {"env_id": adapter.env_id, "suite": suite, "suite_version": suite_version,
+    header = {"env_id": adapter.env_id, "suite": suite, "suite_version": (protocol or {}).get("version", 0),
               "scenarios": {sc.name: {"version": sc.version, "env_id": sc.env_id, "description": sc.description}
                             for sc in scenarios},
               "episodes": episodes, "seeds": [seed + e for e in range(episodes)],
