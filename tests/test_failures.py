@@ -43,7 +43,7 @@ def _summary(out: Path) -> dict:
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_a_driver_that_raises_on_one_seed_and_hangs_on_another_costs_those_two_only(tmp_path, capsys, jobs):
     out = tmp_path / "run"
-    timeout = 8.0
+    timeout = 20.0   # generous: a loaded machine's first episode in a new worker loads the kernels
     started = time.perf_counter()
     code = cli.main(["evaluate", "--agents", "faulty_drivers:faulty__raise_3__hang_6:faulty", "--episodes", "10",
                      "--seed", "0", "--jobs", jobs, "--episode-timeout", str(timeout), "--retries", "1",
@@ -92,12 +92,12 @@ def test_an_episode_that_ignores_its_time_limit_is_stopped_by_killing_its_worker
     env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
     specs = parse_agents(["faulty_drivers:faulty__stubborn_1:faulty"], ["idm"])
     started = time.perf_counter()
-    data = evaluate(specs, env, episodes=3, seed=0, out=tmp_path / "out", jobs=2, episode_timeout=6.0, **QUIET)
+    data = evaluate(specs, env, episodes=3, seed=0, out=tmp_path / "out", jobs=2, episode_timeout=15.0, **QUIET)
     wall = time.perf_counter() - started
     assert [f["seed"] for f in data["failed"]] == [1]
     assert "did not stop; its worker was killed" in data["failed"][0]["error"]
     assert [int(r["seed"]) for r in _rows(tmp_path / "out")] == [0, 2]
-    assert hard_deadline(6.0) < wall < hard_deadline(6.0) + 60
+    assert hard_deadline(15.0) < wall < hard_deadline(15.0) + 60
 
 
 @pytest.mark.parametrize("how, code, jobs", [(signal.SIGTERM, 143, "1"), (signal.SIGINT, 130, "2")])

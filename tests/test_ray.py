@@ -107,7 +107,7 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
 def test_a_driver_of_ones_own_that_raises_on_one_seed_and_hangs_on_another_costs_those_two_on_ray(tmp_path):
     specs = parse_agents(["faulty_drivers:faulty__raise_3__hang_6:faulty"], ["idm"])  # tests/faulty_drivers.py
     env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
-    timeout = 8.0
+    timeout = 20.0
     started = time.perf_counter()
     data = evaluate(specs, env, episodes=10, seed=0, out=tmp_path / "out", backend="ray", retries=1,
                     episode_timeout=timeout, **QUIET)

@@ -64,9 +64,17 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from envs.config import ConfigError, Spec, free, integer, load_yaml, mapping, number, resolve, text
+from envs.scenarios import overlay
+from training.bridges import ENV_IDS, adapter_for
+from training.evaluation import report
 from training.evaluation.benchmark_score import add_scores, score_markdown, score_summary
+from training.evaluation.local_backend import LocalBackend
+from training.evaluation.ray_backend import RayBackend
+from training.evaluation.scores import HIGH, LOW, suite_scores
+from training.evaluation.stats import finite, mean_ci, stratified_bootstrap_ci, wilson_ci
 from training.evaluation.tasks import (EPISODE_TIMEOUT, FACTORY_KIND, MODEL_KINDS, TASK_RETRIES,  # noqa: F401
                                        AgentSpec, EpisodeTask, check_factories, describe_task, make_agent,
                                        parse_agents, run_task, use_model)
@@ -153,7 +161,6 @@ def summarise(rows: Sequence[dict], specs: Sequence[AgentSpec], episodes: Sequen
               reps: int = 2000, seed: int = 0) -> dict[str, dict]:
     """Per group: the mean and t-interval of every metric in ``metrics_spec``, and for ``iqm_keys``
     the IQM with its bootstrap interval."""
-    from training.evaluation.stats import finite, mean_ci, stratified_bootstrap_ci
 
     groups: dict[str, list[AgentSpec]] = {}
     for s in specs:
@@ -207,7 +214,6 @@ def task_summary(rows: Sequence[dict], confidence: float = 0.95) -> dict[str, di
     """Per group, over its episodes with a task (``task_success`` 1 or 0; none without a task):
     the success rate with its Wilson score interval (every episode of the group's models pooled),
     and the mean and t-interval of each of ``TASK_METRICS``. Empty without a task."""
-    from training.evaluation.stats import mean_ci, wilson_ci
 
     out: dict[str, dict] = {}
     for group in dict.fromkeys(r["agent"] for r in rows):
@@ -231,7 +237,6 @@ def resolve_env(bench: Mapping[str, Any], *, traffic: str | None = None, laps: i
     """The checked env config of the benchmark on ``env_id`` (default HighwayLoop-v0): the
     benchmark file's (``bench``, over ``configs/benchmark.yaml``), the options', then
     ``--env-config``'s; one env is built and reset to check it."""
-    from training.bridges import ENV_IDS, adapter_for
 
     return adapter_for(env_id or ENV_IDS[0]).benchmark_config(resolve_benchmark(bench), traffic=traffic, laps=laps,
                                                               safety_filter=safety_filter, env_sets=env_sets)
@@ -273,9 +278,7 @@ def episode_backend(backend: Any = "local", address: str | None = None, retries:
     if backend == "local":
         if address is not None:
             raise ConfigError("--address: the address of a Ray cluster, for --backend ray only")
-        from training.evaluation.local_backend import LocalBackend
         return LocalBackend(jobs, retries, timeout)
-    from training.evaluation.ray_backend import RayBackend
     return RayBackend(address, retries, timeout=timeout)
 
 
@@ -295,7 +298,6 @@ def _run_tasks(tasks: Sequence[EpisodeTask], progress: bool, backend: Any) -> tu
     """Every task on the ``backend`` (:func:`episode_backend`); Ctrl-C (or SIGTERM, which the CLI
     turns into it) stops early and keeps what finished. Returns the results (in finishing order)
     and whether it was interrupted."""
-    from tqdm import tqdm
 
     results: list = []
     interrupted = False
@@ -341,7 +343,6 @@ def evaluate(specs: Sequence[AgentSpec], env_cfg: dict, *, episodes: int, seed: 
     :func:`resolve_env` with the same ``env_id``. ``backend``, ``address``, ``retries``,
     ``episode_timeout``: where the episodes run and how a failing one is handled
     (:func:`episode_backend`); the rows are the same on every backend."""
-    from training.bridges import ENV_IDS, adapter_for
 
     episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
@@ -384,8 +385,6 @@ def _write_report(results: Sequence, specs: Sequence[AgentSpec], env_cfg: dict, 
                   out_path: Path, *, state: Mapping[str, Any], bootstrap_seed: int, plots: bool, echo: bool) -> dict:
     """The statistics of the finished episodes and every artefact: ``episodes.csv``, ``summary.md``,
     ``summary.json`` and the adapter's plots; returns the JSON summary."""
-    from training.bridges import ENV_IDS
-    from training.evaluation import report
 
     rows = [r.row for r in results]
     traces = {specs[r.index].group: r.trace for r in results if r.trace is not None}
@@ -443,8 +442,6 @@ def suite_env_configs(bench: Mapping[str, Any], scenarios: Sequence, *, laps: in
     section, the scenario's config over it, then the options and ``--env-config`` (over every
     scenario alike); one env per scenario is built and reset to check it. A scenario without a
     traffic key gets ``configs/env.yaml``'s, not the benchmark's ``traffic``."""
-    from envs.scenarios import overlay
-    from training.bridges import ENV_IDS, adapter_for
 
     adapter = adapter_for(ENV_IDS[0])
     base = resolve_benchmark(bench)
@@ -485,7 +482,6 @@ def evaluate_suite(specs: Sequence[AgentSpec], scenarios: Sequence, env_cfgs: Ma
     ``protocol``: the suite's ``version``, the seed ``split`` and the drivers' ``population`` the
     run used, for the header.
     """
-    from training.bridges import ENV_IDS, adapter_for
 
     episodes = BENCHMARK_SCHEMA["episodes"].parse(episodes, "--episodes")
     jobs = BENCHMARK_SCHEMA["jobs"].parse(jobs, "--jobs")
@@ -516,8 +512,6 @@ def _write_suite_report(results: Sequence, specs: Sequence[AgentSpec], scenarios
                         env_cfgs: Mapping[str, dict], header: dict, adapter, out_path: Path, *,
                         state: Mapping[str, Any], bootstrap_seed: int, plots: bool, echo: bool) -> dict:
     """Per-scenario statistics, the normalised scores and every file of a suite run."""
-    from training.evaluation import report
-    from training.evaluation.scores import HIGH, LOW, suite_scores
 
     rows = [r.row for r in results]
     metrics = {**adapter.metrics, **SUITE_METRICS}

@@ -32,6 +32,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any, Callable, Iterator, Sequence
 
 from envs.config import ConfigError
+from training.train import limit_threads
 from training.evaluation.tasks import (EPISODE_TIMEOUT, TASK_RETRIES, EpisodeTimeout, check_timeout, describe_task,
                                        failure_record, format_traceback, one_line, report_failure, run_task,
                                        time_limit)
@@ -59,11 +60,8 @@ def attempt(run: Callable[[Any], Any], task: Any, timeout: float | None) -> tupl
 def _serve(conn: Connection, run: Callable[[Any], Any], timeout: float | None) -> None:
     """A worker: one thread for torch and numba, Ctrl-C left to the parent, the simulator
     imported; runs the tasks it is sent until ``None`` or until the parent is gone."""
-    from training.train import limit_threads
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_threads()
-    import training.bridges.highway_loop  # noqa: F401  (the stack's imports, before any episode's clock starts)
     while True:
         try:
             task = conn.recv()
@@ -71,6 +69,7 @@ def _serve(conn: Connection, run: Callable[[Any], Any], timeout: float | None) -
             return
         if task is None:
             return
+        conn.send(("begin",))   # the parent's clock for this episode starts now, not at a slow spawn
         outcome = attempt(run, task, timeout)
         try:
             conn.send(outcome)
@@ -80,11 +79,12 @@ def _serve(conn: Connection, run: Callable[[Any], Any], timeout: float | None) -
 
 @dataclass(eq=False)
 class _Worker:
-    """A worker process, its end of the pipe, and the episode it holds (task number, tries, start)."""
+    """A worker process, its end of the pipe, and the episode it holds (task number, tries, and
+    when it began, None until the worker says so)."""
 
     process: Any
     conn: Connection
-    job: tuple[int, int, float] | None = field(default=None)
+    job: tuple[int, int, float | None] | None = field(default=None)
 
 
 def _death(process: Any) -> str:
@@ -149,8 +149,6 @@ class LocalBackend:
         return False
 
     def _here(self, tasks: Sequence[Any]) -> Iterator[Any]:
-        from training.train import limit_threads
-
         limit_threads()
         for task in tasks:
             tries = 0
@@ -174,15 +172,20 @@ class LocalBackend:
         """What the worker's episode came to, or None while it still runs."""
         if worker.conn in ready or worker.process.sentinel in ready:
             try:
-                if worker.conn.poll():
-                    return worker.conn.recv()
+                while worker.conn.poll():
+                    message = worker.conn.recv()
+                    if message[0] != "begin":
+                        return message
+                    worker.job = (*worker.job[:2], now)   # the episode began (the worker is up)
             except (EOFError, OSError):
                 pass
+            if worker.process.is_alive():
+                return None
             worker.process.join(5)
             self.lost_workers += 1
             return ("lost", _death(worker.process), "")
         started = worker.job[2]
-        if self.timeout is not None and now - started > hard_deadline(self.timeout):
+        if self.timeout is not None and started is not None and now - started > hard_deadline(self.timeout):
             worker.process.kill()
             worker.process.join(5)
             return ("timeout", f"EpisodeTimeout: the episode ran past its time limit of {self.timeout:g} s "
@@ -199,7 +202,7 @@ class LocalBackend:
                 for w in workers:
                     if w.job is None and queue:
                         k, tries = queue.popleft()
-                        w.job = (k, tries, time.monotonic())
+                        w.job = (k, tries, None)   # the clock starts when the worker says it began
                         w.conn.send(tasks[k])
                 busy = [w for w in workers if w.job is not None]
                 ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=POLL)

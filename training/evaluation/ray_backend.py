@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from envs.config import ConfigError
+from training.train import limit_threads
 from training.evaluation.tasks import (EPISODE_TIMEOUT, MODEL_KINDS, TASK_RETRIES, AgentSpec, EpisodeTask,
                                        EpisodeTimeout, check_timeout, describe_task, failure_record,
                                        format_traceback, make_agent, one_line, report_failure, run_task, time_limit,
@@ -122,8 +123,6 @@ def run_episode_task(task: EpisodeTask, env_cfg: dict, model: bytes | None, run:
     model loaded from ``model``'s bytes, driven by ``run`` (``tasks.run_task``) within ``timeout``
     seconds: ``("ok", result)``, or ``("timeout", one line, traceback)`` for one stopped. What
     ``run`` raises goes to Ray, which tries the task again."""
-    from training.train import limit_threads
-
     limit_threads()
     if model is not None:
         _load_model(task.spec, model)

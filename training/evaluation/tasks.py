@@ -24,10 +24,15 @@ import time
 import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterator, Mapping, NamedTuple, Sequence
 
+from tqdm import tqdm
+
+import agents
 from agents.ppo import ALGORITHMS
 from envs.config import ConfigError, number
+from training.bridges import adapter_for
 
 MODEL_KINDS = ALGORITHMS
 """The drivers that take a model file: ``ppo=PATH.zip``, ``maskable_ppo=...``, ``dqn=...``, ``a2c=...``."""
@@ -71,7 +76,6 @@ def _module_folder(module: str) -> str | None:
         return None
     if spec is None or not spec.origin or not spec.has_location:
         return None
-    from pathlib import Path
     origin = Path(spec.origin).resolve()
     return str(origin.parent.parent if origin.name == "__init__.py" else origin.parent)
 
@@ -171,8 +175,6 @@ def check_factories(specs: Sequence[AgentSpec]) -> None:
 
 def make_agent(spec: AgentSpec) -> Any:
     """A new driver for ``spec``: a project's one by name, a loaded model, or the user's factory's."""
-    import agents
-
     if spec.kind == FACTORY_KIND:
         return build_factory_agent(spec)
     if spec.kind in MODEL_KINDS:
@@ -230,8 +232,6 @@ def run_task(task: EpisodeTask) -> EpisodeResult:
     """Drive one (agent, episode) task on its simulator; returns its CSV row (who drove, which
     episode, then what the simulator's adapter measured), the lap trace when asked and one was
     recorded, and the wall time. A suite's task names its scenario, which leads the row."""
-    from training.bridges import adapter_for
-
     started = time.perf_counter()
     spec = task.spec
     agent = _agent_for(spec)
@@ -302,8 +302,6 @@ def failure_record(who: Mapping[str, Any], error: str, trace: str, tries: int) -
 
 def report_failure(failure: Mapping[str, Any]) -> None:
     """The line a failed episode prints on stderr (through tqdm, beside a progress bar)."""
-    from tqdm import tqdm
-
     where = f" in {failure['scenario']}" if failure.get("scenario") else ""
     tqdm.write(f"highway-loop evaluate: {failure['agent']} ({failure['member']}){where}, seed {failure['seed']}: "
                f"failed {failure['tries']} time{'s' if failure['tries'] > 1 else ''} ({failure['error']}); left out",
