@@ -219,13 +219,19 @@ def _end(result, info: dict, laps: int) -> str:
     return f"terminated at {result.time:.1f} s" + (f": {', '.join(causes)}" if causes else "")
 
 
+def _describe(task: Task) -> dict:
+    """Who and what the episode is: the row's first columns."""
+    return {"driver": task.driver.label, "kind": task.driver.kind, "model": task.driver.model,
+            "scenario": task.scenario, "episode": task.episode, "seed": task.seed,
+            "laps_wanted": int(task.env_cfg["laps"])}
+
+
 def drive_episode(task: Task) -> tuple[int, int, dict]:
     """Drive one episode and judge it; an exception is caught and becomes the row's ``crash``.
     Returns the driver's index, the episode and the CSV row."""
     started = time.perf_counter()
     laps = int(task.env_cfg["laps"])
-    row: dict[str, Any] = {"driver": task.driver.label, "kind": task.driver.kind, "model": task.driver.model,
-                           "scenario": task.scenario, "episode": task.episode, "seed": task.seed, "laps_wanted": laps}
+    row: dict[str, Any] = _describe(task)
     recorder = _EgoRecorder()
     try:
         result = run_episode(_driver_for(task.driver), task.seed, task.env_cfg, on_step=recorder)
@@ -281,12 +287,6 @@ def _task_ended(row: dict) -> bool:
 
 
 # --- the soak ---------------------------------------------------------------------------------------
-
-def _describe(task: Task) -> dict:
-    return {"driver": task.driver.label, "kind": task.driver.kind, "model": task.driver.model,
-            "scenario": task.scenario, "episode": task.episode, "seed": task.seed,
-            "laps_wanted": int(task.env_cfg["laps"])}
-
 
 def lost_row(failure: dict) -> dict:
     """The row of an episode the backend gave up on (past its time limit, or its worker lost twice)."""
@@ -360,9 +360,10 @@ def incident_lines(rows: Sequence[dict]) -> list[str]:
 
 
 def report(rows: Sequence[dict], drivers: Sequence[Driver], seeds: Sequence[int], env_cfg: dict, *, wall: float,
-           jobs: int, interrupted: bool = False, scenarios: Sequence[str] = ()) -> str:
+           jobs: int, interrupted: bool = False, scenarios: Sequence[str] = (), resumed: int = 0) -> str:
     """The Markdown report: the table of incidents by kind per driver (laps with each kind; in a
-    suite also per scenario), every incident with its seed, the laps driven and the wall time."""
+    suite also per scenario), every incident with its seed, the laps driven and the wall time
+    (of this run's episodes: ``resumed`` of the rows were in the folder already)."""
     laps = int(env_cfg["laps"])
     straddle = f"straddle > {float(env_cfg['limits']['straddle_time']):g} s"
     headers = ["driver", "laps", "laps driven", *[straddle if k == "straddle" else k for k in KINDS],
@@ -392,9 +393,11 @@ def report(rows: Sequence[dict], drivers: Sequence[Driver], seeds: Sequence[int]
               f"--laps {laps} --jobs 1 --out runs/replay" if scenarios else
               f"python -m training.cli drive --agent NAME --seed SEED --traffic {traffic} --laps {laps} "
               "(and --model PATH for a policy)")
-    lines += ["", f"{total} laps ({driven} driven to the end) in {wall:.1f} s wall over {jobs} "
-                  f"process{'es' if jobs > 1 else ''}: {total / wall if wall else 0:.3f} laps/s, "
-                  f"{wall * jobs / total if total else float('nan'):.1f} s per lap per process.",
+    now = (len(rows) - resumed) * laps
+    before = f", {resumed * laps} of them from an earlier run; this run drove {now}" if resumed else ""
+    lines += ["", f"{total} laps ({driven} driven to the end){before} in {wall:.1f} s wall over {jobs} "
+                  f"process{'es' if jobs > 1 else ''}: {now / wall if wall else 0:.3f} laps/s, "
+                  f"{wall * jobs / now if now else float('nan'):.1f} s per lap per process.",
               f"Replay one: {replay}."]
     return "\n".join(lines) + "\n"
 
@@ -436,8 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @dataclass
 class Plan:
-    """A checked soak: its drivers, seeds, env configs (per scenario; one, keyed None, without a
-    suite), tasks, processes, output folder, what must match to resume, and the time limit."""
+    """A checked soak: drivers, seeds, env config, tasks, processes, folder, identity, time limit."""
 
     drivers: list[Driver]
     seeds: list[int]
@@ -585,7 +587,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     order = {t.key: (t.index, place.get(t.scenario, 0), t.episode) for t in soaked.tasks}
     rows = sorted([*before, *rows], key=lambda r: order[(r["driver"], r.get("scenario"), r["seed"])])
     text = report(rows, soaked.drivers, soaked.seeds, soaked.env_cfg, wall=wall, jobs=soaked.jobs,
-                  interrupted=interrupted, scenarios=soaked.scenarios)
+                  interrupted=interrupted, scenarios=soaked.scenarios, resumed=len(before))
     print(text, end="")
     if soaked.out is not None:
         write_outputs(soaked.out, rows, text)
