@@ -8,7 +8,8 @@ the worker processes of a long evaluation.
 seeds 0, 1, ...) over ``--jobs`` workers of ``highway-loop evaluate``'s local backend
 (``training.evaluation.local_backend``), each worker reading its own RSS after every episode:
 the table gives each worker's RSS after its first episode (the stack imported, the kernels
-loaded: its start), after its last, the most, and the last against the start. A worker whose
+loaded: its start), halfway, after its last, the most, and the last against the start and
+against halfway. A worker whose
 memory is flat ends within a few per cent of its start however many episodes it drove.
 
 Each setup is measured in a fresh Python process (so one setup's memory never counts in the
@@ -123,12 +124,15 @@ def print_evaluate_memory(series: dict, args: argparse.Namespace) -> None:
     total = sum(len(v) for v in series.values())
     print(f"\nRSS of each evaluate worker over {total} episodes ({args.evaluate_episodes} per driver of "
           f"{' '.join(args.drivers)}, {args.traffic[0]} traffic, {args.time_limit:g} s each, --jobs {args.jobs}), MB\n")
-    print("| worker | episodes | after the first | after the last | most | last − first |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| worker | episodes | after the first | halfway | after the last | most | last − first | last − halfway |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for k, sizes in enumerate(series[pid] for pid in sorted(series)):
-        first, last = sizes[0], sizes[-1]
-        print(f"| {k + 1} | {len(sizes)} | {first / MB:,.1f} | {last / MB:,.1f} | {max(sizes) / MB:,.1f} | "
-              f"{(last - first) / MB:+,.1f} ({100 * (last - first) / first:+.1f} %) |", flush=True)
+        first, half, last = sizes[0], sizes[len(sizes) // 2], sizes[-1]
+        print(f"| {k + 1} | {len(sizes)} | {first / MB:,.1f} | {half / MB:,.1f} | {last / MB:,.1f} | "
+              f"{max(sizes) / MB:,.1f} | {(last - first) / MB:+,.1f} ({100 * (last - first) / first:+.1f} %) | "
+              f"{(last - half) / MB:+,.1f} ({100 * (last - half) / half:+.1f} %) |", flush=True)
+    print("\nafter the first: the worker's start (the stack imported, the kernels loaded); halfway: after half "
+          "its episodes. A leak grows the second half as much as the first.")
 
 
 def run_in_fresh_process(setup: str, num_envs: int, steps: int, traffic: str) -> dict:

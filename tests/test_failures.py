@@ -72,8 +72,9 @@ def test_a_worker_killed_with_sigkill_loses_no_other_episode(tmp_path):
     evaluate(clean, env, episodes=4, seed=0, out=tmp_path / "clean", jobs=2, **QUIET)
     data = evaluate(killed, env, episodes=4, seed=0, out=tmp_path / "killed", jobs=2, **QUIET)
     assert marker(token, "kill", 2).exists()                                    # the worker did die
-    assert data["failed"] == [] and data["missing"] == []
+    assert data["failed"] == [] and data["missing"] == [] and data["workers_lost"] == 1
     assert (tmp_path / "killed" / "episodes.csv").read_bytes() == (tmp_path / "clean" / "episodes.csv").read_bytes()
+    assert "1 worker process was lost" in (tmp_path / "killed" / "summary.md").read_text()
     marker(token, "kill", 2).unlink()
 
 

@@ -17,6 +17,7 @@ import shlex
 import shutil
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,7 @@ import yaml
 
 from envs.config import ConfigError, load_yaml, schema_gaps
 from envs.scenarios import load_suite
+from faulty_drivers import marker
 from training import cli
 from training.evaluation.evaluate import (evaluate, evaluate_suite, load_benchmark, parse_agents, resolve_env,
                                           run_task, suite_env_configs)
@@ -118,6 +120,19 @@ def test_a_driver_of_ones_own_that_raises_on_one_seed_and_hangs_on_another_costs
     assert failed[3]["error"] == "RuntimeError: faulty driver: seed 3 always raises" and failed[3]["tries"] == 2
     assert "faulty_drivers.py" in failed[3]["traceback"]
     assert failed[6]["error"].startswith("EpisodeTimeout") and failed[6]["tries"] == 1
+
+
+def test_a_ray_worker_killed_with_sigkill_loses_no_other_episode(tmp_path):
+    token = uuid.uuid4().hex
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
+    clean = parse_agents(["faulty_drivers:faulty:faulty"], ["idm"])
+    killed = parse_agents([f"faulty_drivers:faulty__kill_1__mark_{token}:faulty"], ["idm"])
+    evaluate(clean, env, episodes=3, seed=0, out=tmp_path / "clean", jobs=1, **QUIET)
+    data = evaluate(killed, env, episodes=3, seed=0, out=tmp_path / "ray", backend="ray", **QUIET)
+    assert marker(token, "kill", 1).exists()                                    # the worker did die ...
+    assert data["failed"] == [] and data["missing"] == []                        # ... and its episode ran again
+    assert (tmp_path / "ray" / "episodes.csv").read_bytes() == (tmp_path / "clean" / "episodes.csv").read_bytes()
+    marker(token, "kill", 1).unlink()
 
 
 def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):

@@ -373,7 +373,8 @@ def _execute(tasks: Sequence[EpisodeTask], runner: Any, out_path: Path, progress
     results, interrupted = _run_tasks(tasks, sys.stderr.isatty() if progress is None else progress, runner)
     failed = list(runner.failed)
     return results, {"wall": time.perf_counter() - started, "interrupted": interrupted, "failed": failed,
-                     "missing": missing_episodes(tasks, results, failed), "planned": len(tasks)}
+                     "missing": missing_episodes(tasks, results, failed), "planned": len(tasks),
+                     "workers_lost": getattr(runner, "lost_workers", 0)}
 
 
 def _where(runner: Any) -> dict:
@@ -408,7 +409,8 @@ def _write_report(results: Sequence, specs: Sequence[AgentSpec], env_cfg: dict, 
     (out_path / "summary.md").write_text(markdown, encoding="utf-8")
     data = {"config": {**header, "score_version": None if benchmark is None else benchmark["version"]},
             "env": env_cfg, "wall_time": state["wall"], "interrupted": state["interrupted"],
-            "failed": state["failed"], "missing": state["missing"], "benchmark_score": benchmark,
+            "failed": state["failed"], "missing": state["missing"], "workers_lost": state["workers_lost"],
+            "benchmark_score": benchmark,
             "episode_wall_time": {s.text: float(np.mean([r.wall for r in results if r.index == i]))
                                   for i, s in enumerate(specs) if any(r.index == i for r in results)},
             "groups": summary, "task": task_stats, "episodes": rows}
@@ -542,7 +544,7 @@ def _write_suite_report(results: Sequence, specs: Sequence[AgentSpec], scenarios
     data = {"config": {**header, "score_version": benchmark["version"]},
             "env": {sc.name: env_cfgs[sc.name] for sc in scenarios}, "wall_time": state["wall"],
             "interrupted": state["interrupted"], "failed": state["failed"], "missing": state["missing"],
-            "scenarios": per_scenario, "scores": scores,
+            "workers_lost": state["workers_lost"], "scenarios": per_scenario, "scores": scores,
             "benchmark_score": benchmark, "task": task_stats, "episodes": rows}
     (out_path / "summary.json").write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
     if plots and rows:

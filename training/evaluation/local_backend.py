@@ -25,11 +25,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import signal
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any, Callable, Iterator, Sequence
+
+from tqdm import tqdm
 
 from envs.config import ConfigError
 from training.train import limit_threads
@@ -222,6 +225,11 @@ class LocalBackend:
                         yield outcome[1]
                     elif self._settle(tasks[k], outcome, tries + 1):
                         queue.appendleft((k, tries + 1))
+                        if outcome[0] == "lost" and not self.quiet:
+                            who = self.describe(tasks[k])
+                            tqdm.write(f"highway-loop evaluate: {outcome[1].partition(': ')[2]} while driving "
+                                       f"{who.get('agent', who.get('driver'))}, seed {who['seed']}; "
+                                       "that episode runs again", file=sys.stderr)
         finally:
             self._stop(workers)
 

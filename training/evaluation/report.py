@@ -134,7 +134,11 @@ def run_state_lines(state: Mapping[str, Any]) -> str:
         lines += ["", f"**Failed** ({len(failed)} episodes, left out; tracebacks in summary.json):"]
         lines += [f"- {_who(f)}, seed {f['seed']}: {f['error']} ({f['tries']} tr{'ies' if f['tries'] > 1 else 'y'})"
                   for f in failed]
-    return "\n".join(lines) + "\n\n" if lines else ""
+    if state.get("workers_lost"):
+        lost = state["workers_lost"]
+        lines += ["", f"{lost} worker process{'es were' if lost > 1 else ' was'} lost (killed from outside or "
+                      "crashed); the episodes they held were tried again in new workers."]
+    return "\n".join(lines).lstrip("\n") + "\n\n" if lines else ""
 
 
 def summary_markdown(summary: Mapping[str, Mapping], header: Mapping[str, Any], metrics: Mapping[str, tuple],
