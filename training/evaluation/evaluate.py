@@ -20,7 +20,7 @@ over the cores, and writes to ``--out``:
 ======================  =======================================================================
 
 Agents: a name from ``agents.available()``; ``ppo=PATH.zip`` or ``maskable_ppo=PATH.zip`` for a
-trained policy. Several models of one kind (``ppo=runs/a/best.zip ppo=runs/b/best.zip``) form
+trained policy; ``MODULE:FACTORY[:LABEL]`` for a driver of the user's own (``training.evaluation.tasks``). Several models of one kind (``ppo=runs/a/best.zip ppo=runs/b/best.zip``) form
 one group: its row is over the *runs* (the mean of each run's episodes, a t-interval over runs)
 and its IQM is over the ``(runs, episodes)`` matrix with runs resampled within each episode
 seed. ``KIND:LABEL`` (``idm:twin``, ``ppo:big=runs/c/best.zip``) names the group explicitly. For
@@ -47,6 +47,10 @@ score profile). Runs without them are unchanged.
 
 ``--backend ray [--address ADDR]`` runs the same tasks as Ray tasks, on a local Ray instance or a
 cluster (``training.evaluation.ray_backend``): the same rows for the same seeds, into the same files.
+On either backend a failure is a result: an episode that raises is retried (``--retries``), one
+past ``--episode-timeout`` is stopped, a killed worker costs only its own episode (retried), and
+what still fails is listed in ``summary.json``'s ``failed``; Ctrl-C keeps what finished, and
+``summary.md`` then names the missing episodes (``training.evaluation.local_backend``).
 
 What differs between the simulators (the env config, one episode's row, the tables and plots)
 is asked of the simulator's adapter, ``training.bridges.adapter_for(env_id)``; this module runs
