@@ -202,11 +202,17 @@ class LocalBackend:
         workers = [self._spawn(ctx) for _ in range(self.cpus)]
         try:
             while queue or any(w.job for w in workers):
-                for w in workers:
+                for i, w in enumerate(workers):
                     if w.job is None and queue:
                         k, tries = queue.popleft()
+                        try:
+                            w.conn.send(tasks[k])
+                        except OSError:   # the worker died while idle: a new one, the task not yet tried
+                            queue.appendleft((k, tries))
+                            w.conn.close()
+                            workers[i] = self._spawn(ctx)
+                            continue
                         w.job = (k, tries, None)   # the clock starts when the worker says it began
-                        w.conn.send(tasks[k])
                 busy = [w for w in workers if w.job is not None]
                 ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=POLL)
                 now = time.monotonic()
