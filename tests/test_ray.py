@@ -151,6 +151,9 @@ def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):
     rows = _table(tmp_path / "out")
     assert data["interrupted"] is True and waits == [4, 3]
     assert len(rows) == 1 and rows[0]["seed"] in {"0", "1", "2", "3"}
+    missing = sorted(m["seed"] for m in data["missing"])                 # the three not run, by seed
+    assert missing == sorted({0, 1, 2, 3} - {int(rows[0]["seed"])})
+    assert "**Interrupted**: 1 of 4 episodes finished" in (tmp_path / "out" / "summary.md").read_text()
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["interrupted"] is True
 
 
