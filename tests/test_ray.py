@@ -2,7 +2,8 @@
 
 ``evaluate --backend ray`` writes the same episode table as the local pool for the same seeds
 (rule-based drivers and a trained model, one preset and a suite); a task that raises is retried,
-and one that keeps raising is reported by its seed; a tiny sweep writes its run folders, its
+and one that keeps raising is reported by its seed, as is one past its time limit (a driver of
+one's own, ``tests/faulty_drivers.py``, imported in the workers); a tiny sweep writes its run folders, its
 evaluations and a summary computed from them, and resumes; the sweep config is checked before
 anything runs; without Ray the error names the extra.
 """
@@ -15,6 +16,8 @@ import logging
 import shlex
 import shutil
 import sys
+import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -23,6 +26,7 @@ import yaml
 
 from envs.config import ConfigError, load_yaml, schema_gaps
 from envs.scenarios import load_suite
+from faulty_drivers import marker
 from training import cli
 from training.evaluation.evaluate import (evaluate, evaluate_suite, load_benchmark, parse_agents, resolve_env,
                                           run_task, suite_env_configs)
@@ -81,7 +85,7 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
     flaky = tmp_path / "flaky-once"
 
     def run(task):   # pickled by value into the workers
-        seed = task[3]
+        seed = task.seed
         if seed == 11:
             raise RuntimeError("this episode always breaks")
         if seed == 10 and not flaky.exists():
@@ -102,6 +106,35 @@ def test_a_failing_episode_is_retried_then_reported_by_its_seed(tmp_path):
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["failed"] == data["failed"]
 
 
+def test_a_driver_of_ones_own_that_raises_on_one_seed_and_hangs_on_another_costs_those_two_on_ray(tmp_path):
+    specs = parse_agents(["faulty_drivers:faulty__raise_3__hang_6:faulty"], ["idm"])  # tests/faulty_drivers.py
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
+    timeout = 20.0
+    started = time.perf_counter()
+    data = evaluate(specs, env, episodes=10, seed=0, out=tmp_path / "out", backend="ray", retries=1,
+                    episode_timeout=timeout, **QUIET)
+    assert time.perf_counter() - started < timeout + 60
+    assert [int(r["seed"]) for r in _table(tmp_path / "out")] == [0, 1, 2, 4, 5, 7, 8, 9]
+    failed = {f["seed"]: f for f in data["failed"]}
+    assert sorted(failed) == [3, 6]
+    assert failed[3]["error"] == "RuntimeError: faulty driver: seed 3 always raises" and failed[3]["tries"] == 2
+    assert "faulty_drivers.py" in failed[3]["traceback"]
+    assert failed[6]["error"].startswith("EpisodeTimeout") and failed[6]["tries"] == 1
+
+
+def test_a_ray_worker_killed_with_sigkill_loses_no_other_episode(tmp_path):
+    token = uuid.uuid4().hex
+    env = resolve_env(load_benchmark(), env_sets=["time_limit=5"])
+    clean = parse_agents(["faulty_drivers:faulty:faulty"], ["idm"])
+    killed = parse_agents([f"faulty_drivers:faulty__kill_1__mark_{token}:faulty"], ["idm"])
+    evaluate(clean, env, episodes=3, seed=0, out=tmp_path / "clean", jobs=1, **QUIET)
+    data = evaluate(killed, env, episodes=3, seed=0, out=tmp_path / "ray", backend="ray", **QUIET)
+    assert marker(token, "kill", 1).exists()                                    # the worker did die ...
+    assert data["failed"] == [] and data["missing"] == []                        # ... and its episode ran again
+    assert (tmp_path / "ray" / "episodes.csv").read_bytes() == (tmp_path / "clean" / "episodes.csv").read_bytes()
+    marker(token, "kill", 1).unlink()
+
+
 def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):
     real_wait, waits = ray.wait, []
 
@@ -118,6 +151,9 @@ def test_ctrl_c_keeps_the_episodes_that_finished(tmp_path, monkeypatch):
     rows = _table(tmp_path / "out")
     assert data["interrupted"] is True and waits == [4, 3]
     assert len(rows) == 1 and rows[0]["seed"] in {"0", "1", "2", "3"}
+    missing = sorted(m["seed"] for m in data["missing"])                 # the three not run, by seed
+    assert missing == sorted({0, 1, 2, 3} - {int(rows[0]["seed"])})
+    assert "**Interrupted**: 1 of 4 episodes finished" in (tmp_path / "out" / "summary.md").read_text()
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["interrupted"] is True
 
 
@@ -254,6 +290,10 @@ def test_a_bad_trial_config_is_named_before_anything_runs(tmp_path, capsys):
         plan_sweep(sweep, tmp_path / "x")
     with pytest.raises(ConfigError, match=r"sweep\.evaluation\.agents"):
         plan_sweep(resolve_sweep({"evaluation": {"agents": ["nobody"]}}), tmp_path / "x")
+    with pytest.raises(ConfigError, match=r"sweep\.evaluation\.agents: .*without act\(obs, info\)"):
+        plan_sweep(resolve_sweep({"evaluation": {"agents": ["faulty_drivers:make_without_act"]}}), tmp_path / "x")
+    assert plan_sweep(resolve_sweep({"evaluation": {"agents": ["faulty_drivers:faulty:mine"]}}),
+                      tmp_path / "x").eval_agents == ["faulty_drivers:faulty:mine"]   # a driver of one's own
     config = tmp_path / "bad.yaml"
     config.write_text(yaml.safe_dump({**TINY, "training": {"n_envs": 0}}))
     with pytest.raises(SystemExit) as stop:
