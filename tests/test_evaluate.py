@@ -164,6 +164,7 @@ def test_stratified_bootstrap_resamples_within_tasks():
     (["--agents", "idm", "speedy"], "speedy"),
     (["--agents", "ppo=/no/such/model.zip"], "/no/such/model.zip"),
     (["--agents", "ppo"], "ppo=PATH"),
+    (["--agents", "ppo=models/maskable_ppo_medium.zip"], "holds a maskable_ppo model"),  # not under the wrong label
     (["--agents", "idm=x.zip"], "takes no model"),
     (["--agents", "idm", "idm"], "twice"),
     (["--traffic", "gridlock"], "gridlock"),

@@ -57,13 +57,13 @@ def _table(path: Path) -> list[dict]:
 # --- evaluate --backend ray ---------------------------------------------------------------------
 
 def test_ray_backend_writes_the_local_backends_episode_table(tmp_path):
-    specs = parse_agents(["idm", "random", f"ppo={MODEL}"], ["idm", "random"])
+    specs = parse_agents(["idm", "random", f"maskable_ppo={MODEL}"], ["idm", "random"])
     env = resolve_env(load_benchmark(), env_sets=["time_limit=8"])
     local = evaluate(specs, env, episodes=2, seed=5, out=tmp_path / "local", jobs=1, **QUIET)
     remote = evaluate(specs, env, episodes=2, seed=5, out=tmp_path / "ray", backend="ray", **QUIET)
     assert (tmp_path / "ray" / "episodes.csv").read_bytes() == (tmp_path / "local" / "episodes.csv").read_bytes()
     rows = _table(tmp_path / "ray")
-    assert {r["agent"] for r in rows} == {"idm", "random", "ppo"} and {r["seed"] for r in rows} == {"5", "6"}
+    assert {r["agent"] for r in rows} == {"idm", "random", "maskable_ppo"} and {r["seed"] for r in rows} == {"5", "6"}
     assert remote["groups"] == local["groups"] and remote["failed"] == []
     assert remote["config"]["backend"] == "ray" and remote["config"]["jobs"] == 2
 

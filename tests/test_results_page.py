@@ -86,3 +86,32 @@ def test_the_shipped_results_page_is_what_its_run_folders_give(tmp_path, monkeyp
     monkeypatch.chdir(root)  # the page names its folders from the checkout's root
     again = write_results(folders, tmp_path / "results.md", title=title, plot=False)
     assert again == page.replace("![benchmark score per scenario](results_scores.png)\n\n", "")
+
+
+def test_a_driver_with_several_runs_gets_a_row_per_run(runs, tmp_path):
+    """Two model files under one label (two training seeds): the page scores each run alone, with
+    the same IQM the pooled score gives a group of that run's episodes only."""
+    from training.evaluation.benchmark_score import score_summary
+
+    a, b = runs
+    rows = list(csv.DictReader((a / "episodes.csv").open()))
+    learned = [dict(r, agent="learned", member=f"models/seed{1 if r['agent'] == 'idm' else 2}.zip")
+               for r in rows]  # idm's episodes as one run, fsm's as the other
+    folder = tmp_path / "learned"
+    folder.mkdir()
+    (folder / "summary.json").write_text((a / "summary.json").read_text())
+    with (folder / "episodes.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(learned)
+    page_file = tmp_path / "page.md"
+    assert cli.main(["report", str(b), str(folder), "--out", str(page_file), "--no-plots"]) == 0
+    page = page_file.read_text()
+    assert "## Every run" in page
+    for seed, agent in ((1, "idm"), (2, "fsm")):
+        line = next(l for l in page.splitlines() if f"`models/seed{seed}.zip`" in l)
+        mine = [dict(r, score=float(r["score"])) for r in rows if r["agent"] == agent]
+        alone = score_summary(mine, [agent], ["light", "exit-deadline"])["iqm"][agent]["iqm"]
+        assert line.startswith("| learned |") and f"| {alone:.3f} [" in line
+        done = [int(r["task_success"]) for r in mine if r["task_success"] not in ("", None)]
+        assert f"| {sum(done)}/{len(done)} |" in line

@@ -154,8 +154,36 @@ def results_markdown(headers: Sequence[dict], rows: Sequence[dict], title: str, 
                 f"{np.mean([_float(r['incidents']) for r in mine]):.2f}")
 
     lines += _table(rows, scenarios, groups, safety) + [""]
+    lines += run_lines(rows, groups, scenarios)
     lines += ["## The runs", ""] + [f"- `{h['folder']}`: `{command_of(h)}`" for h in headers] + [""]
     return "\n".join(lines)
+
+
+def run_lines(rows: Sequence[dict], groups: Sequence[str], scenarios: Sequence[str],
+              reference: str = "fsm") -> list[str]:
+    """A learned driver's runs one by one (its training seeds): the section "Every run", empty
+    when no group has more than one run. Each run is scored as a group of its own."""
+    many = [g for g in groups if len({r.get("member", g) for r in rows if r["agent"] == g}) > 1]
+    if not many:
+        return []
+    lines = ["## Every run", "", f"A learned driver's runs (model files, one per training seed) each alone: the suite "
+             f"IQM, less the {reference}'s paired by seed, task successes and overrides per episode.", "",
+             f"| agent | run | suite IQM | IQM − {reference} | task successes | overrides / episode |",
+             "|:--|:--|--:|--:|--:|--:|"]
+    for g in many:
+        members = list(dict.fromkeys(str(r.get("member", g)) for r in rows if r["agent"] == g))
+        for m in members:
+            name = f"{g} · {Path(m).stem}"
+            mine = [dict(r, agent=name) for r in rows if r["agent"] == g and str(r.get("member", g)) == m]
+            theirs = [r for r in rows if r["agent"] == reference]
+            summary = score_summary(mine + theirs, [name, reference], scenarios)
+            stat, diff = summary["iqm"][name], summary.get("difference", {}).get(name)
+            done = [int(r["task_success"]) for r in mine if r.get("task_success") not in (None, "")]
+            overrides = np.mean([_float(r["overrides"]) for r in mine])
+            paired = "-" if diff is None else f"{diff['difference']:+.3f} [{diff['ci_low']:+.3f}, {diff['ci_high']:+.3f}]"
+            lines.append(f"| {g} | `{m}` | {stat['iqm']:.3f} [{stat['ci_low']:.3f}, {stat['ci_high']:.3f}] | {paired} | "
+                         f"{f'{sum(done)}/{len(done)}' if done else '-'} | {overrides:.2f} |")
+    return lines + [""]
 
 
 def plot_scores(rows: Sequence[dict], path: Path) -> None:

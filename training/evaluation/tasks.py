@@ -178,7 +178,7 @@ def make_agent(spec: AgentSpec) -> Any:
     if spec.kind == FACTORY_KIND:
         return build_factory_agent(spec)
     if spec.kind in MODEL_KINDS:
-        return agents.make("ppo", path=spec.path, algo=None if spec.kind == "ppo" else spec.kind)
+        return agents.make("ppo", path=spec.path, algo=spec.kind)
     return agents.make(spec.kind)
 
 
