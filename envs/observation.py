@@ -20,6 +20,7 @@ from numba import njit
 
 from envs.sim.scene import RELATIVE_LANES, Scene, time_or_nan
 from envs.task import TASK_FEATURES, task_features
+from envs.sim.lanes import lane_centre
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 
@@ -55,7 +56,7 @@ class SceneObservation:
         return np.concatenate([vector, extra])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _capped_ratio(gap: float, rate: float, cap: float) -> float:
     """``finite(gap / rate, cap)`` of a TTC or TIV (``envs.sim.primitives.ttc`` / ``tiv``): the
     cap where the rate is not above their epsilon (None there), else max(gap, 0) / rate."""
@@ -65,7 +66,7 @@ def _capped_ratio(gap: float, rate: float, cap: float) -> float:
     return cap if cap < t else t
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _car_entries(out, i, row, v_ego, ahead, r_range, v_limit, max_ttc, max_tiv) -> int:
     """A leader's (``ahead``) or follower's four entries from its table row, at ``out[i:]``."""
     if row[0] == 0.0:
@@ -84,11 +85,10 @@ def scene_vector(table, exists, v_ego, ego_d, accel, lane, lanes, shift, lane_wi
                  max_tiv, max_accel, flow_cars, size):
     """The observation vector of a scene's table (``Scene.table``), every entry clipped to [−1, 1]."""
     out = np.empty(size)
-    lane_centre = (lane + 0.5) * lane_width
     out[0] = 2.0 * v_ego / v_limit - 1.0
     out[1] = accel / max_accel
     out[2] = 2.0 * lane / max(lanes - 1, 1) - 1.0
-    out[3] = (ego_d - lane_centre) / (0.5 * lane_width)
+    out[3] = (ego_d - lane_centre(lane, lane_width)) / (0.5 * lane_width)
     out[4] = 1.0 if shift else -1.0
     out[5] = float(shift)
     ahead = table.shape[1] - 1

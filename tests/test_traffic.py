@@ -609,11 +609,11 @@ def _leaders_from_lists(tr: Traffic) -> tuple[np.ndarray, np.ndarray]:
 def _idm_over_lane_lists(tr: Traffic) -> np.ndarray:
     """The IDM phase as a pass over the lane lists: each car's least acceleration over the
     leaders of the lanes it occupies, lane by lane (what the tick's per-car kernel must equal)."""
-    from envs.sim.traffic import _pair_accel
+    from envs.sim.driving_rules import pair_accel
     accel = np.full(tr.count, np.inf)
     geo = tr.geometry
     for k, c, ahead in _lane_list_pairs(tr):
-        acc = _pair_accel(c, ahead, geo.centre[k], geo.total[k], tr.cars, tr.drivers, tr.model, tr.scratch)
+        acc = pair_accel(c, ahead, geo.centre[k], geo.total[k], tr.cars, tr.drivers, tr.model, tr.scratch)
         accel[c] = acc if acc < accel[c] else accel[c]
     return accel
 
@@ -622,7 +622,7 @@ def test_kept_leaders_and_the_per_car_idm_match_the_lane_lists():
     """The tick keeps each car's leader between ticks and runs IDM car by car: after every tick
     of two heavy minutes (lane changes begun, the ego across lines) the leaders are those of the
     lane lists, and the accelerations are bit for bit those of a pass over the lists."""
-    from envs.sim.traffic import _idm_accelerations
+    from envs.sim.traffic_tick import idm_accelerations
     road = FakeRoad()
     tr = make(road, "heavy", seed=8)
     ego_s, changes, changing_ticks, checked = 124.8, 0, 0, 0
@@ -640,7 +640,7 @@ def test_kept_leaders_and_the_per_car_idm_match_the_lane_lists():
         if (k % 50 == 0 or tr.began_change.any()) and np.array_equal(lane_sets, tr.scratch.lane_sets):
             checked += 1
             expected = _idm_over_lane_lists(tr)
-            _idm_accelerations(tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
+            idm_accelerations(tr.cars, tr.drivers, tr.geometry, tr.model, tr.scratch)
             assert np.array_equal(tr.a, expected), k
     assert changes > 50 and changing_ticks > 1000 and checked > 100
 

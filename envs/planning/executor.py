@@ -24,7 +24,7 @@ import numpy as np
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.period import (B_MIN_TIV, B_MIN_TTC, B_TICKS, BOOKS, DECISION_FALLS_BACK, FALL_BACK, LANE,
-                                  STRANDED, PeriodConstants, _planning_arrays, run_ticks_specialised)
+                                  STRANDED, PeriodConstants, planning_arrays, run_ticks_specialised)
 from envs.planning.planner import Decision, Planner, PlanningState
 from envs.planning.safety import TrafficSnapshot, road_frame, traffic_arrays
 from envs.sim.scene import Scene
@@ -311,7 +311,7 @@ class Executor:
         return min(self.latency, self.world.remaining)
 
     def _planning_inputs(self, keep: int) -> tuple:
-        """What :func:`_planning_arrays` reads of the world, with ``keep`` committed points kept."""
+        """What :func:`planning_arrays` reads of the world, with ``keep`` committed points kept."""
         world = self.world
         ring, newest = world.executed_ring()
         return (ring, newest, world.pending()[:keep], int(round(world.straddle_time / self.dt)), self.road.lanes,
@@ -337,7 +337,7 @@ class Executor:
         arrays of the world now: one compiled call for the stitch (history, lane-line run) and
         the traffic snapshot."""
         keep = self._kept()
-        history, straddle, traffic = _planning_arrays(*self._planning_inputs(keep))
+        history, straddle, traffic = planning_arrays(*self._planning_inputs(keep))
         now = self.world.ticks - self._tick0
         return state._replace(history_xy=history, straddle_ticks=straddle, traffic=TrafficSnapshot(*traffic),
                               committed=self._plan[now + keep + 1:])

@@ -21,7 +21,8 @@ gives up on a candidate at its first violating tick, which is what makes it chea
 candidates fail within a few ticks. :func:`sample_states` (and :func:`sample_candidate`) produce the points of the
 chosen candidate with the same sampling code, so what was checked is exactly what is committed.
 The kernels take their arrays in named groups: :class:`CandidateSet`, :class:`RoadPieces`,
-:class:`Limits`, and return :class:`Verdicts`.
+:class:`Limits`, and return :class:`Verdicts` (defined, with the sampling, in
+:mod:`envs.planning.sampling`, and importable from here).
 :func:`smoothed_accel_jerk` measures the simulator's smoothed acceleration and jerk on the one
 chosen candidate joined to the recently driven points.
 
@@ -29,9 +30,9 @@ Notes for callers. Holding the end state means a goal with a non-zero end accele
 to zero acceleration at T; the checker sees (and rejects) that jump like any other. The
 checker follows the road's intervals incrementally instead of calling ``locate`` every tick,
 so its points agree with ``Road.to_xy`` of the sampled (s, d) to ~1e-12 m rather than bit for
-bit. The compiled kernels inline ``envs.sim.primitives.locate``/``horner``/``held_position``;
-numba's on-disk cache does not notice edits to another module, so after changing those, delete
-``envs/planning/__pycache__/jmt.*``.
+bit. The compiled kernels call ``envs.sim.primitives.locate``/``horner``/``held_position``, and
+numba's on-disk cache keeps their machine code inside the callers' without noticing edits to
+another module: after changing those, delete ``envs/planning/__pycache__/jmt.*``.
 
 Closed forms used below. With the start state (p0, v0, a0), the end state (p1, v1, a1) and the
 duration T, the first three coefficients are c0 = p0, c1 = v0, c2 = a0/2. What is left for the
@@ -62,13 +63,16 @@ The jerk j(t) = 6c3 + 24c4·t + 60c5·t² squared and integrated over [0, T]:
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from typing import Sequence
 
 import numpy as np
 from numba import njit
 
-from envs.sim.primitives import end_state, held_position, held_rates, horner, locate
+from envs.planning.sampling import (CandidateSet, Limits, PlanChecks, RoadPieces, Verdicts, follow_interval,
+                                    lane_point, road_pieces, sample_candidate, sample_states)
+from envs.sim.primitives import end_state, held_position
 from envs.sim.road import lane_xy
+from envs.sim.lanes import on_lane_line
 
 
 # --- the polynomials (numpy, vectorised over candidates) --------------------------------------
@@ -213,184 +217,9 @@ def jerk_cost(coef, T) -> np.ndarray:
     return np.array([jerk_integral(c[k], T[k]) for k in range(c.shape[0])])
 
 
-# --- the named groups the compiled kernels take -------------------------------------------------
+# --- the Cartesian limit check (numba) -------------------------------------------------------------
 
-class CandidateSet(NamedTuple):
-    """K candidate trajectories: the polynomials s(t) and d(t) and their durations.
-
-    Each polynomial holds its end state past its duration (see the module docstring).
-    """
-
-    cs: np.ndarray   # (K, 6) coefficients of s(t) [m, m/s, m/s², ...]
-    cd: np.ndarray   # (K, 6) coefficients of d(t), d to the right of the reference line
-    T_s: np.ndarray  # (K,) s, duration of s(t)
-    T_d: np.ndarray  # (K,) s, duration of d(t)
-
-    def take(self, index) -> "CandidateSet":
-        """The candidates at ``index`` (an index array or a slice), as a new set."""
-        return CandidateSet(self.cs[index], self.cd[index], self.T_s[index], self.T_d[index])
-
-
-class RoadPieces(NamedTuple):
-    """The road as the compiled kernels read it: the reference line's quintic pieces and lanes."""
-
-    cx: np.ndarray     # (n, 6) coefficients of x(s) on each piece [m]
-    cy: np.ndarray     # (n, 6) coefficients of y(s)
-    step: float        # m, length of every piece
-    lane_width: float  # m
-    lanes: int
-
-
-class Limits(NamedTuple):
-    """The per-tick hard limits, measured on the map points (see :func:`check_candidates`)."""
-
-    v_max: float                   # m/s, speed
-    a_max: float                   # m/s², total acceleration
-    j_max: float                   # m/s³, jerk
-    d_min: float                   # m, the car's centre stays inside (d_min, d_max)
-    d_max: float
-    half_width: float = 0.0        # m, half the car's width; 0 switches the lane-line rule off
-    max_straddle_ticks: int = 1 << 30  # ticks in a row the car may be across a lane line
-
-
-class Verdicts(NamedTuple):
-    """What :func:`check_candidates` found, per candidate (K,)."""
-
-    feasible: np.ndarray          # bool
-    first_violation: np.ndarray   # int64, the 1-based failing tick, −1 if feasible
-    max_speed: np.ndarray         # m/s over the ticks checked
-    max_accel: np.ndarray         # m/s²
-    max_jerk: np.ndarray          # m/s³
-
-
-class PlanChecks(NamedTuple):
-    """What a candidate must pass to be committed (:func:`first_legal`): the per-tick limits over
-    the horizon (:func:`check_candidates`), then the simulator's smoothed ones
-    (:func:`smoothed_accel_jerk`, each under its bound)."""
-
-    n_ticks: int          # ticks checked and committed (the horizon)
-    dt: float             # s, one tick
-    road: RoadPieces
-    limits: Limits
-    accel_window: int     # ticks of the smoothed acceleration's speed average
-    jerk_window: int      # ticks of the smoothed jerk's acceleration average
-    accel_bound: float    # m/s², the smoothed acceleration stays under it
-    jerk_bound: float     # m/s³, the smoothed jerk likewise
-
-    def plain(self) -> tuple:
-        """The group as the compiled kernels take it: plain tuples all the way down."""
-        return (self.n_ticks, self.dt, tuple(self.road), tuple(self.limits), self.accel_window, self.jerk_window,
-                self.accel_bound, self.jerk_bound)
-
-
-def road_pieces(road) -> RoadPieces:
-    """The kernels' view of a :class:`envs.sim.road.Road`.
-
-    The one place that knows where a road keeps its per-interval quintics, so that renaming them
-    is a one-line change.
-    """
-    return RoadPieces(road._cx, road._cy, float(road.step), float(road.lane_width), int(road.lanes))
-
-
-# --- sampling and the Cartesian limit check (numba) -------------------------------------------
-
-@njit(cache=True, error_model="numpy")
-def _follow_interval(s: float, i: int, base: float, m: int, step: float,
-                     n: int) -> tuple[int, float, int, float]:
-    """The road interval holding the finite arc length s, following it from the last tick.
-
-    State: interval i begins at the unwrapped arc length base + m·step. A car moves well under
-    one interval per tick, so the interval is usually the same or the next one; only a jump
-    (and the first tick, with base = NaN) locates s afresh with the road's ``locate``. This
-    spares a floating-point modulo per tick (the kernel is about a third faster) and agrees
-    with ``locate`` to rounding (~1e-12 m). Returns (i, base, m, offset into interval i).
-    """
-    u = s - (base + m * step)
-    if 0.0 <= u < step:
-        return i, base, m, u
-    if -2.0 * step <= u < 3.0 * step:
-        while u >= step:
-            m += 1
-            i = 0 if i == n - 1 else i + 1
-            u = s - (base + m * step)
-        while u < 0.0:
-            m -= 1
-            i = n - 1 if i == 0 else i - 1
-            u = s - (base + m * step)
-        return i, base, m, u
-    i, u = locate(s, step, n)
-    return i, s - u, 0, u
-
-
-@njit(cache=True, error_model="numpy")
-def _lane_point(cx: np.ndarray, cy: np.ndarray, i: int, u: float, d: float) -> tuple[float, float]:
-    """Map point at offset u into road interval i and lateral offset d (to the right)."""
-    rx, drx, _, _ = horner(cx, i, u)
-    ry, dry, _, _ = horner(cy, i, u)
-    # The reference line is parameterised by arc length, so |r'|² = q is 1 to ~1e-10 and one
-    # Newton step from 1 gives 1/√q to ~4e-14; a road that is not falls back to the root.
-    q = drx * drx + dry * dry
-    if abs(q - 1.0) < 1e-7:
-        inv = 1.5 - 0.5 * q
-    else:
-        inv = 1.0 / math.sqrt(q)
-    return rx + d * (dry * inv), ry - d * (drx * inv)
-
-
-@njit(cache=True, inline="always")
-def _held(c: np.ndarray, T: float) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """A coefficient row (6,) unpacked, with its duration and end position and velocity: what
-    :func:`held_position` and :func:`held_rates` take, computed once per candidate."""
-    p_end, v_end = end_state(c[0], c[1], c[2], c[3], c[4], c[5], T)
-    return c[0], c[1], c[2], c[3], c[4], c[5], T, p_end, v_end
-
-
-@njit(cache=True, inline="always")
-def _position(h, t: float) -> float:
-    """Position at t of a row unpacked by :func:`_held` (the end state held past T)."""
-    return held_position(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8], t)
-
-
-@njit(cache=True, inline="always")
-def _rates(h, t: float) -> tuple[float, float]:
-    """Velocity and acceleration at t of a row unpacked by :func:`_held`."""
-    return held_rates(h[0], h[1], h[2], h[3], h[4], h[5], h[6], t)
-
-
-@njit(cache=True, error_model="numpy")
-def sample_candidate(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
-                     dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """s and d (n_ticks,) of one candidate at t = dt, 2·dt, …, n_ticks·dt (end state held).
-
-    The very sampling :func:`check_candidates` checks. s is not wrapped onto the loop.
-    """
-    hs, hd = _held(cs_k, T_s), _held(cd_k, T_d)
-    s = np.empty(n_ticks)
-    d = np.empty(n_ticks)
-    for tick in range(1, n_ticks + 1):
-        t = tick * dt
-        s[tick - 1] = _position(hs, t)
-        d[tick - 1] = _position(hd, t)
-    return s, d
-
-
-@njit(cache=True, error_model="numpy")
-def sample_states(cs_k: np.ndarray, cd_k: np.ndarray, T_s: float, T_d: float, n_ticks: int,
-                  dt: float) -> np.ndarray:
-    """(n_ticks, 6) rows of s, ṡ, s̈, d, ḋ, d̈ at the ticks :func:`sample_candidate` samples
-    (positions by the very same code), for committing a plan and stitching the next onto it."""
-    hs, hd = _held(cs_k, T_s), _held(cd_k, T_d)
-    out = np.empty((n_ticks, 6))
-    for tick in range(1, n_ticks + 1):
-        t = tick * dt
-        out[tick - 1, 0] = _position(hs, t)
-        out[tick - 1, 1], out[tick - 1, 2] = _rates(hs, t)
-        out[tick - 1, 3] = _position(hd, t)
-        out[tick - 1, 4], out[tick - 1, 5] = _rates(hd, t)
-    return out
-
-
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _squared_bounds(limits, dt: float) -> tuple[float, float, float]:
     """The speed, acceleration and jerk limits as bounds on the squared norms of the raw first,
     second and third differences of the points, so that the tick loop needs no square root."""
@@ -399,7 +228,7 @@ def _squared_bounds(limits, dt: float) -> tuple[float, float, float]:
     return (v_max * dt) ** 2, (a_max * dt2) ** 2, (j_max * dt2 * dt) ** 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """The last of the three points before t = 0, its displacement and its second difference."""
     hx, hy = history_xy[2, 0], history_xy[2, 1]
@@ -409,16 +238,7 @@ def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float,
     return hx, hy, hvx, hvy, hax, hay
 
 
-@njit(cache=True, inline="always")
-def on_lane_line(d: float, half_width: float, lane_width: float, lanes: int) -> bool:
-    """Whether a car of half width ``half_width`` at offset d is across a line between lanes."""
-    for line in range(1, lanes):
-        if abs(d - line * lane_width) < half_width:
-            return True
-    return False
-
-
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: float, n_ticks: int,
                      dt: float, motion, road, limits, bounds,
                      straddle_ticks0: int) -> tuple[int, float, float, float]:
@@ -448,8 +268,8 @@ def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: fl
         if not (math.isfinite(s) and math.isfinite(d)):
             first = tick
             break
-        i, base, m, u = _follow_interval(s, i, base, m, step, n_pieces)
-        x, y = _lane_point(cx, cy, i, u, d)
+        i, base, m, u = follow_interval(s, i, base, m, step, n_pieces)
+        x, y = lane_point(cx, cy, i, u, d)
         # differences with the previous points (displacement, its change, the change of that)
         nvx, nvy = x - px, y - py
         nax, nay = nvx - vx, nvy - vy
@@ -617,7 +437,7 @@ def straddle_run(run_ticks: int, kept_d: np.ndarray, lane_width: float, lanes: i
     return n - 1 - last_clear  # the trailing run only
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def joined_history(history_xy: np.ndarray, n_ticks: int) -> np.ndarray:
     """(m + n_ticks, 2) points: the history, then room for a candidate's points (see :func:`legal_points`)."""
     m = history_xy.shape[0]
@@ -626,7 +446,7 @@ def joined_history(history_xy: np.ndarray, n_ticks: int) -> np.ndarray:
     return joined
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def legal_points(candidates, k: int, joined: np.ndarray, first: int, straddle_ticks0: int,
                  checks) -> tuple[bool, np.ndarray, np.ndarray]:
     """Whether candidate k of ``candidates`` (a :class:`CandidateSet` as a plain tuple) keeps

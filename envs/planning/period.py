@@ -8,7 +8,7 @@ arithmetic, so an episode keeps its bits (``tests/test_period.py`` runs that loo
 
 - the decision's first try (:func:`_first_plan`, the planner's first try of the goal) and its
   commit: the world's committed path, the executor's Frenet rows and lane state;
-- the world's ticks up to the next replan (:func:`envs.sim.world._advance`), watching the goal
+- the world's ticks up to the next replan (:func:`envs.sim.world.advance_ticks`), watching the goal
   lane for cut-ins and hard braking; stop on a collision, off road, or the finish line (tick
   by tick near it);
 - at a replan (on schedule or on a trigger): read the least TTC/TIV to the ego's leader and
@@ -33,12 +33,14 @@ from numba import njit
 
 from envs.planning.jmt import straddle_run
 from envs.planning.pipeline import plan_goal
+from envs.planning.replan_rules import change_complete, replan_goal
 from envs.planning.safety import snapshot_rows
+from envs.sim.lanes import lane_centre, lane_of
 from envs.sim.primitives import Specialised
-from envs.sim.scene import _conflict_times, _least_time
-from envs.sim.traffic import signalled_rates
+from envs.sim.scene import conflict_times, least_time
+from envs.sim.traffic_tick import signalled_rates
 from envs.sim.world import EV_COLLISION, EV_HARD_BRAKE, EV_OFF_ROAD, EV_TICKS, EV_TRIGGER, MAX_ACCEL, MAX_JERK, \
-    PROGRESS, D, S, SPEED, STRADDLE, CommittedPath, Watch, _advance, joined_path
+    PROGRESS, D, S, SPEED, STRADDLE, CommittedPath, Watch, advance_ticks, joined_path
 
 # what the kernel returns
 DONE, FALL_BACK, STRANDED, DECISION_FALLS_BACK = 0, 1, 2, 3
@@ -53,7 +55,6 @@ L_HOME, L_FROM, L_TO, L_MANOEUVRE, L_GOAL, L_GOAL_LANE, L_KEEP_SPEED, L_PLANS, L
     range(11)
 LANE = 11
 
-ACC, ACCEL_LANE_CHANGE_LEFT, ACCEL_LANE_CHANGE_RIGHT = 0, 1, 2  # Behaviour's numbers (the contract's)
 _LANE_SHIFT = np.array((0, -1, 1, -1, 1), dtype=np.int64)  # Behaviour.lane_shift by action number
 
 
@@ -79,7 +80,7 @@ class PeriodConstants(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
+def planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach):
     """The arrays of a :class:`PlanningState`: the map points driven and kept (the executed
     ones, oldest first, read from the world's ring of them (``World.executed_ring``), then the
     kept rows' x, y), the ticks across a lane line at the start
@@ -99,11 +100,11 @@ def _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, 
 def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
                 goal, setup, rows_kept, loop_length):
     """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
-    (:func:`_planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
+    (:func:`planning_arrays`), the plan of ``goal`` (a GoalSpec) from them
     (:func:`envs.planning.pipeline.plan_goal`, the planner's first try), and what committing it
     makes: the world's committed path (:func:`envs.sim.world.joined_path`) and the executor's
     Frenet rows (``rows_kept``, now to the start, then the plan's): (found, path, rows)."""
-    history, straddle, rows = _planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
+    history, straddle, rows = planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
                                                ego_s, reach)
     snapshot = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6])  # a TrafficSnapshot
     found, states, xy = plan_goal(start, snapshot, lead_time, goal, history, straddle, setup)
@@ -118,38 +119,33 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
     return False, np.empty((0, 4)), np.empty((0, 6))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _add_conflicts(books, ego, constants, cars):
     """The least TTC and TIV to the ego's leader and follower in its lane
     (:func:`envs.sim.scene.lane_conflicts`), into the books (NaN for None)."""
-    lane = min(max(int(ego[D] // constants.lane_width), 0), constants.lanes - 1)  # Road.lane_of
+    lane = lane_of(ego[D], constants.lane_width, constants.lanes)
     n = cars.d.shape[0]
-    ttc, tiv = _conflict_times(cars.s[:n], cars.d, cars.length[:n], cars.width, cars.v[:n], ego[S],
+    ttc, tiv = conflict_times(cars.s[:n], cars.d, cars.length[:n], cars.width, cars.v[:n], ego[S],
                                constants.ego_length, ego[SPEED], constants.loop_length, constants.lane_width, lane,
                                constants.conflict_range)
-    books[B_MIN_TTC] = _least_time(books[B_MIN_TTC], ttc)
-    books[B_MIN_TIV] = _least_time(books[B_MIN_TIV], tiv)
+    books[B_MIN_TTC] = least_time(books[B_MIN_TTC], ttc)
+    books[B_MIN_TIV] = least_time(books[B_MIN_TIV], tiv)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _replan_goal(lane, goal_speed, now, speed, constants):
+@njit(cache=True, error_model="numpy")
+def replan_state_goal(lane, goal_speed, now, speed, constants):
     """``Planner.replan_goal`` on the lane state: the manoeuvre settled once complete (in
-    ``lane``), and the goal to plan (behaviour, lane, target speed, keep speed)."""
-    if lane[L_MANOEUVRE] >= 0:
-        offset = abs(now[3] - (lane[L_TO] + 0.5) * constants.lane_width)  # Planner.settled
-        if offset < constants.lane_done and abs(now[4]) < constants.lane_done_rate:
-            lane[L_HOME], lane[L_MANOEUVRE] = lane[L_TO], -1
-    behaviour = lane[L_MANOEUVRE] if lane[L_MANOEUVRE] >= 0 else ACC
-    target = lane[L_TO] if lane[L_MANOEUVRE] >= 0 else lane[L_HOME]
-    if lane[L_GOAL] == behaviour and lane[L_GOAL_LANE] == target:
-        return behaviour, target, goal_speed, lane[L_KEEP_SPEED] != 0
-    if behaviour == ACC or behaviour == ACCEL_LANE_CHANGE_LEFT or behaviour == ACCEL_LANE_CHANGE_RIGHT:
-        # Planner.goal_for without a scene: the limit
-        return behaviour, target, constants.v_limit, False
-    return behaviour, target, speed, True  # a plain lane change holds the speed
+    ``lane``), and the goal to plan (behaviour, lane, target speed, keep speed), by the rules of
+    :mod:`envs.planning.replan_rules`."""
+    c = constants
+    if lane[L_MANOEUVRE] >= 0 and change_complete(lane[L_TO], now[3], now[4], c.lane_width, c.lane_done,
+                                                  c.lane_done_rate):
+        lane[L_HOME], lane[L_MANOEUVRE] = lane[L_TO], -1
+    return replan_goal(lane[L_MANOEUVRE], lane[L_TO], lane[L_HOME], lane[L_GOAL], lane[L_GOAL_LANE], goal_speed,
+                       lane[L_KEEP_SPEED] != 0, speed, c.v_limit)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego, committed, cars, drivers, geometry,
                model, constants, frame, setup):
     """Plan the goal (behaviour, lane, target speed, keep speed) from the ``settled`` lane state as
@@ -161,7 +157,7 @@ def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego
     keep = min(c.latency, path.shape[0] - first)  # Executor._kept
     now = lane[L_WORLD_TICKS] - lane[L_TICK0]
     begins_change = settled[L_MANOEUVRE] < 0 and goal_lane != settled[L_HOME]
-    spec = ((goal_lane + 0.5) * c.lane_width, speed, keep_speed, begins_change, c.tiv_min)  # Planner.goal_spec
+    spec = (lane_centre(goal_lane, c.lane_width), speed, keep_speed, begins_change, c.tiv_min)  # Planner.goal_spec
     n = cars.d.shape[0]
     d_dot = np.empty(n)
     signalled_rates(cars, drivers, geometry, model, d_dot)
@@ -193,7 +189,7 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
     executor's Frenet rows, the goal in force's target speed, the ticks run in this call)."""
     c = constants
     frame, setup = planner
-    done = np.int64(0)  # (a plain 0 would also type _advance for a literal first row: a second compile)
+    done = np.int64(0)  # (a plain 0 would also type advance_ticks for a literal first row: a second compile)
     if decision[0] >= 0:
         found, committed, plan = _first_try(decision[4], decision[0], decision[1], decision[2], decision[3], lane,
                                             plan, ego, committed, cars, drivers, geometry, model, c, frame, setup)
@@ -213,7 +209,7 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
         chunk = min(chunk, remaining)
         watched = lane[L_GOAL_LANE] if lane[L_GOAL] >= 0 else lane[L_HOME]  # Executor.goal_lane
         watch = Watch(True, watched, c.watch_range, c.brake_trigger)
-        _advance(chunk, ego, committed, rules, watch, events, rows, pieces, cars, drivers, geometry, model, scratch,
+        advance_ticks(chunk, ego, committed, rules, watch, events, rows, pieces, cars, drivers, geometry, model, scratch,
                  done)
         n = events[EV_TICKS]
         done += n
@@ -233,7 +229,7 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
                 continue  # nothing planned yet: nothing to replan
             now = lane[L_WORLD_TICKS] - lane[L_TICK0]
             replan_state = lane.copy()
-            behaviour, goal_lane, speed, keep_speed = _replan_goal(replan_state, goal_speed, plan[now], ego[SPEED], c)
+            behaviour, goal_lane, speed, keep_speed = replan_state_goal(replan_state, goal_speed, plan[now], ego[SPEED], c)
             found, committed, plan = _first_try(replan_state, behaviour, goal_lane, speed, keep_speed, lane, plan, ego,
                                                 committed, cars, drivers, geometry, model, c, frame, setup)
             if not found:

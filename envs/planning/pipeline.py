@@ -61,7 +61,7 @@ class GoalSpec(NamedTuple):
     tiv_min: float         # s, the time gap the vetting asks for (the rules' own, or a fallback's)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _goal_candidates(start, goal, cars, setup):
     """The candidate set for the goal from ``start`` and its cost: (cs, cd, T_s, T_d, cost)."""
     road, _, ego, _, _, vet_times, keep_times, change_times, long_times, offsets, following, weights, cap_rules, \

@@ -45,7 +45,9 @@ from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
 from envs.planning.candidates import CostWeights, Following, SpeedCap, speed_cap
 from envs.planning.jmt import CandidateSet
 from envs.planning.pipeline import PlanSetup, plan_goal
+from envs.planning.replan_rules import change_complete, goal_without_scene, replan_goal
 from envs.planning.safety import EgoSize, SafetyRules, TrafficSnapshot
+from envs.sim.lanes import lane_centre
 from envs.sim.scene import Scene
 from envs.units import MPH
 
@@ -173,7 +175,7 @@ class Planner:
 
     def centre(self, lane: int) -> float:
         """d of the centre of ``lane``: ``Road.lane_center`` of one lane, as a float."""
-        return float((lane + 0.5) * self.road.lane_width)
+        return float(lane_centre(int(lane), float(self.road.lane_width)))
 
     def lane_available(self, home_lane: int, shift: int) -> bool:
         """Whether the lane ``shift`` lanes from ``home_lane`` exists."""
@@ -185,8 +187,8 @@ class Planner:
         m = state.manoeuvre
         if m is None:
             return state
-        offset = abs(state.now[3] - self.centre(m.to_lane))
-        if offset < self.lane_done and abs(state.now[4]) < self.lane_done_rate:
+        if change_complete(int(m.to_lane), float(state.now[3]), float(state.now[4]), float(self.road.lane_width),
+                           self.lane_done, self.lane_done_rate):
             return state._replace(manoeuvre=None, home_lane=m.to_lane)
         return state
 
@@ -201,13 +203,13 @@ class Planner:
         """The lane and speed a behaviour aims for, given the scene the agent saw (an accelerating
         lane change aims at the target lane leader's speed when that leader is near)."""
         m = state.manoeuvre
+        speed, keep_speed = goal_without_scene(int(behaviour), float(state.speed), self.v_limit)
         if behaviour == Behaviour.ACC:
-            return Goal(behaviour, m.to_lane if m is not None else state.home_lane, self.v_limit)
+            return Goal(behaviour, m.to_lane if m is not None else state.home_lane, speed)
         target = state.home_lane + behaviour.lane_shift if m is None else m.to_lane
         if not behaviour.accelerating:
-            return Goal(behaviour, target, state.speed, keep_speed=True)
+            return Goal(behaviour, target, speed, keep_speed=keep_speed)
         leader = scene.leader_in(behaviour.lane_shift) if scene is not None else None
-        speed = self.v_limit
         if leader is not None and leader.gap < self.accel_leader_gap + self.accel_leader_headway * state.speed:
             # the design's acceleration lane change: end at the target lane leader's speed, or the limit
             speed = min(self.v_limit, max(leader.speed + self.accel_speed_margin, state.speed))
@@ -255,10 +257,13 @@ class Planner:
         (reads only the lane state, as :meth:`decision_goal`)."""
         state = self.settled(state)
         m = state.manoeuvre
-        behaviour = m.behaviour if m is not None else Behaviour.ACC
-        lane = m.to_lane if m is not None else state.home_lane + behaviour.lane_shift
+        number, lane, speed, keep_speed = replan_goal(
+            int(m.behaviour) if m is not None else -1, int(m.to_lane) if m is not None else -1, int(state.home_lane),
+            int(goal.behaviour), int(goal.lane), float(goal.target_speed), bool(goal.keep_speed), float(state.speed),
+            self.v_limit)
+        behaviour = Behaviour(number)
         if goal.behaviour != behaviour or goal.lane != lane:
-            goal = self.goal_for(behaviour, state)
+            goal = Goal(behaviour, int(lane), speed, keep_speed=keep_speed)
         return state, behaviour, goal
 
     def with_fallback(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Decision:

@@ -39,6 +39,7 @@ from numba import njit
 from envs.planning.jmt import CandidateSet
 from envs.sim.primitives import footprint_extents, held_position_velocity
 from envs.sim.road import curvature_at, loop_ds
+from envs.sim.lanes import lane_centre
 
 
 class TrafficSnapshot(NamedTuple):
@@ -114,7 +115,7 @@ def road_frame(road) -> tuple:
     return pieces.cx, pieces.cy, pieces.step, pieces.length, road.lane_width
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def snapshot_rows(traffic, road, ego_s: float, reach: float) -> np.ndarray:
     """:func:`snapshot_from_traffic` for compiled callers, on :func:`traffic_arrays` and
     :func:`road_frame`: the snapshot's fields as the rows of one (7, n) array."""
@@ -132,7 +133,7 @@ def snapshot_rows(traffic, road, ego_s: float, reach: float) -> np.ndarray:
         rows[0, j], rows[1, j] = s[c], d[c]
         rows[2, j] = v[c] / (1.0 + curvature_at(cx, cy, step, s[c]) * d[c])  # ṡ along the reference line
         rows[3, j] = d_dot[c]
-        rows[4, j] = (lane[c] + 0.5) * lane_width  # Road.lane_center
+        rows[4, j] = lane_centre(lane[c], lane_width)
         rows[5, j], rows[6, j] = length[c], width[c]
     return rows
 
@@ -142,7 +143,7 @@ def _snapshot_kernel(traffic, road, ego_s, reach):
     return snapshot_rows(traffic, road, ego_s, reach)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def predicted_d(d: float, d_dot: float, d_goal: float, t: float) -> float:
     """Lateral offset at t of a car at d moving sideways at d_dot that stops at d_goal."""
     p = d + d_dot * t
@@ -233,7 +234,7 @@ def vet_candidates(candidates: CandidateSet, times: np.ndarray, cars: PredictedC
                        loop_length)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _conflict(es: float, ev: float, ed: float, ego_along: float, ego_across: float, cs_t: float, cd_t: float,
               car_v: float, car_along: float, car_across: float, behind_in_lane: bool, rules,
               loop_length: float) -> bool:
@@ -276,7 +277,7 @@ def predicted_footprints(times, cars):
     return s_t, d_t, along, across
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def first_conflict(cs_k, cd_k, ts_k: float, td_k: float, times, footprints, car_v, behind_in_lane, ego, rules,
                    loop_length: float) -> int:
     """The first car (its index) one candidate breaks a vetting rule with, or −1 if it is safe;

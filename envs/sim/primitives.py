@@ -25,7 +25,7 @@ from numba import njit
 # --- piecewise polynomials -------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def loop_wrap(s: float, loop_length: float) -> float:
     """s folded onto [0, L), bit for bit as numpy's (Python's) modulo folds it, but without its
     division for s within a loop of [0, L) either way: there the modulo is the exact s, s − L
@@ -39,7 +39,7 @@ def loop_wrap(s: float, loop_length: float) -> float:
     return s % loop_length  # far off, zero (+0.0 for −0.0, as the modulo gives), or not finite
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def locate(s: float, step: float, n: int) -> tuple[int, float]:
     """Index of the piece of length ``step`` holding s (wrapped onto the loop of ``n`` pieces)
     and the offset into it."""
@@ -51,7 +51,7 @@ def locate(s: float, step: float, n: int) -> tuple[int, float]:
     return i, s - i * step
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def horner(c: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]:
     """Value and first three derivatives of the quintic ``c[i, 0] + c[i, 1] t + ... + c[i, 5] t⁵``."""
     c0, c1, c2, c3, c4, c5 = c[i, 0], c[i, 1], c[i, 2], c[i, 3], c[i, 4], c[i, 5]
@@ -62,7 +62,7 @@ def horner(c: np.ndarray, i: int, t: float) -> tuple[float, float, float, float]
     return p, dp, ddp, dddp
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
               T: float) -> tuple[float, float]:
     """Position and velocity of the polynomial at its end time T."""
@@ -71,7 +71,7 @@ def end_state(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
     return p, v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
                   T: float, p_end: float, v_end: float, t: float) -> float:
     """Position at t: the polynomial up to T, coasting at the end velocity after it
@@ -81,7 +81,7 @@ def held_position(c0: float, c1: float, c2: float, c3: float, c4: float, c5: flo
     return p_end + v_end * (t - T)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def held_rates(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float, T: float,
                t: float) -> tuple[float, float]:
     """Velocity and acceleration at t, holding the end velocity (and zero acceleration) past T."""
@@ -92,7 +92,7 @@ def held_rates(c0: float, c1: float, c2: float, c3: float, c4: float, c5: float,
             2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5)))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def held_position_velocity(c: np.ndarray, T: float, t: float) -> tuple[float, float]:
     """Position and velocity of the coefficient row ``c`` (6,) at t, the end state held past T."""
     tt = t if t < T else T
@@ -106,7 +106,7 @@ def held_position_velocity(c: np.ndarray, T: float, t: float) -> tuple[float, fl
 # --- oriented rectangles -----------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def footprint_extents(length: float, width: float, along_speed: float, lateral_rate: float) -> tuple[float, float]:
     """Half extents along and across the road of a car's box, yawed to its direction of motion
     (``atan2(lateral_rate, along_speed)`` from the road tangent): the box of the road-aligned
@@ -119,7 +119,7 @@ def footprint_extents(length: float, width: float, along_speed: float, lateral_r
     return 0.5 * (length * cos + width * sin), 0.5 * (length * sin + width * cos)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def boxes_overlap(x1: float, y1: float, yaw1: float, l1: float, w1: float,
                   x2: float, y2: float, yaw2: float, l2: float, w2: float, margin: float) -> bool:
     """Whether two oriented rectangles (centre, yaw, length, width), each grown by ``margin`` on
@@ -146,7 +146,7 @@ def boxes_overlap(x1: float, y1: float, yaw1: float, l1: float, w1: float,
 # --- car following -------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def idm_accel(v: float, desired_speed: float, headway: float, min_gap: float, max_accel: float,
               comfort_decel: float, gap: float, dv: float, delta: float, max_decel: float) -> float:
     """IDM acceleration [m/s²] of a car at speed v behind a leader ``gap`` metres ahead.
@@ -159,7 +159,7 @@ def idm_accel(v: float, desired_speed: float, headway: float, min_gap: float, ma
                             gap, dv, delta, max_decel)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def idm_accel_scaled(v: float, desired_speed: float, headway: float, min_gap: float, max_accel: float,
                      two_root_ab: float, gap: float, dv: float, delta: float, max_decel: float) -> float:
     """:func:`idm_accel` given ``two_root_ab`` = 2 √(a_max b) of the driver instead of b (the same

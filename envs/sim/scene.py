@@ -22,9 +22,10 @@ from numba import njit
 
 from envs.sim.primitives import CLOSING_EPS, tiv, ttc
 from envs.sim.road import curvature_at, loop_ds
+from envs.sim.lanes import lane_centre, lane_of
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
                      ahead, ahead_gap, behind, behind_gap) -> None:
     """Fill ``ahead`` (lanes, count) / ``ahead_gap`` and ``behind`` (lanes,) / ``behind_gap``
@@ -36,7 +37,7 @@ def _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_w
             continue
         gap = abs(ds) - 0.5 * (length[k] + ego_length)
         for lane in lanes:
-            centre = (lane + 0.5) * lane_width
+            centre = lane_centre(lane, lane_width)
             if abs(d[k] - centre) >= 0.5 * lane_width + 0.5 * width[k] - 0.25:
                 continue  # its footprint does not reach into this lane (0.25 m: paint tolerance)
             if ds >= 0.0:
@@ -261,7 +262,7 @@ def lane_table(s: np.ndarray, d: np.ndarray, length: np.ndarray, width: np.ndarr
         absolute = lane + r - 1
         if absolute < 0 or absolute >= lanes:
             continue
-        stretch = 1.0 + kappa * ((absolute + 0.5) * lane_width)
+        stretch = 1.0 + kappa * lane_centre(absolute, lane_width)
         for j in range(ahead_count + 1):
             if rows[absolute, j, 0] != 0.0:
                 table[r, j] = rows[absolute, j]
@@ -284,14 +285,14 @@ def _sensed_table(s, d, length, width, v, ego_s, ego_d, ego_length, loop_length,
                   ahead_count, cx, cy, step):
     """:func:`build_scene`'s lane (``Road.lane_of``) and :func:`lane_table` at the reference
     line's curvature under the ego (``Road.curvature``), in one compiled call."""
-    lane = min(max(int(ego_d // lane_width), 0), lanes - 1)
+    lane = lane_of(ego_d, lane_width, lanes)
     table = lane_table(s, d, length, width, v, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
                        ahead_count, lane, curvature_at(cx, cy, step, ego_s))
     return table, lane
 
 
 @njit(cache=True, nogil=True)
-def _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, loop_length, lane_width, lane, reach):
+def conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, loop_length, lane_width, lane, reach):
     """:func:`lane_conflicts`' TTC and TIV in one compiled call, NaN for None."""
     lead, lead_gap, follow, follow_gap = lane_pair(s, d, length, width, ego_s, ego_length, loop_length, lane_width,
                                                    lane, reach)
@@ -299,12 +300,12 @@ def _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, loop_l
     if lead >= 0:  # the ego behind its leader
         least_ttc, least_tiv = time_or_nan(lead_gap, ego_speed - v[lead]), time_or_nan(lead_gap, ego_speed)
     if follow >= 0:  # the follower behind the ego
-        least_ttc = _least_time(least_ttc, time_or_nan(follow_gap, v[follow] - ego_speed))
-        least_tiv = _least_time(least_tiv, time_or_nan(follow_gap, v[follow]))
+        least_ttc = least_time(least_ttc, time_or_nan(follow_gap, v[follow] - ego_speed))
+        least_tiv = least_time(least_tiv, time_or_nan(follow_gap, v[follow]))
     return least_ttc, least_tiv
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def time_or_nan(gap: float, rate: float) -> float:
     """``ttc`` / ``tiv``'s max(gap, 0) / rate (their rate is the closing speed / the rear speed), NaN for
     None: their compiled form, for the compiled readings of a scene (here and ``envs.observation``)."""
@@ -313,8 +314,8 @@ def time_or_nan(gap: float, rate: float) -> float:
     return (0.0 if 0.0 > gap else gap) / rate
 
 
-@njit(cache=True, inline="always")
-def _least_time(first: float, then: float) -> float:
+@njit(cache=True)
+def least_time(first: float, then: float) -> float:
     """The lesser of two times, NaN for None (a time seen first wins a tie)."""
     if first != first:
         return then
@@ -326,6 +327,6 @@ def lane_conflicts(traffic, road, ego_s: float, ego_d: float, ego_speed: float, 
     """The least TTC and TIV [s] between the ego and its leader and follower in its own lane
     (within ``reach`` metres; gaps bumper to bumper along s), each None when undefined."""
     s, d, v, _, length, width = traffic.arrays()
-    least_ttc, least_tiv = _conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, road.length,
+    least_ttc, least_tiv = conflict_times(s, d, length, width, v, ego_s, ego_length, ego_speed, road.length,
                                            road.lane_width, int(road.lane_of(ego_d)), reach)
     return (None if least_ttc != least_ttc else least_ttc), (None if least_tiv != least_tiv else least_tiv)

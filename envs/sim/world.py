@@ -22,11 +22,15 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from envs.sim.compile_notice import announce_if_cold
 from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
 from envs.sim.road import Road, RoadPieces, loop_wrap
-from envs.sim.traffic import (NO_RUNTIME, CarState, Closures, DriverParams, LaneGeometry, ModelConstants, Scratch,
-                              Traffic, _bisect, tick)
+from envs.sim.driving_rules import count_before
+from envs.sim.traffic import Traffic
+from envs.sim.traffic_state import NO_RUNTIME, CarState, Closures, DriverParams, LaneGeometry, ModelConstants, Scratch
+from envs.sim.traffic_tick import tick
 from envs.sim.traffic_config import resolve_traffic_config
+from envs.sim.lanes import lane_lines
 
 # layout of the ego state vector the kernel updates in place
 X, Y, YAW, S, D, SPEED, TIME, PROGRESS, DISTANCE, STRADDLE, ACCEL, JERK, MAX_ACCEL, MAX_JERK = range(14)
@@ -107,7 +111,7 @@ def collision_reach(ego_radius: float, car_radius: float, max_curvature: float, 
 
 # --- the phases of one tick -----------------------------------------------------------------------
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _pose(pieces: RoadPieces, s: float, d: float) -> tuple[float, float, float]:
     """Map position and road heading at (s, d) (the road's quintic pieces, inlined)."""
     cx, cy = pieces.cx, pieces.cy
@@ -118,7 +122,7 @@ def _pose(pieces: RoadPieces, s: float, d: float) -> tuple[float, float, float]:
     return x + d * dy / norm, y - d * dx / norm, math.atan2(dy, dx)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float, loop_length: float) -> None:
     """The ego onto its next committed point: heading, speed, progress and distance of the move."""
     half_loop = 0.5 * loop_length
@@ -133,13 +137,13 @@ def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float
     ego[TIME] += dt
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _back(row: int, k: int, m: int) -> int:
     """The row k places before ``row`` in a ring of m rows (k < m)."""
     return row - k if row >= k else row - k + m
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: float, dt: float) -> None:
     """Acceleration and jerk of what was executed, from the last map points themselves (kept in
     a ring, so a tick writes one point instead of shifting them all)."""
@@ -159,7 +163,7 @@ def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: 
     ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
     """Shortest signed distance along the loop from the ego's station to s (both in [0, L))."""
     ds = s - ego_s  # one fold gives the shortest signed distance (selects: the cars come in no order of s)
@@ -172,7 +176,7 @@ ORDER_SLACK = 1e-6
 rounding of the stations, not a distance anyone drives."""
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _largest(x: np.ndarray) -> float:
     """The largest of the non-negative ``x`` (0 if empty), in four independent running maxima
     (one would chain every comparison on the last)."""
@@ -187,7 +191,7 @@ def _largest(x: np.ndarray) -> float:
     return max(max(m0, m1), max(m2, m3))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _watch_car(c: int, ds: float, ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces,
                cars: CarState, d_dot: np.ndarray, seen: tuple[bool, bool, int, float]) -> tuple[bool, bool, int, float]:
     """One car (``ds`` ahead of the ego along the loop) into what the watch has seen so far:
@@ -208,7 +212,7 @@ def _watch_car(c: int, ds: float, ego: np.ndarray, rules: WorldRules, watch: Wat
     return hit, triggered, follower, follower_ds
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces, cars: CarState,
                 scratch: Scratch) -> tuple[bool, bool, int]:
     """Whether a car's box overlaps the ego's, whether the watched lane triggered, and the car
@@ -225,7 +229,7 @@ def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPi
     slack = _largest(scratch.travel) + ORDER_SLACK
     reach = max(rules.collision_reach, watch.within if watch.lane >= 0 else 0.0)
     seen = (False, False, -1, -1e9)  # no follower yet: any car behind is nearer than 1e9 m
-    start = _bisect(order, n_cars, s, ego[S])
+    start = count_before(order, n_cars, s, ego[S])
     j = start if start < n_cars else 0
     for _ in range(n_cars):  # ahead
         c = order[j]
@@ -245,7 +249,7 @@ def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPi
     return seen[0], seen[1], seen[2]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _keep_books(ego: np.ndarray, rules: WorldRules, events: np.ndarray, hit: bool, triggered: bool,
                 follower: int, cars: CarState) -> bool:
     """Count this tick's events: straddling a lane line, leaving the road (returned), collision,
@@ -267,7 +271,7 @@ def _keep_books(ego: np.ndarray, rules: WorldRules, events: np.ndarray, hit: boo
     return off_road
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", **NO_RUNTIME)
 def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState,
                d_dot: np.ndarray) -> None:
     """Row r of the trace: the ego and the map pose of every car."""
@@ -284,7 +288,7 @@ def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, car
 
 # nogil: envs stepped in threads of one process overlap here (training.vec_envs.ThreadVecEnv)
 @njit(cache=True, error_model="numpy", nogil=True, **NO_RUNTIME)
-def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
+def advance_ticks(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: WorldRules, watch: Watch,
              events: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState, drivers: DriverParams,
              geometry: LaneGeometry, model: ModelConstants, scratch: Scratch, first_row: int) -> None:
     """Run up to ``n_ticks`` ticks: ego to its next point, traffic IDM/MOBIL, the books (the
@@ -317,7 +321,7 @@ def _advance(n_ticks: int, ego: np.ndarray, committed: CommittedPath, rules: Wor
             break
 
 
-_advance_specialised = Specialised(_advance)
+_advance_specialised = Specialised(advance_ticks)
 
 
 @njit(cache=True, nogil=True)
@@ -385,6 +389,7 @@ class World:
 
     def __init__(self, road: Road, config: dict, rng: np.random.Generator, traffic_config: dict | None = None, *,
                  ego_start: tuple[float, int] | None = None, closures: Closures | None = None) -> None:
+        announce_if_cold(tick, advance_ticks)  # the first world of a process on a new machine compiles them
         self.road = road
         self.config = config
         ego = config["ego"]
@@ -410,7 +415,7 @@ class World:
             dt=float(config["dt"]), ego_length=ego_length, ego_width=ego_width,
             d_min=float(limits["road_d_min"]), d_max=float(limits["road_d_max"]),
             straddle_limit=float(limits["straddle_time"]), hard_brake=float(limits["follower_hard_brake"]),
-            collision_reach=reach, lane_lines=road.lane_width * np.arange(1, road.lanes, dtype=np.float64))
+            collision_reach=reach, lane_lines=lane_lines(float(road.lane_width), int(road.lanes)))
 
         x, y, heading, _ = road.frame(s0, d0)
         self._ego = np.zeros(14)
@@ -527,7 +532,7 @@ class World:
         return self._no_trace
 
     def kernel_groups(self) -> tuple:
-        """What :func:`_advance` reads and updates besides the call's own watch and trace rows:
+        """What :func:`advance_ticks` reads and updates besides the call's own watch and trace rows:
         (ego, committed path, rules, events, road pieces, and the traffic's cars, drivers,
         geometry, model, scratch), for a compiled caller that runs ticks itself (and then reports
         them: :meth:`commit_path`, :meth:`ran`)."""
