@@ -18,9 +18,9 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from envs.sim.lanes import lane_centre
 from envs.sim.scene import RELATIVE_LANES, Scene, time_or_nan
 from envs.task import TASK_FEATURES, task_features
-from envs.sim.lanes import lane_centre
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
 

@@ -7,8 +7,17 @@ import numpy as np
 
 from envs.env import HighwayLoopEnv
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
-from envs.planning.period import L_FROM, L_GOAL, L_GOAL_LANE, L_HOME, L_KEEP_SPEED, L_MANOEUVRE, L_TO, LANE, \
-    replan_state_goal
+from envs.planning.period import (
+    L_FROM,
+    L_GOAL,
+    L_GOAL_LANE,
+    L_HOME,
+    L_KEEP_SPEED,
+    L_MANOEUVRE,
+    L_TO,
+    LANE,
+    replan_state_goal,
+)
 
 
 def random_states(rng: np.random.Generator, planner, base, n: int):

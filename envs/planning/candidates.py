@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from envs.planning.jmt import CandidateSet, jerk_integral, quartic_row, quintic_row
-from envs.sim.primitives import held_position_velocity
+from envs.sim.primitives import KERNEL_ONLY, held_position_velocity
 from envs.sim.road import curvature_at
 
 
@@ -126,7 +126,7 @@ def build_candidates(start: np.ndarray, d_goal: float, grid: ManoeuvreTimes, tar
     return CandidateSet(cs, cd, T_s, T_d), cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _shortfall(c, T, times, leader, following):
     """Σ over the sample times of (wanted gap − gap)² where the gap to the leader is short."""
     lead_s, lead_v, lead_half = leader
@@ -141,7 +141,7 @@ def _shortfall(c, T, times, leader, following):
     return total
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _longitudinal(start, grid, target, cap, leader, following, weights, times):
     """The longitudinal polynomials (m, 6), their durations (m,) and costs (m,)."""
     _, long_T, offsets = grid

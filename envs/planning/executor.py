@@ -23,8 +23,19 @@ from typing import NamedTuple
 import numpy as np
 
 from envs.planning.behaviour import Behaviour, Goal, Manoeuvre
-from envs.planning.period import (B_MIN_TIV, B_MIN_TTC, B_TICKS, BOOKS, DECISION_FALLS_BACK, FALL_BACK, LANE,
-                                  STRANDED, PeriodConstants, planning_arrays, run_ticks_specialised)
+from envs.planning.period import (
+    B_MIN_TIV,
+    B_MIN_TTC,
+    B_TICKS,
+    BOOKS,
+    DECISION_FALLS_BACK,
+    FALL_BACK,
+    LANE,
+    STRANDED,
+    PeriodConstants,
+    planning_arrays,
+    run_ticks_specialised,
+)
 from envs.planning.planner import Decision, Planner, PlanningState
 from envs.planning.safety import TrafficSnapshot, road_frame, traffic_arrays
 from envs.sim.scene import Scene

@@ -68,12 +68,21 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-from envs.planning.sampling import (CandidateSet, Limits, PlanChecks, RoadPieces, Verdicts, follow_interval,
-                                    lane_point, road_pieces, sample_candidate, sample_states)
-from envs.sim.primitives import end_state, held_position
-from envs.sim.road import lane_xy
+from envs.planning.sampling import (
+    CandidateSet,
+    Limits,
+    PlanChecks,
+    RoadPieces,
+    Verdicts,
+    follow_interval,
+    lane_point,
+    road_pieces,
+    sample_candidate,
+    sample_states,
+)
 from envs.sim.lanes import on_lane_line
-
+from envs.sim.primitives import KERNEL_ONLY, copy_rows, end_state, held_position
+from envs.sim.road import lane_xy
 
 # --- the polynomials (numpy, vectorised over candidates) --------------------------------------
 
@@ -219,7 +228,7 @@ def jerk_cost(coef, T) -> np.ndarray:
 
 # --- the Cartesian limit check (numba) -------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, **KERNEL_ONLY)
 def _squared_bounds(limits, dt: float) -> tuple[float, float, float]:
     """The speed, acceleration and jerk limits as bounds on the squared norms of the raw first,
     second and third differences of the points, so that the tick loop needs no square root."""
@@ -228,7 +237,7 @@ def _squared_bounds(limits, dt: float) -> tuple[float, float, float]:
     return (v_max * dt) ** 2, (a_max * dt2) ** 2, (j_max * dt2 * dt) ** 2
 
 
-@njit(cache=True)
+@njit(cache=True, **KERNEL_ONLY)
 def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """The last of the three points before t = 0, its displacement and its second difference."""
     hx, hy = history_xy[2, 0], history_xy[2, 1]
@@ -238,7 +247,7 @@ def _history_motion(history_xy: np.ndarray) -> tuple[float, float, float, float,
     return hx, hy, hvx, hvy, hax, hay
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: float, n_ticks: int,
                      dt: float, motion, road, limits, bounds,
                      straddle_ticks0: int) -> tuple[int, float, float, float]:
@@ -442,7 +451,7 @@ def joined_history(history_xy: np.ndarray, n_ticks: int) -> np.ndarray:
     """(m + n_ticks, 2) points: the history, then room for a candidate's points (see :func:`legal_points`)."""
     m = history_xy.shape[0]
     joined = np.empty((m + n_ticks, 2))
-    joined[:m] = history_xy
+    copy_rows(joined, 0, history_xy)
     return joined
 
 

@@ -36,11 +36,27 @@ from envs.planning.pipeline import plan_goal
 from envs.planning.replan_rules import change_complete, replan_goal
 from envs.planning.safety import snapshot_rows
 from envs.sim.lanes import lane_centre, lane_of
-from envs.sim.primitives import Specialised
+from envs.sim.primitives import KERNEL_ONLY, Specialised, copy_rows
 from envs.sim.scene import conflict_times, least_time
 from envs.sim.traffic_tick import signalled_rates
-from envs.sim.world import EV_COLLISION, EV_HARD_BRAKE, EV_OFF_ROAD, EV_TICKS, EV_TRIGGER, MAX_ACCEL, MAX_JERK, \
-    PROGRESS, D, S, SPEED, STRADDLE, CommittedPath, Watch, advance_ticks, joined_path
+from envs.sim.world import (
+    EV_COLLISION,
+    EV_HARD_BRAKE,
+    EV_OFF_ROAD,
+    EV_TICKS,
+    EV_TRIGGER,
+    MAX_ACCEL,
+    MAX_JERK,
+    PROGRESS,
+    SPEED,
+    STRADDLE,
+    CommittedPath,
+    D,
+    S,
+    Watch,
+    advance_ticks,
+    joined_path,
+)
 
 # what the kernel returns
 DONE, FALL_BACK, STRANDED, DECISION_FALLS_BACK = 0, 1, 2, 3
@@ -91,12 +107,13 @@ def planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, r
     for i in range(m):
         row = (newest + 1 + i) % m  # the oldest follows the newest
         history[i, 0], history[i, 1] = ring[row, 0], ring[row, 1]
-    history[m:] = kept[:, :2]
+    for i in range(k):
+        history[m + i, 0], history[m + i, 1] = kept[i, 0], kept[i, 1]
     straddle = straddle_run(run_ticks, kept[:, 3], road[4], lanes, half_width)
     return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model="numpy", nogil=True, **KERNEL_ONLY)
 def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
                 goal, setup, rows_kept, loop_length):
     """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
@@ -113,13 +130,13 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
         if finite:
             k = rows_kept.shape[0]
             plan_rows = np.empty((k + states.shape[0], 6))
-            plan_rows[:k] = rows_kept
-            plan_rows[k:] = states
+            copy_rows(plan_rows, 0, rows_kept)
+            copy_rows(plan_rows, k, states)
             return True, path, plan_rows
     return False, np.empty((0, 4)), np.empty((0, 6))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _add_conflicts(books, ego, constants, cars):
     """The least TTC and TIV to the ego's leader and follower in its lane
     (:func:`envs.sim.scene.lane_conflicts`), into the books (NaN for None)."""
@@ -145,7 +162,7 @@ def replan_state_goal(lane, goal_speed, now, speed, constants):
                        lane[L_KEEP_SPEED] != 0, speed, c.v_limit)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego, committed, cars, drivers, geometry,
                model, constants, frame, setup):
     """Plan the goal (behaviour, lane, target speed, keep speed) from the ``settled`` lane state as

@@ -29,6 +29,7 @@ from numba import njit
 from envs.planning.candidates import candidate_arrays, goal_leader, speed_cap
 from envs.planning.jmt import joined_history, legal_points
 from envs.planning.safety import behind_in_lane, change_blocked, first_conflict, predict_positions, predicted_footprints
+from envs.sim.primitives import KERNEL_ONLY
 
 
 class PlanSetup(NamedTuple):
@@ -61,7 +62,7 @@ class GoalSpec(NamedTuple):
     tiv_min: float         # s, the time gap the vetting asks for (the rules' own, or a fallback's)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
 def _goal_candidates(start, goal, cars, setup):
     """The candidate set for the goal from ``start`` and its cost: (cs, cd, T_s, T_d, cost)."""
     road, _, ego, _, _, vet_times, keep_times, change_times, long_times, offsets, following, weights, cap_rules, \
@@ -85,8 +86,14 @@ def cost_order(cost: np.ndarray) -> np.ndarray:
     numbers = np.flatnonzero(cost == cost)
     order = np.empty(n, dtype=np.int64)
     m = numbers.shape[0]
-    order[:m] = numbers[np.argsort(cost[numbers], kind="mergesort")]
-    order[m:] = np.flatnonzero(cost != cost)
+    ranked = np.argsort(cost[numbers], kind="mergesort")
+    for i in range(m):
+        order[i] = numbers[ranked[i]]
+    j = m
+    for i in range(n):  # (elementwise: a slice assignment compiles its shape check's message)
+        if cost[i] != cost[i]:
+            order[j] = i
+            j += 1
     return order
 
 

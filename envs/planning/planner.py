@@ -51,7 +51,6 @@ from envs.sim.lanes import lane_centre
 from envs.sim.scene import Scene
 from envs.units import MPH
 
-
 NO_STATES = np.empty((0, 6))
 """No committed points after the start (a state built without them; read-only)."""
 NO_STATES.flags.writeable = False

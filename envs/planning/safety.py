@@ -37,9 +37,9 @@ import numpy as np
 from numba import njit
 
 from envs.planning.jmt import CandidateSet
-from envs.sim.primitives import footprint_extents, held_position_velocity
-from envs.sim.road import curvature_at, loop_ds
 from envs.sim.lanes import lane_centre
+from envs.sim.primitives import KERNEL_ONLY, footprint_extents, held_position_velocity
+from envs.sim.road import curvature_at, loop_ds
 
 
 class TrafficSnapshot(NamedTuple):
@@ -234,7 +234,7 @@ def vet_candidates(candidates: CandidateSet, times: np.ndarray, cars: PredictedC
                        loop_length)
 
 
-@njit(cache=True)
+@njit(cache=True, **KERNEL_ONLY)
 def _conflict(es: float, ev: float, ed: float, ego_along: float, ego_across: float, cs_t: float, cd_t: float,
               car_v: float, car_along: float, car_across: float, behind_in_lane: bool, rules,
               loop_length: float) -> bool:

@@ -20,7 +20,6 @@ from numba import njit
 
 from envs.sim.primitives import end_state, held_position, held_rates, horner, locate
 
-
 # --- the named groups the compiled kernels take -------------------------------------------------
 
 class CandidateSet(NamedTuple):

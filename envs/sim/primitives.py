@@ -9,8 +9,10 @@
 * :class:`Specialised`: calling a kernel that takes named groups of arrays without paying numba's
   per-call type resolution for them.
 
-All compiled with numba (``inline="always"`` where a hot kernel calls them per tick or per
-candidate sample); the arithmetic is written once so that every user computes the same bits.
+All compiled with numba, each once, as a function of its own: the kernels call them and LLVM
+inlines them into the hot loops (numba's own IR-level inlining, ``inline="always"``, gave the
+same bits at many times the compile time). The arithmetic is written once so that every
+user computes the same bits.
 """
 
 from __future__ import annotations
@@ -101,6 +103,16 @@ def held_position_velocity(c: np.ndarray, T: float, t: float) -> tuple[float, fl
     if t > T:
         p += v * (t - T)
     return p, v
+
+
+@njit(cache=True)
+def copy_rows(dst: np.ndarray, at: int, src: np.ndarray) -> None:
+    """``dst[at:at + len(src)] = src`` for 2-D arrays of one width, element by element: numba's
+    slice assignment compiles the error message of its shape check (string formatting), seconds
+    of a cold start for what a loop does."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[at + i, j] = src[i, j]
 
 
 # --- oriented rectangles -----------------------------------------------------------------------

@@ -20,12 +20,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.sim.primitives import CLOSING_EPS, tiv, ttc
-from envs.sim.road import curvature_at, loop_ds
 from envs.sim.lanes import lane_centre, lane_of
+from envs.sim.primitives import CLOSING_EPS, KERNEL_ONLY, tiv, ttc
+from envs.sim.road import curvature_at, loop_ds
 
 
-@njit(cache=True)
+@njit(cache=True, **KERNEL_ONLY)
 def _find_neighbours(s, d, length, width, ego_s, ego_length, loop_length, lane_width, lanes, sensor_range,
                      ahead, ahead_gap, behind, behind_gap) -> None:
     """Fill ``ahead`` (lanes, count) / ``ahead_gap`` and ``behind`` (lanes,) / ``behind_gap``

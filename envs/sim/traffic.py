@@ -50,10 +50,26 @@ from numba import njit
 
 from envs.config import require
 from envs.sim.primitives import idm_accel
-from envs.sim.traffic_state import (NO_CLOSURES, NO_RUNTIME, CarState, Closures, DriverParams, LaneGeometry,
-                                    ModelConstants, Scratch, lane_geometry)
-from envs.sim.traffic_tick import (lateral_rates, lateral_rates_specialised, park, signalled_rates,
-                                   signalled_rates_specialised, tick, tick_specialised)
+from envs.sim.traffic_state import (
+    NO_CLOSURES,
+    NO_RUNTIME,
+    CarState,
+    Closures,
+    DriverParams,
+    LaneGeometry,
+    ModelConstants,
+    Scratch,
+    lane_geometry,
+)
+from envs.sim.traffic_tick import (
+    lateral_rates,
+    lateral_rates_specialised,
+    park,
+    signalled_rates,
+    signalled_rates_specialised,
+    tick,
+    tick_specialised,
+)
 from envs.units import MPH
 
 __all__ = ["NO_CLOSURES", "NO_RUNTIME", "CarState", "Closures", "DriverParams", "LaneGeometry", "ModelConstants",

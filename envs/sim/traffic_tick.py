@@ -18,15 +18,26 @@ import math
 import numpy as np
 from numba import njit
 
-from envs.sim.driving_rules import (closed_ahead, count_before, grid_segment, lane_change_pace, lane_change_rate,
-                                    lane_gap, lane_leader, metres_ahead, mobil_decision, next_in_row, quintic_share,
-                                    ramp_uniform)
-from envs.sim.primitives import Specialised, idm_accel_scaled
+from envs.sim.driving_rules import (
+    closed_ahead,
+    count_before,
+    grid_segment,
+    lane_change_pace,
+    lane_change_rate,
+    lane_gap,
+    lane_leader,
+    metres_ahead,
+    mobil_decision,
+    next_in_row,
+    quintic_share,
+    ramp_uniform,
+)
+from envs.sim.primitives import KERNEL_ONLY, Specialised, idm_accel_scaled
 from envs.sim.traffic_state import NO_RUNTIME, CarState, DriverParams, LaneGeometry, ModelConstants, Scratch
 
 # --- the phases of one tick -----------------------------------------------------------------------
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _keep_idm_roots(drivers: DriverParams, scratch: Scratch) -> None:
     """2 √(a_max b) of every driver, renewed only where a_max or b differ from when it was taken
     (they are fixed at reset, but writable): one square root per driver instead of per evaluation."""
@@ -44,7 +55,7 @@ def _keep_idm_roots(drivers: DriverParams, scratch: Scratch) -> None:
             root_b[c] = b[c]
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> bool:
     """Insertion sort of ``order`` by s: it barely changes between ticks, so this is ~O(N).
     Whether any car moved in it."""
@@ -63,13 +74,13 @@ def _keep_order_sorted(order: np.ndarray, s: np.ndarray) -> bool:
     return moved
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _interpolate(nodes: np.ndarray, i: int, f: float) -> float:
     """The node table linearly interpolated at fraction f into grid interval i."""
     return nodes[i] + f * (nodes[i + 1] - nodes[i])
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _look_up_curvature(cars: CarState, geometry: LaneGeometry, scratch: Scratch) -> None:
     """θ(s) of every vehicle and κ(s) of every car, interpolated once per tick."""
     n_cars = cars.d.shape[0]
@@ -84,14 +95,14 @@ def _look_up_curvature(cars: CarState, geometry: LaneGeometry, scratch: Scratch)
     theta[n_cars] = _interpolate(theta_nodes, i, f)
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _add_to_lane(c: int, k: int, lists: np.ndarray, counts: np.ndarray) -> None:
     """Vehicle c at the end of lane k's list."""
     lists[k, counts[k]] = c
     counts[k] += 1
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray, lists: np.ndarray,
                        counts: np.ndarray) -> None:
     """The cars ``order[first:stop]`` at the ends of the lists of the lanes they occupy."""
@@ -104,7 +115,7 @@ def _add_cars_to_lanes(first: int, stop: int, cars: CarState, order: np.ndarray,
             _add_to_lane(c, lane_from[c], lists, counts)
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int, ego_lanes: int) -> bool:
     """Whether the lane lists of the last tick are this tick's: nothing moved in the order, no car
     began or ended a change or was moved across lanes (its lane set is unchanged), and the ego
@@ -121,7 +132,7 @@ def _lanes_kept(cars: CarState, scratch: Scratch, order_moved: bool, ego_at: int
     return kept
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, ego_d: float,
                      ego_goal_d: float, ego_width: float, order_moved: bool) -> bool:
     """The s-sorted occupants of every lane: a changing car is in both of its lanes, the ego in
@@ -152,7 +163,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
     return True
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _next_due(next_decision: np.ndarray, i: int, n: int) -> int:
     """The first car from index i on (below n) whose decision clock has run out (n if none)."""
     while i < n and next_decision[i] > 0.0:
@@ -160,7 +171,7 @@ def _next_due(next_decision: np.ndarray, i: int, n: int) -> int:
     return i
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                      model: ModelConstants, scratch: Scratch) -> int:
     """MOBIL for the cars due this tick, one after another in index order; the number of changes
@@ -185,7 +196,7 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
     return began_count
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _find_leaders(cars: CarState, scratch: Scratch) -> None:
     """Each car's leader in the list of its lane and, changing lanes, of the lane it leaves
     (-1 where it is alone there): the vehicle after it round the loop."""
@@ -205,7 +216,7 @@ def _find_leaders(cars: CarState, scratch: Scratch) -> None:
                 scratch.leader_from[c] = ahead
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _gap_to(c: int, ahead: int, k: int, cars: CarState, geometry: LaneGeometry, theta: np.ndarray) -> tuple[float, float]:
     """Car c's gap to ``ahead`` in lane k and its closing speed (inf and 0: free road, as
     :func:`pair_accel` has it)."""
@@ -214,7 +225,7 @@ def _gap_to(c: int, ahead: int, k: int, cars: CarState, geometry: LaneGeometry, 
     return lane_gap(c, ahead, geometry.centre[k], geometry.total[k], cars, theta), cars.v[c] - cars.v[ahead]
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _idm_rows(accel, v, desired_speed, time_headway, min_gap, max_accel, two_root_ab, gap, closing, delta,
               max_decel) -> None:
     """IDM of every car behind the gap and closing speed given, into ``accel`` (inf stays for
@@ -261,7 +272,7 @@ def idm_accelerations(cars: CarState, drivers: DriverParams, geometry: LaneGeome
             cars.a[c] = acc
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scratch, moving: int) -> None:
     """Speed (never backwards) and station along each car's offset line, ds = dσ / (1 + κd); each
     car's move along s into ``scratch.travel``."""
@@ -285,7 +296,7 @@ def _integrate(dt: float, cars: CarState, geometry: LaneGeometry, scratch: Scrat
         v[c] = v_new
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _move_laterally(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                     model: ModelConstants, d_dot: np.ndarray) -> None:
     """The lane changes' quintic in d(t) at their speed-bounded pace, ending in the new lane's
@@ -326,7 +337,7 @@ def park(c: int, cars: CarState, geometry: LaneGeometry) -> None:
     cars.exit_wish[c] = -1
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _let_in(j: int, cars: CarState, drivers: DriverParams, geometry: LaneGeometry, model: ModelConstants) -> bool:
     """On-ramp j lets a parked car (the lowest index) into the start of its acceleration lane at the
     ramp's speed, if the ramp lane is free there; whether it did."""
@@ -355,7 +366,7 @@ RAMP_ENTRY_CLEAR = (10.0, 30.0)
 """m behind and ahead of an on-ramp's start that must be free of cars in the ramp lane to let one in."""
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _ramp_events(dt: float, cars: CarState, drivers: DriverParams, geometry: LaneGeometry,
                  model: ModelConstants, scratch: Scratch) -> None:
     """The ramps after the move: a car passing an off-ramp's approach point draws whether it wants

@@ -23,14 +23,14 @@ import numpy as np
 from numba import njit
 
 from envs.sim.compile_notice import announce_if_cold
-from envs.sim.primitives import Specialised, boxes_overlap, horner, locate
-from envs.sim.road import Road, RoadPieces, loop_wrap
 from envs.sim.driving_rules import count_before
+from envs.sim.lanes import lane_lines
+from envs.sim.primitives import KERNEL_ONLY, Specialised, boxes_overlap, copy_rows, horner, locate
+from envs.sim.road import Road, RoadPieces, loop_wrap
 from envs.sim.traffic import Traffic
+from envs.sim.traffic_config import resolve_traffic_config
 from envs.sim.traffic_state import NO_RUNTIME, CarState, Closures, DriverParams, LaneGeometry, ModelConstants, Scratch
 from envs.sim.traffic_tick import tick
-from envs.sim.traffic_config import resolve_traffic_config
-from envs.sim.lanes import lane_lines
 
 # layout of the ego state vector the kernel updates in place
 X, Y, YAW, S, D, SPEED, TIME, PROGRESS, DISTANCE, STRADDLE, ACCEL, JERK, MAX_ACCEL, MAX_JERK = range(14)
@@ -122,7 +122,7 @@ def _pose(pieces: RoadPieces, s: float, d: float) -> tuple[float, float, float]:
     return x + d * dy / norm, y - d * dx / norm, math.atan2(dy, dx)
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float, loop_length: float) -> None:
     """The ego onto its next committed point: heading, speed, progress and distance of the move."""
     half_loop = 0.5 * loop_length
@@ -137,13 +137,13 @@ def _move_ego(ego: np.ndarray, x: float, y: float, s: float, d: float, dt: float
     ego[TIME] += dt
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _back(row: int, k: int, m: int) -> int:
     """The row k places before ``row`` in a ring of m rows (k < m)."""
     return row - k if row >= k else row - k + m
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: float, dt: float) -> None:
     """Acceleration and jerk of what was executed, from the last map points themselves (kept in
     a ring, so a tick writes one point instead of shifting them all)."""
@@ -163,7 +163,7 @@ def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: 
     ego[MAX_JERK] = max(ego[MAX_JERK], ego[JERK])
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _signed_ds(s: float, ego_s: float, loop_length: float) -> float:
     """Shortest signed distance along the loop from the ego's station to s (both in [0, L))."""
     ds = s - ego_s  # one fold gives the shortest signed distance (selects: the cars come in no order of s)
@@ -176,7 +176,7 @@ ORDER_SLACK = 1e-6
 rounding of the stations, not a distance anyone drives."""
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _largest(x: np.ndarray) -> float:
     """The largest of the non-negative ``x`` (0 if empty), in four independent running maxima
     (one would chain every comparison on the last)."""
@@ -191,7 +191,7 @@ def _largest(x: np.ndarray) -> float:
     return max(max(m0, m1), max(m2, m3))
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _watch_car(c: int, ds: float, ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPieces,
                cars: CarState, d_dot: np.ndarray, seen: tuple[bool, bool, int, float]) -> tuple[bool, bool, int, float]:
     """One car (``ds`` ahead of the ego along the loop) into what the watch has seen so far:
@@ -249,7 +249,7 @@ def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPi
     return seen[0], seen[1], seen[2]
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _keep_books(ego: np.ndarray, rules: WorldRules, events: np.ndarray, hit: bool, triggered: bool,
                 follower: int, cars: CarState) -> bool:
     """Count this tick's events: straddling a lane line, leaving the road (returned), collision,
@@ -271,7 +271,7 @@ def _keep_books(ego: np.ndarray, rules: WorldRules, events: np.ndarray, hit: boo
     return off_road
 
 
-@njit(cache=True, error_model="numpy", **NO_RUNTIME)
+@njit(cache=True, error_model="numpy", **NO_RUNTIME, **KERNEL_ONLY)
 def _trace_row(r: int, ego: np.ndarray, rows: TraceRows, pieces: RoadPieces, cars: CarState,
                d_dot: np.ndarray) -> None:
     """Row r of the trace: the ego and the map pose of every car."""
@@ -333,7 +333,7 @@ def joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, 
     :meth:`World.commit_path`.)"""
     k, n = kept.shape[0], s.shape[0]
     path = np.empty((k + n, 4))
-    path[:k] = kept
+    copy_rows(path, 0, kept)
     for i in range(n):
         if not (math.isfinite(s[i]) and math.isfinite(d[i])):
             return False, path

@@ -1,0 +1,107 @@
+"""The layout of the simulator and planner packages (``envs/sim``, ``envs/planning``), read from
+their source: no import cycle, no private name imported from another module, and every
+kernel compiled without a CPython wrapper (``KERNEL_ONLY``) private and never called from Python."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("envs/sim", "envs/planning")
+
+
+def modules() -> dict[str, ast.Module]:
+    """Dotted module name -> parsed source, for the two packages."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).glob("*.py")):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            found[name.removesuffix(".__init__")] = ast.parse(path.read_text(), filename=str(path))
+    return found
+
+
+def imports(tree: ast.Module) -> list[ast.ImportFrom]:
+    return [node for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module]
+
+
+def test_no_private_name_is_imported_across_modules():
+    private = [(name, node.module, alias.name) for name, tree in modules().items() for node in imports(tree)
+               for alias in node.names if alias.name.startswith("_") and node.module.startswith("envs")]
+    assert private == []
+
+
+def test_the_packages_import_no_cycle():
+    trees = modules()
+    graph = {name: {node.module for node in imports(tree) if node.module in trees} for name, tree in trees.items()}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(name: str, path: list[str]) -> None:
+        state[name] = 1
+        for dep in sorted(graph[name]):
+            if state.get(dep) == 1:
+                cycles.append(path[path.index(dep):] + [dep])
+            elif dep not in state:
+                visit(dep, path + [dep])
+        state[name] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+    assert cycles == []
+    assert len(graph) >= 20  # the packages were read
+
+
+def kernel_only(tree: ast.Module) -> set[str]:
+    """Names of the functions a module compiles with ``**KERNEL_ONLY``."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            for dec in node.decorator_list:
+                if isinstance(dec, ast.Call) and any(k.arg is None and ast.unparse(k.value) == "KERNEL_ONLY"
+                                                     for k in dec.keywords):
+                    names.add(node.name)
+    return names
+
+
+def python_calls(tree: ast.AST, names: set[str]) -> list[tuple[int, str]]:
+    """(line, name) of every call of ``names`` outside a compiled function."""
+    calls = []
+
+    def visit(node: ast.AST, compiled: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            inside = compiled
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                inside = any("njit" in ast.unparse(d) for d in child.decorator_list)
+            if isinstance(child, ast.Call) and not compiled:
+                f = child.func
+                called = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+                if called in names:
+                    calls.append((child.lineno, called))
+            visit(child, inside)
+
+    visit(tree, False)
+    return calls
+
+
+def test_kernels_without_a_python_wrapper_stay_private_and_uncalled_from_python():
+    trees = modules()
+    wrapperless = {name: kernel_only(tree) for name, tree in trees.items()}
+    every = set().union(*wrapperless.values())
+    assert len(every) >= 30  # the decorators were found
+    assert all(name.startswith("_") for name in every), sorted(n for n in every if not n.startswith("_"))
+    sources = [p for d in ("envs", "agents", "training", "tests", "benchmarks") for p in (ROOT / d).rglob("*.py")]
+    offending = []
+    for path in sources:
+        tree = ast.parse(path.read_text(), filename=str(path))
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        # a module's own kernel-only names, those it imports, and any reached as module._name
+        own = set(wrapperless.get(module, set()))
+        for node in imports(tree):
+            own |= {alias.asname or alias.name for alias in node.names
+                    if alias.name in wrapperless.get(node.module, set())}
+        offending += [(str(path.relative_to(ROOT)), line, name) for line, name in python_calls(tree, own)]
+        attributes = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr in every}
+        offending += [(str(path.relative_to(ROOT)), 0, name) for name in sorted(attributes)]
+    assert offending == []
