@@ -24,6 +24,13 @@ import numba
 import numpy as np
 from numba import njit
 
+KERNEL_ONLY = {"no_cpython_wrapper": True}
+"""numba options of a function that only other compiled functions call: no CPython wrapper is
+compiled for it (boxing its named groups of arrays costs a cold start ~0.2 s a function). It
+cannot be called from Python, which would crash the interpreter: such functions stay private to
+their module (``tests/test_kernel_layout.py`` checks that nothing in Python calls them)."""
+
+
 # --- piecewise polynomials -------------------------------------------------------------------
 
 
