@@ -5,9 +5,11 @@
 Runs a child process twice with one new, temporary ``NUMBA_CACHE_DIR``: the first time the cache
 is empty (every kernel compiles, as on a new machine), the second time it holds what the first
 run wrote (as on every later run). Each child times ``import envs``, ``gym.make``, ``reset`` and
-the first ``step`` (wall time, and the CPU time of the whole run, which other load on the machine does not inflate) and prints them; the parent prints both rows and their ratio. ``--kernels N``
-also lists the N kernels that took longest to compile in the cold run (numba's compile events,
-each kernel's own time without the kernels it calls).
+the first ``step`` (wall time, and the CPU time of the whole run, which other load on the machine
+does not inflate) and prints them; the parent prints both rows, their ratio, and whether the
+compile notice went to stderr. ``--kernels N`` also lists the N kernels that took longest to
+compile in the cold run (numba's compile events, each kernel's own time without the kernels it
+calls, in wall time).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+NOTICE = "compiling the simulator, once per machine"
 PHASES = ("import", "make", "reset", "step")
 
 
@@ -78,7 +81,9 @@ def run_child(cache_dir: str, traffic: str, kernels: int) -> dict:
                          env=environment, cwd=ROOT, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"cold_start: the child failed:\n{out.stderr}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    row["notice"] = NOTICE in out.stderr
+    return row
 
 
 def main() -> None:
@@ -99,7 +104,8 @@ def main() -> None:
     for label, row in (("empty", cold), ("warm", warm)):
         t = row["times"]
         print(f"{label:6s} " + " ".join(f"{t[p]:8.2f}" for p in PHASES) + f" {t['total']:8.2f} {t['cpu']:8.2f}")
-    print(f"cold / warm: {cold['times']['total'] / warm['times']['total']:.1f}x")
+    print(f"cold / warm: {cold['times']['total'] / warm['times']['total']:.1f}x; the compile notice printed: "
+          f"{'yes' if cold['notice'] else 'NO'} with the cache empty, {'YES' if warm['notice'] else 'no'} warm")
     if args.kernels:
         print(f"slowest of the {cold['compiled']} compilations (own time, s; specialisations):")
         for name, (spent, count) in cold["kernels"]:

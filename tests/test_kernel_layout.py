@@ -1,6 +1,6 @@
 """The layout of the simulator and planner packages (``envs/sim``, ``envs/planning``), read from
-their source: no import cycle, no private name imported from another module, and every
-kernel compiled without a CPython wrapper (``KERNEL_ONLY``) private and never called from Python."""
+their source: no import cycle, no private name imported from another module, and no function
+compiled without a CPython wrapper (``KERNEL_ONLY``) reached from Python code anywhere in the repo."""
 
 from __future__ import annotations
 
@@ -65,43 +65,43 @@ def kernel_only(tree: ast.Module) -> set[str]:
     return names
 
 
-def python_calls(tree: ast.AST, names: set[str]) -> list[tuple[int, str]]:
-    """(line, name) of every call of ``names`` outside a compiled function."""
-    calls = []
+def python_uses(tree: ast.AST, names: set[str]) -> list[tuple[int, str]]:
+    """(line, name) of every use of ``names`` outside a compiled function: a call, a reference
+    passed on, or an attribute ``module.name``."""
+    uses = []
 
     def visit(node: ast.AST, compiled: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inside = compiled
             if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 inside = any("njit" in ast.unparse(d) for d in child.decorator_list)
-            if isinstance(child, ast.Call) and not compiled:
-                f = child.func
-                called = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
-                if called in names:
-                    calls.append((child.lineno, called))
+            if not compiled:
+                if isinstance(child, ast.Name) and isinstance(child.ctx, ast.Load) and child.id in names:
+                    uses.append((child.lineno, child.id))
+                elif isinstance(child, ast.Attribute) and child.attr in names:
+                    uses.append((child.lineno, child.attr))
             visit(child, inside)
 
     visit(tree, False)
-    return calls
+    return uses
 
 
-def test_kernels_without_a_python_wrapper_stay_private_and_uncalled_from_python():
+def test_kernels_without_a_python_wrapper_are_reached_from_compiled_code_only():
     trees = modules()
     wrapperless = {name: kernel_only(tree) for name, tree in trees.items()}
     every = set().union(*wrapperless.values())
     assert len(every) >= 30  # the decorators were found
-    assert all(name.startswith("_") for name in every), sorted(n for n in every if not n.startswith("_"))
     sources = [p for d in ("envs", "agents", "training", "tests", "benchmarks") for p in (ROOT / d).rglob("*.py")]
     offending = []
     for path in sources:
         tree = ast.parse(path.read_text(), filename=str(path))
         module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
-        # a module's own kernel-only names, those it imports, and any reached as module._name
+        # the module's own wrapperless kernels, those it imports, and any reached as an attribute
         own = set(wrapperless.get(module, set()))
         for node in imports(tree):
             own |= {alias.asname or alias.name for alias in node.names
                     if alias.name in wrapperless.get(node.module, set())}
-        offending += [(str(path.relative_to(ROOT)), line, name) for line, name in python_calls(tree, own)]
-        attributes = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr in every}
-        offending += [(str(path.relative_to(ROOT)), 0, name) for name in sorted(attributes)]
+        offending += [(str(path.relative_to(ROOT)), line, name) for line, name in python_uses(tree, own)]
+        offending += [(str(path.relative_to(ROOT)), n.lineno, n.attr) for n in ast.walk(tree)
+                      if isinstance(n, ast.Attribute) and n.attr in every]
     assert offending == []

@@ -26,9 +26,10 @@ from numba import njit
 
 KERNEL_ONLY = {"no_cpython_wrapper": True}
 """numba options of a function that only other compiled functions call: no CPython wrapper is
-compiled for it (boxing its named groups of arrays costs a cold start ~0.2 s a function). It
-cannot be called from Python, which would crash the interpreter: such functions stay private to
-their module (``tests/test_kernel_layout.py`` checks that nothing in Python calls them)."""
+compiled for it (boxing its arrays and named groups of arrays costs a cold start up to ~0.2 s a
+function). It cannot be called from Python, which would crash the interpreter, so its
+docstring's kernels are its only callers: ``tests/test_kernel_layout.py`` checks that nothing
+outside compiled code refers to one."""
 
 
 # --- piecewise polynomials -------------------------------------------------------------------
