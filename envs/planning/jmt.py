@@ -267,7 +267,7 @@ def _first_violation(cs: np.ndarray, cd: np.ndarray, k: int, T_s: float, T_d: fl
     mv = 0.0
     ma = 0.0
     mj = 0.0
-    i, base, m = 0, math.nan, 0  # no interval yet: the first tick locates it
+    i, base, m = np.int64(0), math.nan, np.int64(0)  # no interval yet: the first tick locates it
     across = straddle_ticks0
     first = -1
     for tick in range(1, n_ticks + 1):
@@ -451,7 +451,7 @@ def joined_history(history_xy: np.ndarray, n_ticks: int) -> np.ndarray:
     """(m + n_ticks, 2) points: the history, then room for a candidate's points (see :func:`legal_points`)."""
     m = history_xy.shape[0]
     joined = np.empty((m + n_ticks, 2))
-    copy_rows(joined, 0, history_xy)
+    copy_rows(joined, np.int64(0), history_xy)
     return joined
 
 

@@ -113,7 +113,7 @@ def planning_arrays(ring, newest, kept, run_ticks, lanes, half_width, traffic, r
     return history, straddle, snapshot_rows(traffic, road, ego_s, reach)
 
 
-@njit(cache=True, error_model="numpy", nogil=True, **KERNEL_ONLY)
+@njit(cache=True, error_model="numpy", nogil=True, inline="always", **KERNEL_ONLY)
 def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road, ego_s, reach, start, lead_time,
                 goal, setup, rows_kept, loop_length):
     """A plan's common case in one compiled call: the :class:`PlanningState`'s arrays
@@ -130,7 +130,7 @@ def _first_plan(ring, newest, kept, run_ticks, lanes, half_width, traffic, road,
         if finite:
             k = rows_kept.shape[0]
             plan_rows = np.empty((k + states.shape[0], 6))
-            copy_rows(plan_rows, 0, rows_kept)
+            copy_rows(plan_rows, np.int64(0), rows_kept)
             copy_rows(plan_rows, k, states)
             return True, path, plan_rows
     return False, np.empty((0, 4)), np.empty((0, 6))
@@ -162,7 +162,7 @@ def replan_state_goal(lane, goal_speed, now, speed, constants):
                        lane[L_KEEP_SPEED] != 0, speed, c.v_limit)
 
 
-@njit(cache=True, error_model="numpy", **KERNEL_ONLY)
+@njit(cache=True, error_model="numpy", inline="always", **KERNEL_ONLY)
 def _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego, committed, cars, drivers, geometry,
                model, constants, frame, setup):
     """Plan the goal (behaviour, lane, target speed, keep speed) from the ``settled`` lane state as
@@ -207,14 +207,24 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
     c = constants
     frame, setup = planner
     done = np.int64(0)  # (a plain 0 would also type advance_ticks for a literal first row: a second compile)
-    if decision[0] >= 0:
-        found, committed, plan = _first_try(decision[4], decision[0], decision[1], decision[2], decision[3], lane,
-                                            plan, ego, committed, cars, drivers, geometry, model, c, frame, setup)
-        if not found:
-            return DECISION_FALLS_BACK, committed.path, plan, goal_speed, done
-        goal_speed = decision[2]
+    # the try to plan next (the decision's, then each replan's): one call site, compiled once
+    settled, behaviour, goal_lane, speed, keep_speed = decision[4], decision[0], decision[1], decision[2], decision[3]
+    pending, deciding = decision[0] >= 0, decision[0] >= 0
     status = DONE
-    while books[B_TICKS] < ticks:
+    while True:
+        if pending:
+            pending = False
+            found, committed, plan = _first_try(settled, behaviour, goal_lane, speed, keep_speed, lane, plan, ego,
+                                                committed, cars, drivers, geometry, model, c, frame, setup)
+            if not found:
+                if deciding:
+                    return DECISION_FALLS_BACK, committed.path, plan, goal_speed, done
+                status = FALL_BACK  # the executor replans with the fallback chain, then calls again
+                break
+            goal_speed = speed
+        deciding = False
+        if not books[B_TICKS] < ticks:
+            break
         remaining = committed.path.shape[0] - committed.next_index[0]
         if remaining == 0:
             status = STRANDED
@@ -227,7 +237,7 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
         watched = lane[L_GOAL_LANE] if lane[L_GOAL] >= 0 else lane[L_HOME]  # Executor.goal_lane
         watch = Watch(True, watched, c.watch_range, c.brake_trigger)
         advance_ticks(chunk, ego, committed, rules, watch, events, rows, pieces, cars, drivers, geometry, model, scratch,
-                 done)
+                      done)
         n = events[EV_TICKS]
         done += n
         lane[L_WORLD_TICKS] += n
@@ -245,14 +255,9 @@ def run_ticks(ticks, goal_distance, constants, decision, lane, goal_speed, books
             if lane[L_GOAL] < 0:
                 continue  # nothing planned yet: nothing to replan
             now = lane[L_WORLD_TICKS] - lane[L_TICK0]
-            replan_state = lane.copy()
-            behaviour, goal_lane, speed, keep_speed = replan_state_goal(replan_state, goal_speed, plan[now], ego[SPEED], c)
-            found, committed, plan = _first_try(replan_state, behaviour, goal_lane, speed, keep_speed, lane, plan, ego,
-                                                committed, cars, drivers, geometry, model, c, frame, setup)
-            if not found:
-                status = FALL_BACK  # the executor replans with the fallback chain, then calls again
-                break
-            goal_speed = speed
+            settled = lane.copy()
+            behaviour, goal_lane, speed, keep_speed = replan_state_goal(settled, goal_speed, plan[now], ego[SPEED], c)
+            pending = True
     if status != FALL_BACK:
         _add_conflicts(books, ego, c, cars)
     return status, committed.path, plan, goal_speed, done

@@ -144,7 +144,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
     order, lists, counts = scratch.order, scratch.lists, scratch.counts
     ego_at = count_before(order, n_cars, cars.s, cars.s[ego])  # the order is sorted: no per-car test
     half_reach = 0.5 * (geometry.lane_width + ego_width)
-    ego_lanes = 0
+    ego_lanes = np.int64(0)
     for k in range(lists.shape[0]):
         # the goal's lane too: a changing ego signals, so no car begins a change into the lane it
         # is heading for (else two cars from either side can merge into one gap at once)
@@ -155,7 +155,7 @@ def _fill_lane_lists(cars: CarState, geometry: LaneGeometry, scratch: Scratch, e
         return False
     for k in range(lists.shape[0]):
         counts[k] = 0
-    _add_cars_to_lanes(0, ego_at, cars, order, lists, counts)
+    _add_cars_to_lanes(np.int64(0), ego_at, cars, order, lists, counts)
     for k in range(lists.shape[0]):
         if ego_lanes >> k & 1:
             _add_to_lane(ego, k, lists, counts)
@@ -183,7 +183,7 @@ def _mobil_decisions(dt: float, cars: CarState, drivers: DriverParams, geometry:
         cars.began_change[i] = False
         next_decision[i] -= dt
     began_count = 0
-    i = _next_due(next_decision, 0, model.first_block)
+    i = _next_due(next_decision, np.int64(0), model.first_block)
     while i < model.first_block:
         next_decision[i] += model.decision_interval
         if not (cars.changing[i] or cars.cooldown_left[i] > 0.0 or cars.v[i] < model.min_speed):

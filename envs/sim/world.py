@@ -152,7 +152,7 @@ def _measure_accel_jerk(ego: np.ndarray, committed: CommittedPath, x: float, y: 
     p1 = _back(committed.newest[0], m - 1, m)  # one row on
     committed.newest[0] = p1
     history[p1, 0], history[p1, 1] = x, y
-    p2, p3, p4 = _back(p1, 1, m), _back(p1, 2, m), _back(p1, 3, m)
+    p2, p3, p4 = _back(p1, np.int64(1), m), _back(p1, np.int64(2), m), _back(p1, np.int64(3), m)
     ax = history[p1, 0] - 2.0 * history[p2, 0] + history[p3, 0]
     ay = history[p1, 1] - 2.0 * history[p2, 1] + history[p3, 1]
     ego[ACCEL] = math.sqrt(ax * ax + ay * ay) / (dt * dt)
@@ -228,7 +228,7 @@ def _watch_cars(ego: np.ndarray, rules: WorldRules, watch: Watch, pieces: RoadPi
     order, s, loop_length = scratch.order, cars.s, pieces.length
     slack = _largest(scratch.travel) + ORDER_SLACK
     reach = max(rules.collision_reach, watch.within if watch.lane >= 0 else 0.0)
-    seen = (False, False, -1, -1e9)  # no follower yet: any car behind is nearer than 1e9 m
+    seen = (np.bool_(False), np.bool_(False), np.int64(-1), -1e9)  # no follower yet: any car behind is nearer than 1e9 m
     start = count_before(order, n_cars, s, ego[S])
     j = start if start < n_cars else 0
     for _ in range(n_cars):  # ahead
@@ -333,7 +333,7 @@ def joined_path(kept: np.ndarray, s: np.ndarray, d: np.ndarray, xy: np.ndarray, 
     :meth:`World.commit_path`.)"""
     k, n = kept.shape[0], s.shape[0]
     path = np.empty((k + n, 4))
-    copy_rows(path, 0, kept)
+    copy_rows(path, np.int64(0), kept)
     for i in range(n):
         if not (math.isfinite(s[i]) and math.isfinite(d[i])):
             return False, path
