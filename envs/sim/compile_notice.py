@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 from typing import Any, TextIO
 
-COMPILE_SECONDS = 30
-"""s, about how long the first compile takes on one core (``benchmarks/cold_start.py``)."""
+COMPILE_SECONDS = 40
+"""s, about how long the first reset compiles on one core (``benchmarks/cold_start.py`` measures it)."""
 
 NOTICE = f"compiling the simulator, once per machine (about {COMPILE_SECONDS} s)…"
 
