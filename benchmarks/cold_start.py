@@ -1,6 +1,6 @@
 """Benchmark: the first step on a fresh machine, with numba's on-disk cache empty, then warm.
 
-    python benchmarks/cold_start.py [--traffic medium] [--kernels 15]
+    python benchmarks/cold_start.py [--traffic medium] [--kernels 15] [--warm-only]
 
 Runs a child process twice with one new, temporary ``NUMBA_CACHE_DIR``: the first time the cache
 is empty (every kernel compiles, as on a new machine), the second time it holds what the first
@@ -74,9 +74,11 @@ def child(traffic: str, kernels: int) -> None:
     print(json.dumps({"times": times, "kernels": top, "compiled": sum(n for _, n in own.values())}))
 
 
-def run_child(cache_dir: str, traffic: str, kernels: int) -> dict:
-    """One child with ``cache_dir`` as numba's cache; its figures."""
-    environment = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=str(ROOT))
+def run_child(cache_dir: str | None, traffic: str, kernels: int) -> dict:
+    """One child with ``cache_dir`` as numba's cache (None: the cache as it is); its figures."""
+    environment = dict(os.environ, PYTHONPATH=str(ROOT))
+    if cache_dir is not None:
+        environment["NUMBA_CACHE_DIR"] = cache_dir
     out = subprocess.run([sys.executable, __file__, "--child", "--traffic", traffic, "--kernels", str(kernels)],
                          env=environment, cwd=ROOT, capture_output=True, text=True)
     if out.returncode != 0:
@@ -86,24 +88,38 @@ def run_child(cache_dir: str, traffic: str, kernels: int) -> dict:
     return row
 
 
+def print_row(label: str, row: dict) -> None:
+    t = row["times"]
+    print(f"{label:6s} " + " ".join(f"{t[p]:8.2f}" for p in PHASES) + f" {t['total']:8.2f} {t['cpu']:8.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--traffic", default="medium", help="the traffic preset of the env (default medium)")
     parser.add_argument("--kernels", type=int, default=0, help="list the N slowest kernels to compile (default 0)")
+    parser.add_argument("--warm-only", action="store_true",
+                        help="time one run on numba's cache as it is (a quick check that the script works)")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.kernels < 0:
         parser.error(f"--kernels must be >= 0, got {args.kernels}")
-    if args.child:
+    if args.child:  # (before anything is imported: the child times the import)
         child(args.traffic, args.kernels)
+        return
+    from envs.sim.traffic_config import traffic_settings  # (no kernel compiles at import)
+    try:
+        traffic_settings(args.traffic)
+    except ValueError as error:
+        parser.error(f"--traffic: {error}")
+    print(f"{'cache':6s} " + " ".join(f"{p:>8s}" for p in PHASES) + f" {'total':>8s} {'cpu':>8s}  [s]")
+    if args.warm_only:
+        print_row("as is", run_child(None, args.traffic, args.kernels))
         return
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache_dir:
         cold = run_child(cache_dir, args.traffic, args.kernels)
         warm = run_child(cache_dir, args.traffic, 0)
-    print(f"{'cache':6s} " + " ".join(f"{p:>8s}" for p in PHASES) + f" {'total':>8s} {'cpu':>8s}  [s]")
-    for label, row in (("empty", cold), ("warm", warm)):
-        t = row["times"]
-        print(f"{label:6s} " + " ".join(f"{t[p]:8.2f}" for p in PHASES) + f" {t['total']:8.2f} {t['cpu']:8.2f}")
+    print_row("empty", cold)
+    print_row("warm", warm)
     print(f"cold / warm: {cold['times']['total'] / warm['times']['total']:.1f}x; the compile notice printed: "
           f"{'yes' if cold['notice'] else 'NO'} with the cache empty, {'YES' if warm['notice'] else 'no'} warm")
     if args.kernels:

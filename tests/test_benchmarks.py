@@ -18,6 +18,8 @@ NUMBER = r"[\d,.]+"
 
 # script -> (tiny arguments, patterns the output must contain: the table's header and one row)
 RUNS: dict[str, tuple[list[str], list[str]]] = {
+    "cold_start.py": (["--warm-only", "--traffic", "light"],
+                      [r"cache\s+import\s+make\s+reset\s+step\s+total\s+cpu", rf"as is\s+{NUMBER}\s+{NUMBER}"]),
     "world_tick.py": (["--ticks", "20", "--warmup", "5", "--presets", "light", "--cars", "20"], [r"µs", rf"\| preset light \| {NUMBER} \| {NUMBER} \|"]),
     "traffic_tick.py": (["--ticks", "20", "--warmup", "5", "--presets", "light", "--cars", "20"], [r"µs/tick", rf"light\s+\d+\s+{NUMBER}\s+{NUMBER}"]),
     "env_steps.py": (["--seconds", "0.2", "--envs", "loop-medium", "highway-fast-20"],
