@@ -370,19 +370,10 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, keep_ch
     learner and saves the model, metrics and curve it has; an env worker that dies raises
     :class:`TrainingStopped` once the model is saved.
     """
-    from training.bridges import ENV_IDS, adapter_for
-
-    quiet_resource_tracker()
-    limit_threads()
-    if progress is None:
-        progress = sys.stderr.isatty()
-    t, algo = cfg["training"], cfg["algo"]
-    env_id = cfg.get("env_id", ENV_IDS[0])
-    adapter = adapter_for(env_id)
-    adapter.check_algorithm(algo, f"--algo {algo}")
+    env_id, adapter, progress = _session(cfg, progress)
+    adapter.check_algorithm(cfg["algo"], f"--algo {cfg['algo']}")
     out_path = prepare_out(out, overwrite, keep_checkpoints)
-    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
-                           vec_env=t["vec_env"], mixture=cfg.get("mixture"))
+    vec_env = _training_envs(cfg, env_id)
     try:
         model = _build_model(cfg, vec_env, out_path)
         run = Run(out_path, cfg, env_id)
@@ -394,6 +385,24 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, keep_ch
         _close(vec_env)
 
 
+def _session(cfg: dict, progress: bool | None) -> tuple[str, Any, bool]:
+    """What a training process sets up before its envs: quiet worker warnings, one thread each,
+    the simulator's id and adapter, and whether to draw progress bars (on a terminal)."""
+    from training.bridges import ENV_IDS, adapter_for
+
+    quiet_resource_tracker()
+    limit_threads()
+    env_id = cfg.get("env_id", ENV_IDS[0])
+    return env_id, adapter_for(env_id), sys.stderr.isatty() if progress is None else progress
+
+
+def _training_envs(cfg: dict, env_id: str):
+    """The config's training envs (its mixture, its vec env kind; masks in the infos for MaskablePPO)."""
+    t = cfg["training"]
+    return make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=cfg["algo"] == "maskable_ppo",
+                        vec_env=t["vec_env"], mixture=cfg.get("mixture"))
+
+
 def resume(run_dir: str | os.PathLike, cfg: dict, *, progress: bool | None = None,
            extra_callbacks: Sequence[Any] = ()) -> dict:
     """Go on with the run in ``run_dir`` from its last checkpoint (``training.checkpoints``) to
@@ -402,21 +411,12 @@ def resume(run_dir: str | os.PathLike, cfg: dict, *, progress: bool | None = Non
     before any env steps when the folder is not a run with a checkpoint, or the checkpoint is of
     another algorithm, number of envs or observation. Returns the metrics, as :func:`train`;
     what could not be restored goes to stderr."""
-    from training.bridges import ENV_IDS, adapter_for
-
     ckpt = latest_checkpoint(run_dir)
     state = read_state(ckpt)
     check_resumable(ckpt, state, cfg)
-    quiet_resource_tracker()
-    limit_threads()
-    if progress is None:
-        progress = sys.stderr.isatty()
-    t, algo = cfg["training"], cfg["algo"]
-    env_id = cfg.get("env_id", ENV_IDS[0])
-    adapter = adapter_for(env_id)
+    env_id, adapter, progress = _session(cfg, progress)
     out_path = Path(run_dir)
-    vec_env = make_vec_env(cfg["env"], t["n_envs"], env_id, masks_from_info=algo == "maskable_ppo",
-                           vec_env=t["vec_env"], mixture=cfg.get("mixture"))
+    vec_env = _training_envs(cfg, env_id)
     try:
         model = _load_checkpoint(ckpt, cfg, vec_env, state, out_path)
         run = Run(out_path, cfg, env_id, earlier=state)

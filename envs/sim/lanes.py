@@ -21,6 +21,15 @@ def lane_of(d: float, lane_width: float, lanes: int) -> int:
 
 
 @njit(cache=True, error_model="numpy")
+def lanes_of(d: np.ndarray, lane_width: float, lanes: int) -> np.ndarray:
+    """:func:`lane_of` of each offset of a flat array ``d`` [m]."""
+    out = np.empty(d.size, dtype=np.int64)
+    for i in range(d.size):
+        out[i] = lane_of(d[i], lane_width, lanes)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def lane_centre(lane, lane_width: float):
     """d [m] of the centre of ``lane`` (an int, or an int array for several lanes)."""
     return (lane + 0.5) * lane_width

@@ -45,7 +45,8 @@ from numba import njit
 from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
-from envs.config import ConfigError
+from envs.errors import ConfigError
+from envs.sim.lanes import lane_centre, lane_of, lanes_of
 from envs.sim.default_loop import DEFAULT_LENGTH, default_waypoints
 from envs.sim.primitives import horner, locate, loop_wrap
 from envs.sim.road_checks import (MAX_COORDINATE, MAX_LENGTH, MAX_MAP_BYTES, MAX_PIECES, MAX_TURN, MAX_WAYPOINTS,
@@ -348,7 +349,7 @@ class Road:
         xy, _, _, lines = parse_udacity(path, map_text(path, data))
         polygon = check_waypoints(xy, float(size.get("step", 1.0)), name=str(path), lines=lines)
         lanes, width = int(size.get("lanes", 3)), float(size.get("lane_width", 4.0))
-        fitted = fit_to_polygon(polygon, (np.arange(lanes) + 0.5) * width)
+        fitted = fit_to_polygon(polygon, lane_centre(np.arange(lanes, dtype=np.float64), width))
         try:
             return cls(fitted, **size, name=str(path), lines=lines, polygon=polygon)
         except ConfigError:  # name what is wrong with the map itself, when the waypoints show it
@@ -424,14 +425,16 @@ class Road:
         return np.mod(np.asarray(s_to) - np.asarray(s_from) + 0.5 * self.length, self.length) - 0.5 * self.length
 
     def lane_center(self, lane) -> np.ndarray:
-        """d of the centre of lane ``lane`` (0 next to the yellow line)."""
-        return (np.asarray(lane, dtype=np.float64) + 0.5) * self.lane_width
+        """d of the centre of lane ``lane`` (0 next to the yellow line; envs.sim.lanes)."""
+        centre = lane_centre(np.asarray(lane, dtype=np.float64), self.lane_width)
+        return centre if isinstance(centre, np.ndarray) else np.float64(centre)
 
     def lane_of(self, d) -> np.ndarray:
-        """Index of the lane that contains offset d (clipped to the road's lanes)."""
-        if isinstance(d, float):
-            return min(max(int(d // self.lane_width), 0), self.lanes - 1)
-        return np.clip(np.floor(np.asarray(d) / self.lane_width), 0, self.lanes - 1).astype(np.int64)
+        """Index of the lane that contains offset d (clipped to the road's lanes; envs.sim.lanes)."""
+        if np.ndim(d) == 0:
+            return lane_of(float(d), self.lane_width, self.lanes)
+        offsets = np.asarray(d, dtype=np.float64)
+        return lanes_of(offsets.ravel(), self.lane_width, self.lanes).reshape(offsets.shape)
 
     def lane_length(self, lane: int, samples_per_m: float = 4.0) -> float:
         """Length of a lane's centre line: ∫ |d/ds (r + d·n)| ds."""

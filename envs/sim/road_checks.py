@@ -14,7 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from envs.config import ConfigError
+from envs.errors import ConfigError
 
 MAX_MAP_BYTES = 16 * 1024 * 1024
 """bytes: the largest map file read (the Udacity map has 181 rows, 8 kB; 100,000 rows fit in 7 MB)."""

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import envs.sim.road_checks as checks
-from envs.config import ConfigError
+from envs.errors import ConfigError
 
 def map_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
     """The bytes of a map file; ConfigError naming it when it is missing, a folder, unreadable or too large."""

@@ -48,7 +48,7 @@ import copy
 import numpy as np
 from numba import njit
 
-from envs.config import require
+from envs.errors import require
 from envs.sim.primitives import idm_accel
 from envs.sim.traffic_state import (
     NO_CLOSURES,

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from envs.config import require
+from envs.errors import require
 from envs.sim.lanes import lane_centre
 
 # --- compiled without numba's runtime -----------------------------------------------------------

@@ -50,6 +50,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from envs.sim.lanes import lane_lines
 from envs.sim.primitives import boxes_overlap
 from envs.sim.road import load_road
 from envs.sim.udacity_frame import SimulatorFrame, lane_verdict
@@ -468,7 +469,7 @@ def judge(trace: dict, vehicle_size: tuple[float, float], *, dt: float = 0.02,
         at_fault = at_fault_ticks(collision_faults(trace, vehicle_size, loop_length, others_size, others_static, dt))
 
     d = np.asarray(trace["d"], float)
-    lines = lane_width * np.arange(1, lanes)
+    lines = lane_lines(float(lane_width), int(lanes))
     straddling = np.any(np.abs(d[:, None] - lines[None, :]) < 0.5 * vehicle_size[1], axis=1)
     longest, run = 0, 0
     for flag in straddling:
