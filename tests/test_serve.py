@@ -123,6 +123,8 @@ def test_read_frame_classifies_what_the_plugin_can_send():
     assert read_frame('42["telemetry",[1,2]]').kind == "bad-telemetry"
     for bad in ["", "hello", "42", "42[", "42[]", '42["a",1,2]', "42[1,{}]", b"\x00\x01"]:
         assert read_frame(bad).kind == "malformed", bad
+    deep = read_frame('42["telemetry",' + "[" * 100_000 + "]" * 100_000 + "]")  # before: a RecursionError
+    assert deep.kind == "malformed" and "deep" in deep.data
 
 
 # --- the double drives the server for minutes ----------------------------------------------------

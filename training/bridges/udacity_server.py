@@ -96,6 +96,8 @@ def read_frame(message: str | bytes) -> Frame:
         packet = json.loads(message[2:])
     except ValueError:
         return Frame("malformed", "the event is not JSON")
+    except RecursionError:  # json gives up on nesting deeper than the interpreter's stack
+        return Frame("malformed", "the event nests too deep to read")
     if not isinstance(packet, list) or not 1 <= len(packet) <= 2 or not isinstance(packet[0], str):
         return Frame("malformed", "the event is not a JSON array [name, data]")
     if packet[0] != "telemetry":
