@@ -14,7 +14,7 @@
 # from `train` (a scenario mixture's episode seeds, the demonstrations' and the training envs' own
 # all lie there), the periodic evaluation and any tuning use `validation`, and the reports use
 # `test` (`highway-loop evaluate --split test`). A scenario without `splits` takes the file's.
-version: 2
+version: 3                # 3: bends v1 (a Udacity-format map's road is drawn to the simulator's lane frame)
 
 splits: &splits
   train: [1000000, 2147483646]
@@ -123,7 +123,7 @@ scenarios:
       latency_ticks: 25               # ticks (preset 10) of the old path driven while the planner thinks
       traffic: *slow
   bends:
-    version: 0
+    version: 1                        # 1: the road drawn so its lane centres read 2/6/10 in the simulator's own frame
     splits: *splits
     description: the slow scenario on a Udacity-format map, a 6.98 km loop with three right-hand bends down to 160 m radius
     config:
