@@ -236,10 +236,12 @@ def test_kill_9_of_the_trainer_then_resume_through_the_command_line(tmp_path):
     assert done.returncode == 0, done.stderr
     assert f"from model_{last.timesteps}_steps.zip at {last.timesteps} of 384 timesteps" in done.stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["timesteps"] == 384 and metrics["resumes"][0]["from_timesteps"] == last.timesteps
+    rollout = 64 * 2  # n_steps x n_envs: PPO stops at the end of the update that passes the target; a
+    # checkpoint taken mid-rollout resumes into whole rollouts, so it may end one short rollout later
+    assert 384 <= metrics["timesteps"] < 384 + rollout and metrics["resumes"][0]["from_timesteps"] == last.timesteps
     curve = [h["timesteps"] for h in metrics["eval_history"]]
     kept = [h["timesteps"] for h in read_state(last)["eval_history"]]
-    assert curve[:len(kept)] == kept and curve[0] == 0 and curve[-1] == 384 and curve == sorted(set(curve))
+    assert curve[:len(kept)] == kept and curve[0] == 0 and curve[-1] == metrics["timesteps"] and curve == sorted(set(curve))
 
 
 def test_a_dqn_run_resumes_with_its_replay_buffer(tmp_path):

@@ -14,7 +14,7 @@ from tqdm import tqdm
 import agents
 from envs.config import ConfigError
 from envs.units import MPH
-from training.evaluation.rollout import run_episode
+from training.evaluation import rollout
 from training.outputs import check_video
 
 
@@ -82,7 +82,7 @@ def drive(args: argparse.Namespace) -> int:
                     video.add(frame)
 
         wall = time.perf_counter()
-        result = run_episode(agent, args.seed, config, on_step=on_step, env=env)
+        result = rollout.run_episode(agent, args.seed, config, on_step=on_step, env=env)  # looked up when run
         wall = time.perf_counter() - wall
     finally:
         if bar is not None:
