@@ -41,7 +41,7 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     heavy: 2.0
     slow: 1.0
     long-vehicles: 1.0
-    trucks: 1.0           # (added after this session's 1M-step run, which trained without it)
+    trucks: 1.0
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0

@@ -1,4 +1,4 @@
-# The training recipe of issue [5 of 7]: MaskablePPO across the scenario suite, with a reward that
+# The earlier RL recipe from scratch: MaskablePPO across the nine lap scenarios, with a reward that
 # charges every behaviour the safety filter must override. `highway-loop train --config configs/recipe.yaml`
 # (the run folder holds the resolved copy). Every key is checked like configs/maskable_ppo.yaml's
 # (TRAINING_SCHEMA, HYPER_SCHEMA in training/train.py; the mixture by envs.mixture.MIXTURE_SCHEMA;
@@ -40,7 +40,7 @@ mixture:                  # a scenario (and a density scale) drawn per training 
     heavy: 2.0
     slow: 1.0
     long-vehicles: 1.0
-    trucks: 1.0           # (added after this session's 1M-step run, which trained without it)
+    trucks: 1.0
     cut-ins: 2.0
     latency: 1.0
     bends: 1.0
