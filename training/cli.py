@@ -15,6 +15,9 @@ highway_env.py), chosen by ``adapter_for(env_id)``.
 A refused argument, config value, map, model file or output path (``envs.config.ConfigError``) is
 printed as one line and exits with status 2; any other exception keeps its traceback. Output
 paths (``--out``, ``--video``) are checked before any work starts (training/outputs.py).
+
+A subcommand's own modules are imported when it runs, where they load numba, torch or ray:
+``--help`` stays quick, and ``train`` sets the thread limits before numba starts its pool.
 """
 
 from __future__ import annotations
@@ -22,13 +25,17 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Sequence
 
-
 from envs.config import ConfigError
+from envs.scenarios import SPLITS, TRAINING_POPULATION, WHOLE_SUITE, load_suite, split_seeds
+from training.checkpoints import latest_checkpoint
+from training.evaluation.results_page import add_report_command
 from training.outputs import check_folder
+from training.sweep import load_sweep, run_sweep
 
 
 def _whole_number(minimum: int):
@@ -103,7 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_sweep(sub)
     _add_serve(sub)
-    from training.evaluation.results_page import add_report_command
     add_report_command(sub)
     return parser
 
@@ -153,7 +159,6 @@ def _add_train(sub) -> None:
 
 def _train(args: argparse.Namespace) -> int:
     from training.bridges import adapter_for
-    from training.checkpoints import latest_checkpoint
     from training.train import TrainingStopped, check_checkpoints_kept, resolve_config, resume, train
 
     config_file = args.config
@@ -205,7 +210,6 @@ def _train(args: argparse.Namespace) -> int:
 
 def _add_evaluate(sub) -> None:
     from training.bridges import ENV_IDS
-    from envs.scenarios import SPLITS, WHOLE_SUITE, load_suite
     from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
     from training.evaluation.tasks import EPISODE_TIMEOUT, TASK_RETRIES
 
@@ -288,7 +292,6 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ConfigError("--jobs: the local backend's pool; --backend ray runs on every CPU of the Ray cluster")
     where = dict(backend=args.backend, address=args.address, retries=args.retries,
                  episode_timeout=args.episode_timeout)
-    import threading
     if threading.current_thread() is not threading.main_thread():
         return _evaluate_run(args, bench, specs, out, where)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)   # from here on, SIGTERM keeps what finished
@@ -318,15 +321,12 @@ def _evaluate_run(args: argparse.Namespace, bench: dict, specs, out, where: dict
 
 def suite_splits() -> dict:
     """The splits of HighwayLoop-v0 outside the scenarios: the suite file's own."""
-    from envs.scenarios import load_suite
-
     return load_suite().splits
 
 
 def _split_seed(args: argparse.Namespace, bench: dict, splits: list) -> int:
     """The base seed of an evaluation: --seed, or the --split's first seed; with --split every
     episode's seed must lie in the split of every scenario run (ConfigError naming it)."""
-    from envs.scenarios import split_seeds
 
     if args.split is None:
         return int(bench.get("seed", 0)) if args.seed is None else args.seed
@@ -350,7 +350,6 @@ def _evaluate_status(data: dict) -> int:
 
 def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
-    from envs.scenarios import TRAINING_POPULATION, load_suite
     from training.bridges import ENV_IDS
     from training.evaluation.evaluate import evaluate_suite, suite_env_configs
 
@@ -397,8 +396,6 @@ def _add_sweep(sub) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from training.sweep import load_sweep, run_sweep
-
     cfg = load_sweep(args.config)
     out = args.out or f"runs/sweep-{cfg['name']}"
     data = run_sweep(cfg, out, address=args.address)
