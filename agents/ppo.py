@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.config import ConfigError
+from envs.env import HighwayLoopEnv
 from envs.planning.behaviour import Behaviour
 from envs.task import TASK_FEATURES
 
@@ -268,7 +269,6 @@ def _env_name(env: Any) -> str:
     spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", env), "spec", None)
     if getattr(spec, "id", None):
         return spec.id
-    from envs.env import HighwayLoopEnv
     return "HighwayLoop-v0" if isinstance(getattr(env, "unwrapped", env), HighwayLoopEnv) else type(env).__name__
 
 

@@ -2,14 +2,15 @@
 
     python benchmarks/cold_start.py [--traffic medium] [--kernels 15] [--warm-only]
 
-Runs a child process twice with one new, temporary ``NUMBA_CACHE_DIR``: the first time the cache
-is empty (every kernel compiles, as on a new machine), the second time it holds what the first
-run wrote (as on every later run). Each child times ``import envs``, ``gym.make``, ``reset`` and
-the first ``step`` (wall time, and the CPU time of the whole run, which other load on the machine
-does not inflate) and prints them; the parent prints both rows, their ratio, and whether the
-compile notice went to stderr. ``--kernels N`` also lists the N kernels that took longest to
-compile in the cold run (numba's compile events, each kernel's own time without the kernels it
-calls, in wall time).
+Runs a child process three times: twice with a new, empty, temporary ``NUMBA_CACHE_DIR`` (every
+kernel compiles, as on a new machine), once as the env does it (the world's ticks compile in a
+helper process meanwhile, ``envs/compile_ahead.py``) and once in one process (the peer,
+``HIGHWAY_LOOP_COMPILE_AHEAD=1``); then again with the first run's cache (as on every later run).
+Each child times ``import envs``, ``gym.make``, ``reset`` and the first ``step`` (wall time, and
+the CPU time of the whole run, the helper's included, which other load on the machine does not
+inflate) and prints them; the parent prints the rows, the ratios, and whether the compile notice
+went to stderr. ``--kernels N`` also lists the N kernels that took longest to compile in the
+one-process run (numba's compile events, each kernel's own time without the kernels it calls).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -25,6 +27,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTICE = "compiling the simulator, once per machine"
+HELPER_ENV = "HIGHWAY_LOOP_COMPILE_AHEAD"   # envs.compile_ahead.HELPER_ENV (not imported: the child times the import)
 PHASES = ("import", "make", "reset", "step")
 
 
@@ -69,14 +72,22 @@ def child(traffic: str, kernels: int) -> None:
     env.step(0)
     times["step"] = time.perf_counter() - mark
     times["total"] = time.perf_counter() - start
-    times["cpu"] = time.process_time() - cpu
+    from envs import compile_ahead
+    if compile_ahead.helper is not None:   # its CPU time counts too: it compiled for this step
+        compile_ahead.helper.wait()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    times["cpu"] = time.process_time() - cpu + children.ru_utime + children.ru_stime
     top = sorted(own.items(), key=lambda kv: -kv[1][0])[:kernels]
     print(json.dumps({"times": times, "kernels": top, "compiled": sum(n for _, n in own.values())}))
 
 
-def run_child(cache_dir: str | None, traffic: str, kernels: int) -> dict:
-    """One child with ``cache_dir`` as numba's cache (None: the cache as it is); its figures."""
+def run_child(cache_dir: str | None, traffic: str, kernels: int, helper: bool = True) -> dict:
+    """One child with ``cache_dir`` as numba's cache (None: the cache as it is), the world's ticks
+    compiled ahead in a helper or not; its figures."""
     environment = dict(os.environ, PYTHONPATH=str(ROOT))
+    environment.pop(HELPER_ENV, None)
+    if not helper:
+        environment[HELPER_ENV] = "1"
     if cache_dir is not None:
         environment["NUMBA_CACHE_DIR"] = cache_dir
     out = subprocess.run([sys.executable, __file__, "--child", "--traffic", traffic, "--kernels", str(kernels)],
@@ -115,16 +126,23 @@ def main() -> None:
     if args.warm_only:
         print_row("as is", run_child(None, args.traffic, args.kernels))
         return
-    with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache_dir:
-        cold = run_child(cache_dir, args.traffic, args.kernels)
+    with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache_dir, \
+            tempfile.TemporaryDirectory(prefix="numba-cold-") as alone_dir:
+        cold = run_child(cache_dir, args.traffic, 0)
+        alone = run_child(alone_dir, args.traffic, args.kernels, helper=False)
         warm = run_child(cache_dir, args.traffic, 0)
     print_row("empty", cold)
+    print_row("1 proc", alone)
     print_row("warm", warm)
-    print(f"cold / warm: {cold['times']['total'] / warm['times']['total']:.1f}x; the compile notice printed: "
-          f"{'yes' if cold['notice'] else 'NO'} with the cache empty, {'YES' if warm['notice'] else 'no'} warm")
+    first = cold["times"]["total"]
+    print(f"empty: the first step {alone['times']['total'] / first:.2f}x sooner than compiling in one process, "
+          f"at {cold['times']['cpu'] / alone['times']['cpu']:.2f}x its CPU time; "
+          f"cold / warm: {first / warm['times']['total']:.1f}x; the compile notice printed: "
+          f"{'yes' if cold['notice'] and alone['notice'] else 'NO'} with the cache empty, "
+          f"{'YES' if warm['notice'] else 'no'} warm")
     if args.kernels:
-        print(f"slowest of the {cold['compiled']} compilations (own time, s; specialisations):")
-        for name, (spent, count) in cold["kernels"]:
+        print(f"slowest of the {alone['compiled']} compilations in one process (own time, s; specialisations):")
+        for name, (spent, count) in alone["kernels"]:
             print(f"  {spent:7.2f}  {count:3d}  {name}")
 
 

@@ -34,7 +34,7 @@ def drive(task: tuple) -> dict:
     """One episode of the mixture driven by the teacher with ``config``: its cost and its choices."""
     import agents
     from envs.mixture import ScenarioMixtureEnv
-    from training.train import limit_threads
+    from training.processes import limit_threads
 
     limit_threads()
     label, mixture, overrides, config, seed, decisions = task

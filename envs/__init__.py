@@ -6,9 +6,10 @@
 (behaviours, JMT, candidates, safety, the pure planner, the executor), and the shell here
 (``env.py``, ``observation.py``, ``render.py``, ``config.py`` over ``schema.py``, ``units.py``).
 
-``envs.HighwayLoopEnv`` and ``envs.EnvState`` are loaded at first use (a module ``__getattr__``,
-the one import inside a function here): ``import envs`` stays free of numba and scipy, so that a
-process can still choose numba's thread count after it (``training.train.limit_threads``).
+The env class lives in ``envs.env`` (``from envs.env import HighwayLoopEnv, EnvState``) and the
+ids name it as a string, Gymnasium's way: ``import envs`` stays free of numba and scipy until an
+env is made, so that a process can still choose numba's thread count after it
+(``training.processes.limit_threads``).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -16,15 +17,8 @@ from gymnasium.envs.registration import register, registry
 from envs.planning.behaviour import Behaviour
 from envs.scenarios import register_scenarios
 
-__all__ = ["Behaviour", "EnvState", "HighwayLoopEnv"]
+__all__ = ["Behaviour"]
 
 if "HighwayLoop-v0" not in registry:
     register(id="HighwayLoop-v0", entry_point="envs.env:HighwayLoopEnv", disable_env_checker=False)
 register_scenarios()  # HighwayLoop-<name>-v<version>, one id per scenario of configs/scenarios.yaml
-
-
-def __getattr__(name: str) -> object:  # the env class, without importing the whole stack at package import
-    if name in ("HighwayLoopEnv", "EnvState"):
-        from envs import env
-        return getattr(env, name)
-    raise AttributeError(name)

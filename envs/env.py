@@ -16,10 +16,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.compile_ahead import start_if_cold
 from envs.config import env_config
 from envs.observation import KinematicsObservation, SceneObservation
 from envs.planning.behaviour import Behaviour, as_behaviour
 from envs.planning.executor import Executor, PeriodResult
+from envs.render import TopDownRenderer
 from envs.sim.road import load_road
 from envs.sim.scene import Scene, build_scene
 from envs.sim.traffic import Closures
@@ -205,6 +207,7 @@ class HighwayLoopEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
+        start_if_cold()  # a new machine: the world's ticks compile in a helper while the first reset compiles the rest
         cfg = self.config
         road_cfg = cfg["road"]
         self.road = load_road(cfg["map"], road_cfg["lanes"], float(road_cfg["lane_width"]),
@@ -293,7 +296,6 @@ class HighwayLoopEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        from envs.render import TopDownRenderer
         if self._renderer is None:
             self._renderer = TopDownRenderer(self.road, self.config)
         frame = self._renderer.draw(self.world)

@@ -78,8 +78,9 @@ def other_bounds(tmp_path_factory) -> Path:
 # --- output folders, before any work ----------------------------------------------------------
 
 # the command, and the functions that would start its work
-COMMANDS = {"evaluate": (["evaluate", "--agents", "idm"], "training.evaluation.evaluate", ("resolve_env", "evaluate")),
-            "train": (["train", "--timesteps", "64"], "training.train", ("resolve_config", "train"))}
+COMMANDS = {"evaluate": (["evaluate", "--agents", "idm"], ("resolve_env", "evaluate")),
+            "train": (["train", "--timesteps", "64"], ("resolve_config", "train"))}
+"""A command's arguments and the functions of its work, stubbed where the command line calls them."""
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
@@ -89,10 +90,9 @@ COMMANDS = {"evaluate": (["evaluate", "--agents", "idm"], "training.evaluation.e
     ("FILE/sub", "--out: cannot create the folder '{file}/sub': '{file}' is a file"),
 ])
 def test_out_is_checked_before_any_work(command, out, message, tmp_path, monkeypatch, capsys):
-    import importlib
-    argv, module, work = COMMANDS[command]
+    argv, work = COMMANDS[command]
     for name in work:
-        monkeypatch.setattr(importlib.import_module(module), name, _no_work)
+        monkeypatch.setattr(cli, name, _no_work)
     existing = tmp_path / "results.csv"
     existing.write_text("x\n")
     err = _exit_message([*argv, "--out", out.replace("FILE", str(existing))], capsys)

@@ -217,8 +217,7 @@ def _no_work(*args, **kwargs):
     ("traffic.placement.min_gap=1000", "traffic.placement.min_gap"),
 ])
 def test_evaluate_names_the_key_before_any_episode(assignment, key, tmp_path, monkeypatch, capsys):
-    import training.evaluation.evaluate as ev
-    monkeypatch.setattr(ev, "evaluate", _no_work)
+    monkeypatch.setattr(cli, "evaluate", _no_work)
     argv = ["evaluate", "--agents", "fsm", "--episodes", "1", "--env-config", assignment, "--out", str(tmp_path)]
     with pytest.raises(SystemExit) as stop:
         cli.main(argv)

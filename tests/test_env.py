@@ -8,8 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs
+import envs  # noqa: F401 - registers HighwayLoop-v0
 from envs import Behaviour
+from envs.env import HighwayLoopEnv
 
 SHORT = {"time_limit": 20.0}
 
@@ -229,7 +230,7 @@ def test_a_lane_change_begun_is_charged_once():
 
 
 def test_step_and_render_before_reset_say_to_reset():
-    env = envs.HighwayLoopEnv(render_mode="rgb_array")
+    env = HighwayLoopEnv(render_mode="rgb_array")
     with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before step"):
         env.step(0)
     with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before render"):
@@ -252,7 +253,7 @@ def test_the_traffic_config_is_resolved_once_per_env():
 
 def _crashed_env():
     """An env whose first step is a collision: a stopped car put on the ego, 2 m ahead."""
-    env = envs.HighwayLoopEnv(config={"traffic": "light"})
+    env = HighwayLoopEnv(config={"traffic": "light"})
     env.reset(seed=0)
     w = env.world
     tr = w.traffic
@@ -274,7 +275,7 @@ def test_step_after_the_episode_ended_says_to_reset():
 
 
 def test_action_masks_before_reset_say_to_reset():
-    env = envs.HighwayLoopEnv()
+    env = HighwayLoopEnv()
     with pytest.raises(gym.error.ResetNeeded, match=r"reset\(\) before action_masks"):
         env.action_masks()
     env.reset(seed=0)

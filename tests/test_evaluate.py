@@ -186,12 +186,10 @@ def test_bad_arguments_give_a_message_and_exit_2(tmp_path, capsys, args, named):
 def test_a_bug_keeps_its_traceback(tmp_path, monkeypatch):
     """Only the project's ConfigError becomes a one-line message; any other ValueError is a bug
     and propagates with its traceback."""
-    from training.evaluation import evaluate as harness
-
     def broken(*args, **kwargs):
         raise ValueError("a bug, not a bad argument")
 
-    monkeypatch.setattr(harness, "evaluate", broken)
+    monkeypatch.setattr(cli, "evaluate", broken)   # where the command line calls it
     with pytest.raises(ValueError, match="a bug, not a bad argument"):
         cli.main(["evaluate", "--agents", "idm", "--episodes", "1", "--out", str(tmp_path / "o"), *SHORT])
 

@@ -1,6 +1,6 @@
-"""The layout of the simulator and planner packages (``envs/sim``, ``envs/planning``), read from
-their source: no import cycle, no private name imported from another module, and no function
-compiled without a CPython wrapper (``KERNEL_ONLY``) reached from Python code anywhere in the repo."""
+"""The compiled kernels of the simulator and planner packages (``envs/sim``, ``envs/planning``),
+read from their source: no function compiled without a CPython wrapper (``KERNEL_ONLY``) is reached
+from Python code anywhere in the repo. (Cycles and private imports: tests/test_layout.py.)"""
 
 from __future__ import annotations
 
@@ -23,34 +23,6 @@ def modules() -> dict[str, ast.Module]:
 
 def imports(tree: ast.Module) -> list[ast.ImportFrom]:
     return [node for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module]
-
-
-def test_no_private_name_is_imported_across_modules():
-    private = [(name, node.module, alias.name) for name, tree in modules().items() for node in imports(tree)
-               for alias in node.names if alias.name.startswith("_") and node.module.startswith("envs")]
-    assert private == []
-
-
-def test_the_packages_import_no_cycle():
-    trees = modules()
-    graph = {name: {node.module for node in imports(tree) if node.module in trees} for name, tree in trees.items()}
-    state: dict[str, int] = {}
-    cycles = []
-
-    def visit(name: str, path: list[str]) -> None:
-        state[name] = 1
-        for dep in sorted(graph[name]):
-            if state.get(dep) == 1:
-                cycles.append(path[path.index(dep):] + [dep])
-            elif dep not in state:
-                visit(dep, path + [dep])
-        state[name] = 2
-
-    for name in sorted(graph):
-        if name not in state:
-            visit(name, [name])
-    assert cycles == []
-    assert len(graph) >= 20  # the packages were read
 
 
 def kernel_only(tree: ast.Module) -> set[str]:

@@ -207,7 +207,7 @@ def test_kill_9_of_the_trainer_then_resume_through_the_command_line(tmp_path):
     import sys
     import time
 
-    from training.training_envs import process_alive
+    from training.processes import process_alive
 
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "training.cli", "train", "--algo", "ppo", "--timesteps", "384", "--n-envs", "2",
@@ -271,12 +271,10 @@ def test_a_dqn_run_resumes_with_its_replay_buffer(tmp_path):
 
 
 def test_the_command_line_reports_a_lost_worker_in_one_line_with_exit_code_1(tmp_path, monkeypatch, capsys):
-    import training.train as tr
-
     def lost(cfg, out, **kwargs):
         raise TrainingStopped(f"an env worker process was lost at 96 timesteps (exit code -9); saved {out}/model.zip")
 
-    monkeypatch.setattr(tr, "train", lost)
+    monkeypatch.setattr(cli, "train", lost)
     code = cli.main(["train", "--timesteps", "64", "--out", str(tmp_path / "run"), "--no-progress"])
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1

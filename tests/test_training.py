@@ -416,7 +416,7 @@ def test_torch_keeps_one_thread_when_numba_starts_after_it():
     import sys
 
     code = ("import torch, numba; x = torch.ones(200, 200); x @ x; "
-            "from training.train import limit_threads; limit_threads(); "
+            "from training.processes import limit_threads; limit_threads(); "
             "print(torch.get_num_threads(), numba.get_num_threads())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["1", "1"]

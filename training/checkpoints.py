@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from agents.ppo import saved_algorithm, space_difference
 from envs.config import ConfigError
 
 FOLDER = "checkpoints"
@@ -168,8 +169,6 @@ def checkpoint_callback(run: Any, every: int, first: int):
 def check_resumable(ckpt: Checkpoint, state: dict, cfg: dict, what: str = "--resume") -> None:
     """ConfigError naming the checkpoint unless it is of ``cfg``'s algorithm and number of envs,
     with steps left to train."""
-    from agents.ppo import saved_algorithm
-
     algo = cfg["algo"]
     found = saved_algorithm(str(ckpt.model), kind=what)
     if found != algo or state.get("algo", algo) != algo:
@@ -187,8 +186,6 @@ def check_resumable(ckpt: Checkpoint, state: dict, cfg: dict, what: str = "--res
 def check_observations(model: Any, vec_env: Any, ckpt: Checkpoint, what: str = "--resume") -> None:
     """ConfigError saying what differs unless the checkpoint's model was trained on the
     training envs' observation and action spaces."""
-    from agents.ppo import space_difference
-
     differs = "; ".join(d for d in (space_difference("observations", model.observation_space, vec_env.observation_space),
                                     space_difference("actions", model.action_space, vec_env.action_space)) if d)
     if differs:

@@ -16,8 +16,8 @@ A refused argument, config value, map, model file or output path (``envs.config.
 printed as one line and exits with status 2; any other exception keeps its traceback. Output
 paths (``--out``, ``--video``) are checked before any work starts (training/outputs.py).
 
-A subcommand's own modules are imported when it runs, where they load numba, torch or ray:
-``--help`` stays quick, and ``train`` sets the thread limits before numba starts its pool.
+torch, ray and websockets load when a subcommand needs them (training, ``--backend ray``,
+``serve``), so ``--help`` and the rule-based drivers never wait for them.
 """
 
 from __future__ import annotations
@@ -30,12 +30,21 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+import agents
 from envs.config import ConfigError
 from envs.scenarios import SPLITS, TRAINING_POPULATION, WHOLE_SUITE, load_suite, split_seeds
+from training.bridges import ENV_IDS, adapter_for
+from training.bridges.udacity_record import replay
+from training.bridges.udacity_server import run_server
 from training.checkpoints import latest_checkpoint
+from training.drive import drive
+from training.evaluation.evaluate import (BACKENDS, evaluate, evaluate_suite, load_benchmark, parse_agents,
+                                          resolve_env, suite_env_configs, traffic_presets)
 from training.evaluation.results_page import add_report_command
+from training.evaluation.tasks import EPISODE_TIMEOUT, TASK_RETRIES
 from training.outputs import check_folder
 from training.sweep import load_sweep, run_sweep
+from training.train import ALGOS, TrainingStopped, check_checkpoints_kept, resolve_config, resume, train
 
 
 def _whole_number(minimum: int):
@@ -86,7 +95,6 @@ def _add_progress_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import agents
 
     parser = argparse.ArgumentParser(prog="highway-loop", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -115,8 +123,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_train(sub) -> None:
-    from training.bridges import ENV_IDS
-    from training.train import ALGOS
 
     train = sub.add_parser(
         "train", help="train PPO or MaskablePPO into a run folder",
@@ -158,8 +164,6 @@ def _add_train(sub) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from training.bridges import adapter_for
-    from training.train import TrainingStopped, check_checkpoints_kept, resolve_config, resume, train
 
     config_file = args.config
     if args.resume is not None:
@@ -209,9 +213,6 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _add_evaluate(sub) -> None:
-    from training.bridges import ENV_IDS
-    from training.evaluation.evaluate import BACKENDS, load_benchmark, traffic_presets
-    from training.evaluation.tasks import EPISODE_TIMEOUT, TASK_RETRIES
 
     bench = load_benchmark()
     suite = load_suite()
@@ -282,8 +283,6 @@ def _add_evaluate(sub) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    import agents
-    from training.evaluation.evaluate import load_benchmark, parse_agents
 
     bench = load_benchmark()
     specs = parse_agents(args.agents, agents.available())
@@ -303,7 +302,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_run(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate`` once its arguments are checked: one preset, or the suite."""
-    from training.evaluation.evaluate import evaluate, resolve_env
 
     if args.suite is not None or args.scenarios:
         return _evaluate_suite(args, bench, specs, out, where)
@@ -350,8 +348,6 @@ def _evaluate_status(data: dict) -> int:
 
 def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
-    from training.bridges import ENV_IDS
-    from training.evaluation.evaluate import evaluate_suite, suite_env_configs
 
     if args.suite is not None and args.scenarios:
         raise ConfigError("--suite and --scenario: give one (a suite, or the scenarios to run)")
@@ -442,14 +438,12 @@ def _add_serve(sub) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from training.bridges.udacity_server import run_server
 
     return run_server(args.map, args.agent, host=args.host, port=args.port, decision_period=args.decision_period,
                       watchdog=args.watchdog, log=args.log, record=args.record)
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from training.bridges.udacity_record import replay
 
     verdict = replay(args.record, args.map)
     print(verdict.line())
@@ -457,7 +451,6 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _drive(args: argparse.Namespace) -> int:
-    from training.drive import drive
 
     return drive(args)
 

@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 import agents
 from envs.config import ConfigError
+from envs.render import TopDownRenderer
 from envs.units import MPH
 from training.evaluation import rollout
 from training.outputs import check_video
@@ -75,7 +76,6 @@ def drive(args: argparse.Namespace) -> int:
             road = env.unwrapped.road
             bar.update(info["progress"] / road.length - bar.n)
             if video is not None:
-                from envs.render import TopDownRenderer
                 if renderer is None:
                     renderer = TopDownRenderer(road, env.unwrapped.config)
                 for frame in _frames(renderer, info, env.unwrapped.world):

@@ -48,10 +48,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm import tqdm
 
+import agents
+from agents.ppo import saved_algorithm
 from envs.config import ConfigError, Spec, choice, env_config, free, integer, number, resolve, text
+from envs.env import HighwayLoopEnv
 from envs.mixture import ScenarioMixtureEnv
 from training.periodic_evaluation import start_evaluation_process
-from training.training_envs import limit_threads, subprocess_start_method
+from training.processes import limit_threads, subprocess_start_method
 
 TEACHERS = ("fsm", "mobil", "idm", "lookahead")
 KEEP = 0
@@ -184,12 +187,9 @@ class Demonstrations:
 # --- recording (one process per job; each builds its env and drivers once) ----------------------
 
 _WORKER: dict[str, Any] = {}
-# agents and envs are imported where they are used: their numba kernels must come after limit_threads
 
 
 def _teacher(name: str, config: Mapping[str, Any] | None):
-    import agents
-
     return agents.make(name, config=dict(config)) if config else agents.make(name)
 
 
@@ -199,7 +199,6 @@ def _worker_env(mixture: Mapping[str, Any] | None, overrides: Mapping[str, Any])
         if mixture is not None:
             env = ScenarioMixtureEnv(mixture, overrides)
         else:
-            from envs.env import HighwayLoopEnv
             env = HighwayLoopEnv(config=env_config(dict(overrides)))
         _WORKER.update(env=env, env_key=key)
     return _WORKER["env"]
@@ -209,8 +208,6 @@ def _student(path: str | None):
     if path is None:
         return None
     if _WORKER.get("student_path") != path:
-        import agents
-        from agents.ppo import saved_algorithm
         _WORKER.update(student=agents.make(saved_algorithm(path), path=path, deterministic=True), student_path=path)
     return _WORKER["student"]
 
@@ -229,7 +226,6 @@ class OverrideProbe:
         periods = getattr(teacher, "first_periods", {})
         if all(b in periods for b in allowed):
             return np.array([b in periods and bool(periods[b]["overridden"]) for b in range(len(mask))])
-        from envs.env import HighwayLoopEnv
 
         inner = getattr(env, "env", env).unwrapped   # a mixture's variant of this episode
         twin = self._copies.get(id(inner))

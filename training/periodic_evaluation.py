@@ -18,15 +18,15 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from agents.ppo import PpoAgent
 from envs.scenarios import get_scenario
-from training.training_envs import exit_with, limit_threads, subprocess_start_method
+from training.bridges import adapter_for
+from training.processes import exit_with, limit_threads, subprocess_start_method
 
 
 def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool, env_id: str) -> dict:
     """Drive the seeds with ``model`` (its native actions); the means its simulator's adapter
     measures: mean speed [mph], incidents, reward and more per episode."""
-    from agents.ppo import PpoAgent
-    from training.bridges import adapter_for
 
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
@@ -73,8 +73,6 @@ def evaluate_saved(path: str, plan: EvaluationPlan, deterministic: bool, env_id:
     """:func:`evaluate_model` of the policy saved at ``path`` on every group of the
     :func:`evaluation_plan`, merged (:func:`merge_evaluations`), and the seconds it took: the
     work of the evaluation process."""
-    from agents.ppo import PpoAgent
-    from training.bridges import adapter_for
 
     started = time.perf_counter()
     agent = PpoAgent(path, deterministic=deterministic)

@@ -16,10 +16,11 @@ from __future__ import annotations
 import inspect
 from typing import Any, Iterable, Mapping, Sequence
 
-from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers,
-                         require, resolve, text)
+from envs.config import (ConfigError, Spec, choice, flag, free, integer, load_yaml, mapping, number, numbers, require,
+                         resolve, text)
 from envs.mixture import ScenarioMixtureEnv, resolve_mixture
 from envs.scenarios import load_suite
+from training.bridges import ENV_IDS, adapter_for
 from training.imitation import resolve_imitation
 from training.overrides import assign, parse_assignments, read_yaml_file
 from training.training_envs import ACTIVATIONS, VEC_ENVS, training_seed  # noqa: F401 - also the config's names
@@ -36,8 +37,6 @@ RESERVED = ("policy", "env", "tensorboard_log", "verbose", "seed", "device", "_i
 # --- the schemas of a training config -----------------------------------------------------------
 
 def _known_env_id(value: str, cfg: Mapping[str, Any]) -> str | None:
-    from training.bridges import ENV_IDS  # here: the bridges import numba, which limit_threads must precede
-
     return None if value in ENV_IDS else f"must be one of {', '.join(ENV_IDS)}, got {value!r}"
 
 
@@ -208,8 +207,6 @@ def hyperparameter_names(algo: str) -> list[str]:
 def load_config_file(path: str | None, algo: str | None, env_id: str | None = None) -> dict:
     """``--config FILE``, else the defaults of ``algo`` on ``env_id`` (``configs/<algo>.yaml`` on
     HighwayLoop-v0, ``configs/ppo_highway_env.yaml`` on highway-env)."""
-    from training.bridges import ENV_IDS, adapter_for
-
     if path is not None:
         return read_yaml_file(path, "--config")
     algo = algo or "ppo"
@@ -231,8 +228,6 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     with the overrides merged), so the saved config reproduces the run; the hyper-parameters
     as given (the algorithm's defaults fill in the rest).
     """
-    from training.bridges import adapter_for
-
     if env_id is not None:
         adapter_for(env_id)
     cfg = _run_of(load_config_file(config_file, algo, env_id), algo, env_id, config_file)
@@ -255,8 +250,6 @@ def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id:
     """The resolved mixture, and the env section as given: overrides merged over each of its
     scenarios (kept as overrides, so that they do not replace the scenarios' own keys). Every
     variant's config is checked, and one env built and reset."""
-    from training.bridges import ENV_IDS
-
     if env_id != ENV_IDS[0]:
         raise ConfigError(f"mixture: the scenario suite is HighwayLoop-v0's; drop the mixture or --env {env_id}")
     resolved = resolve_mixture(mixture)
@@ -273,8 +266,6 @@ def _checked_mixture(mixture: Mapping[str, Any], env: Mapping[str, Any], env_id:
 def _checked_imitation(section: Mapping[str, Any] | None, algo: str, env_id: str) -> dict | None:
     """The resolved ``imitation`` section (``training.imitation.IMITATION_SCHEMA``), for an
     algorithm with a policy network on HighwayLoop-v0 (the teachers drive its scenes)."""
-    from training.bridges import ENV_IDS
-
     if section is None:
         return None
     if env_id != ENV_IDS[0]:
@@ -287,8 +278,6 @@ def _checked_imitation(section: Mapping[str, Any] | None, algo: str, env_id: str
 def _run_of(data: Mapping[str, Any], algo: str | None, env_id: str | None, config_file: str | None) -> dict:
     """The file's top level resolved (``RUN_SCHEMA``), its algorithm and env id agreeing with
     ``--algo`` and ``--env`` (which win); the three sections as mappings, empty when unset."""
-    from training.bridges import ENV_IDS, adapter_for
-
     base = {"algo": algo or "ppo", "env_id": ENV_IDS[0], "policy": POLICIES[0],
             **{section: {} for section in SECTIONS}, "mixture": None, "imitation": None}
     cfg = resolve(base, data, RUN_SCHEMA)

@@ -38,7 +38,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices
 
-from training.training_envs import process_alive
+from training.processes import process_alive
 from training.vec_envs import SequentialVecEnv
 
 BUFFER_BYTES = 1 << 20

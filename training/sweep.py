@@ -50,8 +50,16 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+import agents
 from envs.config import ConfigError, Spec, choice, free, integer, load_yaml, mapping, number, numbers, resolve, text
+from envs.scenarios import get_scenario, load_suite, overlay
+from training.evaluation.evaluate import (MODEL_KINDS, check_factories, clean_json, evaluate_suite, load_benchmark,
+                                          parse_agents, suite_env_configs)
+from training.evaluation.ray_backend import connect, import_ray
+from training.evaluation.stats import stratified_bootstrap_ci
+from training.outputs import check_folder
 from training.overrides import read_yaml_file
+from training.train import ALGOS, resolve_config, train
 
 MODEL_FILES = {"best": "best.zip", "last": "model.zip"}
 SUMMARY_METRICS: dict[str, tuple[str, str]] = {
@@ -99,12 +107,10 @@ def _folder_name(value: str, cfg: Mapping[str, Any]) -> str | None:
 
 
 def _algorithms() -> list[str]:
-    from training.train import ALGOS
     return list(ALGOS)
 
 
 def _scenario_names() -> list[str]:
-    from envs.scenarios import load_suite
     return list(load_suite().scenarios)
 
 
@@ -179,8 +185,6 @@ def _assignment(key: str, value: Any) -> str:
 def _trial_inputs(sweep: Mapping[str, Any], values: Mapping[str, Any]) -> tuple[list[str], list[str]]:
     """The ``--set`` and ``--env-config`` items of one grid point: the sweep's training keys and
     hyper-parameters, then the grid's; the scenario's env config, the sweep's env, the grid's."""
-    from envs.scenarios import get_scenario
-
     sets = [_assignment(f"training.{k}", v) for k, v in sweep["training"].items()]
     hyper = {**sweep["hyperparameters"], **values["hyperparameters"]}
     sets += [_assignment(f"hyperparameters.{k}", v) for k, v in hyper.items()]
@@ -219,8 +223,6 @@ def plan_trials(sweep: Mapping[str, Any]) -> list[Trial]:
     """Every trial of the grid with its training config resolved by
     :func:`training.train.resolve_config` (so checked: a bad hyper-parameter stops here, named
     with its trial); ConfigError naming the trial and the key."""
-    from training.train import resolve_config
-
     trials, configs = [], {}
     for point in grid_points(sweep):
         label = _label(point)
@@ -269,10 +271,6 @@ def plan_sweep(sweep: Mapping[str, Any], out: str | Path) -> Plan:
     """The checked plan of ``sweep`` (from :func:`resolve_sweep`) into the folder ``out``: every
     trial's training config, the evaluation's drivers and each evaluation scenario's env config
     (one env built for each); ConfigError naming the key before anything runs."""
-    import agents
-    from envs.scenarios import load_suite, overlay
-    from training.evaluation.evaluate import check_factories, load_benchmark, parse_agents, suite_env_configs
-    from training.outputs import check_folder
 
     out_path = check_folder(out, "--out").resolve()
     ev = sweep["evaluation"]
@@ -315,9 +313,6 @@ def evaluation_complete(eval_dir: Path) -> bool:
 def evaluate_trial(plan: Plan, trial: Trial) -> dict:
     """Evaluate the trial's model (``evaluation.model``) beside the evaluation's drivers on the
     evaluation scenarios, into its evaluation folder; returns the evaluation's JSON summary."""
-    import agents
-    from envs.scenarios import load_suite
-    from training.evaluation.evaluate import MODEL_KINDS, evaluate_suite, parse_agents
 
     ev = plan.sweep["evaluation"]
     model = plan.run_dir(trial.name) / MODEL_FILES[ev["model"]]
@@ -343,8 +338,6 @@ def run_trial(params: Mapping[str, Any], plan: Plan) -> None:
 def train_and_evaluate(plan: Plan, trial: Trial) -> dict:
     """Train the trial (unless its run folder holds a finished run), evaluate it (unless its
     evaluation finished); the model's means over the evaluation scenarios."""
-    from training.train import train
-
     run_dir, eval_dir = plan.run_dir(trial.name), plan.eval_dir(trial.name)
     if not run_complete(run_dir, trial.cfg):
         shutil.rmtree(eval_dir, ignore_errors=True)   # an evaluation of an older model
@@ -388,8 +381,6 @@ def aggregate(rows: Sequence[dict], scenarios: Sequence[str], *, reps: int, conf
     """Per configuration and metric: the IQM over its (seeds × scenarios) matrix with the
     stratified-bootstrap interval (seeds resampled within each scenario), over the seeds that have
     every scenario; the seeds counted."""
-    from training.evaluation.stats import stratified_bootstrap_ci
-
     out: dict[str, dict] = {}
     for config in dict.fromkeys(r["config"] for r in rows):
         mine = [r for r in rows if r["config"] == config]
@@ -438,8 +429,6 @@ def summary_markdown(groups: Mapping[str, dict], rows: Sequence[dict], plan: Pla
 
 def write_summary(plan: Plan, interrupted: bool = False) -> dict:
     """``summary.md``, ``summary.csv`` and ``summary.json`` from the trials' evaluation folders."""
-    from training.evaluation.evaluate import clean_json
-
     ev = plan.sweep["evaluation"]
     rows = [r for t in plan.trials.values() for r in trial_rows(plan, t)]
     done = {r["trial"] for r in rows}
@@ -515,8 +504,6 @@ def run_sweep(sweep: Mapping[str, Any], out: str | Path, *, address: str | None 
     """Check the sweep, run its trials on Ray Tune (joining ``address``, else a local Ray instance
     on every core), write the summary; returns the JSON summary (``missing``: the trials without
     a result). ConfigError before anything runs for a bad config, ``--out`` or a missing Ray."""
-    from training.evaluation.ray_backend import connect, import_ray
-
     import_ray("sweep")
     plan = plan_sweep(sweep, out)
     resume = _claim_folder(plan)

@@ -74,6 +74,7 @@ import yaml
 from tqdm import tqdm
 
 from envs.config import ConfigError
+from training.bridges import ENV_IDS, adapter_for
 from training.checkpoints import (Checkpoint, check_observations, check_resumable, checkpoint_callback,
                                   complete_checkpoints, latest_checkpoint, read_state, restore_env_generators,
                                   save_checkpoint)
@@ -81,15 +82,14 @@ from training.evaluation.report import plot_learning_curve
 from training.imitation import warm_start
 from training.outputs import check_folder
 from training.periodic_evaluation import (EVALUATION_NICENESS, EvaluationPlan, Evaluations, evaluate_model,
-                                          evaluate_saved, evaluation_plan, merge_evaluations,
-                                          start_evaluation_process)
+                                          evaluate_saved, evaluation_plan, merge_evaluations, start_evaluation_process)
+from training.processes import WORKER_MODULES, limit_threads, quiet_resource_tracker, subprocess_start_method
 from training.run_config import (A2C_SCHEMA, ACTIVATIONS, ALGOS, DQN_SCHEMA, HYPER_SCHEMA, ON_POLICY, POLICIES,
                                  POLICY_KWARGS_SCHEMA, RESERVED, RUN_SCHEMA, SECTIONS, TOP_KEYS, TRAINING_SCHEMA,
                                  VEC_ENVS, algorithm_class, hyper_schema, hyperparameter_defaults,
                                  hyperparameter_names, load_config_file, resolve_config, training_seed)
-from training.training_envs import (WORKER_MODULES, EnvFactory, TrainSplitSeeds, distribution_checks_off,
-                                    limit_threads, make_vec_env, policy_kwargs_for_sb3, quiet_resource_tracker,
-                                    subprocess_start_method)
+from training.training_envs import (EnvFactory, TrainSplitSeeds, distribution_checks_off, make_vec_env,
+                                    policy_kwargs_for_sb3)
 
 __all__ = [  # the names other modules and users import from here, wherever they live
     "A2C_SCHEMA", "ACTIVATIONS", "ALGOS", "DQN_SCHEMA", "EVALUATION_NICENESS", "HYPER_SCHEMA", "ON_POLICY",
@@ -388,8 +388,6 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, keep_ch
 def _session(cfg: dict, progress: bool | None) -> tuple[str, Any, bool]:
     """What a training process sets up before its envs: quiet worker warnings, one thread each,
     the simulator's id and adapter, and whether to draw progress bars (on a terminal)."""
-    from training.bridges import ENV_IDS, adapter_for
-
     quiet_resource_tracker()
     limit_threads()
     env_id = cfg.get("env_id", ENV_IDS[0])

@@ -12,10 +12,11 @@ from __future__ import annotations
 import sys
 from typing import Any, TextIO
 
-COMPILE_SECONDS = 40
-"""s, about how long the first reset compiles on one core (``benchmarks/cold_start.py`` measures it)."""
+COMPILE_SECONDS = (20, 40)
+"""s, about how long the first reset compiles on two cores (a helper process compiles the world's
+ticks meanwhile: ``envs.compile_ahead``) and on one (``benchmarks/cold_start.py`` measures it)."""
 
-NOTICE = f"compiling the simulator, once per machine (about {COMPILE_SECONDS} s)…"
+NOTICE = f"compiling the simulator, once per machine (about {COMPILE_SECONDS[0]}-{COMPILE_SECONDS[1]} s)…"
 
 _checked = False
 

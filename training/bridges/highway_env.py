@@ -26,6 +26,7 @@ for the trainer, the evaluation harness and the CLI.
 from __future__ import annotations
 
 import copy
+import importlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,7 @@ from envs.sim.primitives import tiv, ttc
 from envs.sim.scene import Neighbour, Scene
 from envs.units import MPH
 from training.bridges.base import EnvAdapter
+from training.evaluation import report
 from training.overrides import assign, parse_assignments
 
 HIGHWAY_ENVS = ("highway-v0", "highway-fast-v0")
@@ -64,7 +66,6 @@ def default_config(env_id: str) -> dict:
     cls = gym.spec(env_id).entry_point
     if isinstance(cls, str):
         module, _, name = cls.partition(":")
-        import importlib
         cls = getattr(importlib.import_module(module), name)
     return copy.deepcopy(cls.default_config())
 
@@ -388,8 +389,6 @@ class HighwayEnvAdapter(EnvAdapter):
     def write_plots(self, summary: Mapping[str, Mapping], traces: Mapping[str, Mapping], config: Mapping[str, Any],
                     out: str | os.PathLike, confidence: float) -> None:
         """Mean speed and return with their intervals (there is no trace to plot)."""
-        from training.evaluation import report
-
         out = Path(out)
         report.plot_bars(summary, "mean_speed_mph", "mean speed [mph]", out / "speed.png", confidence=confidence)
         report.plot_bars(summary, "reward", "highway-env return", out / "reward.png", confidence=confidence)

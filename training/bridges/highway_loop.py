@@ -14,8 +14,12 @@ from typing import Any, Iterable, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
+import envs  # noqa: F401 - registers HighwayLoop-v0
+from envs.config import env_config
 from envs.units import MPH
 from training.bridges.base import EnvAdapter
+from training.evaluation import report
+from training.evaluation.rollout import run_episode
 from training.overrides import assign, parse_assignments
 
 ENV_ID = "HighwayLoop-v0"
@@ -115,8 +119,6 @@ class HighwayLoopAdapter(EnvAdapter):
     def check_config(self, overrides: Mapping[str, Any]) -> dict:
         """The resolved env config for ``overrides``; builds and resets one env, so the traffic
         preset and the map file are checked as well."""
-        import envs  # noqa: F401  (registers HighwayLoop-v0)
-        from envs.config import env_config
 
         resolved = env_config(dict(overrides))
         env = gym.make(ENV_ID, config=resolved)
@@ -131,8 +133,6 @@ class HighwayLoopAdapter(EnvAdapter):
                          safety_filter: bool = True, env_sets: Iterable[str] = ()) -> dict:
         """The benchmark's env section, the options, then ``--env-config``; the time limit is
         ``time_limit_per_lap`` times the laps unless set explicitly."""
-        from envs.config import env_config
-
         env = dict(bench["env"] or {})
         if traffic is not None:
             env["traffic"] = traffic
@@ -150,15 +150,12 @@ class HighwayLoopAdapter(EnvAdapter):
         return self.check_config(env)
 
     def make_env(self, config: Mapping[str, Any]) -> gym.Env:
-        import envs  # noqa: F401  (registers HighwayLoop-v0)
         return gym.make(ENV_ID, config=config)
 
     def run_episode(self, agent, seed: int, config: Mapping[str, Any], *, native_actions: bool,
                     want_trace: bool) -> tuple[dict, dict | None]:
         """One episode judged from its trace; the first lap's points as the trace when wanted.
         (A policy's actions here are behaviours, like a driver's: ``native_actions`` changes nothing.)"""
-        from training.evaluation.rollout import run_episode
-
         chunks: list[dict] = []
         meta: dict = {}
 
@@ -173,8 +170,6 @@ class HighwayLoopAdapter(EnvAdapter):
         return row, trace
 
     def evaluate_policy(self, agent, config: Mapping[str, Any], seeds: Sequence[int]) -> dict:
-        from training.evaluation.rollout import run_episode
-
         env = _ReturnTally(gym.make(ENV_ID, config={**config, "record_trace": True}))
         results, rewards = [], []
         try:
@@ -207,8 +202,6 @@ class HighwayLoopAdapter(EnvAdapter):
                     out: str | os.PathLike, confidence: float) -> None:
         """Mean speed and lap time with intervals, one lap's speed, acceleration and jerk against
         the limits, and those arrays in ``traces.npz``."""
-        from training.evaluation import report
-
         out = Path(out)
         speed_limit = float(config["road"]["speed_limit_mph"])
         accel_limit, jerk_limit = float(config["limits"]["max_accel"]), float(config["limits"]["max_jerk"])

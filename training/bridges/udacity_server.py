@@ -47,6 +47,7 @@ import numpy as np
 
 from gymnasium import spaces
 
+import agents
 from envs.config import ConfigError, env_config
 from envs.observation import SceneObservation
 from envs.planning.behaviour import Behaviour
@@ -55,6 +56,7 @@ from envs.units import MPH
 from training.bridges.udacity import TelemetryError, UdacitySession, parse_telemetry, warm_up
 from training.bridges.udacity_judge import DriveJudge
 from training.bridges.udacity_record import drive_judge, open_record, write_exchange, write_header
+from training.processes import limit_threads
 
 MANUAL = '42["manual",{}]'
 """The answer to a ``null`` telemetry (and to one the bridge cannot plan from)."""
@@ -430,8 +432,6 @@ REFUSED_AGENTS = {"lookahead": "it searches on copies of the env, and the simula
 def make_driver(text: str):
     """The driver ``--agent`` names: ``fsm``, ``mobil``, ``idm``, ``random``, ``ppo=PATH.zip`` or
     ``maskable_ppo=PATH.zip``; ConfigError naming the problem."""
-    import agents
-
     kind, sep, path = text.partition("=")
     if kind in REFUSED_AGENTS:
         raise ConfigError(f"--agent {kind}: not available on the simulator: {REFUSED_AGENTS[kind]}")
@@ -483,8 +483,6 @@ def run_server(map_file: str, agent_text: str, *, host: str = "127.0.0.1", port:
     """``highway-loop serve``: listen until Ctrl-C, then print the summary. ConfigError for a bad
     argument (including a port that cannot be listened on, and a ``--log`` or ``--record`` file
     that cannot be written, refused before the server starts)."""
-    from training.train import limit_threads
-
     limit_threads()  # one session, latency first: no thread pools handing work back and forth
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))

@@ -35,7 +35,7 @@ from typing import Any, Callable, Iterator, Sequence
 from tqdm import tqdm
 
 from envs.config import ConfigError
-from training.train import limit_threads
+from training.processes import limit_threads
 from training.evaluation.tasks import (EPISODE_TIMEOUT, TASK_RETRIES, EpisodeTimeout, check_timeout, describe_task,
                                        failure_record, format_traceback, one_line, report_failure, run_task,
                                        time_limit)

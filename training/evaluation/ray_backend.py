@@ -24,7 +24,7 @@ episode depend only on its task, so a seed gives the same row on either backend.
   from the folder the run found it in; on a cluster every node must be able to import it
   (install it there, or start the cluster with ``ray start`` from a shell whose ``PYTHONPATH``
   holds its folder).
-* One thread for torch and numba in every task (``training.train.limit_threads``), as in the pool.
+* One thread for torch and numba in every task (``training.processes.limit_threads``), as in the pool.
 
 Ray is an optional extra: without it, :class:`RayBackend` raises ConfigError naming
 ``pip install -e ".[ray]"``.
@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from envs.config import ConfigError
-from training.train import limit_threads
+from training.processes import limit_threads
 from training.evaluation.tasks import (EPISODE_TIMEOUT, MODEL_KINDS, TASK_RETRIES, AgentSpec, EpisodeTask,
                                        EpisodeTimeout, check_timeout, describe_task, failure_record,
                                        format_traceback, make_agent, one_line, report_failure, run_task, time_limit,

@@ -23,19 +23,14 @@ from typing import Any
 import numpy as np
 
 from envs.config import ConfigError
-from training.evaluation.benchmark_score import (
-    score_markdown,
-    score_spec,
-    score_summary,
-)
+from envs.scenarios import load_suite
+from training.evaluation.benchmark_score import score_markdown, score_spec, score_summary
 from training.evaluation.stats import mean_ci, wilson_ci
 
 
 def read_run(folder: str | os.PathLike) -> tuple[dict, list[dict]]:
     """(the summary's ``config`` header, the episode rows) of one evaluate folder; ConfigError
     naming the folder when it is not one, or was made with another suite or score version."""
-    from envs.scenarios import load_suite
-
     path = Path(folder)
     summary_file, csv_file = path / "summary.json", path / "episodes.csv"
     if not summary_file.is_file() or not csv_file.is_file():
@@ -121,8 +116,6 @@ def _success(mine: Sequence[dict]) -> str:
 
 def results_markdown(headers: Sequence[dict], rows: Sequence[dict], title: str, plot_name: str | None) -> str:
     """The page (module docstring) for the pooled rows of the folders whose headers are given."""
-    from envs.scenarios import load_suite
-
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     groups = list(dict.fromkeys(r["agent"] for r in rows))
     for r in rows:
