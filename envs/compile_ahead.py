@@ -7,8 +7,8 @@ on-disk cache as it is done. :func:`start_if_cold` starts a helper process (``py
 envs.compile_ahead``) that builds a world and compiles ``advance_ticks`` for its argument types
 while this process compiles the planner; when this process's compile reaches the world's ticks it
 loads them from the cache the helper wrote (if the helper is not done by then, it compiles them
-itself, as it would have anyway). On two cores the first step comes about a third sooner
-(``benchmarks/cold_start.py``); on one core no helper is started.
+itself, as it would have anyway). On two cores the first step comes 1.6 times as soon, for the
+same CPU time (``benchmarks/cold_start.py``); on one core no helper is started.
 
 At most one helper runs per cache (a lock file in the temp folder), it prints nothing, it ends when
 the process that started it ends, and whatever it does, the env process never waits for it.
@@ -64,15 +64,18 @@ def _take_lock() -> bool:
 
 helper: subprocess.Popen | None = None
 """The helper this process started, if any (``benchmarks/cold_start.py`` waits for it to count its CPU time)."""
+_looked = False
 
 
 def start_if_cold() -> subprocess.Popen | None:
     """Start the helper if the world's ticks and the decision period both have nothing cached,
     there are two cores or more, no helper started for this cache lately and the environment
-    does not set :data:`HELPER_ENV`; the helper's process, or None."""
-    global helper
-    if os.environ.get(HELPER_ENV) or len(os.sched_getaffinity(0)) < 2:
+    does not set :data:`HELPER_ENV`; the helper's process, or None. Only the first call in a
+    process looks (an env is made many times, the kernels compile once)."""
+    global helper, _looked
+    if _looked or os.environ.get(HELPER_ENV) or len(os.sched_getaffinity(0)) < 2:
         return None
+    _looked = True
     if cached(advance_ticks) is not False or cached(run_ticks) is not False or not _take_lock():
         return None
     helper = subprocess.Popen([sys.executable, "-m", "envs.compile_ahead"], env={**os.environ, HELPER_ENV: "1"},

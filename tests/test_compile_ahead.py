@@ -30,6 +30,7 @@ def cold(monkeypatch, tmp_path):
     """A cache that holds nothing for the kernels, a lock of its own, and Popen recorded, not run."""
     started = []
     monkeypatch.setattr(compile_ahead, "cached", lambda kernel: False)
+    monkeypatch.setattr(compile_ahead, "_looked", False)
     monkeypatch.setattr(compile_ahead, "_lock_path", lambda: tmp_path / "lock")
     monkeypatch.setattr(compile_ahead.os, "sched_getaffinity", lambda pid: {0, 1})
     monkeypatch.delenv(compile_ahead.HELPER_ENV, raising=False)
@@ -37,9 +38,11 @@ def cold(monkeypatch, tmp_path):
     return started
 
 
-def test_one_helper_starts_for_a_cold_cache(cold):
+def test_one_helper_starts_for_a_cold_cache(cold, monkeypatch):
     assert compile_ahead.start_if_cold() == "process"
-    assert compile_ahead.start_if_cold() is None   # the lock is taken
+    assert compile_ahead.start_if_cold() is None   # this process looked already
+    monkeypatch.setattr(compile_ahead, "_looked", False)
+    assert compile_ahead.start_if_cold() is None   # another process: the lock is taken
     (args, environment), = cold
     assert args[1:] == ["-m", "envs.compile_ahead"] and environment[compile_ahead.HELPER_ENV] == "1"
 
