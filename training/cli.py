@@ -302,7 +302,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_run(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate`` once its arguments are checked: one preset, or the suite."""
-
     if args.suite is not None or args.scenarios:
         return _evaluate_suite(args, bench, specs, out, where)
     if args.population is not None:
@@ -348,7 +347,6 @@ def _evaluate_status(data: dict) -> int:
 
 def _evaluate_suite(args: argparse.Namespace, bench: dict, specs, out, where: dict) -> int:
     """``evaluate --suite [NAME]`` / ``--scenario NAME``: the scenarios instead of one preset."""
-
     if args.suite is not None and args.scenarios:
         raise ConfigError("--suite and --scenario: give one (a suite, or the scenarios to run)")
     option = "--suite" if args.suite is not None else "--scenario"

@@ -27,7 +27,6 @@ from training.processes import exit_with, limit_threads, subprocess_start_method
 def evaluate_model(model, env_config: dict, seeds: Sequence[int], deterministic: bool, env_id: str) -> dict:
     """Drive the seeds with ``model`` (its native actions); the means its simulator's adapter
     measures: mean speed [mph], incidents, reward and more per episode."""
-
     return adapter_for(env_id).evaluate_policy(PpoAgent(model=model, deterministic=deterministic), env_config, seeds)
 
 
@@ -73,7 +72,6 @@ def evaluate_saved(path: str, plan: EvaluationPlan, deterministic: bool, env_id:
     """:func:`evaluate_model` of the policy saved at ``path`` on every group of the
     :func:`evaluation_plan`, merged (:func:`merge_evaluations`), and the seconds it took: the
     work of the evaluation process."""
-
     started = time.perf_counter()
     agent = PpoAgent(path, deterministic=deterministic)
     parts = [(name, adapter_for(env_id).evaluate_policy(agent, config, seeds)) for name, config, seeds in plan]

@@ -271,7 +271,6 @@ def plan_sweep(sweep: Mapping[str, Any], out: str | Path) -> Plan:
     """The checked plan of ``sweep`` (from :func:`resolve_sweep`) into the folder ``out``: every
     trial's training config, the evaluation's drivers and each evaluation scenario's env config
     (one env built for each); ConfigError naming the key before anything runs."""
-
     out_path = check_folder(out, "--out").resolve()
     ev = sweep["evaluation"]
     try:   # a driver of the user's own (MODULE:FACTORY) is built once here
@@ -313,7 +312,6 @@ def evaluation_complete(eval_dir: Path) -> bool:
 def evaluate_trial(plan: Plan, trial: Trial) -> dict:
     """Evaluate the trial's model (``evaluation.model``) beside the evaluation's drivers on the
     evaluation scenarios, into its evaluation folder; returns the evaluation's JSON summary."""
-
     ev = plan.sweep["evaluation"]
     model = plan.run_dir(trial.name) / MODEL_FILES[ev["model"]]
     kind = trial.cfg["algo"] if trial.cfg["algo"] in MODEL_KINDS else "ppo"   # ppo= finds out the algorithm

@@ -119,7 +119,6 @@ class HighwayLoopAdapter(EnvAdapter):
     def check_config(self, overrides: Mapping[str, Any]) -> dict:
         """The resolved env config for ``overrides``; builds and resets one env, so the traffic
         preset and the map file are checked as well."""
-
         resolved = env_config(dict(overrides))
         env = gym.make(ENV_ID, config=resolved)
         try:
