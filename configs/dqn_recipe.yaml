@@ -2,6 +2,7 @@
 # (configs/imitation.yaml; DQN has no policy network to clone the teacher into): the recipe's
 # scenario mixture and override charge, configs/dqn.yaml's hyper-parameters.
 # `highway-loop train --config configs/dqn_recipe.yaml`
+# Trained (models/dqn_tasks_seed1.zip) before the recipe charged a lane change -0.1: -0.02 here.
 algo: dqn
 policy: MlpPolicy
 

@@ -2,6 +2,8 @@
 # the same teacher, demonstrations, cloning and override charge; configs/a2c.yaml's hyper-parameters,
 # gentler for fine-tuning. `highway-loop train --config configs/imitation_a2c.yaml`
 # (`--set imitation.demonstrations=RUN/demonstrations.npz` reuses a recording).
+# Trained (models/a2c_imitation_tasks_seed1.zip) with the recipe's previous demonstrations: 300 teacher
+# episodes and two DAgger rounds of 80, the teacher's confirmations uncut, lane changes charged -0.02.
 algo: a2c
 policy: MlpPolicy
 

@@ -62,17 +62,21 @@ env:                      # merged over every scenario of the mixture
     missed_exit: -20.0
     override: -3.0        # per behaviour the safety filter overrides: three seconds of driving at the limit
                           # (-1 let the fine-tuning drift back to 2-3 overrides a lap)
+    lane_change: -0.1     # per lane change begun (the default -0.02 let the fine-tuning weave: 10 changes an
+                          # episode against the cloned policy's 7 and the FSM's 6, at the same speed)
 
 imitation:                # the warm start (training/imitation.py); demonstrations saved as RUN/demonstrations.npz
   teacher: lookahead      # privileged: it searches copies of the env (agents/lookahead.py)
   teacher_config:         # over configs/lookahead.yaml: half its horizon, half the cost, ~85 % of its gain over the fsm
     horizon: 15.0
+    confirm_screen: 2     # and its confirmations cut (docs/drivers.md): 3.2x cheaper a decision, the same guarantee
+    refusal_memory: 10
   episodes: 300           # teacher-driven episodes of the mixture (up to 240 decisions each)
   refusal_weight: 10.0    # the student is taught what the filter refused at every recorded decision
-  dagger_rounds: 2        # rounds in which the student drives (the teacher's choice with probability dagger_beta)
-  dagger_episodes: 80
-  dagger_beta: 0.5        # round 1; round 2 0.3
-  dagger_beta_decay: 0.6
+  dagger_rounds: 3        # rounds in which the student drives (the teacher's choice with probability dagger_beta);
+  dagger_episodes: 120    # with 660 episodes in all instead of 460 the cloned student matches 66-68 % of the
+  dagger_beta: 0.5        # teacher's held-out lane changes instead of 59 % (round 1; then 0.25, 0.125)
+  dagger_beta_decay: 0.5
   jobs: 2
   epochs: 30
   batch_size: 256

@@ -1,6 +1,7 @@
 # MaskablePPO from scratch across the suite with the task scenarios:
 # the warm-start recipe's scenario mixture, reward and steps of RL (configs/imitation.yaml),
 # with no teacher: what RL alone learns. `highway-loop train --config configs/scratch_maskable_ppo.yaml --seed N`.
+# Trained (models/scratch_maskable_ppo_seedN.zip) before the recipe charged a lane change -0.1: -0.02 here.
 algo: maskable_ppo
 policy: MlpPolicy
 

@@ -2,6 +2,7 @@
 # the warm-start recipe's scenario mixture, reward and steps of RL (configs/imitation.yaml),
 # with no teacher: what RL alone learns. `highway-loop train --config configs/scratch_ppo.yaml --seed N`.
 # A behaviour the mask would forbid is overridden by the safety filter and charged like any override.
+# Trained (models/scratch_ppo_seedN.zip) before the recipe charged a lane change -0.1: -0.02 here.
 algo: ppo
 policy: MlpPolicy
 

@@ -11,11 +11,11 @@ import pytest
 import torch
 
 import agents
-from envs.config import ConfigError
+from envs.config import ConfigError, env_config
 from envs.env import HighwayLoopEnv
-from envs.config import env_config
 from training.imitation import Demonstrations, OverrideProbe, clone, record, resolve_imitation
 from training.train import _build_model, make_vec_env, resolve_config, train
+from recipe_history import PREVIOUS_DEMONSTRATIONS, previous_env
 
 SHORT = {"time_limit": 8.0, "traffic": "heavy"}
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,9 +199,10 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
     im = cfg["imitation"]
-    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 2 and im["refusal_weight"] == 10.0
-    assert im["teacher_config"] == {"horizon": 15.0}
+    assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 3 and im["refusal_weight"] == 10.0
+    assert im["teacher_config"] == {"horizon": 15.0, "confirm_screen": 2, "refusal_memory": 10}
     assert cfg["env"]["reward"]["override"] == -3.0 and cfg["env"]["reward"]["exit_taken"] == 100.0
+    assert cfg["env"]["reward"]["lane_change"] == -0.1
     assert {"exit-heavy", "exit-deadline", "work-zone", "closure-exit", "ramp-exit"} <= set(cfg["mixture"]["scenarios"])
     env = HighwayLoopEnv(config=env_config({"time_limit": 6.0, "traffic": "heavy"}))
     shipped = [f"maskable_ppo_imitation_tasks_seed{n}" for n in range(1, 6)]
@@ -224,10 +225,12 @@ def test_the_baseline_configs_train_on_the_recipes_mixture():
     a2c = resolve_config(config_file=str(ROOT / "configs" / "imitation_a2c.yaml"))
     dqn = resolve_config(config_file=str(ROOT / "configs" / "dqn_recipe.yaml"))
     assert (a2c["algo"], dqn["algo"]) == ("a2c", "dqn")
-    assert a2c["imitation"] == recipe["imitation"] and dqn.get("imitation") is None  # dqn: no policy to clone into
-    assert a2c["env"] == recipe["env"]
+    # A2C and DQN reproduce their shipped rows: trained with the recipe's previous demonstrations and
+    # lane-change charge (the default), the rest the recipe's
+    assert a2c["imitation"] == {**recipe["imitation"], **PREVIOUS_DEMONSTRATIONS} and dqn.get("imitation") is None
+    assert a2c["env"] == previous_env(recipe)
     charge = recipe["env"]["reward"]["override"]
-    dqn_env = {**recipe["env"], "reward": {**recipe["env"]["reward"], "override": -5.0}}
+    dqn_env = {**previous_env(recipe), "reward": {**previous_env(recipe)["reward"], "override": -5.0}}
     assert dqn["env"] == dqn_env and -5.0 < charge < 0  # dqn charged more
     for cfg in (a2c, dqn):
         assert cfg["mixture"] == recipe["mixture"]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from recipe_history import previous_env
 from training.train import resolve_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -17,7 +18,8 @@ def test_a_from_scratch_config_is_the_recipe_without_its_teacher(name: str, algo
     scratch = resolve_config(config_file=str(ROOT / "configs" / f"{name}.yaml"))
     assert scratch["algo"] == algo
     assert scratch.get("imitation") is None                      # no teacher, no cloning
-    assert scratch["mixture"] == recipe["mixture"] and scratch["env"] == recipe["env"]  # same tasks, same reward
+    assert scratch["mixture"] == recipe["mixture"]                                     # the same tasks
+    assert scratch["env"] == previous_env(recipe)   # the same reward, but for the lane-change charge raised since
     assert scratch["training"]["eval_seed"] == recipe["training"]["eval_seed"]         # validation seeds only
     assert scratch["training"]["eval_episodes"] == len(recipe["mixture"]["scenarios"])
     # as many steps of RL as the recipe fine-tunes for, with the default job's exploration
