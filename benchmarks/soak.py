@@ -83,7 +83,7 @@ from training.evaluation.rollout import run_episode
 from training.outputs import check_folder
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED_POLICY = ROOT / "models" / "maskable_ppo_imitation_tasks_seed3.zip"
+SHIPPED_POLICY = ROOT / "models" / "maskable_ppo_imitation_tasks_seed1.zip"
 """The policy the README's Quickstart drives (the recipe's median training seed)."""
 DEFAULT_DRIVERS = ("fsm", "mobil", "idm", "random", f"maskable_ppo={SHIPPED_POLICY}")
 """The five drivers of the issue, the shipped policy found from any working folder."""

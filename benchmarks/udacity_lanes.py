@@ -6,7 +6,7 @@ driving ``--laps`` laps on ``--map`` from seeds given on the command line, and w
 centre of the road reads in that frame over the whole loop:
 
     python benchmarks/udacity_lanes.py --map highway_map.csv --laps 10 --seeds 101 \\
-        --drivers fsm maskable_ppo=models/maskable_ppo_imitation_tasks_seed3.zip
+        --drivers fsm maskable_ppo=models/maskable_ppo_imitation_tasks_seed1.zip
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ env:
     exit_taken: 100.0
     missed_exit: -20.0
     override: -3.0
+    lane_change: -0.1
 mixture:
   scenarios:
     light: 1.0
@@ -59,12 +60,14 @@ imitation:
   teacher: lookahead
   teacher_config:
     horizon: 15.0
+    confirm_screen: 2
+    refusal_memory: 10
   episodes: 300
   demonstrations: null
-  dagger_rounds: 2
-  dagger_episodes: 80
+  dagger_rounds: 3
+  dagger_episodes: 120
   dagger_beta: 0.5
-  dagger_beta_decay: 0.6
+  dagger_beta_decay: 0.5
   jobs: 2
   epochs: 30
   batch_size: 256
