@@ -67,13 +67,18 @@ helper: subprocess.Popen | None = None
 _looked = False
 
 
+def _cores() -> int:
+    """The cores this process may run on (all of the machine's where the OS cannot say)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def start_if_cold() -> subprocess.Popen | None:
     """Start the helper if the world's ticks and the decision period both have nothing cached,
     there are two cores or more, no helper started for this cache lately and the environment
     does not set :data:`HELPER_ENV`; the helper's process, or None. Only the first call in a
     process looks (an env is made many times, the kernels compile once)."""
     global helper, _looked
-    if _looked or os.environ.get(HELPER_ENV) or len(os.sched_getaffinity(0)) < 2:
+    if _looked or os.environ.get(HELPER_ENV) or _cores() < 2:
         return None
     _looked = True
     if cached(advance_ticks) is not False or cached(run_ticks) is not False or not _take_lock():
