@@ -17,6 +17,8 @@ training:
   eval_episodes: 14       # one per scenario of the mixture (episode i on scenario i mod 14, seed eval_seed + i)
   eval_seed: 10000        # the validation split: apart from training and from the reports (test, 60000+)
   deterministic_eval: true
+  best_by: speed          # best.zip: fewest incidents, then the highest mean speed (picking by the benchmark
+                          # score on 70 validation episodes instead did no better on test: docs/training.md)
   checkpoint_freq: 50000
 
 hyperparameters:          # the default job's (configs/maskable_ppo.yaml), gentler: fine-tuning, not learning from scratch

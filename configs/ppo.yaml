@@ -22,6 +22,8 @@ training:
   eval_episodes: 3        # episodes per evaluation
   eval_seed: 10000        # evaluation episode i uses seed eval_seed + i, held apart from training
   deterministic_eval: true  # evaluate the policy's most likely behaviour
+  best_by: speed          # best.zip: fewest incidents, then highest mean speed (or score: the highest mean
+                          # benchmark score, docs/benchmark.md; HighwayLoop-v0 only)
   checkpoint_freq: 50000  # timesteps between checkpoints in checkpoints/ (0: none)
 
 hyperparameters:          # keyword arguments of stable_baselines3.PPO

@@ -20,6 +20,7 @@ training:
   eval_episodes: 5        # episodes per evaluation
   eval_seed: 10000        # evaluation episode i uses seed eval_seed + i, held apart from training
   deterministic_eval: true
+  best_by: speed          # best.zip: fewest collisions, then highest mean speed (the score is HighwayLoop-v0's)
   checkpoint_freq: 10000  # timesteps between checkpoints in checkpoints/ (0: none)
 
 hyperparameters:          # keyword arguments of stable_baselines3.PPO (unset ones: SB3's defaults)

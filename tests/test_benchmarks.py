@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from training import cli
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
 NUMBER = r"[\d,.]+"
@@ -78,9 +80,9 @@ RUNS: dict[str, tuple[list[str], list[str]]] = {
                          r"\| checkout \| µs per step: median \[quartiles\] \| steps/s at the median \|",
                          rf"\| {re.escape(str(ROOT))} \| {NUMBER} \[{NUMBER}, {NUMBER}\] \| {NUMBER} \|",
                          rf"other ÷ base, µs per step, per block: median {NUMBER} \[{NUMBER}, {NUMBER}\]"]),
-    "collision_soak.py": ([str(ROOT / "docs" / "result-runs" / "test-suite-test-traffic"), "--sample", "1", "--seed", "3"],
-                          [r"1 episodes with a collision in", r"random   filter on  at fault\s+1",
-                           r"closure-exit\s+random\s+seed\s+60015: lateral\s+at fault"]),
+    "collision_soak.py": (["soak", "--sample", "1", "--seed", "3"],   # soak: four episodes of random, filter off
+                          [r"1 episodes with a collision in", r"random   filter off at fault\s+1",
+                           r"cut-ins\s+random\s+seed\s+10003: lateral\s+at fault"]),
     "teacher_cost.py": (["--episodes", "1", "--decisions", "2", "--jobs", "1", "--set", "horizon=3"],
                         [r"\| seed \| scenario \| decisions \| peer ms / decision \| teacher ms / decision \| ratio \|",
                          rf"\| 500 \| [a-z-]+ \| 2 \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER} \| {NUMBER} \| (yes|no) \|",
@@ -134,6 +136,10 @@ def test_benchmark_runs_with_tiny_arguments_and_prints_its_table(script, tmp_pat
         _fake_suite(tmp_path / "on", {"fsm": [0, 0, 0], "learned": [0, 0, 0]})
         _fake_suite(tmp_path / "off", {"fsm": [0, 0, 0], "learned": [0, 2, 0]})
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    if script == "collision_soak.py":  # a soak of its own, with one collision of the random driver in it
+        assert cli.main(["evaluate", "--scenario", "cut-ins", "--split", "validation", "--agents", "random",
+                         "--episodes", "4", "--no-safety-filter", "--env-config", "time_limit=60", "--jobs", "1",
+                         "--no-progress", "--out", str(tmp_path / "soak")]) == 0
     proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

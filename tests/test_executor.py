@@ -104,6 +104,24 @@ def test_a_lane_change_under_way_is_aborted_back_to_the_lane_it_left(road):
     assert world.d == pytest.approx(6.0, abs=0.1) and ex.home_lane == 1
 
 
+@pytest.mark.parametrize("gap", [14.0, 18.0])
+def test_a_slow_car_cutting_in_behind_a_lane_change_has_it_carried_through(road, gap):
+    """Half-way into lane 0, a car at 5 m/s cuts in ahead in the lane the ego is leaving, with a
+    car close behind in the target lane: the lane it left has nothing collision-free (its
+    emergency stop ran into that car), so the change goes on below the time gap, and the ego
+    passes without touching anyone."""
+    world, ex = scene(road, cars=[(-300.0, 2.0, SPEED), (300.0, 6.0, SPEED)])
+    ex.run_period(Behaviour.LANE_CHANGE_LEFT, None, 60)
+    assert 4.5 < world.d < 5.5                      # still mostly in lane 1
+    place(world, 1, bumper(world, 1, gap), 6.0, 5.0)
+    place(world, 0, -(6.0 + 0.5 * (world.traffic.length[0] + world.ego_length)), 2.0, SPEED)  # 0.3 s behind
+    first = ex.run_period(Behaviour.ACC, None, 50)
+    assert first.reason.startswith("LANE_CHANGE_LEFT carried through below the 0.5 s time gap")
+    later = drive(ex, periods=4)
+    assert not any(r.collision for r in [first, *later])            # measured by the world, tick by tick
+    assert road.ds(world.traffic.s[1], world.s) < 0                 # the slow car is behind now
+
+
 def test_a_car_cut_in_close_ahead_gives_acc_below_the_time_gap(road):
     """A leader at 0.3 s: no trajectory keeps 0.5 s at once, so ACC is vetted for collisions only
     and opens the gap again."""

@@ -208,7 +208,7 @@ def test_every_hyperparameter_of_both_algorithms_has_a_spec():
     (["hyperparameters.foo=1"], {}, "unknown key 'hyperparameters.foo'; known keys here: batch_size"),
     (["hyperparameters.seed=1"], {}, "hyperparameters.seed: set by the trainer"),
     (["n_steps=1"], {"n_envs": 1}, r"hyperparameters.n_steps: n_steps \* n_envs must be >= 2, got 1 \* 1"),
-    (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: checkpoint_freq"),
+    (["training.n_env=1"], {}, "unknown key 'training.n_env'; known keys here: best_by, checkpoint_freq"),
     ([], {"n_envs": 0}, "training.n_envs: must be an integer >= 1, got 0"),
     (["vec_env=threads"], {}, "training.vec_env: must be one of 'split', 'subproc', 'thread', 'dummy', got 'threads'"),
     ([], {"timesteps": True}, "training.timesteps: must be an integer >= 1, got True"),
@@ -491,3 +491,36 @@ def test_a_model_error_names_the_kind_it_was_given_as(tmp_path):
         bad = tmp_path / "bad.zip"
         bad.write_bytes(b"no zip")
         agents.make("dqn", path=str(bad))
+
+
+def test_the_periodic_evaluation_scores_episodes_as_the_report_does():
+    from training.bridges import adapter_for
+    from training.evaluation.benchmark_score import episode_score
+
+    adapter = adapter_for("HighwayLoop-v0")
+    config = adapter.check_config({"time_limit": 12.0, "traffic": "heavy"})
+    measured = adapter.evaluate_policy(agents.make("fsm"), config, [5, 6])
+    rows = [adapter.run_episode(agents.make("fsm"), seed, config, native_actions=False, want_trace=False)[0]
+            for seed in (5, 6)]
+    expected = np.mean([episode_score(row, config["road"]["speed_limit_mph"]) for row in rows])
+    assert 0.0 < measured["score"] <= 1.0
+    assert measured["score"] == pytest.approx(expected, abs=1e-12)
+
+
+def test_best_by_score_keeps_the_evaluation_of_the_highest_score(tmp_path):
+    out = tmp_path / "run"
+    train(_tiny("ppo", best_by="score", eval_freq=64, eval_episodes=2), out, progress=False)
+    saved = json.loads((out / "metrics.json").read_text())
+    history = saved["eval_history"]
+    assert len(history) == 4 and all(0.0 <= h["score"] <= 1.0 for h in history)
+    top = max(h["score"] for h in history)
+    assert saved["best"] == next(h for h in history if h["score"] == top)   # the first of the highest
+
+
+@pytest.mark.parametrize("sets, env_id, message", [
+    (["best_by=reward"], None, "training.best_by: must be one of 'speed', 'score', got 'reward'"),
+    (["best_by=score"], "highway-fast-v0", "training.best_by: the benchmark score is HighwayLoop-v0's"),
+])
+def test_best_by_names_a_rule_the_simulator_can_measure(sets, env_id, message):
+    with pytest.raises(ConfigError, match=message):
+        resolve_config("ppo", sets=sets, env_id=env_id)

@@ -197,7 +197,8 @@ def _train(args: argparse.Namespace) -> int:
           f"{metrics['wall_time']:.1f} s ({metrics['steps_per_second']:.0f} steps/s without evaluation, "
           f"{t['n_envs']} env{'s' if t['n_envs'] > 1 else ''})")
     if best is not None:
-        print(f"best evaluation at {best['timesteps']} timesteps: {best['mean_speed_mph']:.2f} mph, "
+        score = f"score {best['score']:.3f}, " if "score" in best else ""
+        print(f"best evaluation at {best['timesteps']} timesteps: {score}{best['mean_speed_mph']:.2f} mph, "
               f"{best['incidents']:.2f} {adapter.incidents_name}/episode, "
               f"reward {best['reward']:{adapter.reward_format}} "
               f"({best['episodes']} episodes, seeds {t['eval_seed']}+)")

@@ -97,10 +97,18 @@ def start_evaluation_process(trainer: int | None = None) -> None:
     Distribution.set_default_validate_args(False)
 
 
-def better(a: dict, b: dict | None) -> bool:
-    """Fewer incidents per episode first, then a higher mean speed."""
+BEST_BY = ("speed", "score")
+"""What makes an evaluation the best (``training.best_by``): fewer incidents per episode, then a
+higher mean speed; or a higher mean benchmark score (docs/benchmark.md: it weighs the task, and
+an at-fault collision scores 0), then fewer incidents."""
+
+
+def better(a: dict, b: dict | None, by: str = "speed") -> bool:
+    """Whether evaluation ``a`` is better than ``b`` (None: no evaluation yet) by ``BEST_BY``'s rule ``by``."""
     if b is None:
         return True
+    if by == "score":
+        return (-a["score"], a["incidents"]) < (-b["score"], b["incidents"])
     return (a["incidents"], -a["mean_speed_mph"]) < (b["incidents"], -b["mean_speed_mph"])
 
 
@@ -123,6 +131,7 @@ class Evaluations:
         self.run, self.on_result = run, on_result
         self.seeds = [t["eval_seed"] + i for i in range(t["eval_episodes"])]
         self.deterministic = t["deterministic_eval"]
+        self.best_by = t["best_by"]
         self.plan = evaluation_plan(run.cfg)
         self.last_submitted: int | None = None
         self._model: Any = None
@@ -183,7 +192,7 @@ class Evaluations:
         self.run.eval_process_time += seconds
         res = {"timesteps": int(timesteps), "wall_time": time.perf_counter() - self.run.start, **result}
         self.run.history.append(res)
-        if better(res, self.run.best):
+        if better(res, self.run.best, self.best_by):
             self.run.best = res
             shutil.copyfile(snapshot, self.run.out / "best.zip")
         snapshot.unlink()

@@ -23,6 +23,7 @@ from envs.scenarios import load_suite
 from training.bridges import ENV_IDS, adapter_for
 from training.imitation import resolve_imitation
 from training.overrides import assign, parse_assignments, read_yaml_file
+from training.periodic_evaluation import BEST_BY
 from training.training_envs import ACTIVATIONS, VEC_ENVS, training_seed  # noqa: F401 - also the config's names
 
 ALGOS = ("ppo", "maskable_ppo", "dqn", "a2c")
@@ -85,6 +86,7 @@ TRAINING_SCHEMA: dict[str, Spec] = {
     "eval_episodes": integer(ge=1),
     "eval_seed": integer(ge=0, check=_eval_seeds_in_validation),
     "deterministic_eval": flag(),
+    "best_by": choice(*BEST_BY),
     "checkpoint_freq": integer(ge=0, why="0: no checkpoints"),
 }
 """Every key of a config's ``training`` section (units in ``configs/ppo.yaml``); its defaults
@@ -236,6 +238,8 @@ def resolve_config(algo: str | None = None, config_file: str | None = None, *,
     cfg["policy"] = RUN_SCHEMA["policy"].parse(cfg["policy"], "policy")
     defaults = load_config_file(None, algo, env_id)["training"]
     cfg["training"] = resolve(defaults, cfg["training"], TRAINING_SCHEMA, where="training")
+    if cfg["training"]["best_by"] == "score" and env_id != ENV_IDS[0]:
+        raise ConfigError(f"training.best_by: the benchmark score is HighwayLoop-v0's; use speed with --env {env_id}")
     cfg["hyperparameters"] = _hyperparameters(cfg["hyperparameters"], algo, cfg["training"]["n_envs"])
     cfg["imitation"] = _checked_imitation(cfg["imitation"], algo, env_id)
     # the env section: every key and value (the traffic preset, the map...), by building one env

@@ -9,8 +9,9 @@ keys), checks every key and value, and only then starts the envs and the learner
 ==========================  ==================================================================
 ``config.yaml``             the resolved config (the env's in full): ``--config`` it to re-run
 ``model.zip``               the policy at the end (or when Ctrl-C stopped the run)
-``best.zip``                the policy of the best periodic evaluation (fewest incidents per
-                            episode, then highest mean speed)
+``best.zip``                the policy of the best periodic evaluation (``training.best_by``:
+                            fewest incidents per episode, then highest mean speed; or the
+                            highest mean benchmark score)
 ``metrics.json``            timesteps, wall time (a resumed run's includes the time before the
                             kill, up to its checkpoint), steps/s (of the last session), the
                             evaluation history, and ``resumes`` (from which step, when)

@@ -23,8 +23,10 @@ The planning state is what the design's algorithm flow needs:
    takes to fail it.
 5. *Fall back* when the requested behaviour has no safe, legal candidate: a lane change is
    refused (or aborted, back to the lane it left) for ACC; then ACC vetted for collisions only
-   (below the time gap); then, when the plan in force brings the car to rest already, that plan
-   kept ("stop kept"); then a jerk-limited emergency stop; then the last resort, which drives
+   (below the time gap); then a lane change under way carried through, vetted for collisions
+   only, when the lane it left has nothing collision-free; then, when the plan in force brings
+   the car to rest already, that plan kept ("stop kept"); then a jerk-limited emergency stop;
+   then the last resort, which drives
    on along the points already committed (``committed``, checked legal when they were planned)
    and after them slows to rest as gently as the limits allow, in the lane they end in; else
    (not even that passes the limit checks) the previous path is kept, and once its points run
@@ -275,6 +277,7 @@ class Planner:
     def fall_back(self, state: PlanningState, behaviour: Behaviour, goal: Goal) -> Decision:
         """The chain of :meth:`with_fallback` once ``goal`` itself has no plan."""
         name = behaviour.name
+        changing = state if behaviour.is_lane_change and state.manoeuvre is not None else None
         if behaviour.is_lane_change:
             # abort the change (back to the lane it left) or refuse it (stay): ACC in the home lane
             verb = "aborted" if state.manoeuvre is not None else "refused"
@@ -288,6 +291,14 @@ class Planner:
         if plan is not None:
             return self._fallen_back(state, plan, f"ACC below the {self.rules.tiv_min} s time gap: "
                                                   f"no safe trajectory for {name}")
+        if changing is not None:
+            # nothing collision-free in the lane it left (a car cut in there, slow): the lane change
+            # carried through below the time gap beats a stop behind that car
+            plan = self.plan(changing, goal, tiv_min=0.0)
+            if plan is not None:
+                return Decision(behaviour, f"{name} carried through below the {self.rules.tiv_min} s time gap: "
+                                           "no collision-free trajectory in the lane it left",
+                                plan, changing.manoeuvre, changing.home_lane)
         state = self.abandoned(state)
         if len(state.committed) and state.committed[-1, 1] <= 0.0:
             # the plan in force brings the car to rest already: keep to it (it was vetted when planned);

@@ -19,6 +19,7 @@ from envs.config import env_config
 from envs.units import MPH
 from training.bridges.base import EnvAdapter
 from training.evaluation import report
+from training.evaluation.benchmark_score import episode_score, score_spec
 from training.evaluation.rollout import run_episode
 from training.overrides import assign, parse_assignments
 
@@ -170,15 +171,20 @@ class HighwayLoopAdapter(EnvAdapter):
 
     def evaluate_policy(self, agent, config: Mapping[str, Any], seeds: Sequence[int]) -> dict:
         env = _ReturnTally(gym.make(ENV_ID, config={**config, "record_trace": True}))
-        results, rewards = [], []
+        results, rewards, scores = [], [], []
+        spec = score_spec()
         try:
             for seed in seeds:
                 results.append(run_episode(agent, int(seed), dict(config), env=env))
                 rewards.append(env.total)
+                resolved = env.unwrapped.config  # the benchmark's score of the episode, as the report has it
+                row = episode_row(results[-1], float(resolved["limits"]["straddle_time"]))
+                scores.append(episode_score(row, float(resolved["road"]["speed_limit_mph"]), spec))
         finally:
             env.close()
         laps = [r.lap_time for r in results if r.lap_time is not None]
         return {
+            "score": float(np.mean(scores)),
             "mean_speed_mph": float(np.mean([r.mean_speed_mph for r in results])),
             "incidents": float(np.mean([r.incidents for r in results])),
             "collisions": float(np.mean([r.collisions for r in results])),
