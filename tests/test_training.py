@@ -524,3 +524,13 @@ def test_best_by_score_keeps_the_evaluation_of_the_highest_score(tmp_path):
 def test_best_by_names_a_rule_the_simulator_can_measure(sets, env_id, message):
     with pytest.raises(ConfigError, match=message):
         resolve_config("ppo", sets=sets, env_id=env_id)
+
+
+def test_best_by_score_ranks_the_score_first_and_an_unscored_best_gives_way():
+    from training.periodic_evaluation import better
+
+    mine = {"score": 0.90, "incidents": 0.0, "mean_speed_mph": 40.0}
+    assert better(mine, {"score": 0.85, "incidents": 0.0, "mean_speed_mph": 48.0}, "score")   # faster, lower score
+    assert not better(mine, {"score": 0.95, "incidents": 0.5, "mean_speed_mph": 30.0}, "score")
+    assert not better(mine, {"score": 0.85, "incidents": 0.0, "mean_speed_mph": 48.0}, "speed")
+    assert better(mine, {"incidents": 0.0, "mean_speed_mph": 45.0}, "score")   # a best recorded before the score

@@ -6,6 +6,7 @@ training goes on.
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import shutil
@@ -107,8 +108,8 @@ def better(a: dict, b: dict | None, by: str = "speed") -> bool:
     """Whether evaluation ``a`` is better than ``b`` (None: no evaluation yet) by ``BEST_BY``'s rule ``by``."""
     if b is None:
         return True
-    if by == "score":
-        return (-a["score"], a["incidents"]) < (-b["score"], b["incidents"])
+    if by == "score":  # a best from before the score was recorded (a resumed older run) gives way
+        return (-a["score"], a["incidents"]) < (-b.get("score", -math.inf), b["incidents"])
     return (a["incidents"], -a["mean_speed_mph"]) < (b["incidents"], -b["mean_speed_mph"])
 
 
