@@ -171,6 +171,8 @@ def test_the_imitation_section_is_checked():
         resolve_imitation({"demonstrations": "no/such/file.npz"})
     with pytest.raises(ConfigError, match="imitation.refusal_weight"):
         resolve_imitation({"refusal_weight": -1.0})
+    with pytest.raises(ConfigError, match="imitation.anchor_steps"):
+        resolve_imitation({"anchor_steps": -1})
     with pytest.raises(ConfigError, match="dqn has none"):
         resolve_config("dqn", sets=["imitation.teacher=fsm"])
     assert resolve_config("maskable_ppo")["imitation"] is None
@@ -194,6 +196,47 @@ def test_a_training_run_starts_from_the_cloned_teacher(tmp_path):
                                                           "imitation.episodes=0", "imitation.epochs=1"],
                           env_sets=[f"{k}={v}" for k, v in SHORT.items()], training={"n_envs": 1})
     assert train(cfg2, tmp_path / "run2", progress=False)["imitation"]["decisions"] == len(demos)
+
+
+def _rule_demonstrations(dim: int, n: int = 3000, seed: int = 0) -> Demonstrations:
+    """Demonstrations of a rule of the first two entries of the observation (1 where obs[0] > 0.3,
+    else 2 where obs[1] > 0.5, else 0), on random observations: what no env's reward teaches."""
+    obs = np.random.default_rng(seed).uniform(-1, 1, (n, dim)).astype(np.float32)
+    actions = np.where(obs[:, 0] > 0.3, 1, np.where(obs[:, 1] > 0.5, 2, 0)).astype(np.int64)
+    return Demonstrations(obs=obs, masks=np.ones((n, 5), bool), actions=actions, rewards=np.ones(n),
+                          episode=np.arange(n) // 100, terminated=np.zeros(n // 100, bool))
+
+
+def test_the_anchor_keeps_teaching_the_teacher_during_fine_tuning(tmp_path):
+    """Fine-tuning with ``anchor_steps`` goes on fitting the demonstrations after every PPO update:
+    from a warm start that barely learned the rule, the anchored run ends up following it on
+    fresh observations; the same run without the anchor does not."""
+    from sb3_contrib import MaskablePPO
+
+    from training.imitation import agreement
+    dim = HighwayLoopEnv(env_config(SHORT)).observation_space.shape[0]
+    _rule_demonstrations(dim).save(tmp_path / "rule.npz")
+    probe = _rule_demonstrations(dim, n=500, seed=1)
+    agree = {}
+    for steps in (0, 80):
+        sets = ["timesteps=64", "n_steps=16", "eval_freq=0", "checkpoint_freq=0", "vec_env=dummy", "learning_rate=3e-3",
+                f"imitation.demonstrations={tmp_path / 'rule.npz'}", "imitation.episodes=0", "imitation.epochs=1",
+                "imitation.learning_rate=1e-6", "imitation.batch_size=128", f"imitation.anchor_steps={steps}"]
+        cfg = resolve_config("maskable_ppo", sets=sets, env_sets=[f"{k}={v}" for k, v in SHORT.items()],
+                             training={"n_envs": 1})
+        train(cfg, tmp_path / f"run{steps}", progress=False)
+        policy = MaskablePPO.load(tmp_path / f"run{steps}" / "model.zip", device="cpu").policy
+        agree[steps] = agreement(policy, True, torch.as_tensor(probe.obs), torch.as_tensor(probe.actions),
+                                 torch.as_tensor(probe.masks))["agreement"]
+    assert agree[80] > 0.85 > 0.6 > agree[0]
+
+
+def test_an_anchor_needs_the_runs_demonstrations(tmp_path):
+    from training.train import _anchor
+    cfg = resolve_config("maskable_ppo", sets=["imitation.teacher=fsm", "imitation.anchor_steps=8"])
+    with pytest.raises(ConfigError, match="no demonstrations.npz to anchor"):
+        _anchor(cfg, tmp_path)
+    assert _anchor(resolve_config("maskable_ppo", sets=["imitation.teacher=fsm"]), tmp_path) == []
 
 
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():

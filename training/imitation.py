@@ -67,7 +67,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "teacher": "lookahead", "teacher_config": None, "episodes": 120, "demonstrations": None,
     "dagger_rounds": 0, "dagger_episodes": 60, "dagger_beta": 0.5, "dagger_beta_decay": 1.0, "jobs": 2,
     "epochs": 30, "batch_size": 256, "learning_rate": 1.0e-3, "value_coef": 0.5, "validation_share": 0.1,
-    "change_weight": 1.0, "refusal_weight": 0.0,
+    "change_weight": 1.0, "refusal_weight": 0.0, "anchor_steps": 0,
 }
 
 
@@ -94,6 +94,8 @@ IMITATION_SCHEMA: dict[str, Spec] = {
                                       "of the lookahead's decisions, and the ones that matter)"),
     "refusal_weight": number(ge=0, why="weight of -log P(a behaviour the safety filter lets through), taught "
                                        "from what the filter refused at each recorded decision (0: not taught)"),
+    "anchor_steps": integer(ge=0, why="cloning minibatches on the demonstrations after every PPO update of the "
+                                      "fine-tuning (training.anchor; 0: none)"),
 }
 """Every key of a training config's ``imitation`` section (:data:`IMITATION_DEFAULTS`)."""
 
@@ -339,10 +341,8 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     obs = torch.as_tensor(demos.obs)
     masks = torch.as_tensor(demos.masks)
     actions = torch.as_tensor(demos.actions)
-    refused = torch.as_tensor(demos.refused | ~demos.masks)   # the filter overrides what the mask forbids too
-    refused[torch.arange(len(actions)), actions] = False
+    refused, weights = _refused_and_weights(demos, change_weight)
     returns = torch.as_tensor(demos.returns(gamma), dtype=torch.float32)
-    weights = torch.where(actions != KEEP, change_weight, 1.0).float()
     # the value loss in units of the returns' size, so that it weighs about as much as the policy's
     scale = float(returns[train_rows].square().mean().sqrt().clamp(min=1e-6))
     optimiser = torch.optim.Adam(policy.parameters(), lr=learning_rate)
@@ -355,12 +355,8 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
         for start in range(0, len(perm), batch_size):
             rows = torch.as_tensor(perm[start:start + batch_size])
             log_probs, values = _forward(policy, masked, obs[rows], masks[rows])
-            log_prob = log_probs.gather(1, actions[rows, None]).squeeze(1)
-            w = weights[rows]
-            loss = -(w * log_prob).sum() / w.sum() + value_coef * (((values.flatten() - returns[rows]) / scale) ** 2).mean()
-            if refusal_weight:
-                let_through = log_probs.masked_fill(refused[rows], -math.inf).logsumexp(dim=1)
-                loss = loss - refusal_weight * let_through.mean()
+            loss = (imitation_loss(log_probs, actions[rows], weights[rows], refused[rows], refusal_weight)
+                    + value_coef * (((values.flatten() - returns[rows]) / scale) ** 2).mean())
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
@@ -375,6 +371,28 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
         bar.set_postfix_str(f"agree {line['agreement']:.3f}, changes {line['change_recall']:.3f}", refresh=False)
     policy.set_training_mode(False)
     return history
+
+
+def _refused_and_weights(demos: Demonstrations, change_weight: float):
+    """Per row, the behaviours the filter refuses (what the mask forbids too; never the teacher's
+    choice) and the weight of the teacher's choice (``change_weight`` where it left ACC), as tensors."""
+    import torch
+
+    actions = torch.as_tensor(demos.actions)
+    refused = torch.as_tensor(demos.refused | ~demos.masks)   # the filter overrides what the mask forbids too
+    refused[torch.arange(len(actions)), actions] = False
+    return refused, torch.where(actions != KEEP, change_weight, 1.0).float()
+
+
+def imitation_loss(log_probs, actions, weights, refused, refusal_weight: float):
+    """The policy's part of the cloning loss: the weighted cross-entropy of the teacher's choices,
+    and with ``refusal_weight`` ``−log π(not refused | s)``, on a batch of rows."""
+    log_prob = log_probs.gather(1, actions[:, None]).squeeze(1)
+    loss = -(weights * log_prob).sum() / weights.sum()
+    if refusal_weight:
+        let_through = log_probs.masked_fill(refused, -math.inf).logsumexp(dim=1)
+        loss = loss - refusal_weight * let_through.mean()
+    return loss
 
 
 def _evaluate_actions_params(policy) -> Sequence[str]:

@@ -80,7 +80,8 @@ from training.checkpoints import (Checkpoint, check_observations, check_resumabl
                                   complete_checkpoints, latest_checkpoint, read_state, restore_env_generators,
                                   save_checkpoint)
 from training.evaluation.report import plot_learning_curve
-from training.imitation import warm_start
+from training.anchor import anchor_callback
+from training.imitation import Demonstrations, warm_start
 from training.outputs import check_folder
 from training.periodic_evaluation import (EVALUATION_NICENESS, EvaluationPlan, Evaluations, evaluate_model,
                                           evaluate_saved, evaluation_plan, merge_evaluations, start_evaluation_process)
@@ -380,7 +381,7 @@ def train(cfg: dict, out: str | os.PathLike, *, overwrite: bool = False, keep_ch
         run = Run(out_path, cfg, env_id)
         if cfg.get("imitation"):
             run.imitation = warm_start(model, cfg, out_path, progress)
-        _learn(model, run, progress, extra_callbacks)
+        _learn(model, run, progress, [*_anchor(cfg, out_path), *extra_callbacks])
         return _finish(model, run, adapter)
     finally:
         _close(vec_env)
@@ -422,10 +423,23 @@ def resume(run_dir: str | os.PathLike, cfg: dict, *, progress: bool | None = Non
         run.resumes.append({"from_timesteps": ckpt.timesteps, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         _restore_best(ckpt, run)
         _write_config(cfg, out_path)
-        _learn(model, run, progress, extra_callbacks)
+        _learn(model, run, progress, [*_anchor(cfg, out_path), *extra_callbacks])
         return _finish(model, run, adapter)
     finally:
         _close(vec_env)
+
+
+def _anchor(cfg: dict, out_path: Path) -> list:
+    """The imitation anchor's callback (training.anchor) on the run's demonstrations, when the
+    config asks for one."""
+    im = cfg.get("imitation")
+    if not im or not im["anchor_steps"]:
+        return []
+    demos = out_path / "demonstrations.npz"
+    if not demos.is_file():
+        raise ConfigError(f"imitation.anchor_steps: the run folder {out_path} has no demonstrations.npz to anchor "
+                          "to (the warm start saves it); train the run again from the start")
+    return [anchor_callback(Demonstrations.load(demos), im, cfg["training"]["seed"])]
 
 
 def _load_checkpoint(ckpt: Checkpoint, cfg: dict, vec_env, state: dict, out_path: Path):
