@@ -171,6 +171,8 @@ def test_the_imitation_section_is_checked():
         resolve_imitation({"demonstrations": "no/such/file.npz"})
     with pytest.raises(ConfigError, match="imitation.refusal_weight"):
         resolve_imitation({"refusal_weight": -1.0})
+    with pytest.raises(ConfigError, match="imitation.final_fit"):
+        resolve_imitation({"final_fit": "new"})
     with pytest.raises(ConfigError, match="imitation.anchor_steps"):
         resolve_imitation({"anchor_steps": -1})
     with pytest.raises(ConfigError, match="dqn has none"):
@@ -237,6 +239,29 @@ def test_an_anchor_needs_the_runs_demonstrations(tmp_path):
     with pytest.raises(ConfigError, match="no demonstrations.npz to anchor"):
         _anchor(cfg, tmp_path)
     assert _anchor(resolve_config("maskable_ppo", sets=["imitation.teacher=fsm"]), tmp_path) == []
+
+
+def test_a_fresh_final_fit_is_one_fit_on_the_whole_recording(tmp_path):
+    """``final_fit: fresh`` fits the policy after the last DAgger round from its initial weights:
+    the warm start is then, weight for weight, what one fit of the saved recording gives a new run;
+    ``continue`` (fitted on top of the earlier fits) is not."""
+    from sb3_contrib import MaskablePPO
+    sets = ["timesteps=16", "n_steps=16", "eval_freq=0", "checkpoint_freq=0", "vec_env=dummy", "imitation.teacher=fsm",
+            "imitation.episodes=2", "imitation.epochs=2", "imitation.jobs=1", "imitation.dagger_rounds=1",
+            "imitation.dagger_episodes=1"]
+    env_sets = [f"{k}={v}" for k, v in SHORT.items()]
+
+    def warm_start_weights(run: str, extra: list[str]) -> list[torch.Tensor]:
+        cfg = resolve_config("maskable_ppo", sets=sets + extra, env_sets=env_sets, training={"n_envs": 1})
+        train(cfg, tmp_path / run, progress=False)
+        return list(MaskablePPO.load(tmp_path / run / "warm_start.zip", device="cpu").policy.state_dict().values())
+
+    fresh = warm_start_weights("fresh", ["imitation.final_fit=fresh"])
+    once = warm_start_weights("once", [f"imitation.demonstrations={tmp_path / 'fresh' / 'demonstrations.npz'}",
+                                       "imitation.episodes=0", "imitation.dagger_rounds=0"])
+    kept = warm_start_weights("continue", [])
+    assert all(torch.equal(a, b) for a, b in zip(fresh, once, strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(kept, once, strict=True))
 
 
 def test_the_recipe_config_and_the_shipped_policies_fit_the_env():

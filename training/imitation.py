@@ -67,7 +67,7 @@ IMITATION_DEFAULTS: dict[str, Any] = {
     "teacher": "lookahead", "teacher_config": None, "episodes": 120, "demonstrations": None,
     "dagger_rounds": 0, "dagger_episodes": 60, "dagger_beta": 0.5, "dagger_beta_decay": 1.0, "jobs": 2,
     "epochs": 30, "batch_size": 256, "learning_rate": 1.0e-3, "value_coef": 0.5, "validation_share": 0.1,
-    "change_weight": 1.0, "refusal_weight": 0.0, "anchor_steps": 0,
+    "change_weight": 1.0, "refusal_weight": 0.0, "anchor_steps": 0, "final_fit": "continue",
 }
 
 
@@ -94,6 +94,7 @@ IMITATION_SCHEMA: dict[str, Spec] = {
                                       "of the lookahead's decisions, and the ones that matter)"),
     "refusal_weight": number(ge=0, why="weight of -log P(a behaviour the safety filter lets through), taught "
                                        "from what the filter refused at each recorded decision (0: not taught)"),
+    "final_fit": choice("continue", "fresh"),   # the fit after the last DAgger round: from the weights before, or new ones
     "anchor_steps": integer(ge=0, why="cloning minibatches on the demonstrations after every PPO update of the "
                                       "fine-tuning (training.anchor; 0: none)"),
 }
@@ -451,6 +452,7 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     if im["episodes"]:
         parts.append(record(im["teacher"], episodes=im["episodes"], first_seed=base_seed,
                             desc=f"{im['teacher']} drives", **kw))
+    initial = copy.deepcopy(model.policy.state_dict())
     fits = [_fit(model, Demonstrations.concatenate(parts), im, gamma, t["seed"], progress)]
     for r in range(1, im["dagger_rounds"] + 1):
         with tempfile.TemporaryDirectory(prefix="highway-loop-dagger-") as folder:
@@ -459,6 +461,10 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
             parts.append(record(im["teacher"], episodes=im["dagger_episodes"], first_seed=base_seed + 100_000 * r,
                                 student=student, beta=im["dagger_beta"] * im["dagger_beta_decay"] ** (r - 1),
                                 desc=f"DAgger round {r}", **kw))
+        if r == im["dagger_rounds"] and im["final_fit"] == "fresh":
+            # the last fit only makes the policy that PPO starts from: fitted once on the whole
+            # recording from the initial weights, not on top of three fits to parts of it
+            model.policy.load_state_dict(initial)
         fits.append(_fit(model, Demonstrations.concatenate(parts), im, gamma, t["seed"], progress))
     demos = Demonstrations.concatenate(parts)
     demos.save(out / "demonstrations.npz")
