@@ -84,5 +84,3 @@ imitation:                # the warm start (training/imitation.py); demonstratio
   batch_size: 256
   learning_rate: 1.0e-3
   change_weight: 10.0     # a lane change the teacher makes weighs as much as 10 decisions to keep the lane
-  final_fit: fresh        # the policy PPO starts from is fitted once on the whole recording from new weights (the
-                          # fits after the earlier rounds only make the DAgger students): docs/training.md

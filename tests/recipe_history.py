@@ -4,9 +4,8 @@ configs keep those settings, so that each reproduces its own policy in models/."
 from __future__ import annotations
 
 PREVIOUS_DEMONSTRATIONS = {"teacher_config": {"horizon": 15.0}, "dagger_rounds": 2, "dagger_episodes": 80,
-                           "dagger_beta_decay": 0.6, "final_fit": "continue"}
-"""The recipe's imitation keys before its teacher's confirmations were cut, its DAgger rounds grew and
-its last fit started from new weights."""
+                           "dagger_beta_decay": 0.6}
+"""The recipe's imitation keys before its teacher's confirmations were cut and its DAgger rounds grew."""
 
 
 def previous_env(recipe: dict) -> dict:

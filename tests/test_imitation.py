@@ -268,7 +268,7 @@ def test_the_recipe_config_and_the_shipped_policies_fit_the_env():
     cfg = resolve_config(config_file=str(ROOT / "configs" / "imitation.yaml"))
     im = cfg["imitation"]
     assert im["teacher"] == "lookahead" and im["dagger_rounds"] == 3 and im["refusal_weight"] == 10.0
-    assert im["final_fit"] == "fresh" and im["anchor_steps"] == 0
+    assert im["final_fit"] == "continue" and im["anchor_steps"] == 0   # the shipped seeds' fits
     assert im["teacher_config"] == {"horizon": 15.0, "confirm_screen": 2, "refusal_memory": 10}
     assert cfg["env"]["reward"]["override"] == -3.0 and cfg["env"]["reward"]["exit_taken"] == 100.0
     assert cfg["env"]["reward"]["lane_change"] == -0.1
