@@ -5,10 +5,11 @@ says little: where one decision, rare in the mixture, decides a task (leave the 
 an exit behind a closure), and where a lane change buys a little speed at the cost of the comfort
 and courtesy that the benchmark scores and the reward does not. The anchor interleaves the two
 objectives, as demonstration-augmented policy gradients do (Rajeswaran et al., 2018): after every
-PPO update, ``anchor_steps`` minibatches of the cloning loss on the run's demonstrations
-(:func:`training.imitation.imitation_loss`: the teacher's choices and what the filter refused),
-with an optimiser of their own at PPO's learning rate. The next rollout is then collected by the
-anchored policy, so PPO's ratios stay those of the policy that acted.
+PPO update, ``anchor_steps`` minibatches of the cloning loss on the run's demonstrations (the
+teacher's choices, :func:`training.imitation.choice_loss`, and what the filter refused,
+:func:`training.imitation.let_through`), with an optimiser of their own at PPO's learning rate.
+The next rollout is then collected by the anchored policy, so PPO's ratios stay those of the
+policy that acted.
 
 ``imitation.anchor_steps: 0`` (the default) leaves fine-tuning as it was.
 """
@@ -19,7 +20,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from training.imitation import Demonstrations, _evaluate_actions_params, _forward, _refused_and_weights, imitation_loss
+from training.imitation import (Demonstrations, _evaluate_actions_params, _forward, choice_loss, let_through,
+                                refusals_and_weights)
 
 
 def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
@@ -31,7 +33,7 @@ def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
 
     obs, masks = torch.as_tensor(demos.obs), torch.as_tensor(demos.masks)
     actions = torch.as_tensor(demos.actions)
-    refused, weights = _refused_and_weights(demos, im["change_weight"])
+    refused, weights = refusals_and_weights(demos, im["change_weight"])
     steps, batch, refusal_weight = int(im["anchor_steps"]), int(im["batch_size"]), float(im["refusal_weight"])
 
     class Anchor(BaseCallback):
@@ -59,7 +61,9 @@ def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
             for _ in range(steps):
                 rows = torch.as_tensor(self.rng.integers(0, len(actions), size=batch))
                 log_probs, _ = _forward(policy, self.masked, obs[rows], masks[rows])
-                loss = imitation_loss(log_probs, actions[rows], weights[rows], refused[rows], refusal_weight)
+                loss = choice_loss(log_probs, actions[rows], weights[rows])
+                if refusal_weight:
+                    loss = loss - refusal_weight * let_through(log_probs, refused[rows])
                 self.optimiser.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), float(self.model.max_grad_norm))

@@ -342,7 +342,7 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     obs = torch.as_tensor(demos.obs)
     masks = torch.as_tensor(demos.masks)
     actions = torch.as_tensor(demos.actions)
-    refused, weights = _refused_and_weights(demos, change_weight)
+    refused, weights = refusals_and_weights(demos, change_weight)
     returns = torch.as_tensor(demos.returns(gamma), dtype=torch.float32)
     # the value loss in units of the returns' size, so that it weighs about as much as the policy's
     scale = float(returns[train_rows].square().mean().sqrt().clamp(min=1e-6))
@@ -356,8 +356,10 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
         for start in range(0, len(perm), batch_size):
             rows = torch.as_tensor(perm[start:start + batch_size])
             log_probs, values = _forward(policy, masked, obs[rows], masks[rows])
-            loss = (imitation_loss(log_probs, actions[rows], weights[rows], refused[rows], refusal_weight)
+            loss = (choice_loss(log_probs, actions[rows], weights[rows])
                     + value_coef * (((values.flatten() - returns[rows]) / scale) ** 2).mean())
+            if refusal_weight:
+                loss = loss - refusal_weight * let_through(log_probs, refused[rows])
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
@@ -374,7 +376,7 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     return history
 
 
-def _refused_and_weights(demos: Demonstrations, change_weight: float):
+def refusals_and_weights(demos: Demonstrations, change_weight: float):
     """Per row, the behaviours the filter refuses (what the mask forbids too; never the teacher's
     choice) and the weight of the teacher's choice (``change_weight`` where it left ACC), as tensors."""
     import torch
@@ -385,15 +387,16 @@ def _refused_and_weights(demos: Demonstrations, change_weight: float):
     return refused, torch.where(actions != KEEP, change_weight, 1.0).float()
 
 
-def imitation_loss(log_probs, actions, weights, refused, refusal_weight: float):
-    """The policy's part of the cloning loss: the weighted cross-entropy of the teacher's choices,
-    and with ``refusal_weight`` ``−log π(not refused | s)``, on a batch of rows."""
+def choice_loss(log_probs, actions, weights):
+    """The weighted cross-entropy of the teacher's choices on a batch of rows."""
     log_prob = log_probs.gather(1, actions[:, None]).squeeze(1)
-    loss = -(weights * log_prob).sum() / weights.sum()
-    if refusal_weight:
-        let_through = log_probs.masked_fill(refused, -math.inf).logsumexp(dim=1)
-        loss = loss - refusal_weight * let_through.mean()
-    return loss
+    return -(weights * log_prob).sum() / weights.sum()
+
+
+def let_through(log_probs, refused):
+    """The mean over a batch of rows of log π(a behaviour the filter lets through | s): the
+    refusal term, taught with weight ``refusal_weight``."""
+    return log_probs.masked_fill(refused, -math.inf).logsumexp(dim=1).mean()
 
 
 def _evaluate_actions_params(policy) -> Sequence[str]:
