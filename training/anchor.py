@@ -20,8 +20,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from training.imitation import (Demonstrations, _evaluate_actions_params, _forward, choice_loss, let_through,
-                                refusals_and_weights)
+from training.imitation import (Demonstrations, choice_loss, let_through, policy_forward, refusals_and_weights,
+                                takes_masks)
 
 
 def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
@@ -45,7 +45,7 @@ def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
 
         def _on_training_start(self) -> None:
             policy = self.model.policy
-            self.masked = "action_masks" in _evaluate_actions_params(policy)
+            self.masked = takes_masks(policy)
             self.optimiser = torch.optim.Adam(policy.parameters(), lr=float(self.model.lr_schedule(1.0)))
 
         def _on_rollout_end(self) -> None:
@@ -60,7 +60,7 @@ def anchor_callback(demos: Demonstrations, im: Mapping[str, Any], seed: int):
             total = 0.0
             for _ in range(steps):
                 rows = torch.as_tensor(self.rng.integers(0, len(actions), size=batch))
-                log_probs, _ = _forward(policy, self.masked, obs[rows], masks[rows])
+                log_probs, _ = policy_forward(policy, self.masked, obs[rows], masks[rows])
                 loss = choice_loss(log_probs, actions[rows], weights[rows])
                 if refusal_weight:
                     loss = loss - refusal_weight * let_through(log_probs, refused[rows])

@@ -330,7 +330,7 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
     import torch
 
     policy = model.policy
-    masked = "action_masks" in _evaluate_actions_params(policy)
+    masked = takes_masks(policy)
     rng = np.random.default_rng(seed)
     order = rng.permutation(demos.episodes)
     held = set(order[: int(round(validation_share * demos.episodes))].tolist())
@@ -355,7 +355,7 @@ def clone(model, demos: Demonstrations, *, epochs: int, batch_size: int, learnin
         total, n = 0.0, 0
         for start in range(0, len(perm), batch_size):
             rows = torch.as_tensor(perm[start:start + batch_size])
-            log_probs, values = _forward(policy, masked, obs[rows], masks[rows])
+            log_probs, values = policy_forward(policy, masked, obs[rows], masks[rows])
             loss = (choice_loss(log_probs, actions[rows], weights[rows])
                     + value_coef * (((values.flatten() - returns[rows]) / scale) ** 2).mean())
             if refusal_weight:
@@ -399,11 +399,12 @@ def let_through(log_probs, refused):
     return log_probs.masked_fill(refused, -math.inf).logsumexp(dim=1).mean()
 
 
-def _evaluate_actions_params(policy) -> Sequence[str]:
-    return list(inspect.signature(policy.evaluate_actions).parameters)
+def takes_masks(policy) -> bool:
+    """Whether the policy takes action masks (MaskablePPO's) in its distribution."""
+    return "action_masks" in inspect.signature(policy.evaluate_actions).parameters
 
 
-def _forward(policy, masked: bool, obs, masks):
+def policy_forward(policy, masked: bool, obs, masks):
     """The policy's log-probabilities of every behaviour (under the mask, for a masked policy) and
     its values, in one pass of each network."""
     import torch
