@@ -304,3 +304,17 @@ def test_the_baseline_configs_train_on_the_recipes_mixture():
     for cfg in (a2c, dqn):
         assert cfg["mixture"] == recipe["mixture"]
         assert cfg["training"]["eval_episodes"] == len(recipe["mixture"]["scenarios"])
+
+
+def test_a_recording_of_another_observation_is_refused_by_name(tmp_path):
+    """Demonstrations recorded with the task's observation entries cannot start a run without
+    them: the error names the file and both widths before anything is fitted."""
+    dim = HighwayLoopEnv(env_config(SHORT)).observation_space.shape[0]
+    _rule_demonstrations(dim + 10, n=200).save(tmp_path / "wide.npz")
+    sets = ["timesteps=16", "n_steps=16", "eval_freq=0", "checkpoint_freq=0", "vec_env=dummy",
+            f"imitation.demonstrations={tmp_path / 'wide.npz'}", "imitation.episodes=0"]
+    cfg = resolve_config("maskable_ppo", sets=sets, env_sets=[f"{k}={v}" for k, v in SHORT.items()],
+                         training={"n_envs": 1})
+    with pytest.raises(ConfigError, match=rf"wide\.npz.* {dim + 10} entries .* has {dim} and 5"):
+        train(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run" / "model.zip").exists()

@@ -450,6 +450,8 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     gamma = float(cfg["hyperparameters"].get("gamma", model.gamma))
     started = time.perf_counter()
     parts = [Demonstrations.load(im["demonstrations"])] if im["demonstrations"] else []
+    for demos in parts:
+        _check_fits(demos, model, im["demonstrations"])
     kw = dict(mixture=cfg.get("mixture"), overrides=cfg["env"], teacher_config=im["teacher_config"], jobs=im["jobs"],
               progress=progress)
     base_seed = DEMONSTRATION_SEEDS + t["seed"] * 10_000
@@ -476,6 +478,16 @@ def warm_start(model, cfg: Mapping[str, Any], out: Path, progress: bool = False)
     return {"teacher": im["teacher"], "decisions": len(demos), "episodes": demos.episodes,
             "seconds": time.perf_counter() - started, "fits": fits,
             "teacher_action_share": np.bincount(demos.actions, minlength=demos.masks.shape[1]).tolist()}
+
+
+def _check_fits(demos: Demonstrations, model, path: str) -> None:
+    """A recording of another observation or action set would fail deep in torch: name it here."""
+    obs_dim, actions = int(np.prod(model.observation_space.shape)), int(model.action_space.n)
+    if demos.obs.shape[1] != obs_dim or demos.masks.shape[1] != actions:
+        raise ConfigError(
+            f"imitation.demonstrations: {str(path)!r} holds observations of {demos.obs.shape[1]} entries and "
+            f"{demos.masks.shape[1]} actions, this run's env has {obs_dim} and {actions}: give the env the "
+            f"observation keys of the run that recorded it (its config.yaml), or record anew (episodes >= 1)")
 
 
 def _fit(model, demos: Demonstrations, im: Mapping[str, Any], gamma: float, seed: int, progress: bool) -> dict:
