@@ -1,10 +1,11 @@
-"""Learning curves of training runs in one figure: mean episode speed, overrides and incidents.
+"""Learning curves of training runs in one figure: score, mean episode speed, overrides and incidents.
 
-    python benchmarks/learning_curves.py [LABEL=]RUN_DIR [...] --out docs/learning_curves.png
+    python benchmarks/learning_curves.py [LABEL=]RUN_DIR [...] --out docs/learning_curves.png [--max-timesteps N]
 
 Reads each run's ``metrics.json`` (written by ``highway-loop train``) and plots its periodic
-evaluations against timesteps. Runs given the same ``LABEL`` (default: the run's algorithm) are
-one curve: the mean over the runs at the timesteps they share, with a 95 % Student-t band over
+evaluations against timesteps, up to ``--max-timesteps`` (runs of different lengths on one axis);
+the benchmark score is a panel where the runs recorded it. Runs given the same ``LABEL``
+(default: the run's algorithm) are one curve: the mean over the runs at the timesteps they share, with a 95 % Student-t band over
 the runs when there are two or more (e.g. three training seeds), and the count of runs in the
 legend. Prints the last point of each curve.
 """
@@ -24,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from training.evaluation.stats import mean_ci  # noqa: E402
 
-PANELS = (("mean_speed_mph", "mean episode speed [mph]"), ("overrides", "overrides per episode"),
+PANELS = (("score", "mean benchmark score"), ("mean_speed_mph", "mean episode speed [mph]"), ("overrides", "overrides per episode"),
           ("incidents", "incidents per episode"))
 
 
@@ -42,7 +43,11 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", metavar="[LABEL=]RUN_DIR")
     parser.add_argument("--out", type=Path, default=Path("docs/learning_curves.png"))
     parser.add_argument("--title", default="evaluation on held-apart seeds during training")
+    parser.add_argument("--max-timesteps", type=int, default=None, metavar="N",
+                        help="plot the evaluations up to N timesteps (default: all)")
     args = parser.parse_args()
+    if args.max_timesteps is not None and args.max_timesteps < 0:
+        parser.error(f"--max-timesteps must be >= 0, got {args.max_timesteps}")
     groups: dict[str, list[dict]] = defaultdict(list)
     for text in args.runs:
         label, metrics = read_run(text)
@@ -50,7 +55,8 @@ def main() -> None:
     panels = [p for p in PANELS if any(p[0] in e for ms in groups.values() for m in ms for e in m["eval_history"])]
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.6 * len(panels) + 0.6), sharex=True, squeeze=False)
     for k, (label, runs) in enumerate(groups.items()):
-        shared = sorted(set.intersection(*[{e["timesteps"] for e in m["eval_history"]} for m in runs]))
+        shared = sorted(t for t in set.intersection(*[{e["timesteps"] for e in m["eval_history"]} for m in runs])
+                        if args.max_timesteps is None or t <= args.max_timesteps)
         colour = f"C{k}"
         for ax, (key, _) in zip(axes[:, 0], panels, strict=True):
             per_run = [{e["timesteps"]: e.get(key, np.nan) for e in m["eval_history"]} for m in runs]

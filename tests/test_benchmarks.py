@@ -147,3 +147,17 @@ def test_benchmark_runs_with_tiny_arguments_and_prints_its_table(script, tmp_pat
         assert re.search(pattern, proc.stdout), f"{script}: no {pattern!r} in\n{proc.stdout}"
     if script == "learning_curves.py":
         assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_learning_curves_stop_at_max_timesteps(tmp_path):
+    """``--max-timesteps`` cuts every curve there: the last point printed is the last evaluation
+    at or before it (64 of 0, 64, 128), at that evaluation's speed."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "learning_curves.py"), f"a={_fake_run(tmp_path / 'a', 'ppo')}",
+                           "--max-timesteps", "100", "--out", str(tmp_path / "c.png")],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"^a: 1 runs, at 64 timesteps 40\.64 mph", proc.stdout, re.M), proc.stdout
+    bad = subprocess.run([sys.executable, str(BENCHMARKS / "learning_curves.py"), str(tmp_path / "a"),
+                          "--max-timesteps", "-1"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "--max-timesteps must be >= 0" in bad.stderr
