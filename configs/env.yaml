@@ -102,6 +102,8 @@ observation:
   max_lateral_speed: 2.0  # m/s, a car's lateral speed that reads as +-1 in the kinematics observation
   task_features: true     # the scene vector ends with the task's 10 entries (the next exit, closures per lane;
                           # "none" where a scenario has no task); false: the 45 entries of a model trained before them
+  neighbour_offsets: false  # true: 6 entries follow (scene and task first): the lateral offset of each lane's
+                          # leader and follower from its lane's centre, a lane change under way (docs/environment.md)
   exit_range: 3000.0      # m: an exit this far or farther reads as +1
   closure_range: 1000.0   # m: a closure's start or end this far or farther reads as +1
 

@@ -310,6 +310,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "observation.max_tiv": number(gt=0),
     "observation.max_lateral_speed": number(gt=0),
     "observation.task_features": flag(),
+    "observation.neighbour_offsets": flag(),
     "observation.exit_range": number(gt=0),
     "observation.closure_range": number(gt=0),
 

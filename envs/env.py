@@ -118,7 +118,10 @@ class HighwayLoopEnv(gym.Env):
     (45 = 6 + 3 × 13 with ``observation.flow_cars: 3``; each further flow car adds two entries
     per lane.) With ``observation.task_features`` (default) 10 entries follow: the next exit and
     the closures per lane (:func:`envs.task.task_features`; "none" where there is no task), so
-    every scenario has the same space, ``Box(-1, 1, (55,), float32)``.
+    every scenario has the same space, ``Box(-1, 1, (55,), float32)``. With
+    ``observation.neighbour_offsets`` (off by default) 6 more follow: the left, own and right
+    lane's leader and follower, each one's offset from its lane's centre in half lane widths (+ to
+    the right, 0 for nobody; :func:`envs.observation.neighbour_offsets`).
     ``observation.type: kinematics``: ``Box(-1, 1, (10, 5), float32)``, the ego and
     its nearest cars, one row each: presence, Δs / R, Δd / road width, Δv / v_lim, lateral speed
     / ``max_lateral_speed`` (the ego's row: 1, 0, 2·d/width − 1, 2·v/v_lim − 1, 0; absent cars 0).

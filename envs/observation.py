@@ -23,6 +23,7 @@ from envs.sim.scene import RELATIVE_LANES, Scene, time_or_nan
 from envs.task import TASK_FEATURES, task_features
 
 KINEMATICS_FEATURES = ("presence", "ds", "dd", "dv", "d_dot")
+NEIGHBOUR_OFFSETS = 6   # observation.neighbour_offsets: the leader's and follower's in the left, own and right lane
 
 
 class SceneObservation:
@@ -40,8 +41,10 @@ class SceneObservation:
         per_lane = 1 + 4 + 4 + 2 * (self.flow_cars - 1)
         self.size = 6 + 3 * per_lane  # the scene's entries; the task's follow them
         self.task_features = bool(obs["task_features"])
+        self.neighbour_offsets = bool(obs["neighbour_offsets"])
         self.exit_range, self.closure_range = float(obs["exit_range"]), float(obs["closure_range"])
-        self.space = spaces.Box(-1.0, 1.0, (self.size + TASK_FEATURES * self.task_features,), np.float32)
+        width = self.size + TASK_FEATURES * self.task_features + NEIGHBOUR_OFFSETS * self.neighbour_offsets
+        self.space = spaces.Box(-1.0, 1.0, (width,), np.float32)
         self._no_task = task_features(None, self.lanes, self.exit_range, self.closure_range).astype(np.float32)
 
     def __call__(self, scene: Scene, accel: float, manoeuvre_shift: int, task: dict | None = None) -> np.ndarray:
@@ -49,11 +52,13 @@ class SceneObservation:
         vector = scene_vector(scene.table, exists, scene.ego_speed, scene.ego_d, accel, scene.lane, self.lanes,
                               int(manoeuvre_shift), self.lane_width, self.range, self.v_limit, self.max_ttc,
                               self.max_tiv, self.max_accel, self.flow_cars, self.size)
-        if not self.task_features:
-            return vector
-        extra = self._no_task if task is None else \
-            task_features(task, self.lanes, self.exit_range, self.closure_range).astype(np.float32)
-        return np.concatenate([vector, extra])
+        parts = [vector]
+        if self.task_features:
+            parts.append(self._no_task if task is None else
+                         task_features(task, self.lanes, self.exit_range, self.closure_range).astype(np.float32))
+        if self.neighbour_offsets:
+            parts.append(neighbour_offsets(scene.table, scene.lane, self.lane_width))
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 @njit(cache=True)
@@ -104,6 +109,21 @@ def scene_vector(table, exists, v_ego, ego_d, accel, lane, lanes, shift, lane_wi
                 out[i], out[i + 1] = 1.0, 0.0
             i += 2
     return np.minimum(np.maximum(out, -1.0), 1.0).astype(np.float32)
+
+
+@njit(cache=True, nogil=True)
+def neighbour_offsets(table, lane, lane_width):
+    """Each lane's (left, own, right) leader and follower: how far off its lane's centre it
+    drives, in half lane widths (+ to the right, 0 where nobody is). Traffic keeps to the centres
+    between lane changes, so an offset is a change under way: a cut-in seen before it lands."""
+    out = np.zeros(NEIGHBOUR_OFFSETS, np.float32)
+    follower = table.shape[1] - 1
+    for r in range(3):
+        centre = lane_centre(lane + r - 1, lane_width)
+        for k, j in enumerate((0, follower)):
+            if table[r, j, 0] != 0.0:
+                out[2 * r + k] = min(max((table[r, j, 4] - centre) / (0.5 * lane_width), -1.0), 1.0)
+    return out
 
 
 class KinematicsObservation:

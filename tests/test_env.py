@@ -217,6 +217,29 @@ def test_scene_observation_entries_are_the_documented_ones():
                 np.clip((leader["speed"] - info["speed"]) / base.v_limit, -1, 1), abs=1e-6)
 
 
+def test_neighbour_offsets_show_the_lane_changes_under_way():
+    """``observation.neighbour_offsets`` appends each lane's leader's and follower's offset from
+    its lane's centre (half lane widths) to the default 55 entries, which stay what they were.
+    In heavy traffic some neighbour is caught between lanes, and every entry is the one its car
+    in ``info["scene"]`` gives."""
+    env, plain = make(traffic="heavy", observation={"neighbour_offsets": True}), make(traffic="heavy")
+    obs, info = env.reset(seed=5)
+    assert env.observation_space.shape == (61,) and plain.observation_space.shape == (55,)
+    assert np.array_equal(obs[:55], plain.reset(seed=5)[0])
+    width, changing = env.unwrapped.config["road"]["lane_width"], 0
+    for _ in range(18):
+        obs, _, _, _, info = env.step(Behaviour.ACC)
+        assert np.array_equal(obs[:55], plain.step(Behaviour.ACC)[0])
+        lane = info["lane"]
+        for r, rel in enumerate((-1, 0, 1)):
+            for k, side in enumerate(("leader", "follower")):
+                car = info["scene"][rel][side]
+                want = 0.0 if car is None else np.clip((car["d"] - (lane + rel + 0.5) * width) / (0.5 * width), -1, 1)
+                assert obs[55 + 2 * r + k] == pytest.approx(want, abs=1e-6)
+        changing += bool(np.any(np.abs(obs[55:]) > 0.1))
+    assert changing >= 1
+
+
 def test_a_lane_change_begun_is_charged_once():
     env = make(traffic="light")
     env.reset(seed=0)
