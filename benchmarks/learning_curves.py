@@ -5,9 +5,9 @@
 Reads each run's ``metrics.json`` (written by ``highway-loop train``) and plots its periodic
 evaluations against timesteps, up to ``--max-timesteps`` (runs of different lengths on one axis);
 the benchmark score is a panel where the runs recorded it. Runs given the same ``LABEL``
-(default: the run's algorithm) are one curve: the mean over the runs at the timesteps they share, with a 95 % Student-t band over
-the runs when there are two or more (e.g. three training seeds), and the count of runs in the
-legend. Prints the last point of each curve.
+(default: the run's algorithm) are one curve: the mean over the runs at the timesteps they
+share, with a 95 % Student-t band over the runs when there are two or more (e.g. three training
+seeds), and the count of runs in the legend. Prints the last point of each curve.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from training.evaluation.stats import mean_ci  # noqa: E402
 
-PANELS = (("score", "mean benchmark score"), ("mean_speed_mph", "mean episode speed [mph]"), ("overrides", "overrides per episode"),
-          ("incidents", "incidents per episode"))
+PANELS = (("score", "mean benchmark score"), ("mean_speed_mph", "mean episode speed [mph]"),
+          ("overrides", "overrides per episode"), ("incidents", "incidents per episode"))
 
 
 def read_run(text: str) -> tuple[str | None, dict]:

@@ -103,6 +103,13 @@ MAX_DECISION_TICKS = 10_000
 """The most simulator ticks in one decision period (a finer dt makes each step take minutes)."""
 
 
+def _scene_only(value: bool, cfg: Mapping[str, Any]) -> str | None:
+    if value and cfg["observation"]["type"] != "scene":
+        return ("adds to the scene observation only (observation.type: scene); the kinematics rows carry "
+                "each car's lateral offset already")
+    return None
+
+
 def _tick_count(value: float, cfg: Mapping[str, Any]) -> str | None:
     if cfg["decision_period"] / value <= MAX_DECISION_TICKS:
         return None
@@ -310,7 +317,7 @@ ENV_SCHEMA: dict[str, Spec] = {
     "observation.max_tiv": number(gt=0),
     "observation.max_lateral_speed": number(gt=0),
     "observation.task_features": flag(),
-    "observation.neighbour_offsets": flag(),
+    "observation.neighbour_offsets": flag(check=_scene_only),
     "observation.exit_range": number(gt=0),
     "observation.closure_range": number(gt=0),
 

@@ -11,6 +11,7 @@ import pytest
 import envs  # noqa: F401 - registers HighwayLoop-v0
 from envs import Behaviour
 from envs.env import HighwayLoopEnv
+from envs.errors import ConfigError
 
 SHORT = {"time_limit": 20.0}
 
@@ -238,6 +239,8 @@ def test_neighbour_offsets_show_the_lane_changes_under_way():
                 assert obs[55 + 2 * r + k] == pytest.approx(want, abs=1e-6)
         changing += bool(np.any(np.abs(obs[55:]) > 0.1))
     assert changing >= 1
+    with pytest.raises(ConfigError, match="observation.neighbour_offsets: adds to the scene observation only"):
+        make(observation={"type": "kinematics", "neighbour_offsets": True})
 
 
 def test_a_lane_change_begun_is_charged_once():
